@@ -1,0 +1,70 @@
+"""jfdi: energetic fault detection and isolation (Fantuzzi & Secchi) on bond graph /
+port-Hamiltonian models, and JAX-vectorized Monte Carlo studies of it.
+
+Importing ``jfdi`` enables float64 in JAX (``jax_enable_x64``): energy residuals integrate
+power over 10⁴ samples and the method's correctness is stated in float64. Studies offer a
+float32 fast path explicitly.
+
+The public API is re-exported here. Submodules load on first use, so that ``jfdi --help`` does
+not pay for importing JAX.
+"""
+
+import importlib
+from typing import TYPE_CHECKING
+
+__version__ = "0.1.0"
+
+_EXPORTS = {
+    "BondGraph": "._bondgraph",
+    "Element": "._bondgraph",
+    "Signal": "._bondgraph",
+    "BondGraphModel": "._bgmodel",
+    "AbstractPortHamiltonian": "._ph",
+    "Sources": "._sources",
+    "IsolationTable": "._isolation",
+    "isolation_table": "._isolation",
+    "numeric_signatures": "._isolation",
+    "literal_signatures": "._isolation",
+    "builtin_models": "._models",
+    "load_model": "._models",
+    "load_bond_graph": "._models",
+    "JfdiInputError": "._errors",
+    "ModelError": "._errors",
+    "CausalityError": "._errors",
+}
+
+__all__ = sorted(_EXPORTS)
+
+if TYPE_CHECKING:
+    from ._bgmodel import BondGraphModel as BondGraphModel
+    from ._bondgraph import BondGraph as BondGraph, Element as Element, Signal as Signal
+    from ._errors import (
+        CausalityError as CausalityError,
+        JfdiInputError as JfdiInputError,
+        ModelError as ModelError,
+    )
+    from ._isolation import (
+        IsolationTable as IsolationTable,
+        isolation_table as isolation_table,
+        literal_signatures as literal_signatures,
+        numeric_signatures as numeric_signatures,
+    )
+    from ._models import (
+        builtin_models as builtin_models,
+        load_bond_graph as load_bond_graph,
+        load_model as load_model,
+    )
+    from ._ph import AbstractPortHamiltonian as AbstractPortHamiltonian
+    from ._sources import Sources as Sources
+
+
+def __getattr__(name):
+    if name in _EXPORTS:
+        value = getattr(importlib.import_module(_EXPORTS[name], __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'jfdi' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))
