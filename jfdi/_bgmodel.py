@@ -94,18 +94,18 @@ class BondGraphModel(AbstractPortHamiltonian):
     # -- the port-Hamiltonian functions ---------------------------------------------------
 
     def hamiltonian(
-        self, x: Float[Array, "state *batch"], params: Params | None = None
-    ) -> Float[Array, "*batch"]:
+        self, x: Float[Array, " state *batch"], params: Params | None = None
+    ) -> Float[Array, " *batch"]:
         p = self._p(params)
         return sum(x[i] ** 2 / (2 * p[e]) for i, e in enumerate(self.energy_params))
 
-    def inputs(self, t: Float[Array, ""]) -> Float[Array, " input"]:
+    def inputs(self, t: Float[Array, " "]) -> Float[Array, " input"]:
         return self.sources(t)
 
     def evaluate(
         self,
-        x: Float[Array, "state *batch"],
-        u: Float[Array, "input *batch"] | None,
+        x: Float[Array, " state *batch"],
+        u: Float[Array, " input *batch"] | None,
         params: Params | None = None,
     ):
         """One pass of the causal program: (ẋ, y, {resistor: power}). ``u=None`` means zero

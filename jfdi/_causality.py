@@ -51,7 +51,7 @@ class CausalProgram:
                 v = z[op.index]
             elif op.kind == "sum":
                 v = None
-                for a, s in zip(op.args, op.signs):
+                for a, s in zip(op.args, op.signs, strict=True):
                     term = env[a] if s == 1.0 else -env[a]
                     v = term if v is None else v + term
             else:
@@ -119,12 +119,10 @@ def assign_causality(bg: BondGraph) -> list[str]:
                     # junction sets the effort on exactly one bond (the one fixing the flow).
                     if e.type == "0":
                         strong = [b for b in bs if setter[b.index] not in (None, n)]
-                        weak = [b for b in bs if setter[b.index] == n]
-                        strong_val, weak_val = (lambda b: other(b, n)), (lambda b: n)
+                        strong_val, weak_val = (lambda b, n=n: other(b, n)), (lambda b, n=n: n)
                     else:
                         strong = [b for b in bs if setter[b.index] == n]
-                        weak = [b for b in bs if setter[b.index] not in (None, n)]
-                        strong_val, weak_val = (lambda b: n), (lambda b: other(b, n))
+                        strong_val, weak_val = (lambda b, n=n: n), (lambda b, n=n: other(b, n))
                     free = [b for b in bs if setter[b.index] is None]
                     if len(strong) > 1:
                         names = ", ".join(repr(other(b, n)) for b in strong)
@@ -150,7 +148,7 @@ def assign_causality(bg: BondGraph) -> list[str]:
                     b2 = next(b for b in bs if b.source == n)
                     s1, s2 = setter[b1.index], setter[b2.index]
                     want_same = e.type == "GY"  # GY: both efforts set by it or neither
-                    for a, sa, bb, sb in ((b1, s1, b2, s2), (b2, s2, b1, s1)):
+                    for sa, bb, sb in ((s1, b2, s2), (s2, b1, s1)):
                         if sa is not None and sb is None:
                             by_me = sa == n
                             setter[bb.index] = n if by_me == want_same else other(bb, n)

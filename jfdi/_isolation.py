@@ -104,17 +104,18 @@ def numeric_signatures(
     key = jax.random.PRNGKey(seed)
     n, m = model.n_states, model.n_inputs
     touched = {p: np.zeros(n, bool) for p in model.params}
-    for i in range(n_samples):
+    for _ in range(n_samples):
         kx, ku, kp, key = jax.random.split(key, 4)
         x = jax.random.normal(kx, (n,), dtype=model.x0.dtype)
         u = jax.random.normal(ku, (m,), dtype=model.x0.dtype)
         scale = jnp.exp(jax.random.uniform(kp, (len(model.params),), minval=-0.5, maxval=0.5))
         p0 = {k: v * scale[j] for j, (k, v) in enumerate(model.params.items())}
-        jac = jax.jacfwd(lambda p: model.vector_field(x, u, p))(p0)
+        jac = jax.jacfwd(lambda p, x=x, u=u: model.vector_field(x, u, p))(p0)
         for p in model.params:
             touched[p] |= np.asarray(jac[p] != 0)
     return {
-        p: frozenset(s for s, t in zip(model.state_names, touched[p]) if t) for p in model.params
+        p: frozenset(s for s, t in zip(model.state_names, touched[p], strict=True) if t)
+        for p in model.params
     }
 
 

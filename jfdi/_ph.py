@@ -19,7 +19,7 @@ from jaxtyping import Array, Float
 
 from . import _x64  # noqa: F401
 
-Params = dict[str, Float[Array, "*batch"]]
+Params = dict[str, Float[Array, " *batch"]]
 
 
 def _per_point(fn, x, *rest):
@@ -52,16 +52,16 @@ class AbstractPortHamiltonian(eqx.Module):
 
     @abc.abstractmethod
     def hamiltonian(
-        self, x: Float[Array, "state *batch"], params: Params
-    ) -> Float[Array, "*batch"]:
+        self, x: Float[Array, " state *batch"], params: Params
+    ) -> Float[Array, " *batch"]:
         """Stored energy H(x) with parameters ``params``."""
 
     @abc.abstractmethod
     def structure(self, x: Float[Array, " state"], params: Params) -> tuple[Array, Array, Array]:
-        """(J(x), R(x), G(x)) at one state: shapes (state, state), (state, state), (state, input)."""
+        """(J(x), R(x), G(x)) at one state: (state, state), (state, state), (state, input)."""
 
     @abc.abstractmethod
-    def inputs(self, t: Float[Array, ""]) -> Float[Array, " input"]:
+    def inputs(self, t: Float[Array, " "]) -> Float[Array, " input"]:
         """The sources' values u(t)."""
 
     # -- derived ---------------------------------------------------------------------------
@@ -82,8 +82,8 @@ class AbstractPortHamiltonian(eqx.Module):
         return self.params if params is None else params
 
     def grad_hamiltonian(
-        self, x: Float[Array, "state *batch"], params: Params | None = None
-    ) -> Float[Array, "state *batch"]:
+        self, x: Float[Array, " state *batch"], params: Params | None = None
+    ) -> Float[Array, " state *batch"]:
         """∇H(x) by autodiff. Lanes are independent, so the gradient of the summed energy is
         the per-lane gradient."""
         p = self._p(params)
@@ -91,10 +91,10 @@ class AbstractPortHamiltonian(eqx.Module):
 
     def vector_field(
         self,
-        x: Float[Array, "state *batch"],
-        u: Float[Array, "input *batch"],
+        x: Float[Array, " state *batch"],
+        u: Float[Array, " input *batch"],
         params: Params | None = None,
-    ) -> Float[Array, "state *batch"]:
+    ) -> Float[Array, " state *batch"]:
         """ẋ = (J − R)∇H + G u."""
         p = self._p(params)
 
@@ -105,8 +105,8 @@ class AbstractPortHamiltonian(eqx.Module):
         return _per_point(f, x, u)
 
     def output(
-        self, x: Float[Array, "state *batch"], params: Params | None = None
-    ) -> Float[Array, "input *batch"]:
+        self, x: Float[Array, " state *batch"], params: Params | None = None
+    ) -> Float[Array, " input *batch"]:
         """Port output y = Gᵀ∇H (power conjugate to u: yᵀu is the supplied power)."""
         p = self._p(params)
 
@@ -117,8 +117,8 @@ class AbstractPortHamiltonian(eqx.Module):
         return _per_point(f, x)
 
     def dissipation(
-        self, x: Float[Array, "state *batch"], params: Params | None = None
-    ) -> Float[Array, "*batch"]:
+        self, x: Float[Array, " state *batch"], params: Params | None = None
+    ) -> Float[Array, " *batch"]:
         """Dissipated power P_diss = ∇Hᵀ R ∇H."""
         p = self._p(params)
 
@@ -130,8 +130,8 @@ class AbstractPortHamiltonian(eqx.Module):
         return _per_point(f, x)
 
     def dissipation_terms(
-        self, x: Float[Array, "state *batch"], params: Params | None = None
-    ) -> dict[str, Float[Array, "*batch"]]:
+        self, x: Float[Array, " state *batch"], params: Params | None = None
+    ) -> dict[str, Float[Array, " *batch"]]:
         """Dissipated power split by element; generic models have one term, ``"R"``."""
         return {"R": self.dissipation(x, params)}
 

@@ -21,7 +21,7 @@ class Sources(eqx.Module):
     frequency: Float[Array, " input"]
     phase: Float[Array, " input"]
 
-    def __call__(self, t: Float[Array, ""]) -> Float[Array, " input"]:
+    def __call__(self, t: Float[Array, " "]) -> Float[Array, " input"]:
         out = []
         for i, kind in enumerate(self.kinds):
             if kind == "constant":
@@ -35,6 +35,6 @@ class Sources(eqx.Module):
             return jnp.zeros((0,), self.value.dtype)
         return jnp.stack(out)
 
-    def jump_times(self) -> list[Float[Array, ""]]:
+    def jump_times(self) -> list[Float[Array, " "]]:
         """Instants where a source jumps (step sources); integration steps onto them."""
         return [self.at[i] for i, k in enumerate(self.kinds) if k == "step"]
