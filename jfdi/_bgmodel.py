@@ -31,6 +31,7 @@ class BondGraphModel(AbstractPortHamiltonian):
     sources: Sources
     program: CausalProgram = eqx.field(static=True)
     energy_params: tuple[str, ...] = eqx.field(static=True)  # storage element of each state
+    declared_parameters: tuple[str, ...] = eqx.field(static=True)  # as in the file
     graph: BondGraph = eqx.field(static=True)
 
     @classmethod
@@ -88,6 +89,7 @@ class BondGraphModel(AbstractPortHamiltonian):
             ),
             program=program,
             energy_params=tuple(e.name for e in storages),
+            declared_parameters=tuple(params),
             graph=bg,
         )
 
@@ -99,8 +101,11 @@ class BondGraphModel(AbstractPortHamiltonian):
         p = self._p(params)
         return sum(x[i] ** 2 / (2 * p[e]) for i, e in enumerate(self.energy_params))
 
-    def inputs(self, t: Float[Array, " "]) -> Float[Array, " input"]:
-        return self.sources(t)
+    def inputs(self, t: Float[Array, ""], t_side=None) -> Float[Array, " input"]:
+        return self.sources(t, t_side)
+
+    def input_jump_times(self) -> list:
+        return self.sources.jump_times()
 
     def evaluate(
         self,

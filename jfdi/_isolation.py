@@ -103,19 +103,19 @@ def numeric_signatures(
     (so that no sample sits on an accidental zero)."""
     key = jax.random.PRNGKey(seed)
     n, m = model.n_states, model.n_inputs
-    touched = {p: np.zeros(n, bool) for p in model.params}
+    touched = {p: np.zeros(n, bool) for p in model.parameter_names}
     for _ in range(n_samples):
         kx, ku, kp, key = jax.random.split(key, 4)
         x = jax.random.normal(kx, (n,), dtype=model.x0.dtype)
         u = jax.random.normal(ku, (m,), dtype=model.x0.dtype)
         scale = jnp.exp(jax.random.uniform(kp, (len(model.params),), minval=-0.5, maxval=0.5))
-        p0 = {k: v * scale[j] for j, (k, v) in enumerate(model.params.items())}
+        p0 = {k: model.params[k] * scale[j] for j, k in enumerate(model.parameter_names)}
         jac = jax.jacfwd(lambda p, x=x, u=u: model.vector_field(x, u, p))(p0)
-        for p in model.params:
+        for p in model.parameter_names:
             touched[p] |= np.asarray(jac[p] != 0)
     return {
         p: frozenset(s for s, t in zip(model.state_names, touched[p], strict=True) if t)
-        for p in model.params
+        for p in model.parameter_names
     }
 
 
@@ -196,13 +196,13 @@ def isolation_table(
     graph = getattr(model, "graph", None)
     literal = literal_signatures(graph) if isinstance(graph, BondGraph) else None
     groups: dict[frozenset[str], set[str]] = {}
-    for p in model.params:
+    for p in model.parameter_names:
         groups.setdefault(signatures[p], set()).add(p)
     classes = tuple(sorted((frozenset(g) for g in groups.values()), key=lambda c: sorted(c)))
     return IsolationTable(
         model.name,
         tuple(model.state_names),
-        tuple(model.params),
+        model.parameter_names,
         signatures,
         numeric,
         literal,

@@ -61,14 +61,30 @@ class AbstractPortHamiltonian(eqx.Module):
         """(J(x), R(x), G(x)) at one state: (state, state), (state, state), (state, input)."""
 
     @abc.abstractmethod
-    def inputs(self, t: Float[Array, " "]) -> Float[Array, " input"]:
-        """The sources' values u(t)."""
+    def inputs(self, t: Float[Array, ""], t_side=None) -> Float[Array, " input"]:
+        """The sources' values u(t); jumps switch at ``t_side`` (default ``t``)."""
+
+    def input_jump_times(self) -> list:
+        """Instants where u jumps; the plant integration steps onto them."""
+        return []
+
+    def evaluate(self, x, u, params=None):
+        """(ẋ, y, {name: dissipated power}) in one call; ``u=None`` means zero inputs."""
+        if u is None:
+            u = jnp.zeros((self.n_inputs, *x.shape[1:]), x.dtype)
+        return (
+            self.vector_field(x, u, params),
+            self.output(x, params),
+            self.dissipation_terms(x, params),
+        )
 
     # -- derived ---------------------------------------------------------------------------
 
     @property
     def parameter_names(self) -> tuple[str, ...]:
-        return tuple(self.params)
+        """Parameter names in a fixed order (fault ``param`` indices refer to it). JAX
+        flattens dicts by sorted key, so the order cannot be the dict's own."""
+        return tuple(sorted(self.params))
 
     @property
     def n_states(self) -> int:

@@ -21,13 +21,16 @@ class Sources(eqx.Module):
     frequency: Float[Array, " input"]
     phase: Float[Array, " input"]
 
-    def __call__(self, t: Float[Array, " "]) -> Float[Array, " input"]:
+    def __call__(self, t: Float[Array, ""], t_side=None) -> Float[Array, " input"]:
+        """u(t). Steps switch at ``t_side >= at`` (default ``t``), so that an integration
+        step ending exactly on a jump sees its own side's value."""
+        ts = t if t_side is None else t_side
         out = []
         for i, kind in enumerate(self.kinds):
             if kind == "constant":
                 out.append(self.value[i] + 0 * t)
             elif kind == "step":
-                out.append(jnp.where(t >= self.at[i], self.value[i], self.before[i]))
+                out.append(jnp.where(ts >= self.at[i], self.value[i], self.before[i]))
             else:
                 w = 2 * jnp.pi * self.frequency[i]
                 out.append(self.value[i] + self.amplitude[i] * jnp.sin(w * t + self.phase[i]))
@@ -35,6 +38,6 @@ class Sources(eqx.Module):
             return jnp.zeros((0,), self.value.dtype)
         return jnp.stack(out)
 
-    def jump_times(self) -> list[Float[Array, " "]]:
+    def jump_times(self) -> list[Float[Array, ""]]:
         """Instants where a source jumps (step sources); integration steps onto them."""
         return [self.at[i] for i, k in enumerate(self.kinds) if k == "step"]

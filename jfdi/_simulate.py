@@ -1,0 +1,375 @@
+"""One fault scenario end to end — faulty plant, measurements, energy residual R_d, isolation
+residuals — as one pure JAX function of arrays.
+
+Every array may carry trailing batch axes (states-major layout ``(state, *batch)``), so the
+same function runs one scenario, a ``vmap`` of scenarios, or a whole chunk of scenarios as one
+elementwise program (what the study engine does). Per-sample quantities are reduced inside
+the time loop; trajectories are kept only when asked for (``save=True``).
+
+Quadrature. Samples are taken every dt. The supplied and dissipated energies are integrated
+with the trapezoid rule over those samples, the same rule as the isolation residuals, and the
+stored energy is evaluated on the samples themselves. For smooth signals the trapezoid error
+is (dt²/12)·[g'(t) − g'(0)] (Euler–Maclaurin): bounded, not growing with the horizon, unlike a
+rectangle rule, which drifts by O(dt) per unit time.
+"""
+
+from __future__ import annotations
+
+import math
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float, Int
+
+from ._errors import JfdiInputError
+from ._ph import AbstractPortHamiltonian
+from ._random import normals
+from ._scenario import DRIFT, Scenario
+
+STATUS = ("ok", "non-finite state")
+STATUS_OK = 0
+STATUS_NONFINITE = 1
+
+
+class SimConfig(eqx.Module):
+    """Time grid and plant integrator (all static: they shape the compiled loop).
+
+    ``substeps``: RK4 steps per sample interval for the plant (intervals that contain a fault
+    or source-jump instant are split there instead, so nothing is smeared across a step).
+    ``plant``: ``"rk4"`` (fused fixed-step RK4, the study engine's) or ``"diffrax"``
+    (adaptive Tsit5 with the fault instants as jump times; the plant is solved first and then
+    sampled). ``noise``: whether noise is generated at all (σ = 0 everywhere → ``False``).
+    """
+
+    t_end: float = eqx.field(static=True)
+    dt: float = eqx.field(static=True)
+    substeps: int = eqx.field(static=True, default=1)
+    plant: str = eqx.field(static=True, default="rk4")
+    noise: bool = eqx.field(static=True, default=True)
+    dtype: str = eqx.field(static=True, default="float64")
+    rtol: float = eqx.field(static=True, default=1e-10)
+    atol: float = eqx.field(static=True, default=1e-12)
+
+    @property
+    def n_steps(self) -> int:
+        return int(round(self.t_end / self.dt))
+
+    @staticmethod
+    def make(t_end: float, dt: float, *, max_step: float | None = None, **kw) -> SimConfig:
+        """Validated config; ``max_step`` (default dt) sets ``substeps = ceil(dt/max_step)``."""
+        for name, v in (("t_end", t_end), ("dt", dt)):
+            if not (isinstance(v, int | float) and math.isfinite(v)):
+                raise JfdiInputError(f"{name} must be a finite number (got {v!r})")
+        if dt <= 0:
+            raise JfdiInputError(f"dt must be positive (got {dt})")
+        if t_end <= 0:
+            raise JfdiInputError(f"the horizon must be positive (got {t_end})")
+        if dt > t_end:
+            raise JfdiInputError(f"dt ({dt}) must not exceed the horizon ({t_end})")
+        n = t_end / dt
+        if abs(n - round(n)) > 1e-9 * max(1.0, n):
+            raise JfdiInputError(f"the horizon {t_end} is not a whole number of dt = {dt}")
+        substeps = kw.pop("substeps", None)
+        if substeps is None:
+            substeps = 1 if max_step is None else max(1, math.ceil(dt / max_step - 1e-9))
+        return SimConfig(float(t_end), float(dt), int(substeps), **kw)
+
+
+class Detector(eqx.Module):
+    """Detector settings.
+
+    ``threshold``: alarm when |R_d| exceeds it (J). ``grid``: extra thresholds whose first
+    crossing times are recorded too (threshold sweeps without re-simulating). ``window``:
+    restart period of the isolation residuals in samples (0: never). ``form``: ``"measured"``
+    (nominal vector field on the measured state, the form under which a single fault shows
+    exactly its signature) or ``"parallel"`` (free-running nominal model driven by the
+    measured inputs; faults spread through the coupling). ``bias_correction``: remove the
+    mean dissipated-power bias that measurement noise adds (see README).
+    """
+
+    threshold: Float[Array, ""]
+    grid: Float[Array, " grid"]
+    window: int = eqx.field(static=True, default=0)
+    form: str = eqx.field(static=True, default="measured")
+    bias_correction: bool = eqx.field(static=True, default=False)
+
+
+class Summary(eqx.Module):
+    """Per-scenario reductions (each field has the scenario's batch axes)."""
+
+    status: Int[Array, " *batch"]
+    score: Float[Array, " *batch"]  # max_t |R_d(t)|
+    alarm: Float[Array, " *batch"]  # first t with |R_d| > threshold (NaN: none)
+    crossings: Float[Array, " grid *batch"]  # the same for each grid threshold
+    r_max: Float[Array, " state *batch"]  # max_t |r_i(t)|
+    x_max: Float[Array, " state *batch"]  # max_t |x_meas,i(t)|
+    energy_in: Float[Array, " *batch"]  # ∫ |yᵀu| dt
+    rd_final: Float[Array, " *batch"]
+
+
+def _bcast(u, like):
+    return u.reshape(u.shape + (1,) * (like.ndim - 1))
+
+
+def noise_bias_weights(model: AbstractPortHamiltonian, params=None) -> Float[Array, " state"]:
+    """w with E[P_diss(x + n)] − P_diss(x) = Σ_i w_i σ_i² for noise n ~ N(0, diag σ²) on the
+    states: w = diag(H_xx R H_xx), exact for quadratic H and state-independent R."""
+    p = model.params if params is None else params
+    x0 = model.x0
+    hxx = jax.hessian(lambda x: model.hamiltonian(x, p))(x0)
+    _, R, _ = model.structure(x0, p)
+    return jnp.diag(hxx @ R @ hxx)
+
+
+def simulate(
+    model: AbstractPortHamiltonian,
+    scenario: Scenario,
+    config: SimConfig,
+    detector: Detector,
+    save: bool = False,
+):
+    """Run one scenario (or a batch, trailing axes) through plant, sensors and detector.
+
+    **Arguments:** ``model`` (nominal: the detector's parameters are ``model.params``),
+    ``scenario`` (plant parameters, faults, noise σ and key), ``config``, ``detector``,
+    ``save`` (static: keep per-sample trajectories).
+
+    **Returns:** ``(summary, trajectory)``: a :class:`Summary` and, with ``save``, a dict of
+    arrays with a leading time axis: ``t``, ``x`` (plant), ``x_meas``, ``u``, ``y_meas``,
+    ``R_d``, ``r`` (isolation residuals), ``x_H`` (nominal computed states); else ``None``.
+    """
+    dtype = jnp.dtype(config.dtype)
+    names = model.parameter_names
+    nominal = {k: v.astype(dtype) for k, v in model.params.items()}
+    plant = {k: jnp.asarray(v, dtype) for k, v in scenario.plant_params.items()}
+    faults = scenario.faults
+    n, m = model.n_states, model.n_inputs
+    dt = jnp.asarray(config.dt, dtype)
+    batch = jnp.broadcast_shapes(
+        scenario.sigma.shape[1:], faults.param.shape[1:], *(v.shape for v in plant.values())
+    )
+    x0 = jnp.broadcast_to(model.x0.astype(dtype).reshape(n, *([1] * len(batch))), (n, *batch))
+    sigma = jnp.broadcast_to(scenario.sigma.astype(dtype), (n + m, *batch))
+    key = jnp.broadcast_to(scenario.key, (2, *batch))
+
+    # Instants where the plant's right-hand side jumps or kinks (inactive faults: never).
+    ev = [jnp.where(faults.active[i], faults.t0[i], -1.0) for i in range(faults.n)]
+    ev += [
+        jnp.where(faults.active[i] & (faults.kind[i] == DRIFT), faults.t1[i], -1.0)
+        for i in range(faults.n)
+    ]
+    ev += [jnp.broadcast_to(t, batch) for t in model.input_jump_times()]
+    events = jnp.stack([jnp.broadcast_to(jnp.asarray(e, dtype), batch) for e in ev]) if ev else None
+
+    def f_plant(x, t, side):
+        theta = faults.params_at(plant, names, t, side)
+        u = _bcast(model.inputs(t, side).astype(dtype), x)
+        return model.vector_field(x, u, theta)
+
+    def rk4(f, x, a, b):
+        h = b - a
+        side = a + h / 2
+        k1 = f(x, a, side)
+        k2 = f(x + h / 2 * k1, a + h / 2, side)
+        k3 = f(x + h / 2 * k2, a + h / 2, side)
+        k4 = f(x + h * k3, b, side)
+        return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+    def interval(x, t):
+        def plain(x):
+            h = dt / config.substeps
+            for s in range(config.substeps):
+                x = rk4(f_plant, x, t + s * h, t + (s + 1) * h)
+            return x
+
+        if events is None:
+            return plain(x)
+
+        def split(x):
+            pts = jnp.sort(jnp.clip(events, t, t + dt), axis=0)
+            a = jnp.broadcast_to(t, batch)
+            for j in range(pts.shape[0]):
+                x = rk4(f_plant, x, a, pts[j])
+                a = pts[j]
+            return rk4(f_plant, x, a, t + dt)
+
+        inside = jnp.any((events > t) & (events < t + dt))
+        return jax.lax.cond(inside, split, plain, x)
+
+    def measure(x, k):
+        t = k * dt
+        theta = faults.params_at(plant, names, t)
+        y = model.output(x, theta)
+        if config.noise:
+            z = normals(key, k, n + m, dtype)
+            x = x + sigma[:n] * z[:n]
+            y = y + sigma[n:] * z[n:]
+        return x, y, model.inputs(t).astype(dtype)
+
+    bias_w = noise_bias_weights(model).astype(dtype)
+    c_bias = (
+        jnp.sum(_bcast(bias_w, sigma[:n]) * sigma[:n] ** 2, axis=0)
+        if detector.bias_correction
+        else jnp.zeros(batch, dtype)
+    )
+    thr = jnp.asarray(detector.threshold, dtype)
+    grid = jnp.asarray(detector.grid, dtype).reshape(-1)
+
+    def evaluate_nominal(xm, u):
+        xdot, _, pd = model.evaluate(xm, _bcast(u, xm), nominal)
+        p = sum(pd.values()) if pd else jnp.zeros_like(xm[0])
+        return xdot, p
+
+    def parallel_step(xh, t):
+        def f_nom(x, tt, side):
+            return model.vector_field(x, _bcast(model.inputs(tt, side).astype(dtype), x), nominal)
+
+        return rk4(f_nom, xh, t, t + dt)
+
+    def supplied(y, u):
+        return jnp.sum(y * _bcast(u, y), axis=0)
+
+    # -- sample 0 ------------------------------------------------------------------------
+    xm0, ym0, u0 = measure(x0, jnp.asarray(0, jnp.int32))
+    f0, p0 = evaluate_nominal(xm0, u0)
+    s0 = supplied(ym0, u0)
+    h0 = model.hamiltonian(xm0, nominal)
+    nan = jnp.full(batch, jnp.nan, dtype)
+    zeros = jnp.zeros(batch, dtype)
+    det0 = dict(
+        e=zeros,
+        ein=zeros,
+        g=s0 - p0,
+        pin=jnp.abs(s0),
+        f=f0,
+        xm=xm0,
+        r=jnp.zeros_like(xm0),
+        xh=xm0,
+        score=zeros,
+        alarm=nan,
+        cross=jnp.full((grid.shape[0], *batch), jnp.nan, dtype),
+        rmax=jnp.zeros_like(xm0),
+        xmax=jnp.abs(xm0),
+        finite=jnp.ones(batch, bool),
+        rd=zeros,
+    )
+
+    def detector_update(c, xm, ym, u, k, t):
+        f, p = evaluate_nominal(xm, u)
+        s = supplied(ym, u)
+        g = s - p
+        e = c["e"] + dt / 2 * (c["g"] + g)
+        ein = c["ein"] + dt / 2 * (c["pin"] + jnp.abs(s))
+        rd = e - (model.hamiltonian(xm, nominal) - h0) + c_bias * t
+        if detector.form == "measured":
+            r = c["r"] + (xm - c["xm"]) - dt / 2 * (c["f"] + f)
+            if detector.window:
+                r = jnp.where(k % detector.window == 0, jnp.zeros_like(r), r)
+            xh = xm - r
+        else:
+            xh = parallel_step(c["xh"], t - dt)
+            r = xm - xh
+        a = jnp.abs(rd)
+        crossed = a > thr
+        alarm = jnp.where(jnp.isnan(c["alarm"]) & crossed, t, c["alarm"])
+        cr = a > _bcast(grid, a[None])
+        cross = jnp.where(jnp.isnan(c["cross"]) & cr, t, c["cross"])
+        return dict(
+            e=e,
+            ein=ein,
+            g=g,
+            pin=jnp.abs(s),
+            f=f,
+            xm=xm,
+            r=r,
+            xh=xh,
+            score=jnp.maximum(c["score"], a),
+            alarm=alarm,
+            cross=cross,
+            rmax=jnp.maximum(c["rmax"], jnp.abs(r)),
+            xmax=jnp.maximum(c["xmax"], jnp.abs(xm)),
+            finite=c["finite"],
+            rd=rd,
+        )
+
+    def record(x, xm, u, ym, c, t):
+        return dict(t=t, x=x, x_meas=xm, u=u, y_meas=ym, R_d=c["rd"], r=c["r"], x_H=c["xh"])
+
+    def after_plant(x, c, k):
+        t = k * dt
+        c = dict(c, finite=c["finite"] & jnp.all(jnp.isfinite(x), axis=0))
+        xm, ym, u = measure(x, k)
+        c = detector_update(c, xm, ym, u, k, t)
+        return c, (record(x, xm, u, ym, c, t) if save else None)
+
+    ks = jnp.arange(1, config.n_steps + 1, dtype=jnp.int32)
+    if config.plant == "rk4":
+
+        def body(carry, k):
+            x, c = carry
+            x = interval(x, (k - 1) * dt)
+            c, rec = after_plant(x, c, k)
+            return (x, c), rec
+
+        (_, det), recs = jax.lax.scan(body, (x0, det0), ks)
+    elif config.plant == "diffrax":
+        xs = _diffrax_plant(f_plant, x0, events, config, dtype)
+
+        def body(c, inp):
+            k, x = inp
+            return after_plant(x, c, k)
+
+        det, recs = jax.lax.scan(body, det0, (ks, xs))
+    else:
+        raise ValueError(f"unknown plant integrator {config.plant!r} (rk4 or diffrax)")
+
+    finite = det["finite"]
+    status = jnp.where(finite, STATUS_OK, STATUS_NONFINITE).astype(jnp.int32)
+    bad = ~finite
+
+    def mask(v):
+        return jnp.where(bad, jnp.nan, v)
+
+    summary = Summary(
+        status=status,
+        score=mask(det["score"]),
+        alarm=mask(det["alarm"]),
+        crossings=jnp.where(bad, jnp.nan, det["cross"]),
+        r_max=jnp.where(bad, jnp.nan, det["rmax"]),
+        x_max=jnp.where(bad, jnp.nan, det["xmax"]),
+        energy_in=mask(det["ein"]),
+        rd_final=mask(det["rd"]),
+    )
+    if not save:
+        return summary, None
+    first = record(x0, xm0, u0, ym0, det0, jnp.asarray(0.0, dtype))
+    traj = jax.tree.map(lambda a, b: jnp.concatenate([a[None], b]), first, recs)
+    return summary, traj
+
+
+def _diffrax_plant(f_plant, x0, events, config, dtype):
+    """Plant states at the samples 1..N from an adaptive diffrax solve that steps onto every
+    fault/jump instant (one scenario; vmap for more)."""
+    import diffrax
+
+    if x0.ndim != 1:
+        raise ValueError("the diffrax plant integrator takes one scenario; vmap it for batches")
+    ts = jnp.arange(1, config.n_steps + 1, dtype=dtype) * config.dt
+    term = diffrax.ODETerm(lambda t, x, args: f_plant(x, t, t))
+    pid = diffrax.PIDController(rtol=config.rtol, atol=config.atol)
+    controller = pid if events is None else diffrax.ClipStepSizeController(pid, jump_ts=events)
+    sol = diffrax.diffeqsolve(
+        term,
+        diffrax.Tsit5(),
+        0.0,
+        config.t_end,
+        config.dt / 4,
+        x0,
+        saveat=diffrax.SaveAt(ts=ts),
+        stepsize_controller=controller,
+        max_steps=16 * config.n_steps + 4096,
+        throw=False,
+    )
+    return jnp.where(sol.result == diffrax.RESULTS.successful, sol.ys, jnp.nan)

@@ -1,0 +1,75 @@
+"""Shared test helpers (imported by the test modules; ``conftest.py`` puts this folder on the
+path the usual pytest way)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import jax
+import numpy as np
+
+
+def tree_allclose(x, y, rtol: float = 1e-10, atol: float = 1e-12) -> bool:
+    """Same PyTree structure and every pair of leaves allclose (shapes must match)."""
+    xs, xt = jax.tree.flatten(x)
+    ys, yt = jax.tree.flatten(y)
+    if xt != yt:
+        return False
+    for a, b in zip(xs, ys, strict=True):
+        a, b = np.asarray(a), np.asarray(b)
+        if a.shape != b.shape or not np.allclose(a, b, rtol=rtol, atol=atol):
+            return False
+    return True
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "nan"
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_toml_value(i) for i in v) + "]"
+    raise TypeError(f"no TOML for {v!r}")
+
+
+def to_toml(data: dict) -> str:
+    """A model-file dict (``name``, ``description``, ``bonds``, ``elements``) as TOML text."""
+    lines = []
+    for k, v in data.items():
+        if k != "elements":
+            lines.append(f"{k} = {_toml_value(v)}")
+    for name, spec in data.get("elements", {}).items():
+        lines += ["", f"[elements.{json.dumps(name)}]"]
+        lines += [f"{k} = {_toml_value(v)}" for k, v in spec.items()]
+    return "\n".join(lines) + "\n"
+
+
+def bond_graph_data(bg) -> dict:
+    """A :class:`jfdi.BondGraph` built in Python, as a model-file dict (for ``note()`` and for
+    reproducing a failing generated graph as a file)."""
+    elements = {}
+    for e in bg.elements.values():
+        spec: dict = {"type": e.type}
+        if e.signal is not None:
+            spec["value"] = e.signal.value
+        elif e.value is not None:
+            spec["value"] = e.value
+        if e.state is not None and e.state != e.name:
+            spec["state"] = e.state
+        if e.modulated_by is not None:
+            spec["modulated_by"] = e.modulated_by
+        elements[e.name] = spec
+    return {
+        "name": bg.name,
+        "bonds": [[b.source, b.target] for b in bg.bonds],
+        "elements": elements,
+    }
