@@ -95,6 +95,10 @@ class BondGraphModel(AbstractPortHamiltonian):
 
     # -- the port-Hamiltonian functions ---------------------------------------------------
 
+    @property
+    def parameter_names(self) -> tuple[str, ...]:
+        return self.declared_parameters
+
     def hamiltonian(
         self, x: Float[Array, " state *batch"], params: Params | None = None
     ) -> Float[Array, " *batch"]:

@@ -37,7 +37,7 @@ def threefry2x32(k0, k1, c0, c1):
     return x0, x1
 
 
-def scenario_keys(seed: int, index) -> UInt32[Array, "2 *batch"]:
+def scenario_keys(seed: int, index) -> UInt32[Array, " 2 *batch"]:
     """Per-scenario keys from a study seed and scenario indices (any integer array)."""
     idx = jnp.asarray(index, jnp.uint32)
     s0 = np.uint32(seed & 0xFFFFFFFF)
@@ -46,7 +46,7 @@ def scenario_keys(seed: int, index) -> UInt32[Array, "2 *batch"]:
     return jnp.stack([a, b])
 
 
-def normals(key: UInt32[Array, "2 *batch"], step, n: int, dtype) -> Float[Array, "n *batch"]:
+def normals(key: UInt32[Array, " 2 *batch"], step, n: int, dtype) -> Float[Array, " n *batch"]:
     """``n`` standard normals for sample ``step`` of each lane's key."""
     npairs = (n + 1) // 2
     step = jnp.asarray(step, jnp.uint32)
