@@ -31,6 +31,20 @@ _EXPORTS = {
     "JfdiInputError": "._errors",
     "ModelError": "._errors",
     "CausalityError": "._errors",
+    "Faults": "._scenario",
+    "Scenario": "._scenario",
+    "FaultSpec": "._single",
+    "SingleRun": "._single",
+    "make_faults": "._single",
+    "make_scenario": "._single",
+    "stack_scenarios": "._single",
+    "run_single": "._single",
+    "SimConfig": "._simulate",
+    "Detector": "._simulate",
+    "Summary": "._simulate",
+    "simulate": "._simulate",
+    "noise_bias_weights": "._simulate",
+    "scenario_keys": "._random",
 }
 
 __all__ = sorted(_EXPORTS)
@@ -55,6 +69,23 @@ if TYPE_CHECKING:
         load_model as load_model,
     )
     from ._ph import AbstractPortHamiltonian as AbstractPortHamiltonian
+    from ._random import scenario_keys as scenario_keys
+    from ._scenario import Faults as Faults, Scenario as Scenario
+    from ._simulate import (
+        Detector as Detector,
+        SimConfig as SimConfig,
+        Summary as Summary,
+        noise_bias_weights as noise_bias_weights,
+        simulate as simulate,
+    )
+    from ._single import (
+        FaultSpec as FaultSpec,
+        SingleRun as SingleRun,
+        make_faults as make_faults,
+        make_scenario as make_scenario,
+        run_single as run_single,
+        stack_scenarios as stack_scenarios,
+    )
     from ._sources import Sources as Sources
 
 

@@ -101,21 +101,22 @@ def numeric_signatures(
 ) -> dict[str, frozenset[str]]:
     """Sparsity of ∂f/∂θ by ``jax.jacfwd`` at random states, inputs and parameter values
     (so that no sample sits on an accidental zero)."""
-    key = jax.random.PRNGKey(seed)
+    rng = np.random.default_rng(seed)
     n, m = model.n_states, model.n_inputs
-    touched = {p: np.zeros(n, bool) for p in model.parameter_names}
+    names = model.parameter_names
+    jac_fn = jax.jit(jax.jacfwd(lambda p, x, u: model.vector_field(x, u, p)))
+    touched = {p: np.zeros(n, bool) for p in names}
     for _ in range(n_samples):
-        kx, ku, kp, key = jax.random.split(key, 4)
-        x = jax.random.normal(kx, (n,), dtype=model.x0.dtype)
-        u = jax.random.normal(ku, (m,), dtype=model.x0.dtype)
-        scale = jnp.exp(jax.random.uniform(kp, (len(model.params),), minval=-0.5, maxval=0.5))
-        p0 = {k: model.params[k] * scale[j] for j, k in enumerate(model.parameter_names)}
-        jac = jax.jacfwd(lambda p, x=x, u=u: model.vector_field(x, u, p))(p0)
-        for p in model.parameter_names:
+        x = jnp.asarray(rng.standard_normal(n), model.x0.dtype)
+        u = jnp.asarray(rng.standard_normal(m), model.x0.dtype)
+        scale = np.exp(rng.uniform(-0.5, 0.5, len(names)))
+        p0 = {k: model.params[k] * scale[j] for j, k in enumerate(names)}
+        jac = jac_fn(p0, x, u)
+        for p in names:
             touched[p] |= np.asarray(jac[p] != 0)
     return {
         p: frozenset(s for s, t in zip(model.state_names, touched[p], strict=True) if t)
-        for p in model.parameter_names
+        for p in names
     }
 
 

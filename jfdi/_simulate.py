@@ -109,7 +109,8 @@ class Summary(eqx.Module):
 
 
 def _bcast(u, like):
-    return u.reshape(u.shape + (1,) * (like.ndim - 1))
+    """Right-pad ``u``'s shape with ones to ``like``'s rank (leading axes line up)."""
+    return u.reshape(u.shape + (1,) * (like.ndim - u.ndim))
 
 
 def noise_bias_weights(model: AbstractPortHamiltonian, params=None) -> Float[Array, " state"]:
@@ -294,7 +295,16 @@ def simulate(
         )
 
     def record(x, xm, u, ym, c, t):
-        return dict(t=t, x=x, x_meas=xm, u=u, y_meas=ym, R_d=c["rd"], r=c["r"], x_H=c["xh"])
+        return dict(
+            t=jnp.broadcast_to(t, batch),
+            x=x,
+            x_meas=xm,
+            u=jnp.broadcast_to(_bcast(u, xm), (m, *batch)),
+            y_meas=ym,
+            R_d=c["rd"],
+            r=c["r"],
+            x_H=c["xh"],
+        )
 
     def after_plant(x, c, k):
         t = k * dt
