@@ -430,6 +430,43 @@ def test_cli_table_file(tmp_path, capsys):
     assert json.loads(capsys.readouterr().out) == from_file
 
 
+def test_model_file_initial_states_and_signals(tmp_path):
+    """``initial`` gives x0; ``state`` defaults to the element's name; source signals."""
+    data = {
+        "name": "signals",
+        "description": "two sources",
+        "bonds": [["V", "s"], ["s", "L1"], ["s", "z"], ["F", "z"], ["z", "C1"], ["z", "R1"]],
+        "elements": {
+            "V": {"type": "Se", "signal": "step", "before": -1.0, "value": 2.0, "at": 0.5},
+            "F": {
+                "type": "Sf",
+                "signal": "sine",
+                "value": 0.5,
+                "amplitude": 2.0,
+                "frequency": 0.25,
+                "phase": 0.3,
+            },
+            "s": {"type": "1"},
+            "z": {"type": "0"},
+            "L1": {"type": "I", "value": 0.5, "state": "p", "initial": 1.5},
+            "C1": {"type": "C", "value": 2.0, "initial": -0.25},
+            "R1": {"type": "R", "value": 3.0},
+        },
+    }
+    path = tmp_path / "signals.toml"
+    path.write_text(to_toml(data), "utf-8")
+    model = jfdi.load_model(str(path))
+    assert model.name == "signals" and model.description == "two sources"
+    assert model.state_names == ("p", "C1")
+    assert model.input_names == ("V", "F")
+    assert tree_allclose(model.x0, jnp.asarray([1.5, -0.25]))
+    for t in [0.0, 0.25, 0.5, 1.7]:
+        step = 2.0 if t >= 0.5 else -1.0
+        sine = 0.5 + 2.0 * np.sin(2 * np.pi * 0.25 * t + 0.3)
+        assert tree_allclose(model.inputs(jnp.asarray(t)), jnp.asarray([step, sine]))
+    check_power_balance(model, *random_points(model, 0))
+
+
 # -- bad input ----------------------------------------------------------------------------------
 
 

@@ -1,0 +1,466 @@
+"""The study engine: calibrate, run scenario chunks through one compiled batch kernel, store
+each chunk atomically, resume, and hand the results to the report."""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._errors import JfdiInputError
+from ._isolation import isolation_table
+from ._models import load_model
+from ._random import scenario_keys
+from ._scenario import Faults, Scenario
+from ._simulate import STATUS, Detector, SimConfig, simulate
+from ._store import atomic_write_bytes, atomic_write_text
+from ._study import ScenarioTable, Study, generate, load_study, to_toml, validate_against_model
+
+CALIBRATION_OFFSET = 1 << 31  # calibration scenarios use indices no study scenario uses
+
+
+def grid_factors(g: int) -> np.ndarray:
+    """Threshold-sweep grid, relative to the study threshold: 10^-2 … 10^2 (``g`` points)."""
+    return np.logspace(-2, 2, g) if g > 1 else np.ones(max(g, 0))
+
+
+def chunk_size(study: Study, model) -> int:
+    """Lanes per chunk: the study's ``chunk``, else what 2 % of free memory holds (the kernel
+    keeps O(states + grid) numbers per lane, nothing per step), capped at 4096 so progress
+    and resume stay fine-grained."""
+    if study.chunk:
+        return int(study.chunk)
+    per_lane = 8 * (40 * model.n_states + 8 * model.n_inputs + 2 * study.grid + 64)
+    try:
+        avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError):
+        avail = 1 << 30
+    return int(max(64, min(4096, study.scenarios, avail * 0.02 // per_lane)))
+
+
+def _chunk_kernel(model, arrays, seed, config, detector):
+    """One chunk, states-major: every array has the lanes as its last axis."""
+    names = model.parameter_names
+    dtype = jnp.dtype(config.dtype)
+    plant = {p: model.params[p].astype(dtype) * arrays["scale"][i] for i, p in enumerate(names)}
+    stacked = jnp.stack([plant[p] for p in names])
+    idx = jnp.maximum(arrays["param"], 0)
+    base = jnp.take_along_axis(stacked, idx[None], axis=0)[0]
+    faults = Faults(
+        param=idx[None],
+        kind=jnp.maximum(arrays["kind"], 0)[None],
+        value=(base * (1 + arrays["magnitude"]))[None],
+        t0=jnp.nan_to_num(arrays["onset"])[None],
+        t1=jnp.nan_to_num(arrays["t1"])[None],
+        active=(arrays["param"] >= 0)[None],
+    )
+    nch = model.n_states + model.n_inputs
+    sigma = jnp.broadcast_to(arrays["noise"].astype(dtype), (nch, arrays["noise"].shape[0]))
+    key = scenario_keys(seed, arrays["index"])
+    scenario = Scenario(plant, faults, sigma, key)
+    summary, _ = simulate(model, scenario, config, detector)
+    return summary
+
+
+_kernel = eqx.filter_jit(_chunk_kernel)
+
+
+@dataclasses.dataclass
+class Runner:
+    """A compiled kernel for one study: model, config, detector; runs chunks of ``size``."""
+
+    model: object
+    config: SimConfig
+    detector: Detector
+    size: int
+    seed: int
+
+    def run(self, table: ScenarioTable, lo: int, hi: int, index_offset: int = 0):
+        """Scenarios [lo, hi) of ``table``, padded to the chunk size (one compile)."""
+        n = hi - lo
+        pad = self.size - n
+
+        def take(a, fill):
+            v = a[..., lo:hi]
+            if pad:
+                widths = [(0, 0)] * (v.ndim - 1) + [(0, pad)]
+                v = np.pad(v, widths, constant_values=fill)
+            return v
+
+        dt = self.config.dtype
+        arrays = {
+            "param": jnp.asarray(take(table.param, -1), jnp.int32),
+            "kind": jnp.asarray(take(table.kind, -1), jnp.int32),
+            "magnitude": jnp.asarray(take(table.magnitude, 0.0), dt),
+            "onset": jnp.asarray(take(table.onset, np.nan), dt),
+            "t1": jnp.asarray(take(table.t1, np.nan), dt),
+            "noise": jnp.asarray(take(table.noise, 0.0), dt),
+            "scale": jnp.asarray(take(table.plant_scale, 1.0), dt),
+            "index": jnp.asarray(
+                np.arange(lo, lo + self.size, dtype=np.int64) + index_offset, jnp.uint32
+            ),
+        }
+        s = _kernel(self.model, arrays, self.seed, self.config, self.detector)
+        s = jax.tree.map(lambda a: np.asarray(a)[..., :n], s)
+        return s
+
+
+def make_runner(study: Study, model, threshold: float, size: int) -> Runner:
+    config = SimConfig.make(
+        study.t_end,
+        study.dt,
+        max_step=study.max_step if study.max_step is not None else min(study.dt, 1e-3),
+        noise=any(s > 0 for s in study.noise),
+        dtype=study.dtype,
+    )
+    window = study.window if study.window is not None else study.t_end / 10
+    detector = Detector(
+        jnp.asarray(threshold, study.dtype),
+        jnp.asarray(threshold * grid_factors(study.grid), study.dtype),
+        window=int(round(window / study.dt)),
+        form=study.form,
+        bias_correction=study.bias_correction,
+    )
+    if study.dtype == "float32":
+        model = jax.tree.map(
+            lambda a: a.astype(jnp.float32) if eqx.is_inexact_array(a) else a, model
+        )
+    return Runner(model, config, detector, size, study.seed)
+
+
+def calibrate(study: Study, model, size: int) -> tuple[float, list[float]]:
+    """Thresholds from healthy calibration scenarios (their own seeds, the study's noise and
+    uncertainty): the detection threshold reaching the target false-alarm rate, and per-state
+    isolation thresholds margin × quantile of max|r_i| (+ 10⁻⁴ × median max|x_i|)."""
+    from ._metrics import threshold_for_far
+
+    n = max(study.calibration, 1)
+    healthy = generate(study.replace(healthy_fraction=1.0, seed=study.seed + 1), model, n)
+    runner = make_runner(study, model, 1.0, size)
+    scores, rmax, xmax = [], [], []
+    for lo in range(0, n, size):
+        s = runner.run(healthy, lo, min(lo + size, n), index_offset=CALIBRATION_OFFSET)
+        ok = s.status == 0
+        scores.append(s.score[ok])
+        rmax.append(s.r_max[:, ok])
+        xmax.append(s.x_max[:, ok])
+    scores = np.concatenate(scores)
+    rmax = np.concatenate(rmax, axis=1)
+    xmax = np.concatenate(xmax, axis=1)
+    if scores.size == 0:
+        raise JfdiInputError(f"{study.source}: every calibration scenario failed; check dt")
+    thr = study.threshold
+    if thr == "auto":
+        thr = threshold_for_far(scores, study.target_false_alarm)
+        thr = max(thr, 1e-12)
+    iso = study.isolation_thresholds
+    if iso == "auto":
+        iso = study.isolation_margin * np.quantile(
+            rmax, study.isolation_quantile, axis=1
+        ) + 1e-4 * np.median(xmax, axis=1)
+        iso = [float(max(v, 1e-15)) for v in iso]
+    return float(thr), [float(v) for v in iso]
+
+
+class _Lock:
+    def __init__(self, path: Path):
+        self.path = path
+
+    def __enter__(self):
+        try:
+            fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:
+            try:
+                pid = int(self.path.read_text().strip() or 0)
+            except (OSError, ValueError):
+                pid = 0
+            if pid and _alive(pid):
+                raise JfdiInputError(
+                    f"{self.path.parent}: another jfdi run (pid {pid}) is writing here"
+                ) from None
+            self.path.unlink(missing_ok=True)  # stale lock of a dead run
+            fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        os.write(fd, str(os.getpid()).encode())
+        os.close(fd)
+        return self
+
+    def __exit__(self, *exc):
+        self.path.unlink(missing_ok=True)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _versions() -> dict:
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {"python": sys.version.split()[0]}
+    for p in ("jfdi", "jax", "jaxlib", "diffrax", "equinox", "numpy", "pandas", "pyarrow"):
+        try:
+            out[p] = version(p)
+        except PackageNotFoundError:
+            pass
+    return out
+
+
+def chunk_frame(
+    study: Study,
+    model,
+    table_iso,
+    table: ScenarioTable,
+    lo: int,
+    hi: int,
+    summary,
+    threshold: float,
+    iso: np.ndarray,
+):
+    """Per-scenario rows of one chunk (see the README for the columns)."""
+    import pandas as pd
+
+    names = model.parameter_names
+    sig = table_iso.signature_matrix()
+    labels = ["|".join(sorted(c)) for c in table_iso.classes]
+    p = table.param[lo:hi]
+    k = table.kind[lo:hi]
+    healthy = p < 0
+    fault = np.where(healthy, "none", np.asarray(names, object)[np.maximum(p, 0)])
+    kind = np.where(healthy, "none", np.where(k == 1, "drift", "abrupt"))
+    status = np.asarray(STATUS, object)[summary.status]
+    ok = summary.status == 0
+    alarm = summary.alarm
+    detected = ok & ~np.isnan(alarm)
+    onset = table.onset[lo:hi]
+    delay = np.where(detected & ~healthy, alarm - onset, np.nan)
+    pattern = summary.r_max.T > iso[None, :]  # (lanes, states)
+    match = np.all(pattern[:, None, :] == sig[None, :, :], axis=-1)  # (lanes, classes)
+    cls = np.where(match.any(axis=1) & pattern.any(axis=1), match.argmax(axis=1), -1)
+    lab = np.where(cls >= 0, np.asarray(labels, object)[np.maximum(cls, 0)], "unknown")
+    isolated = np.where(detected, lab, "")
+    true_cls = np.asarray(
+        [
+            labels[next(i for i, c in enumerate(table_iso.classes) if f in c)]
+            if f != "none"
+            else "none"
+            for f in fault
+        ],
+        object,
+    )
+    correct = np.array(
+        [
+            d and f != "none" and f in s.split("|")
+            for d, f, s in zip(detected, fault, isolated, strict=True)
+        ],
+        bool,
+    )
+    df = pd.DataFrame(
+        {
+            "scenario": np.arange(lo, hi, dtype=np.int64),
+            "fault": fault.astype(str),
+            "kind": kind.astype(str),
+            "magnitude": table.magnitude[lo:hi].astype(float),
+            "onset": onset.astype(float),
+            "noise": table.noise[lo:hi].astype(float),
+            "score": summary.score.astype(float),
+            "detected": detected,
+            "delay": delay.astype(float),
+            "isolated": isolated.astype(str),
+            "status": status.astype(str),
+            "drift_end": np.where(k == 1, table.t1[lo:hi], np.nan).astype(float),
+            "alarm": alarm.astype(float),
+            "true_class": true_cls.astype(str),
+            "isolation_correct": correct,
+            "isolation_exact": detected & (isolated == true_cls),
+            "energy_in": summary.energy_in.astype(float),
+            "rd_final": summary.rd_final.astype(float),
+        }
+    )
+    for i, s in enumerate(model.state_names):
+        df[f"r_max_{s}"] = summary.r_max[i].astype(float)
+    for i, s in enumerate(model.state_names):
+        df[f"x_max_{s}"] = summary.x_max[i].astype(float)
+    df["alarm_grid"] = list(summary.crossings.T.astype(float))
+    return df
+
+
+def _spec_identity(study: Study) -> dict:
+    d = study.to_dict()
+    return json.loads(json.dumps(d))
+
+
+def run_study(
+    study,
+    out,
+    *,
+    scenarios: int | None = None,
+    progress: bool | None = None,
+    scheduler: str | None = None,
+    log=print,
+):
+    """Run a study into folder ``out`` (resuming what a previous run there finished).
+
+    **Arguments:** ``study``: :class:`Study`, file or built-in name; ``out``: results folder;
+    ``scenarios``: override the count; ``progress``: progress bar (default: on a terminal);
+    ``scheduler``: Dask scheduler address or ``local[:N]`` (chunks become Dask tasks).
+
+    **Returns:** the summary dict (also in ``out/summary.json``).
+    """
+    study = load_study(study)
+    if scenarios is not None:
+        if scenarios <= 0:
+            raise JfdiInputError(f"--scenarios must be positive (got {scenarios})")
+        study = study.replace(scenarios=int(scenarios))
+    model = load_model(study.model)
+    validate_against_model(study, model)
+    out = Path(out)
+    spec = _spec_identity(study)
+    spec_path = out / "spec.json"
+    if out.exists():
+        if spec_path.exists():
+            old = json.loads(spec_path.read_text())
+            if old != spec:
+                raise JfdiInputError(
+                    f"{out}: holds results of a different study "
+                    f"({old.get('name')!r}); use another --out"
+                )
+        elif any(out.iterdir()):
+            raise JfdiInputError(f"{out}: exists and is not a jfdi results folder")
+    size = chunk_size(study, model)
+    out.mkdir(parents=True, exist_ok=True)
+    with _Lock(out / ".lock"):
+        return _run_locked(study, model, out, spec, size, progress, scheduler, log)
+
+
+def _run_locked(study, model, out, spec, size, progress, scheduler, log):
+    from ._report import report
+
+    started = datetime.datetime.now(datetime.UTC).isoformat()
+    spec_path = out / "spec.json"
+    resolved_path = out / "resolved.json"
+    if resolved_path.exists():
+        resolved = json.loads(resolved_path.read_text())
+        size = resolved["chunk"]
+    else:
+        t0 = time.perf_counter()
+        thr, iso = calibrate(study, model, size)
+        resolved = {
+            "threshold": thr,
+            "isolation_thresholds": iso,
+            "chunk": size,
+            "calibration_seconds": time.perf_counter() - t0,
+        }
+        atomic_write_text(spec_path, json.dumps(spec, indent=2))
+        atomic_write_text(resolved_path, json.dumps(resolved, indent=2))
+    thr = resolved["threshold"]
+    iso = np.asarray(resolved["isolation_thresholds"])
+    res_study = study.replace(threshold=thr, isolation_thresholds=tuple(iso.tolist()), chunk=size)
+    atomic_write_text(out / "study.toml", to_toml(res_study.to_dict()))
+    table = generate(study, model)
+    n = len(table)
+    chunks = [(c, c * size, min((c + 1) * size, n)) for c in range(math.ceil(n / size))]
+    cdir = out / "chunks"
+    cdir.mkdir(exist_ok=True)
+    todo = [c for c in chunks if not (cdir / f"chunk-{c[0]:05d}.parquet").exists()]
+    if len(todo) < len(chunks):
+        log(f"resuming: {len(chunks) - len(todo)} of {len(chunks)} chunks already done")
+    iso_table = isolation_table(model)
+    runner = make_runner(study, model, thr, size)
+
+    def store(c, lo, hi, summary):
+        df = chunk_frame(study, model, iso_table, table, lo, hi, summary, thr, iso)
+        import io
+
+        buf = io.BytesIO()
+        df.to_parquet(buf, index=False)
+        atomic_write_bytes(cdir / f"chunk-{c:05d}.parquet", buf.getvalue())
+
+    t_start = time.perf_counter()
+    if scheduler is not None:
+        from ._distributed import run_chunks_dask
+
+        run_chunks_dask(
+            scheduler, study, todo, size, thr, iso.tolist(), out, log=log, progress=progress
+        )
+    else:
+        total = sum(hi - lo for _, lo, hi in todo)
+        bar = _progress(total, progress)
+        done = 0
+        for c, lo, hi in todo:
+            s = runner.run(table, lo, hi)
+            store(c, lo, hi, s)
+            done += hi - lo
+            el = time.perf_counter() - t_start
+            if bar is not None:
+                bar.update(hi - lo)
+            else:
+                log(
+                    f"chunk {c + 1}/{len(chunks)}: {done}/{total} "
+                    f"scenarios, {done / max(el, 1e-9):.0f} scenarios/s"
+                )
+        if bar is not None:
+            bar.close()
+    elapsed = time.perf_counter() - t_start
+    manifest = {
+        "study": study.name,
+        "seed": study.seed,
+        "scenarios": n,
+        "chunks": len(chunks),
+        "chunk_size": size,
+        "started": started,
+        "finished": datetime.datetime.now(datetime.UTC).isoformat(),
+        "run_seconds": elapsed,
+        "versions": _versions(),
+        "dtype": study.dtype,
+        "backend": jax.default_backend(),
+        "scheduler": scheduler,
+    }
+    summary = report(out, study=res_study, model=model, log=log)
+    _examples(study, model, out / "figures")
+    manifest["throughput_scenarios_per_s"] = (
+        sum(hi - lo for _, lo, hi in todo) / elapsed if todo and elapsed > 0 else None
+    )
+    atomic_write_text(out / "manifest.json", json.dumps(manifest, indent=2))
+    return summary
+
+
+def _examples(study: Study, model, folder: Path) -> None:
+    """The study's example scenarios (noise-free, like the paper's Fig. 6), one PNG each."""
+    from ._figures import scenario_figure
+    from ._single import FaultSpec, run_single
+
+    for i, spec in enumerate(study.examples):
+        run = run_single(
+            model,
+            [FaultSpec.parse(spec)],
+            t_end=study.t_end,
+            dt=study.dt,
+            max_step=study.max_step,
+            window=study.window,
+        )
+        scenario_figure(run, folder / f"example-{i + 1}.png", title=f"a) R_d, fault {spec}")
+
+
+def _progress(total, progress):
+    if progress is None:
+        progress = sys.stderr.isatty()
+    if not progress or not total:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="scen", desc="scenarios", smoothing=0.1)

@@ -1,0 +1,251 @@
+"""Study results → scenarios.parquet, summary.json and figures (no simulation)."""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ._errors import JfdiInputError
+from ._metrics import confusion, rate, roc_auc, roc_curve, threshold_for_far
+from ._store import atomic_write_bytes, atomic_write_text
+
+
+def load_results(out):
+    """All finished chunks of a results folder as one DataFrame, sorted by scenario."""
+    import pandas as pd
+
+    out = Path(out)
+    files = sorted((out / "chunks").glob("chunk-*.parquet"))
+    if not files:
+        if (out / "scenarios.parquet").exists():
+            return pd.read_parquet(out / "scenarios.parquet")
+        raise JfdiInputError(f"{out}: no study results here")
+    df = pd.concat([pd.read_parquet(f) for f in files], ignore_index=True)
+    return df.sort_values("scenario", kind="stable").reset_index(drop=True)
+
+
+def _clean(v):
+    if isinstance(v, dict):
+        return {str(k): _clean(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_clean(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return [_clean(x) for x in v.tolist()]
+    if isinstance(v, np.generic):
+        v = v.item()
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
+def _magnitude_bins(mag: np.ndarray, n: int = 6) -> tuple[np.ndarray, list[str]]:
+    a = np.abs(mag)
+    vals = np.unique(a[a > 0])
+    if vals.size <= n:
+        edges = None
+        idx = np.searchsorted(vals, a)
+        return np.where(a > 0, idx, -1), [f"{v:.3g}" for v in vals]
+    edges = np.quantile(a[a > 0], np.linspace(0, 1, n + 1))
+    idx = np.clip(np.searchsorted(edges, a, side="right") - 1, 0, n - 1)
+    return np.where(a > 0, idx, -1), [f"{edges[i]:.3g}–{edges[i + 1]:.3g}" for i in range(n)]
+
+
+def summarize(df, study, model, table) -> dict:
+    """The summary dict of a study's per-scenario results."""
+    ok = (df["status"] == "ok").to_numpy()
+    faulty = (df["fault"] != "none").to_numpy()
+    score = df["score"].to_numpy(float)
+    det = df["detected"].to_numpy(bool)
+    pos, neg = score[ok & faulty], score[ok & ~faulty]
+    fpr, tpr, thr = roc_curve(pos, neg)
+    if fpr.size > 400:  # keep the JSON readable; the parquet has every score
+        keep = np.unique(np.r_[np.linspace(0, fpr.size - 1, 400).astype(int), fpr.size - 1])
+        fpr, tpr, thr = fpr[keep], tpr[keep], thr[keep]
+    s: dict = {
+        "study": study.name,
+        "model": model.name,
+        "scenarios": int(len(df)),
+        "failed": int((~ok).sum()),
+        "healthy": int((ok & ~faulty).sum()),
+        "faulty": int((ok & faulty).sum()),
+        "score": "max over the horizon of |R_d(t)| (J)",
+        "roc_auc": roc_auc(pos, neg),
+        "roc": {"fpr": fpr, "tpr": tpr, "thresholds": thr},
+        "threshold": float(study.threshold),
+        "target_false_alarm": study.target_false_alarm,
+    }
+    fa = rate(det[ok & ~faulty])
+    dr = rate(det[ok & faulty])
+    s["false_alarm_rate"], s["false_alarm_ci95"] = fa["rate"], fa["ci95"]
+    s["detection_rate"], s["detection_ci95"] = dr["rate"], dr["ci95"]
+    s["missed_detection_rate"] = 1 - dr["rate"] if dr["n"] else math.nan
+    # Isolation: over detected faulty scenarios (the logic only runs after an alarm).
+    dmask = ok & faulty & det
+    corr = df["isolation_correct"].to_numpy(bool)
+    exact = df["isolation_exact"].to_numpy(bool)
+    ia, ex = rate(corr[dmask]), rate(exact[dmask])
+    s["isolation_accuracy"], s["isolation_accuracy_ci95"] = ia["rate"], ia["ci95"]
+    s["exact_class_rate"], s["exact_class_ci95"] = ex["rate"], ex["ci95"]
+    labels = sorted("|".join(sorted(c)) for c in table.classes) + ["unknown", "none"]
+    true = np.where(faulty, df["true_class"].to_numpy(object), "none")[ok]
+    pred = np.where(det, df["isolated"].to_numpy(object), "none")[ok]
+    s["confusion"] = {
+        "labels": labels,
+        "matrix": confusion(true, pred, labels, labels),
+        "rows": "true class (none: healthy)",
+        "columns": "isolated class",
+    }
+    params = list(model.parameter_names)
+    true_p = df["fault"].to_numpy(object)[ok]
+    s["confusion_by_parameter"] = {
+        "rows": params + ["none"],
+        "columns": labels,
+        "matrix": confusion(true_p, pred, params + ["none"], labels),
+    }
+    d = df["delay"].to_numpy(float)[ok & faulty & det]
+    d = d[np.isfinite(d)]
+    s["delay"] = {
+        "n": int(d.size),
+        "median": float(np.median(d)) if d.size else None,
+        "p90": float(np.quantile(d, 0.9)) if d.size else None,
+        "mean": float(d.mean()) if d.size else None,
+    }
+
+    def by(col, values=None, key=str):
+        out = {}
+        col_v = df[col].to_numpy()
+        for v in sorted(set(col_v[ok & faulty])) if values is None else values:
+            m = ok & faulty & (col_v == v)
+            out[key(v)] = {
+                "n": int(m.sum()),
+                "auc": roc_auc(score[m], neg),
+                "detection_rate": rate(det[m])["rate"],
+            }
+        return out
+
+    s["by_fault"] = by("fault")
+    s["by_kind"] = by("kind")
+    noise = df["noise"].to_numpy(float)
+    s["by_noise"] = {}
+    for v in sorted(set(noise[ok])):
+        m, h = ok & faulty & (noise == v), ok & ~faulty & (noise == v)
+        s["by_noise"][f"{v:g}"] = {
+            "n": int(m.sum()),
+            "auc": roc_auc(score[m], score[h]),
+            "detection_rate": rate(det[m])["rate"],
+            "false_alarm_rate": rate(det[h])["rate"],
+            "healthy_score_median": float(np.median(score[h])) if h.any() else None,
+        }
+    mb, mlabels = _magnitude_bins(df["magnitude"].to_numpy(float))
+    s["by_magnitude"] = {}
+    for i, lab in enumerate(mlabels):
+        m = ok & faulty & (mb == i)
+        s["by_magnitude"][lab] = {
+            "n": int(m.sum()),
+            "auc": roc_auc(score[m], neg),
+            "detection_rate": rate(det[m])["rate"],
+        }
+    # Sensitivity: detection probability over |magnitude| bin × noise level, and the
+    # smallest |magnitude| bin detected in ≥ 90 % of cases per parameter.
+    levels = sorted(set(noise[ok]))
+    grid = np.full((len(mlabels), len(levels)), np.nan)
+    for i in range(len(mlabels)):
+        for j, v in enumerate(levels):
+            m = ok & faulty & (mb == i) & (noise == v)
+            if m.any():
+                grid[i, j] = det[m].mean()
+    s["sensitivity"] = {"magnitude_bins": mlabels, "noise": levels, "detection": grid}
+    mdf = {}
+    fault = df["fault"].to_numpy(object)
+    for p in params:
+        best = None
+        for i, lab in enumerate(mlabels):
+            m = ok & (fault == p) & (mb == i)
+            if m.sum() >= 5 and det[m].mean() >= 0.9:
+                best = lab
+                break
+        mdf[p] = best
+    s["minimum_detectable_magnitude"] = mdf
+    # Threshold sweep from the stored first-crossing times (no re-simulation).
+    from ._engine import grid_factors
+
+    grid_t = np.stack(df["alarm_grid"].to_numpy()) if len(df) else np.zeros((0, 0))
+    factors = grid_factors(grid_t.shape[1]) if grid_t.size else np.zeros(0)
+    sweep = []
+    onset = df["onset"].to_numpy(float)
+    for g, f in enumerate(factors):
+        crossed = ok & ~np.isnan(grid_t[:, g])
+        dl = (grid_t[:, g] - onset)[crossed & faulty]
+        sweep.append(
+            {
+                "threshold": float(study.threshold * f),
+                "false_alarm_rate": rate(crossed[ok & ~faulty])["rate"],
+                "detection_rate": rate(crossed[ok & faulty])["rate"],
+                "median_delay": float(np.median(dl)) if dl.size else None,
+            }
+        )
+    s["sweep"] = sweep
+    s["threshold_at_target_far"] = (
+        threshold_for_far(neg, study.target_false_alarm) if neg.size else None
+    )
+    return _clean(s)
+
+
+def report(out, *, study=None, model=None, log=print) -> dict:
+    """Rebuild ``scenarios.parquet``, ``summary.json`` and ``figures/`` of a results folder."""
+    from ._isolation import isolation_table
+    from ._models import load_model
+    from ._study import Study
+
+    out = Path(out)
+    if not out.is_dir():
+        raise JfdiInputError(f"{out}: no such results folder")
+    if study is None:
+        if not (out / "study.toml").exists():
+            raise JfdiInputError(f"{out}: no study.toml here (not a jfdi results folder)")
+        study = Study.from_file(out / "study.toml")
+    if model is None:
+        model = load_model(study.model)
+    df = load_results(out)
+    buf = io.BytesIO()
+    df.to_parquet(buf, index=False)
+    atomic_write_bytes(out / "scenarios.parquet", buf.getvalue())
+    table = isolation_table(model)
+    s = summarize(df, study, model, table)
+    atomic_write_text(out / "summary.json", json.dumps(s, indent=2))
+    from ._figures import study_figures
+
+    study_figures(out / "figures", df, s, study, model)
+    _print_table(s, log)
+    return s
+
+
+def _print_table(s, log):
+    def f(v, fmt="{:.4f}"):
+        return "n/a" if v is None else fmt.format(v)
+
+    rows = [
+        ("scenarios (failed)", f"{s['scenarios']} ({s['failed']})"),
+        ("healthy / faulty", f"{s['healthy']} / {s['faulty']}"),
+        ("ROC AUC", f(s["roc_auc"])),
+        ("threshold (J)", f(s["threshold"], "{:.4g}")),
+        (
+            "false-alarm rate",
+            f(s["false_alarm_rate"]) + " [" + ", ".join(f(v) for v in s["false_alarm_ci95"]) + "]",
+        ),
+        (
+            "detection rate",
+            f(s["detection_rate"]) + " [" + ", ".join(f(v) for v in s["detection_ci95"]) + "]",
+        ),
+        ("isolation accuracy", f(s["isolation_accuracy"])),
+        ("exact-class rate", f(s["exact_class_rate"])),
+        ("delay median / p90 (s)", f(s["delay"]["median"]) + " / " + f(s["delay"]["p90"])),
+    ]
+    w = max(len(r[0]) for r in rows)
+    log("")
+    for k, v in rows:
+        log(f"  {k:<{w}}  {v}")
