@@ -45,6 +45,23 @@ _EXPORTS = {
     "simulate": "._simulate",
     "noise_bias_weights": "._simulate",
     "scenario_keys": "._random",
+    "Study": "._study",
+    "ScenarioTable": "._study",
+    "builtin_studies": "._study",
+    "generate_scenarios": "._study",
+    "load_study": "._study",
+    "run_study": "._engine",
+    "report": "._report",
+    "summarize": "._report",
+    "load_results": "._report",
+    "plot_scenario": "._figures",
+    "study_figures": "._figures",
+    "roc_curve": "._metrics",
+    "roc_auc": "._metrics",
+    "wilson": "._metrics",
+    "rate": "._metrics",
+    "threshold_for_far": "._metrics",
+    "confusion": "._metrics",
 }
 
 __all__ = sorted(_EXPORTS)
@@ -52,16 +69,26 @@ __all__ = sorted(_EXPORTS)
 if TYPE_CHECKING:
     from ._bgmodel import BondGraphModel as BondGraphModel
     from ._bondgraph import BondGraph as BondGraph, Element as Element, Signal as Signal
+    from ._engine import run_study as run_study
     from ._errors import (
         CausalityError as CausalityError,
         JfdiInputError as JfdiInputError,
         ModelError as ModelError,
     )
+    from ._figures import plot_scenario as plot_scenario, study_figures as study_figures
     from ._isolation import (
         IsolationTable as IsolationTable,
         isolation_table as isolation_table,
         literal_signatures as literal_signatures,
         numeric_signatures as numeric_signatures,
+    )
+    from ._metrics import (
+        confusion as confusion,
+        rate as rate,
+        roc_auc as roc_auc,
+        roc_curve as roc_curve,
+        threshold_for_far as threshold_for_far,
+        wilson as wilson,
     )
     from ._models import (
         builtin_models as builtin_models,
@@ -70,6 +97,7 @@ if TYPE_CHECKING:
     )
     from ._ph import AbstractPortHamiltonian as AbstractPortHamiltonian
     from ._random import scenario_keys as scenario_keys
+    from ._report import load_results as load_results, report as report, summarize as summarize
     from ._scenario import Faults as Faults, Scenario as Scenario
     from ._simulate import (
         Detector as Detector,
@@ -87,6 +115,13 @@ if TYPE_CHECKING:
         stack_scenarios as stack_scenarios,
     )
     from ._sources import Sources as Sources
+    from ._study import (
+        ScenarioTable as ScenarioTable,
+        Study as Study,
+        builtin_studies as builtin_studies,
+        generate_scenarios as generate_scenarios,
+        load_study as load_study,
+    )
 
 
 def __getattr__(name):

@@ -24,7 +24,14 @@ from ._random import scenario_keys
 from ._scenario import Faults, Scenario
 from ._simulate import STATUS, Detector, SimConfig, simulate
 from ._store import atomic_write_bytes, atomic_write_text
-from ._study import ScenarioTable, Study, generate, load_study, to_toml, validate_against_model
+from ._study import (
+    ScenarioTable,
+    Study,
+    generate_scenarios,
+    load_study,
+    to_toml,
+    validate_against_model,
+)
 
 CALIBRATION_OFFSET = 1 << 31  # calibration scenarios use indices no study scenario uses
 
@@ -145,7 +152,7 @@ def calibrate(study: Study, model, size: int) -> tuple[float, list[float]]:
     from ._metrics import threshold_for_far
 
     n = max(study.calibration, 1)
-    healthy = generate(study.replace(healthy_fraction=1.0, seed=study.seed + 1), model, n)
+    healthy = generate_scenarios(study.replace(healthy_fraction=1.0, seed=study.seed + 1), model, n)
     runner = make_runner(study, model, 1.0, size)
     scores, rmax, xmax = [], [], []
     for lo in range(0, n, size):
@@ -371,7 +378,7 @@ def _run_locked(study, model, out, spec, size, progress, scheduler, log):
     iso = np.asarray(resolved["isolation_thresholds"])
     res_study = study.replace(threshold=thr, isolation_thresholds=tuple(iso.tolist()), chunk=size)
     atomic_write_text(out / "study.toml", to_toml(res_study.to_dict()))
-    table = generate(study, model)
+    table = generate_scenarios(study, model)
     n = len(table)
     chunks = [(c, c * size, min((c + 1) * size, n)) for c in range(math.ceil(n / size))]
     cdir = out / "chunks"
@@ -441,7 +448,7 @@ def _run_locked(study, model, out, spec, size, progress, scheduler, log):
 
 def _examples(study: Study, model, folder: Path) -> None:
     """The study's example scenarios (noise-free, like the paper's Fig. 6), one PNG each."""
-    from ._figures import scenario_figure
+    from ._figures import plot_scenario
     from ._single import FaultSpec, run_single
 
     for i, spec in enumerate(study.examples):
@@ -453,7 +460,7 @@ def _examples(study: Study, model, folder: Path) -> None:
             max_step=study.max_step,
             window=study.window,
         )
-        scenario_figure(run, folder / f"example-{i + 1}.png", title=f"a) R_d, fault {spec}")
+        plot_scenario(run, folder / f"example-{i + 1}.png", title=f"a) R_d, fault {spec}")
 
 
 def _progress(total, progress):

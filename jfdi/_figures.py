@@ -27,7 +27,7 @@ def _save(fig, path) -> None:
     atomic_write_bytes(path, buf.getvalue())
 
 
-def scenario_figure(run, path=None, title: str | None = None):
+def plot_scenario(run, path=None, title: str | None = None):
     """Fig. 6 of the paper for a :class:`SingleRun`: (a) R_d, then each state, real
     (measured, solid) against the nominal computed x_H (dashed). Returns the figure, or
     writes a PNG to ``path``."""

@@ -390,7 +390,7 @@ class ScenarioTable:
         return self.param.size
 
 
-def generate(study: Study, model, n: int | None = None) -> ScenarioTable:
+def generate_scenarios(study: Study, model, n: int | None = None) -> ScenarioTable:
     """Draw the study's scenarios (deterministic in ``study.seed``; scenario i is the same
     whatever chunking runs it)."""
     names = model.parameter_names
