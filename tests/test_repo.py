@@ -1,0 +1,39 @@
+"""The repository's own promises: README's test command is what CI runs; studies/ mirrors
+the built-in studies; the public API is importable and lazy."""
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_ci_runs_the_readme_test_command():
+    ci = (ROOT / ".ci" / "run").read_text()
+    (cmd,) = re.findall(r"^TEST_COMMAND='(.+)'$", ci, flags=re.M)
+    assert cmd in (ROOT / "README.md").read_text()
+    assert "pytest" in cmd
+
+
+def test_studies_folder_mirrors_builtins():
+    import jfdi
+
+    files = sorted(p.stem for p in (ROOT / "studies").glob("*.toml"))
+    assert files == jfdi.builtin_studies()
+    for name in files:
+        jfdi.load_study(ROOT / "studies" / f"{name}.toml")
+
+
+def test_public_api_resolves():
+    import jfdi
+
+    for name in jfdi.__all__:
+        assert getattr(jfdi, name) is not None
+
+
+def test_help_does_not_import_jax():
+    code = ("import sys, jfdi._cli as c\n"
+            "try:\n    c.main(['--help'])\nexcept SystemExit:\n    pass\n"
+            "assert 'jax' not in sys.modules, 'jax imported by --help'\n")
+    subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)
