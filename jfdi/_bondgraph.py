@@ -127,8 +127,7 @@ class BondGraph:
         etype = spec.get("type")
         if etype is None:
             raise self._err(what, "missing 'type'")
-        etype = str(etype)
-        if etype not in ELEMENT_TYPES:
+        if not isinstance(etype, str) or etype not in ELEMENT_TYPES:
             raise self._err(what, f"unknown type {etype!r} (one of {', '.join(ELEMENT_TYPES)})")
         unknown = sorted(set(spec) - _KEYS[etype])
         if unknown:
@@ -181,6 +180,12 @@ class BondGraph:
             if etype in STORAGES:
                 state = spec.get("state", name)
                 if not isinstance(state, str) or not state.isidentifier():
+                    if "state" not in spec:
+                        raise self._err(
+                            what,
+                            "the element name is not an identifier, so it "
+                            "cannot be the state name: give 'state'",
+                        )
                     raise self._err(what, f"'state' must be an identifier (got {state!r})")
                 initial = number("initial", 0.0)
         elif etype in TWO_PORTS:

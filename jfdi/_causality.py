@@ -181,6 +181,12 @@ def assign_causality(bg: BondGraph) -> list[str]:
             if (setter[b.index] == n) != (e.type == "C"):
                 derivative.append(n)
     if derivative:
+        # Name the storage elements the first one depends on: those on its junction.
+        (b,) = bonds_of[derivative[0]]
+        home = other(b, derivative[0])
+        near = [other(bb, home) for bb in bonds_of[home]] if home in bg.elements else []
+        involved = sorted({*derivative, *(m for m in near if bg.elements[m].type in ("I", "C"))})
+        derivative = [derivative[0]] + [m for m in involved if m != derivative[0]]
         raise CausalityError(
             f"{src}: element {derivative[0]!r}: derivative causality (storage elements "
             f"{', '.join(map(repr, derivative))} are not independent; merge them or add a "

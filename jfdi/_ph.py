@@ -22,15 +22,21 @@ from . import _x64  # noqa: F401
 Params = dict[str, Float[Array, " *batch"]]
 
 
-def _per_point(fn, x, *rest):
-    """Apply ``fn(x_point, *rest_point)`` (written for ``x: (state,)``) over trailing axes."""
-    batch = x.shape[1:]
+def _per_point(fn, x, params, *rest):
+    """Apply ``fn(x_point, params_point, *rest_point)`` (written for ``x: (state,)`` and
+    scalar parameters) over the trailing batch axes of ``x``, ``rest`` and ``params``."""
+    batch = jnp.broadcast_shapes(
+        x.shape[1:], *(jnp.shape(v) for v in params.values()), *(r.shape[1:] for r in rest)
+    )
     if not batch:
-        return fn(x, *rest)
-    n = x.shape[0]
-    flat = x.reshape(n, -1)
-    rest_flat = [jnp.broadcast_to(r, (r.shape[0], *batch)).reshape(r.shape[0], -1) for r in rest]
-    out = jax.vmap(fn, in_axes=-1, out_axes=-1)(flat, *rest_flat)
+        return fn(x, params, *rest)
+
+    def flat(a, lead):
+        a = jnp.asarray(a)
+        return jnp.broadcast_to(a, (*a.shape[:lead], *batch)).reshape(*a.shape[:lead], -1)
+
+    pf = {k: flat(v, 0) for k, v in params.items()}
+    out = jax.vmap(fn, in_axes=-1, out_axes=-1)(flat(x, 1), pf, *(flat(r, 1) for r in rest))
     return jax.tree.map(lambda o: o.reshape(*o.shape[:-1], *batch), out)
 
 
@@ -114,11 +120,11 @@ class AbstractPortHamiltonian(eqx.Module):
         """ẋ = (J − R)∇H + G u."""
         p = self._p(params)
 
-        def f(xp, up):
-            J, R, G = self.structure(xp, p)
-            return (J - R) @ self.grad_hamiltonian(xp, p) + G @ up
+        def f(xp, pp, up):
+            J, R, G = self.structure(xp, pp)
+            return (J - R) @ self.grad_hamiltonian(xp, pp) + G @ up
 
-        return _per_point(f, x, u)
+        return _per_point(f, x, p, u)
 
     def output(
         self, x: Float[Array, " state *batch"], params: Params | None = None
@@ -126,11 +132,11 @@ class AbstractPortHamiltonian(eqx.Module):
         """Port output y = Gᵀ∇H (power conjugate to u: yᵀu is the supplied power)."""
         p = self._p(params)
 
-        def f(xp):
-            _, _, G = self.structure(xp, p)
-            return G.T @ self.grad_hamiltonian(xp, p)
+        def f(xp, pp):
+            _, _, G = self.structure(xp, pp)
+            return G.T @ self.grad_hamiltonian(xp, pp)
 
-        return _per_point(f, x)
+        return _per_point(f, x, p)
 
     def dissipation(
         self, x: Float[Array, " state *batch"], params: Params | None = None
@@ -138,12 +144,12 @@ class AbstractPortHamiltonian(eqx.Module):
         """Dissipated power P_diss = ∇Hᵀ R ∇H."""
         p = self._p(params)
 
-        def f(xp):
-            _, R, _ = self.structure(xp, p)
-            g = self.grad_hamiltonian(xp, p)
+        def f(xp, pp):
+            _, R, _ = self.structure(xp, pp)
+            g = self.grad_hamiltonian(xp, pp)
             return g @ R @ g
 
-        return _per_point(f, x)
+        return _per_point(f, x, p)
 
     def dissipation_terms(
         self, x: Float[Array, " state *batch"], params: Params | None = None

@@ -345,13 +345,6 @@ def test_pendulum_batched():
         assert tree_allclose(H[b], model.hamiltonian(x[:, b]))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="jfdi/_ph.py _per_point maps x and u over the batch but not the parameters: "
-    "parameter leaves of batch shape are summed over in grad_hamiltonian (silently wrong) or "
-    "fail to broadcast in structure, though the module promises leaves that broadcast "
-    "against *batch",
-)
 def test_pendulum_batched_params():
     model = Pendulum()
     B = 3
@@ -662,11 +655,6 @@ def test_derivative_causality_is_a_causality_error():
         _build(BAD_CASES["derivative_causality"][0])
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="jfdi/_causality.py assign_causality names only the storage left in derivative "
-    "causality ('storage elements 'I2' are not independent'), not the one it conflicts with",
-)
 def test_derivative_causality_names_both_storages():
     with pytest.raises(jfdi.CausalityError) as info:
         _build(BAD_CASES["derivative_causality"][0])
@@ -801,7 +789,7 @@ def test_random_bond_graphs_mostly_compile():
     CausalityError, never another error)."""
     outcomes = []
 
-    @settings(max_examples=150, database=None, phases=[Phase.generate])
+    @settings(max_examples=150, database=None, phases=[Phase.generate], derandomize=True)
     @given(bg=bond_graphs())
     def sample(bg):
         outcomes.append(compile_or_reject(bg) is not None)

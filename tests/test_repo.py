@@ -33,7 +33,9 @@ def test_public_api_resolves():
 
 
 def test_help_does_not_import_jax():
-    code = ("import sys, jfdi._cli as c\n"
-            "try:\n    c.main(['--help'])\nexcept SystemExit:\n    pass\n"
-            "assert 'jax' not in sys.modules, 'jax imported by --help'\n")
+    code = (
+        "import sys, jfdi._cli as c\n"
+        "try:\n    c.main(['--help'])\nexcept SystemExit:\n    pass\n"
+        "assert 'jax' not in sys.modules, 'jax imported by --help'\n"
+    )
     subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)
