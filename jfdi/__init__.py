@@ -55,6 +55,7 @@ _EXPORTS = {
     "summarize": "._report",
     "load_results": "._report",
     "plot_scenario": "._figures",
+    "plot_table": "._figures",
     "study_figures": "._figures",
     "roc_curve": "._metrics",
     "roc_auc": "._metrics",
@@ -75,7 +76,11 @@ if TYPE_CHECKING:
         JfdiInputError as JfdiInputError,
         ModelError as ModelError,
     )
-    from ._figures import plot_scenario as plot_scenario, study_figures as study_figures
+    from ._figures import (
+        plot_scenario as plot_scenario,
+        plot_table as plot_table,
+        study_figures as study_figures,
+    )
     from ._isolation import (
         IsolationTable as IsolationTable,
         isolation_table as isolation_table,

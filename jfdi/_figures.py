@@ -59,6 +59,34 @@ def plot_scenario(run, path=None, title: str | None = None):
     return None
 
 
+def plot_table(table, path=None):
+    """The isolation table as a figure (the paper's Table I), with the isolability classes.
+    Returns the figure, or writes a PNG to ``path``."""
+    plt = _plt()
+    rows = [
+        [
+            p,
+            ", ".join(s for s in table.states if s in table.signatures[p]) or "(none)",
+            "{" + ", ".join(sorted(table.class_of_parameter(p))) + "}",
+        ]
+        for p in table.parameters
+    ]
+    fig, ax = plt.subplots(figsize=(6, 0.4 * len(rows) + 1))
+    ax.axis("off")
+    t = ax.table(
+        cellText=rows,
+        colLabels=["Fault on", "affects states", "class"],
+        loc="center",
+        cellLoc="left",
+    )
+    t.scale(1, 1.4)
+    ax.set_title(f"Isolation table: {table.model}")
+    if path is None:
+        return fig
+    _save(fig, path)
+    return None
+
+
 def study_figures(folder, df, summary, study, model) -> list[Path]:
     """Write the study figures into ``folder``; returns their paths."""
     plt = _plt()

@@ -7,10 +7,12 @@ elementwise program (what the study engine does). Per-sample quantities are redu
 the time loop; trajectories are kept only when asked for (``save=True``).
 
 Quadrature. Samples are taken every dt. The supplied and dissipated energies are integrated
-with the trapezoid rule over those samples, the same rule as the isolation residuals, and the
-stored energy is evaluated on the samples themselves. For smooth signals the trapezoid error
-is (dt²/12)·[g'(t) − g'(0)] (Euler–Maclaurin): bounded, not growing with the horizon, unlike a
-rectangle rule, which drifts by O(dt) per unit time.
+over those samples with the trapezoid rule plus its Euler–Maclaurin end correction
+(−dt²/12·[g'(t) − g'(0)], derivatives from second-order differences of the same samples), as
+are the isolation residuals, and the stored energy is evaluated on the samples themselves.
+The plain trapezoid error (dt²/12)·[g'(t) − g'(0)] is bounded, not growing with the horizon
+(unlike a rectangle rule, which drifts by O(dt) per unit time); the correction removes it,
+leaving O(dt⁴).
 """
 
 from __future__ import annotations
@@ -85,7 +87,10 @@ class Detector(eqx.Module):
     (nominal vector field on the measured state, the form under which a single fault shows
     exactly its signature) or ``"parallel"`` (free-running nominal model driven by the
     measured inputs; faults spread through the coupling). ``bias_correction``: remove the
-    mean dissipated-power bias that measurement noise adds (see README).
+    mean dissipated-power bias that measurement noise adds (see README). ``quadrature``:
+    ``"trapezoid"`` or ``"corrected"`` (trapezoid with the Euler–Maclaurin end correction
+    −dt²/12·(g'(t) − g'(t_start)), derivatives by second-order differences of the samples:
+    fourth order for smooth signals, at the cost of a few extra operations per sample).
     """
 
     threshold: Float[Array, ""]
@@ -93,6 +98,7 @@ class Detector(eqx.Module):
     window: int = eqx.field(static=True, default=0)
     form: str = eqx.field(static=True, default="measured")
     bias_correction: bool = eqx.field(static=True, default=False)
+    quadrature: str = eqx.field(static=True, default="corrected")
 
 
 class Summary(eqx.Module):
@@ -242,8 +248,13 @@ def simulate(
         e=zeros,
         ein=zeros,
         g=s0 - p0,
+        g2=s0 - p0,
+        dg0=zeros,
         pin=jnp.abs(s0),
         f=f0,
+        f2=f0,
+        dfw=jnp.zeros_like(f0),
+        rt=jnp.zeros_like(xm0),
         xm=xm0,
         r=jnp.zeros_like(xm0),
         xh=xm0,
@@ -256,6 +267,16 @@ def simulate(
         rd=zeros,
     )
 
+    corrected = detector.quadrature == "corrected"
+
+    def deriv(v, v1, v2, k):
+        # Backward difference at sample k (second order once two past samples exist).
+        return jnp.where(k >= 2, (3 * v - 4 * v1 + v2) / (2 * dt), (v - v1) / dt)
+
+    def deriv_start(v, v1, v2):
+        # Forward difference at sample k - 2 from samples k - 2, k - 1, k.
+        return (-3 * v2 + 4 * v1 - v) / (2 * dt)
+
     def detector_update(c, xm, ym, u, k, t):
         f, p = evaluate_nominal(xm, u)
         s = supplied(ym, u)
@@ -263,10 +284,24 @@ def simulate(
         e = c["e"] + dt / 2 * (c["g"] + g)
         ein = c["ein"] + dt / 2 * (c["pin"] + jnp.abs(s))
         rd = e - (model.hamiltonian(xm, nominal) - h0) + c_bias * t
+        dg = deriv(g, c["g"], c["g2"], k)
+        dg0 = jnp.where(k == 2, deriv_start(g, c["g"], c["g2"]), jnp.where(k < 2, dg, c["dg0"]))
+        if corrected:
+            # Euler–Maclaurin: ∫ = trapezoid − dt²/12·(g'(t) − g'(0)) + O(dt⁴).
+            rd = rd - dt**2 / 12 * (dg - dg0)
+        rt, dfw = c["rt"], c["dfw"]
         if detector.form == "measured":
-            r = c["r"] + (xm - c["xm"]) - dt / 2 * (c["f"] + f)
+            rt = rt + (xm - c["xm"]) - dt / 2 * (c["f"] + f)
+            df = deriv(f, c["f"], c["f2"], k)
+            first = k < detector.window if detector.window else True
+            dfw = jnp.where(
+                (k == 2) & first, deriv_start(f, c["f"], c["f2"]), jnp.where(k < 2, df, dfw)
+            )
             if detector.window:
-                r = jnp.where(k % detector.window == 0, jnp.zeros_like(r), r)
+                restart = k % detector.window == 0
+                rt = jnp.where(restart, jnp.zeros_like(rt), rt)
+                dfw = jnp.where(restart, df, dfw)
+            r = rt + dt**2 / 12 * (df - dfw) if corrected else rt
             xh = xm - r
         else:
             xh = parallel_step(c["xh"], t - dt)
@@ -280,8 +315,13 @@ def simulate(
             e=e,
             ein=ein,
             g=g,
+            g2=c["g"],
+            dg0=dg0,
             pin=jnp.abs(s),
             f=f,
+            f2=c["f"],
+            dfw=dfw,
+            rt=rt,
             xm=xm,
             r=r,
             xh=xh,
