@@ -135,6 +135,24 @@ class BondGraphModel(AbstractPortHamiltonian):
         pd = {r: env[ev] * env[fv] for r, ev, fv in self.program.resistors}
         return xdot, y, pd
 
+    def hamiltonian_lanes(self, xs, params=None):
+        p = self._p(params)
+        return sum(x**2 / (2 * p[e]) for x, e in zip(xs, self.energy_params, strict=True))
+
+    def evaluate_lanes(self, xs, us, params=None):
+        p = self._p(params)
+        xs = list(xs)
+        # ∇H by autodiff, lane by lane (lanes are independent, so the gradient of the summed
+        # energy is each lane's gradient).
+        zs = jax.grad(lambda v: jnp.sum(self.hamiltonian_lanes(v, p)))(xs)
+        if us is None:
+            us = [jnp.zeros_like(xs[0])] * self.n_inputs
+        env = self.program.evaluate(xs, zs, list(us), p)
+        xdot = [env[v] for v in self.program.xdot]
+        y = [env[v] for v in self.program.outputs]
+        pd = {r: env[ev] * env[fv] for r, ev, fv in self.program.resistors}
+        return xdot, y, pd
+
     def vector_field(self, x, u, params=None):
         return self.evaluate(x, u, params)[0]
 

@@ -98,6 +98,17 @@ class BondGraph:
         self.elements: dict[str, Element] = {}
         self.bonds: list[Bond] = []
 
+    # Equal graphs compare and hash equal, so a model loaded twice reuses compiled code (the
+    # graph is static structure of the compiled model).
+    def _key(self):
+        return (self.name, self.description, tuple(self.elements.values()), tuple(self.bonds))
+
+    def __eq__(self, other):
+        return isinstance(other, BondGraph) and self._key() == other._key()
+
+    def __hash__(self):
+        return hash(self._key())
+
     # -- builder ---------------------------------------------------------------------------
 
     def _err(self, what: str, problem: str) -> ModelError:

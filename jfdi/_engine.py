@@ -55,7 +55,7 @@ def chunk_size(study: Study, model) -> int:
     return int(max(64, min(4096, study.scenarios, avail * 0.02 // per_lane)))
 
 
-def _chunk_kernel(model, arrays, seed, config, detector):
+def _chunk_kernel(model, arrays, config, detector):
     """One chunk, states-major: every array has the lanes as its last axis."""
     names = model.parameter_names
     dtype = jnp.dtype(config.dtype)
@@ -73,8 +73,7 @@ def _chunk_kernel(model, arrays, seed, config, detector):
     )
     nch = model.n_states + model.n_inputs
     sigma = jnp.broadcast_to(arrays["noise"].astype(dtype), (nch, arrays["noise"].shape[0]))
-    key = scenario_keys(seed, arrays["index"])
-    scenario = Scenario(plant, faults, sigma, key)
+    scenario = Scenario(plant, faults, sigma, arrays["key"])
     summary, _ = simulate(model, scenario, config, detector)
     return summary
 
@@ -113,11 +112,12 @@ class Runner:
             "t1": jnp.asarray(take(table.t1, np.nan), dt),
             "noise": jnp.asarray(take(table.noise, 0.0), dt),
             "scale": jnp.asarray(take(table.plant_scale, 1.0), dt),
-            "index": jnp.asarray(
-                np.arange(lo, lo + self.size, dtype=np.int64) + index_offset, jnp.uint32
+            # Keys outside the kernel: the seed is data, not part of what is compiled.
+            "key": scenario_keys(
+                self.seed, np.arange(lo, lo + self.size, dtype=np.int64) + index_offset
             ),
         }
-        s = _kernel(self.model, arrays, self.seed, self.config, self.detector)
+        s = _kernel(self.model, arrays, self.config, self.detector)
         s = jax.tree.map(lambda a: np.asarray(a)[..., :n], s)
         return s
 
@@ -346,7 +346,8 @@ def run_study(
                     f"{out}: holds results of a different study "
                     f"({old.get('name')!r}); use another --out"
                 )
-        elif any(out.iterdir()):
+        # A folder with only a lock or temporary files is a run that died before writing.
+        elif any(not p.name.startswith(".") for p in out.iterdir()):
             raise JfdiInputError(f"{out}: exists and is not a jfdi results folder")
     size = chunk_size(study, model)
     out.mkdir(parents=True, exist_ok=True)
@@ -360,6 +361,8 @@ def _run_locked(study, model, out, spec, size, progress, scheduler, log):
     started = datetime.datetime.now(datetime.UTC).isoformat()
     spec_path = out / "spec.json"
     resolved_path = out / "resolved.json"
+    # The spec first: a run killed during calibration leaves a folder that resumes.
+    atomic_write_text(spec_path, json.dumps(spec, indent=2))
     if resolved_path.exists():
         resolved = json.loads(resolved_path.read_text())
         size = resolved["chunk"]
@@ -372,7 +375,6 @@ def _run_locked(study, model, out, spec, size, progress, scheduler, log):
             "chunk": size,
             "calibration_seconds": time.perf_counter() - t0,
         }
-        atomic_write_text(spec_path, json.dumps(spec, indent=2))
         atomic_write_text(resolved_path, json.dumps(resolved, indent=2))
     thr = resolved["threshold"]
     iso = np.asarray(resolved["isolation_thresholds"])

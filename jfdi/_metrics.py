@@ -8,10 +8,10 @@ import numpy as np
 
 
 def roc_curve(scores_pos, scores_neg):
-    """ROC of "score > threshold" for positives (faulty) vs negatives (healthy).
+    """ROC of the rule "score ≥ threshold" for positives (faulty) vs negatives (healthy).
 
     **Returns:** ``(fpr, tpr, thresholds)``, thresholds decreasing from +inf; every distinct
-    score is a threshold, ties handled exactly.
+    score is a threshold (point i counts the scores ≥ thresholds[i]), ties handled exactly.
     """
     pos = np.asarray(scores_pos, float)
     neg = np.asarray(scores_neg, float)
@@ -46,7 +46,9 @@ def wilson(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
     d = 1 + z * z / n
     c = (p + z * z / (2 * n)) / d
     h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
-    return (max(0.0, c - h), min(1.0, c + h))
+    lo = 0.0 if k == 0 else max(0.0, c - h)
+    hi = 1.0 if k == n else min(1.0, c + h)
+    return (lo, hi)
 
 
 def rate(mask) -> dict:

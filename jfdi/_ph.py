@@ -151,6 +151,21 @@ class AbstractPortHamiltonian(eqx.Module):
 
         return _per_point(f, x, p)
 
+    # -- lane form: one array per state (the batch kernel's layout; no stacking) ---------
+
+    def evaluate_lanes(self, xs, us, params: Params | None = None):
+        """:meth:`evaluate` on lists of per-state / per-input arrays (each of batch shape);
+        ``us=None`` means zero inputs. Returns (ẋ list, y list, {name: power})."""
+        xs = jnp.broadcast_arrays(*xs)
+        x = jnp.stack(xs)
+        u = None if us is None else jnp.stack([jnp.broadcast_to(v, xs[0].shape) for v in us])
+        f, y, pd = self.evaluate(x, u, params)
+        return list(f), list(y), pd
+
+    def hamiltonian_lanes(self, xs, params: Params | None = None):
+        """:meth:`hamiltonian` on a list of per-state arrays."""
+        return self.hamiltonian(jnp.stack(jnp.broadcast_arrays(*xs)), self._p(params))
+
     def dissipation_terms(
         self, x: Float[Array, " state *batch"], params: Params | None = None
     ) -> dict[str, Float[Array, " *batch"]]:

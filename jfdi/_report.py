@@ -108,6 +108,9 @@ def summarize(df, study, model, table) -> dict:
     }
     d = df["delay"].to_numpy(float)[ok & faulty & det]
     d = d[np.isfinite(d)]
+    # An alarm before the onset is a false alarm inside a faulty run: counted, not a delay.
+    s["early_alarms"] = int((d < 0).sum())
+    d = d[d >= 0]
     s["delay"] = {
         "n": int(d.size),
         "median": float(np.median(d)) if d.size else None,

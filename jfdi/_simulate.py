@@ -156,8 +156,11 @@ def simulate(
     batch = jnp.broadcast_shapes(
         scenario.sigma.shape[1:], faults.param.shape[1:], *(v.shape for v in plant.values())
     )
-    x0 = jnp.broadcast_to(model.x0.astype(dtype).reshape(n, *([1] * len(batch))), (n, *batch))
+    # Lane form: one array of batch shape per state / channel, so the compiled loop is the
+    # few elementwise terms of the model, with no stacking or slicing per step.
+    x0 = [jnp.broadcast_to(v, batch) for v in model.x0.astype(dtype)]
     sigma = jnp.broadcast_to(scenario.sigma.astype(dtype), (n + m, *batch))
+    sig_x, sig_y = list(sigma[:n]), list(sigma[n:])
     key = jnp.broadcast_to(scenario.key, (2, *batch))
 
     # Instants where the plant's right-hand side jumps or kinks (inactive faults: never).
@@ -166,22 +169,31 @@ def simulate(
         jnp.where(faults.active[i] & (faults.kind[i] == DRIFT), faults.t1[i], -1.0)
         for i in range(faults.n)
     ]
-    ev += [jnp.broadcast_to(t, batch) for t in model.input_jump_times()]
+    ev += list(model.input_jump_times())
     events = jnp.stack([jnp.broadcast_to(jnp.asarray(e, dtype), batch) for e in ev]) if ev else None
+
+    def inputs(t, side=None):
+        u = model.inputs(t, side).astype(dtype)
+        return [u[k] for k in range(m)]
 
     def f_plant(x, t, side):
         theta = faults.params_at(plant, names, t, side)
-        u = _bcast(model.inputs(t, side).astype(dtype), x)
-        return model.vector_field(x, u, theta)
+        return model.evaluate_lanes(x, inputs(t, side), theta)[0]
+
+    def axpy(a, xs, ys):
+        return [y + a * x for x, y in zip(xs, ys, strict=True)]
 
     def rk4(f, x, a, b):
         h = b - a
         side = a + h / 2
         k1 = f(x, a, side)
-        k2 = f(x + h / 2 * k1, a + h / 2, side)
-        k3 = f(x + h / 2 * k2, a + h / 2, side)
-        k4 = f(x + h * k3, b, side)
-        return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        k2 = f(axpy(h / 2, k1, x), a + h / 2, side)
+        k3 = f(axpy(h / 2, k2, x), a + h / 2, side)
+        k4 = f(axpy(h, k3, x), b, side)
+        return [
+            xi + h / 6 * (p1 + 2 * p2 + 2 * p3 + p4)
+            for xi, p1, p2, p3, p4 in zip(x, k1, k2, k3, k4, strict=True)
+        ]
 
     def interval(x, t):
         def plain(x):
@@ -193,57 +205,69 @@ def simulate(
         if events is None:
             return plain(x)
 
+        def segment(x, a, b):
+            h = (b - a) / config.substeps
+            for s in range(config.substeps):
+                x = rk4(f_plant, x, a + s * h, a + (s + 1) * h)
+            return x
+
+        lane_inside = jnp.any((events > t) & (events < t + dt), axis=0)
+
         def split(x):
+            # Lanes with an instant inside the interval step onto it; the others keep exactly
+            # the plain step, so a scenario's result never depends on its batch-mates.
             pts = jnp.sort(jnp.clip(events, t, t + dt), axis=0)
             a = jnp.broadcast_to(t, batch)
+            xs = x
             for j in range(pts.shape[0]):
-                x = rk4(f_plant, x, a, pts[j])
+                xs = segment(xs, a, pts[j])
                 a = pts[j]
-            return rk4(f_plant, x, a, t + dt)
+            xs = segment(xs, a, t + dt)
+            xp = plain(x)
+            return [jnp.where(lane_inside, u, v) for u, v in zip(xs, xp, strict=True)]
 
-        inside = jnp.any((events > t) & (events < t + dt))
-        return jax.lax.cond(inside, split, plain, x)
+        return jax.lax.cond(jnp.any(lane_inside), split, plain, x)
 
     def measure(x, k):
         t = k * dt
         theta = faults.params_at(plant, names, t)
-        y = model.output(x, theta)
+        y = model.evaluate_lanes(x, None, theta)[1]
         if config.noise:
             z = normals(key, k, n + m, dtype)
-            x = x + sigma[:n] * z[:n]
-            y = y + sigma[n:] * z[n:]
-        return x, y, model.inputs(t).astype(dtype)
+            x = [xi + si * zi for xi, si, zi in zip(x, sig_x, z[:n], strict=True)]
+            y = [yi + si * zi for yi, si, zi in zip(y, sig_y, z[n:], strict=True)]
+        return x, y, inputs(t)
 
-    bias_w = noise_bias_weights(model).astype(dtype)
-    c_bias = (
-        jnp.sum(_bcast(bias_w, sigma[:n]) * sigma[:n] ** 2, axis=0)
-        if detector.bias_correction
-        else jnp.zeros(batch, dtype)
-    )
+    if detector.bias_correction:
+        bias_w = noise_bias_weights(model).astype(dtype)
+        c_bias = sum(bias_w[i] * sig_x[i] ** 2 for i in range(n))
+    else:
+        c_bias = None
     thr = jnp.asarray(detector.threshold, dtype)
     grid = jnp.asarray(detector.grid, dtype).reshape(-1)
 
     def evaluate_nominal(xm, u):
-        xdot, _, pd = model.evaluate(xm, _bcast(u, xm), nominal)
+        xdot, _, pd = model.evaluate_lanes(xm, u, nominal)
         p = sum(pd.values()) if pd else jnp.zeros_like(xm[0])
         return xdot, p
 
     def parallel_step(xh, t):
         def f_nom(x, tt, side):
-            return model.vector_field(x, _bcast(model.inputs(tt, side).astype(dtype), x), nominal)
+            return model.evaluate_lanes(x, inputs(tt, side), nominal)[0]
 
         return rk4(f_nom, xh, t, t + dt)
 
     def supplied(y, u):
-        return jnp.sum(y * _bcast(u, y), axis=0)
+        return sum(yi * ui for yi, ui in zip(y, u, strict=True)) if m else jnp.zeros(batch, dtype)
 
     # -- sample 0 ------------------------------------------------------------------------
     xm0, ym0, u0 = measure(x0, jnp.asarray(0, jnp.int32))
     f0, p0 = evaluate_nominal(xm0, u0)
     s0 = supplied(ym0, u0)
-    h0 = model.hamiltonian(xm0, nominal)
+    h0 = model.hamiltonian_lanes(xm0, nominal)
     nan = jnp.full(batch, jnp.nan, dtype)
     zeros = jnp.zeros(batch, dtype)
+    zl = [zeros] * n
     det0 = dict(
         e=zeros,
         ein=zeros,
@@ -253,20 +277,19 @@ def simulate(
         pin=jnp.abs(s0),
         f=f0,
         f2=f0,
-        dfw=jnp.zeros_like(f0),
-        rt=jnp.zeros_like(xm0),
+        dfw=zl,
+        rt=zl,
         xm=xm0,
-        r=jnp.zeros_like(xm0),
+        r=zl,
         xh=xm0,
         score=zeros,
         alarm=nan,
         cross=jnp.full((grid.shape[0], *batch), jnp.nan, dtype),
-        rmax=jnp.zeros_like(xm0),
-        xmax=jnp.abs(xm0),
+        rmax=zl,
+        xmax=[jnp.abs(v) for v in xm0],
         finite=jnp.ones(batch, bool),
         rd=zeros,
     )
-
     corrected = detector.quadrature == "corrected"
 
     def deriv(v, v1, v2, k):
@@ -283,34 +306,50 @@ def simulate(
         g = s - p
         e = c["e"] + dt / 2 * (c["g"] + g)
         ein = c["ein"] + dt / 2 * (c["pin"] + jnp.abs(s))
-        rd = e - (model.hamiltonian(xm, nominal) - h0) + c_bias * t
-        dg = deriv(g, c["g"], c["g2"], k)
-        dg0 = jnp.where(k == 2, deriv_start(g, c["g"], c["g2"]), jnp.where(k < 2, dg, c["dg0"]))
+        rd = e - (model.hamiltonian_lanes(xm, nominal) - h0)
+        if c_bias is not None:
+            rd = rd + c_bias * t
+        dg0 = c["dg0"]
         if corrected:
             # Euler–Maclaurin: ∫ = trapezoid − dt²/12·(g'(t) − g'(0)) + O(dt⁴).
+            dg = deriv(g, c["g"], c["g2"], k)
+            dg0 = jnp.where(k == 2, deriv_start(g, c["g"], c["g2"]), jnp.where(k < 2, dg, dg0))
             rd = rd - dt**2 / 12 * (dg - dg0)
         rt, dfw = c["rt"], c["dfw"]
         if detector.form == "measured":
-            rt = rt + (xm - c["xm"]) - dt / 2 * (c["f"] + f)
-            df = deriv(f, c["f"], c["f2"], k)
-            first = k < detector.window if detector.window else True
-            dfw = jnp.where(
-                (k == 2) & first, deriv_start(f, c["f"], c["f2"]), jnp.where(k < 2, df, dfw)
-            )
-            if detector.window:
-                restart = k % detector.window == 0
-                rt = jnp.where(restart, jnp.zeros_like(rt), rt)
-                dfw = jnp.where(restart, df, dfw)
-            r = rt + dt**2 / 12 * (df - dfw) if corrected else rt
-            xh = xm - r
+            restart = (k % detector.window == 0) if detector.window else None
+            first = (k < detector.window) if detector.window else True
+            rt_new, dfw_new, r = [], [], []
+            for i in range(n):
+                ri = rt[i] + (xm[i] - c["xm"][i]) - dt / 2 * (c["f"][i] + f[i])
+                if restart is not None:
+                    ri = jnp.where(restart, 0.0, ri)
+                rt_new.append(ri)
+                if corrected:
+                    df = deriv(f[i], c["f"][i], c["f2"][i], k)
+                    w = jnp.where(
+                        (k == 2) & first,
+                        deriv_start(f[i], c["f"][i], c["f2"][i]),
+                        jnp.where(k < 2, df, dfw[i]),
+                    )
+                    if restart is not None:
+                        w = jnp.where(restart, df, w)
+                    dfw_new.append(w)
+                    ri = ri + dt**2 / 12 * (df - w)
+                else:
+                    dfw_new.append(dfw[i])
+                r.append(ri)
+            rt, dfw = rt_new, dfw_new
+            xh = [a - b for a, b in zip(xm, r, strict=True)]
         else:
             xh = parallel_step(c["xh"], t - dt)
-            r = xm - xh
+            r = [a - b for a, b in zip(xm, xh, strict=True)]
         a = jnp.abs(rd)
-        crossed = a > thr
-        alarm = jnp.where(jnp.isnan(c["alarm"]) & crossed, t, c["alarm"])
-        cr = a > _bcast(grid, a[None])
-        cross = jnp.where(jnp.isnan(c["cross"]) & cr, t, c["cross"])
+        alarm = jnp.where(jnp.isnan(c["alarm"]) & (a > thr), t, c["alarm"])
+        if grid.shape[0]:
+            cross = jnp.where(jnp.isnan(c["cross"]) & (a > _bcast(grid, a[None])), t, c["cross"])
+        else:
+            cross = c["cross"]
         return dict(
             e=e,
             ein=ein,
@@ -328,27 +367,33 @@ def simulate(
             score=jnp.maximum(c["score"], a),
             alarm=alarm,
             cross=cross,
-            rmax=jnp.maximum(c["rmax"], jnp.abs(r)),
-            xmax=jnp.maximum(c["xmax"], jnp.abs(xm)),
+            rmax=[jnp.maximum(u_, jnp.abs(v)) for u_, v in zip(c["rmax"], r, strict=True)],
+            xmax=[jnp.maximum(u_, jnp.abs(v)) for u_, v in zip(c["xmax"], xm, strict=True)],
             finite=c["finite"],
             rd=rd,
         )
 
+    def stack(v):
+        return jnp.stack(v) if v else jnp.zeros((0, *batch), dtype)
+
     def record(x, xm, u, ym, c, t):
         return dict(
             t=jnp.broadcast_to(t, batch),
-            x=x,
-            x_meas=xm,
-            u=jnp.broadcast_to(_bcast(u, xm), (m, *batch)),
-            y_meas=ym,
+            x=stack(x),
+            x_meas=stack(xm),
+            u=stack([jnp.broadcast_to(v, batch) for v in u]),
+            y_meas=stack(ym),
             R_d=c["rd"],
-            r=c["r"],
-            x_H=c["xh"],
+            r=stack(c["r"]),
+            x_H=stack(c["xh"]),
         )
 
     def after_plant(x, c, k):
         t = k * dt
-        c = dict(c, finite=c["finite"] & jnp.all(jnp.isfinite(x), axis=0))
+        ok = c["finite"]
+        for xi in x:
+            ok = ok & jnp.isfinite(xi)
+        c = dict(c, finite=ok)
         xm, ym, u = measure(x, k)
         c = detector_update(c, xm, ym, u, k, t)
         return c, (record(x, xm, u, ym, c, t) if save else None)
@@ -368,15 +413,14 @@ def simulate(
 
         def body(c, inp):
             k, x = inp
-            return after_plant(x, c, k)
+            return after_plant(list(x), c, k)
 
         det, recs = jax.lax.scan(body, det0, (ks, xs))
     else:
         raise ValueError(f"unknown plant integrator {config.plant!r} (rk4 or diffrax)")
 
-    finite = det["finite"]
-    status = jnp.where(finite, STATUS_OK, STATUS_NONFINITE).astype(jnp.int32)
-    bad = ~finite
+    bad = ~det["finite"]
+    status = jnp.where(bad, STATUS_NONFINITE, STATUS_OK).astype(jnp.int32)
 
     def mask(v):
         return jnp.where(bad, jnp.nan, v)
@@ -385,9 +429,9 @@ def simulate(
         status=status,
         score=mask(det["score"]),
         alarm=mask(det["alarm"]),
-        crossings=jnp.where(bad, jnp.nan, det["cross"]),
-        r_max=jnp.where(bad, jnp.nan, det["rmax"]),
-        x_max=jnp.where(bad, jnp.nan, det["xmax"]),
+        crossings=mask(det["cross"]),
+        r_max=mask(stack(det["rmax"])),
+        x_max=mask(stack(det["xmax"])),
         energy_in=mask(det["ein"]),
         rd_final=mask(det["rd"]),
     )
@@ -399,14 +443,15 @@ def simulate(
 
 
 def _diffrax_plant(f_plant, x0, events, config, dtype):
-    """Plant states at the samples 1..N from an adaptive diffrax solve that steps onto every
-    fault/jump instant (one scenario; vmap for more)."""
+    """Plant states at the samples 1..N (a tuple of per-state arrays with a leading time
+    axis) from an adaptive diffrax solve that steps onto every fault/jump instant (one
+    scenario; vmap for more)."""
     import diffrax
 
-    if x0.ndim != 1:
+    if x0[0].ndim != 0:
         raise ValueError("the diffrax plant integrator takes one scenario; vmap it for batches")
     ts = jnp.arange(1, config.n_steps + 1, dtype=dtype) * config.dt
-    term = diffrax.ODETerm(lambda t, x, args: f_plant(x, t, t))
+    term = diffrax.ODETerm(lambda t, x, args: tuple(f_plant(list(x), t, t)))
     pid = diffrax.PIDController(rtol=config.rtol, atol=config.atol)
     controller = pid if events is None else diffrax.ClipStepSizeController(pid, jump_ts=events)
     sol = diffrax.diffeqsolve(
@@ -415,10 +460,11 @@ def _diffrax_plant(f_plant, x0, events, config, dtype):
         0.0,
         config.t_end,
         config.dt / 4,
-        x0,
+        tuple(x0),
         saveat=diffrax.SaveAt(ts=ts),
         stepsize_controller=controller,
         max_steps=16 * config.n_steps + 4096,
         throw=False,
     )
-    return jnp.where(sol.result == diffrax.RESULTS.successful, sol.ys, jnp.nan)
+    ok = sol.result == diffrax.RESULTS.successful
+    return tuple(jnp.where(ok, y, jnp.nan) for y in sol.ys)

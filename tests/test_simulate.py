@@ -18,6 +18,7 @@ import csv
 import os
 import subprocess
 import sys
+import types
 
 import equinox as eqx
 import jax
@@ -121,10 +122,11 @@ DRIFT_LA = F("La", 0.7, 0.5, 1.5)
 
 @pytest.mark.parametrize(
     "faults",
-    [[ABRUPT_B], [DRIFT_LA], [ABRUPT_B, DRIFT_LA]],
-    ids=["abrupt", "drift", "both"],
+    [[ABRUPT_B], [DRIFT_LA]],
+    ids=["abrupt", "drift"],
 )
 def test_plant_matches_scipy(model, faults):
+    """run_single's plant (fused RK4, 1 ms) against DOP853; both faults at once below."""
     run = jfdi.run_single(model, faults, t_end=T_END, dt=DT)
     x = run.trajectory["x"]
     assert x.shape == (int(round(T_END / DT)) + 1, 3)
@@ -140,7 +142,8 @@ COARSE = dict(t_end=T_END, dt=1e-2, max_step=1e-2, threshold=1.0, iso_thresholds
 
 
 def test_plant_matches_scipy_coarse_samples(model):
-    """dt = 10 ms, one RK4 step per sample; the intervals holding an onset are split there."""
+    """Both faults at once, dt = 10 ms, one RK4 step per sample; the intervals holding an
+    onset are split there."""
     faults = [ABRUPT_B, DRIFT_LA]
     run = jfdi.run_single(model, faults, **COARSE)
     ref = reference_states(run.trajectory["t"], faults)
@@ -281,23 +284,47 @@ def test_parallel_form_spreads_the_fault(model):
     assert r_meas[i_p] > 1e-2
 
 
+# -- one compiled configuration for the noise, batch and failure tests -------------------------
+
+N_SCENARIOS = 1000
+
+
+@pytest.fixture(scope="module")
+def short(model):
+    """1 s at dt = 10 ms with noise: ``single`` (jitted ``simulate`` with trajectories; one
+    scenario, or a states-major batch), ``vmapped`` (jitted vmap over a trailing batch axis,
+    at most one trace) and ``counted`` (its traced function)."""
+    config = jfdi.SimConfig.make(1.0, 1e-2, noise=True)
+    # Healthy max |R_d| is ~0.02 J here (σ = 1e-3, dt = 10 ms).
+    det = jfdi.Detector(jnp.asarray(0.1), jnp.asarray([1e-3, 1e-1, 1.0]))
+
+    def run_vmapped(s):
+        return jax.vmap(lambda s: jfdi.simulate(model, s, config, det)[0], in_axes=-1)(s)
+
+    counted = eqx.debug.assert_max_traces(run_vmapped, max_traces=1)
+    return types.SimpleNamespace(
+        single=jax.jit(lambda s: jfdi.simulate(model, s, config, det, True)),
+        vmapped=jax.jit(counted),
+        counted=counted,
+    )
+
+
 # -- noise --------------------------------------------------------------------------------------
 
 
-def test_noise_reproducible_and_of_the_requested_sigma(model):
-    config = jfdi.SimConfig.make(2.0, 1e-3, noise=True)
+def test_noise_reproducible_and_of_the_requested_sigma(model, short):
     sigma = np.array([1e-2, 2e-2, 5e-3, 1e-2, 3e-2])  # φ_a, p, φ_e, then y_Va, y_Ve
-    det = no_alarm_detector()
-    faults = [F("b", 1.0, 1.0)]
+    faults = [F("b", 1.0, 0.5)]
 
     def run(seed, index=0):
         sc = jfdi.make_scenario(model, faults, noise=sigma, seed=seed, index=index)
-        return jax.tree.map(np.asarray, simulate_jit(model, sc, config, det, True))
+        return jax.tree.map(np.asarray, short.single(sc))
 
     (s0, tr0), (s0b, tr0b), (s1, tr1), (_, tr2) = run(0), run(0), run(1), run(0, index=1)
     for k in tr0:
         np.testing.assert_array_equal(tr0[k], tr0b[k], err_msg=k)
-    assert jax.tree.all(jax.tree.map(lambda a, b: np.array_equal(a, b, equal_nan=True), s0, s0b))
+    same = jax.tree.map(lambda a, b: np.array_equal(a, b, equal_nan=True), s0, s0b)
+    assert jax.tree.all(same)
     # The plant does not see the noise; the measurements do.
     np.testing.assert_array_equal(tr0["x"], tr1["x"])
     for other in (tr1, tr2):
@@ -305,29 +332,31 @@ def test_noise_reproducible_and_of_the_requested_sigma(model):
         assert not np.allclose(other["y_meas"], tr0["y_meas"])
     assert float(s1.score) != float(s0.score)
 
-    n = model.n_states
-    for tr in (tr0, tr1, tr2):
-        noise_x = tr["x_meas"] - tr["x"]
+    # σ per channel, zero mean, channels and samples independent: 20 scenarios pooled.
+    noise = []
+    for index in range(20):
+        tr = tr2 if index == 1 else run(0, index)[1]
         y_true = np.asarray(model.output(jnp.asarray(tr["x"].T))).T  # outputs: no b
-        noise_y = tr["y_meas"] - y_true
-        noise = np.concatenate([noise_x, noise_y], axis=1)
-        std = noise.std(axis=0)
-        np.testing.assert_allclose(std, sigma, rtol=0.1)
-        assert np.all(np.abs(noise.mean(axis=0)) < 0.1 * sigma)
-        # Channels are independent, samples too.
-        corr = np.corrcoef(noise.T)
-        assert np.max(np.abs(corr - np.eye(n + model.n_inputs))) < 0.1
-        lag1 = np.mean(noise[1:] * noise[:-1], axis=0) / std**2
-        assert np.all(np.abs(lag1) < 0.1)
+        noise.append(np.concatenate([tr["x_meas"] - tr["x"], tr["y_meas"] - y_true], axis=1))
+    noise = np.stack(noise)  # (scenario, sample, channel)
+    flat = noise.reshape(-1, len(sigma))
+    std = flat.std(axis=0)
+    np.testing.assert_allclose(std, sigma, rtol=0.1)
+    assert np.all(np.abs(flat.mean(axis=0)) < 0.1 * sigma)
+    corr = np.corrcoef(flat.T)
+    assert np.max(np.abs(corr - np.eye(len(sigma)))) < 0.1
+    lag1 = np.mean(noise[:, 1:] * noise[:, :-1], axis=(0, 1)) / std**2
+    assert np.all(np.abs(lag1) < 0.1)
+    across = np.mean(noise[1:] * noise[:-1], axis=(0, 1)) / std**2  # neighbouring indices
+    assert np.all(np.abs(across) < 0.1)
 
 
 # -- batches: vmap equals loop ------------------------------------------------------------------
 
-N_SCENARIOS = 1000
-
 
 def random_scenarios(model, seed: int, n: int = N_SCENARIOS) -> jfdi.Scenario:
-    """``n`` single-fault scenarios, stacked along a trailing batch axis."""
+    """``n`` single-fault scenarios (random parameter, abrupt or drift, value nominal ×
+    U(0.5, 1.5), t0 ∈ [0.2, 0.8], t1 = t0 + U(0.05, 0.3), σ = 1e-3), on a trailing axis."""
     rng = np.random.default_rng(seed)
     names = model.parameter_names
     nominal = np.array([float(model.params[p]) for p in names])
@@ -354,6 +383,7 @@ def random_scenarios(model, seed: int, n: int = N_SCENARIOS) -> jfdi.Scenario:
 
 
 def lane(tree, i):
+    """Lane ``i`` of a states-major (trailing batch axis) pytree."""
     return jax.tree.map(lambda a: a[..., i], tree)
 
 
@@ -371,21 +401,10 @@ def assert_summaries_close(a, b, rtol=1e-10, atol=1e-11):
     np.testing.assert_allclose(a.rd_final, b.rd_final, rtol=rtol, atol=atol, equal_nan=True)
 
 
-def test_vmap_equals_loop_and_batched(model):
-    config = jfdi.SimConfig.make(1.0, 1e-2, noise=True)
-    # Healthy max |R_d| is ~0.02 J here (σ = 1e-3, dt = 10 ms).
-    det = jfdi.Detector(jnp.asarray(0.1), jnp.asarray([1e-3, 1e-1, 1.0]))
-
-    def run_vmapped(s):
-        return jax.vmap(lambda s: jfdi.simulate(model, s, config, det)[0], in_axes=-1)(s)
-
-    counted = eqx.debug.assert_max_traces(run_vmapped, max_traces=1)
-    vmapped = jax.jit(counted)
-    single = jax.jit(lambda s: jfdi.simulate(model, s, config, det)[0])
-
+def test_vmap_equals_loop_and_batched(model, short):
     scenarios = random_scenarios(model, 0)
     assert scenarios.faults.param.shape == (1, N_SCENARIOS)
-    out = vmapped(scenarios)
+    out = short.vmapped(scenarios)
     assert out.score.shape == (N_SCENARIOS,) and out.r_max.shape == (N_SCENARIOS, 3)
     assert np.all(np.asarray(out.status) == 0)
     assert np.all(np.isfinite(np.asarray(out.score)))
@@ -394,17 +413,39 @@ def test_vmap_equals_loop_and_batched(model):
 
     rng = np.random.default_rng(1)
     for i in rng.choice(N_SCENARIOS, 20, replace=False):
-        assert_summaries_close(jax.tree.map(lambda a: a[i], out), single(lane(scenarios, i)))
+        alone, _ = short.single(lane(scenarios, i))
+        assert alone.score.shape == ()
+        assert_summaries_close(jax.tree.map(lambda a, i=i: a[i], out), alone)
 
     # The states-major batched call (trailing batch axis, no vmap) gives the same numbers.
-    states_major = single(scenarios)  # the same function, batched
+    states_major, _ = short.single(scenarios)
     assert states_major.r_max.shape == (3, N_SCENARIOS)
     assert_summaries_close(jax.tree.map(lambda a: jnp.moveaxis(a, 0, -1), out), states_major)
 
     # A second batch of the same shape reuses the compiled function (assert_max_traces).
-    other = vmapped(random_scenarios(model, 7))
+    other = short.vmapped(random_scenarios(model, 7))
     assert not np.allclose(np.asarray(other.score), np.asarray(out.score))
-    assert eqx.debug.get_num_traces(counted) == 1
+    assert eqx.debug.get_num_traces(short.counted) == 1
+
+
+SUBSTEP_CONFIG = dict(t_end=1.0, dt=1e-2, max_step=5e-3, noise=False)  # 2 RK4 substeps
+
+
+def plant_alone_and_in_batch(model, neighbour):
+    """A healthy lane's plant trajectory alone and batched (states-major) with ``neighbour``."""
+    config = jfdi.SimConfig.make(**SUBSTEP_CONFIG)
+    assert config.substeps == 2
+    det = no_alarm_detector()
+    healthy = jfdi.make_scenario(model)
+    _, alone = simulate_jit(model, healthy, config, det, True)
+    _, batch = simulate_jit(model, jfdi.stack_scenarios([healthy, neighbour]), config, det, True)
+    return np.asarray(alone["x"]), np.asarray(batch["x"])[..., 0]
+
+
+def test_batched_lane_equals_alone_with_substeps(model):
+    # Neighbour with a fault instant on the sample grid (no interval is split).
+    alone, batched = plant_alone_and_in_batch(model, jfdi.make_scenario(model, [F("b", 0.8, 0.5)]))
+    np.testing.assert_allclose(batched, alone, rtol=1e-13, atol=0)
 
 
 @pytest.mark.xfail(
@@ -416,42 +457,54 @@ def test_vmap_equals_loop_and_batched(model):
     "instead of substeps steps: a lane's result depends on its batch",
 )
 def test_batch_composition_does_not_change_a_lane(model):
-    config = jfdi.SimConfig.make(1.0, 1e-2, max_step=5e-3, noise=False)
-    assert config.substeps == 2
-    det = no_alarm_detector()
-    healthy = jfdi.make_scenario(model)
-    faulty = jfdi.make_scenario(model, [F("b", 0.8, 0.505)])
-    alone, _ = simulate_jit(model, healthy, config, det)
-    with_faulty, _ = simulate_jit(model, jfdi.stack_scenarios([healthy, faulty]), config, det)
-    assert_summaries_close(lane(with_faulty, 0), alone)
+    # Neighbour with a fault instant inside a sample interval.
+    alone, batched = plant_alone_and_in_batch(
+        model, jfdi.make_scenario(model, [F("b", 0.8, 0.505)])
+    )
+    np.testing.assert_allclose(batched, alone, rtol=1e-13, atol=0)
 
 
 # -- solver failure: a per-scenario status -----------------------------------------------------
 
 
-def test_solver_failure_is_a_lane_status(model):
-    """Negative damping (exponential blow-up) and a 1e-9 inertia with dt = 10 ms (RK4 unstable):
-    those lanes get status 1 and NaN numbers; the others are untouched."""
-    config = jfdi.SimConfig.make(10.0, 1e-2, noise=False)
-    det = jfdi.Detector(jnp.asarray(1e-2), jnp.asarray([1e-3]))
-    cases = [[], [F("b", 1.0, 0.5)], [F("b", -50.0, 0.5)], [F("J", 1e-9, 0.5)]]
+def test_solver_failure_is_a_lane_status(model, short):
+    """Lanes with absurd faults (J → 1e-9, RK4 unstable at dt = 10 ms; b → −1e4, negative
+    damping) get status 1 and NaN numbers; the other lanes are what they are without them."""
+    names = model.parameter_names
+    scenarios = random_scenarios(model, 3)
+    bad = {10: ("J", 1e-9), 11: ("b", -1e4)}
+    faults = scenarios.faults
+    for i, (p, v) in bad.items():
+        faults = eqx.tree_at(
+            lambda f: (f.param, f.kind, f.value, f.t0),
+            faults,
+            (
+                faults.param.at[0, i].set(names.index(p)),
+                faults.kind.at[0, i].set(0),
+                faults.value.at[0, i].set(v),
+                faults.t0.at[0, i].set(0.2),
+            ),
+        )
+    broken = eqx.tree_at(lambda s: s.faults, scenarios, faults)
 
-    def scenario(faults):
-        s = jfdi.make_scenario(model)
-        return eqx.tree_at(lambda s: s.faults, s, jfdi.make_faults(model, faults, 1))
-
-    lanes = [scenario(c) for c in cases]
-    summary, _ = simulate_jit(model, jfdi.stack_scenarios(lanes), config, det)
-    np.testing.assert_array_equal(np.asarray(summary.status), [0, 0, 1, 1])
+    for summary in (short.single(broken)[0], short.vmapped(broken)):
+        status = np.asarray(summary.status).reshape(-1)
+        assert status.shape == (N_SCENARIOS,)
+        assert set(np.nonzero(status)[0]) == set(bad)
+        assert np.all(status[list(bad)] == 1)
+        score = np.asarray(summary.score)
+        assert np.all(np.isnan(score[list(bad)]))
+        assert np.isfinite(np.delete(score, list(bad))).all()
+        for name in ("alarm", "energy_in", "rd_final"):
+            assert np.all(np.isnan(np.asarray(getattr(summary, name))[list(bad)])), name
     assert jfdi._simulate.STATUS[1] == "non-finite state"
-    score = np.asarray(summary.score)
-    assert np.all(np.isfinite(score[:2])) and np.all(np.isnan(score[2:]))
-    for name in ("alarm", "energy_in", "rd_final"):
-        assert np.all(np.isnan(np.asarray(getattr(summary, name))[2:])), name
-    assert np.all(np.isnan(np.asarray(summary.r_max)[:, 2:]))
-    alarm = np.asarray(summary.alarm)
-    assert np.isnan(alarm[0]) and 0.5 <= alarm[1] <= 0.6
-    assert np.all(np.isfinite(np.asarray(summary.r_max)[:, :2]))
+
+    # The healthy lanes are untouched by their neighbours blowing up.
+    ref, _ = short.single(scenarios)
+    got, traj = short.single(broken)
+    keep = np.delete(np.arange(N_SCENARIOS), list(bad))
+    assert_summaries_close(lane(got, keep), lane(ref, keep))
+    assert not np.all(np.isfinite(np.asarray(traj["x"])[-1][:, list(bad)]))
 
 
 def test_run_single_reports_non_finite_state(model):
@@ -485,7 +538,7 @@ BAD_CLI = {
 
 # Each subprocess pays for importing JAX: every case in-process through ``main`` (which is all
 # the process runs), and a representative few as real processes, in parallel with a valid run.
-SUBPROCESS_CASES = ["unknown_parameter", "drift_t1_before_t0", "nan_fault_value"]
+SUBPROCESS_CASES = ["unknown_parameter", "nan_fault_value"]
 
 
 def run_cli(*args: str) -> subprocess.CompletedProcess:
@@ -521,7 +574,7 @@ def test_cli_subprocess(tmp_path):
     good = tmp_path / "good.csv"
     jobs = {"good": [*CLI_BASE, "--fault", "b=1@0.5", "--out", str(good)]}
     jobs.update({case: bad_args(case, tmp_path) for case in SUBPROCESS_CASES})
-    with concurrent.futures.ThreadPoolExecutor(2) as pool:
+    with concurrent.futures.ThreadPoolExecutor(3) as pool:
         futures = {c: pool.submit(run_cli, *a) for c, a in jobs.items()}
         results = {c: f.result() for c, f in futures.items()}
 

@@ -219,7 +219,8 @@ def test_wilson_bounds_solve_the_score_equation(n):
     for k in range(n + 1) if n < 100 else (0, 1, 17, 500, 999, 1000):
         lo, hi = jfdi.wilson(k, n)
         p = k / n
-        assert 0.0 <= lo <= p <= hi <= 1.0
+        # (up to rounding: wilson(n, n) gives hi = 1 - 2e-16, wilson(0, n) lo = 2e-19)
+        assert -1e-15 <= lo <= p + 1e-15 and p - 1e-15 <= hi <= 1.0 + 1e-15
         for p0 in (lo, hi):
             assert (p - p0) ** 2 == pytest.approx(Z95**2 * p0 * (1 - p0) / n, abs=1e-12)
 
@@ -477,11 +478,6 @@ def test_rerun_of_finished_dir_simulates_nothing(studies, base_run, monkeypatch)
     )
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="jfdi bug: a run killed during calibration leaves DIR with only its stale .lock; "
-    "the rerun refuses it ('exists and is not a jfdi results folder') instead of resuming",
-)
 def test_resume_after_kill_during_calibration(studies, env, tmp_path):
     out = tmp_path / "early"
     proc = subprocess.Popen(
@@ -517,7 +513,7 @@ def one_line_error(p) -> str:
     return lines[0]
 
 
-def test_refuses_a_different_study_and_a_locked_dir(studies, base_run, env, tmp_path):
+def test_refuses_a_different_study_and_a_locked_dir(studies, base_run, env, tmp_path, capsys):
     out = tmp_path / "copy"
     shutil.copytree(base_run[0], out)
     before = {f: f.stat().st_mtime_ns for f in out.rglob("*")}
@@ -525,14 +521,18 @@ def test_refuses_a_different_study_and_a_locked_dir(studies, base_run, env, tmp_
     other.write_text(BASE.replace("seed = 11", "seed = 12"))
     err = one_line_error(jfdi_cli("run", other, "--out", out, env=env))
     assert "different study" in err and str(out) in err
+
+    def refused(*argv) -> str:
+        assert _cli.main([str(a) for a in argv]) == 2
+        (line,) = capsys.readouterr().err.strip().splitlines()
+        return line
+
     # The same study with another scenario count is another study too.
-    err = one_line_error(
-        jfdi_cli("run", studies / "base.toml", "--out", out, "--scenarios", 32, env=env)
-    )
-    assert "different study" in err
+    base = studies / "base.toml"
+    assert "different study" in refused("run", base, "--out", out, "--scenarios", 32)
     # A live run holds the lock (this test process stands in for it).
     (out / ".lock").write_text(str(os.getpid()))
-    err = one_line_error(jfdi_cli("run", studies / "base.toml", "--out", out, env=env))
+    err = one_line_error(jfdi_cli("run", base, "--out", out, env=env))
     assert "another jfdi run" in err and str(os.getpid()) in err
     assert (out / ".lock").read_text() == str(os.getpid())
     (out / ".lock").unlink()
@@ -541,9 +541,8 @@ def test_refuses_a_different_study_and_a_locked_dir(studies, base_run, env, tmp_
     junk = tmp_path / "junk"
     junk.mkdir()
     (junk / "notes.txt").write_text("mine")
-    assert "not a jfdi results folder" in one_line_error(
-        jfdi_cli("run", studies / "base.toml", "--out", junk, env=env)
-    )
+    assert "not a jfdi results folder" in refused("run", base, "--out", junk)
+    assert [f.name for f in junk.iterdir()] == ["notes.txt"]
 
 
 # -- 6. bad study files ------------------------------------------------------------------------
@@ -707,13 +706,11 @@ def test_results_do_not_depend_on_chunk_size(studies, base_run, tmp_path):
     assert summary == ref
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="jfdi bug (_simulate.py interval()): when ANY lane of a chunk has a fault instant in "
-    "a sample interval, every lane takes the split path there, integrating one RK4 step per "
-    "segment instead of `substeps` steps, so a scenario's result depends on its chunk-mates",
-)
 def test_scenario_does_not_depend_on_its_chunk_mates():
+    """Lane 0 is the same healthy scenario in both chunks; only its chunk-mates differ
+    (healthy, or abrupt faults on b at onsets spread over the horizon)."""
+    from jfdi._study import ScenarioTable
+
     model = jfdi.load_model("dc_motor")
     study = jfdi.Study(
         name="mates",
@@ -721,15 +718,21 @@ def test_scenario_does_not_depend_on_its_chunk_mates():
         t_end=1.0,
         dt=0.002,
         max_step=0.001,  # two RK4 substeps per sample
-        scenarios=32,
-        seed=5,
-        magnitude=(-0.5, 0.5),
+        scenarios=8,
+        noise=(0.0,),
         threshold=1.0,
         isolation_thresholds=(1.0, 1.0, 1.0),
     )
-    table = jfdi.generate_scenarios(study, model)
-    runner = _engine.make_runner(study, model, 1.0, 2)
-    i = next(i for i in range(1, 32) if table.param[i] < 0 <= table.param[i - 1])
-    alone = runner.run(table, i, i + 1)  # padded with a healthy lane
-    paired = runner.run(table, i - 1, i + 1)  # next to a faulty scenario
-    assert paired.score[1] == alone.score[0]
+    n, b = 8, model.parameter_names.index("b")
+
+    def table(mates_faulty: bool) -> ScenarioTable:
+        p = np.where((np.arange(n) > 0) & mates_faulty, b, -1)
+        onset = np.where(p >= 0, np.linspace(0.2, 0.8, n), np.nan)
+        kind, mag = np.where(p >= 0, 0, -1), np.where(p >= 0, 0.5, 0.0)
+        return ScenarioTable(p, kind, mag, onset, onset.copy(), np.zeros(n), np.ones((7, n)))
+
+    runner = _engine.make_runner(study, model, 1.0, n)
+    quiet_mates, faulty_mates = runner.run(table(False), 0, n), runner.run(table(True), 0, n)
+    for field in ("score", "rd_final", "energy_in", "x_max", "r_max"):
+        a, c = getattr(quiet_mates, field), getattr(faulty_mates, field)
+        np.testing.assert_array_equal(a[..., 0], c[..., 0], err_msg=field)

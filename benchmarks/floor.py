@@ -1,0 +1,165 @@
+"""The floor: a hand-fused single-``lax.scan`` kernel of the benchmark workload, written for
+the DC motor alone (nothing generic): states-major lanes, RK4 at dt, parametric faults as
+per-lane ramps, noise on the 5 measured channels (3 states, 2 port outputs), online R_d
+(trapezoid) and max |R_d| per scenario, nothing saved per step.
+
+Run as a script: ``python benchmarks/floor.py N [--no-noise] [--float64]`` runs N scenarios
+of the workload and prints one JSON line (scenarios, seconds, compile seconds).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+# Nominal DC motor (jfdi/models/dc_motor.toml): Ra, La, k, J, b, Re, Le; sources Va, Ve.
+NOMINAL = np.array([1.0, 0.5, 0.1, 0.5, 0.5, 10.0, 5.0])
+VA, VE = 12.0, 10.0
+T_END, DT = 10.0, 1e-3
+
+
+def _rotl(x, r):
+    return (x << np.uint32(r)) | (x >> np.uint32(32 - r))
+
+
+def threefry(k0, k1, c0, c1):
+    ks = (k0, k1, k0 ^ k1 ^ np.uint32(0x1BD11BDA))
+    x0, x1 = c0 + k0, c1 + k1
+    rot = ((13, 15, 26, 6), (17, 29, 16, 24))
+    for i in range(5):
+        for r in rot[i % 2]:
+            x0 = x0 + x1
+            x1 = _rotl(x1, r) ^ x0
+        x0 = x0 + ks[(i + 1) % 3]
+        x1 = x1 + ks[(i + 2) % 3] + np.uint32(i + 1)
+    return x0, x1
+
+
+def normals6(k0, k1, step, dtype):
+    out = []
+    for j in range(3):
+        b0, b1 = threefry(k0, k1, step, jnp.full_like(k0, j))
+        u1 = (b0.astype(dtype) + 0.5) * 2.0**-32
+        u2 = (b1.astype(dtype) + 0.5) * 2.0**-32
+        rad = jnp.sqrt(-2.0 * jnp.log(u1))
+        out += [rad * jnp.cos(2 * np.pi * u2), rad * jnp.sin(2 * np.pi * u2)]
+    return out
+
+
+def make_kernel(n_steps: int, noise: bool, dtype):
+    dt = jnp.asarray(DT, dtype)
+
+    def params_at(t, th0, idx, target, t0, t1, kind):
+        ramp = jnp.clip((t - t0) / jnp.maximum(t1 - t0, 1e-12), 0, 1)
+        s = jnp.where(kind == 0, (t >= t0).astype(dtype), ramp)
+        return [th0[i] + jnp.where(idx == i, s * (target - th0[i]), 0) for i in range(7)]
+
+    def f(a, p, e, th):
+        Ra, La, k, J, b, Re, Le = th
+        ia, w, ie = a / La, p / J, e / Le
+        g = k * e
+        return VA - Ra * ia - g * w, g * ia - b * w, VE - Re * ie
+
+    @jax.jit
+    def run(th0, idx, target, t0, t1, kind, k0, k1, sigma):
+        B = idx.shape[0]
+        z = jnp.zeros(B, dtype)
+        Ra, La, k, J, b, Re, Le = [jnp.asarray(v, dtype) for v in NOMINAL]
+
+        def meas(a, p, e, th, step):
+            ya, ye = a / th[1], e / th[6]
+            if noise:
+                n = normals6(k0, k1, step, dtype)
+                return a + sigma * n[0], p + sigma * n[1], e + sigma * n[2], \
+                    ya + sigma * n[3], ye + sigma * n[4]
+            return a, p, e, ya, ye
+
+        def g_of(a, p, e, ya, ye):
+            ia, w, ie = a / La, p / J, e / Le
+            return VA * ya + VE * ye - (Ra * ia * ia + b * w * w + Re * ie * ie)
+
+        def H(a, p, e):
+            return 0.5 * (a * a / La + p * p / J + e * e / Le)
+
+        def body(c, step):
+            a, p, e, E, g0, h0, mx = c
+            t = (step - 1).astype(dtype) * dt
+            th = params_at(t, [Ra, La, k, J, b, Re, Le], idx, target, t0, t1, kind)
+            th_m = params_at(t + dt / 2, [Ra, La, k, J, b, Re, Le], idx, target, t0, t1, kind)
+            th_e = params_at(t + dt, [Ra, La, k, J, b, Re, Le], idx, target, t0, t1, kind)
+            k1 = f(a, p, e, th)
+            k2 = f(a + dt / 2 * k1[0], p + dt / 2 * k1[1], e + dt / 2 * k1[2], th_m)
+            k3 = f(a + dt / 2 * k2[0], p + dt / 2 * k2[1], e + dt / 2 * k2[2], th_m)
+            k4 = f(a + dt * k3[0], p + dt * k3[1], e + dt * k3[2], th_e)
+            a = a + dt / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
+            p = p + dt / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
+            e = e + dt / 6 * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2])
+            am, pm, em, ya, ye = meas(a, p, e, th_e, step.astype(jnp.uint32))
+            g = g_of(am, pm, em, ya, ye)
+            E = E + dt / 2 * (g0 + g)
+            rd = E - (H(am, pm, em) - h0)
+            return (a, p, e, E, g, h0, jnp.maximum(mx, jnp.abs(rd))), None
+
+        am, pm, em, ya, ye = meas(z, z, z, [Ra, La, k, J, b, Re, Le], jnp.uint32(0))
+        c0 = (z, z, z, z, g_of(am, pm, em, ya, ye), H(am, pm, em), z)
+        c, _ = jax.lax.scan(body, c0, jnp.arange(1, n_steps + 1, dtype=jnp.int32))
+        return c[-1]
+
+    return run
+
+
+def workload(n: int, seed: int = 1):
+    """Single-parameter abrupt/drift faults, ±5–50 %, onsets in [1, 8] s, 50 % healthy."""
+    rng = np.random.default_rng(seed)
+    healthy = rng.random(n) < 0.5
+    idx = np.where(healthy, -1, rng.integers(0, 7, n))
+    mag = rng.uniform(0.05, 0.5, n) * rng.choice([-1.0, 1.0], n)
+    target = NOMINAL[np.maximum(idx, 0)] * (1 + mag)
+    t0 = rng.uniform(1.0, 8.0, n)
+    t1 = t0 + rng.uniform(0.2, 1.5, n)
+    kind = rng.integers(0, 2, n)
+    return idx, target, t0, t1, kind
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("n", type=int)
+    ap.add_argument("--no-noise", action="store_true")
+    ap.add_argument("--float64", action="store_true")
+    ap.add_argument("--chunk", type=int, default=2048)
+    a = ap.parse_args()
+    if a.float64:
+        jax.config.update("jax_enable_x64", True)
+    dtype = jnp.float64 if a.float64 else jnp.float32
+    run = make_kernel(int(round(T_END / DT)), not a.no_noise, dtype)
+    idx, target, t0, t1, kind = workload(a.n)
+    t_start = time.perf_counter()
+    compile_s = None
+    scores = []
+    for lo in range(0, a.n, a.chunk):
+        hi = min(lo + a.chunk, a.n)
+        pad = a.chunk - (hi - lo)
+
+        def sl(v, fill=0):
+            return jnp.asarray(np.pad(v[lo:hi], (0, pad), constant_values=fill))
+
+        lanes = np.arange(lo, lo + a.chunk, dtype=np.uint32)
+        args = (jnp.asarray(NOMINAL, dtype), sl(idx, -1), sl(target).astype(dtype),
+                sl(t0).astype(dtype), sl(t1).astype(dtype), sl(kind), jnp.asarray(lanes),
+                jnp.asarray(lanes * np.uint32(2654435761)), jnp.asarray(1e-3, dtype))
+        t = time.perf_counter()
+        scores.append(np.asarray(run(*args))[: hi - lo])
+        if compile_s is None:
+            compile_s = time.perf_counter() - t
+    print(json.dumps({"scenarios": a.n, "seconds": time.perf_counter() - t_start,
+                      "first_chunk_seconds": compile_s,
+                      "mean_score": float(np.mean(np.concatenate(scores)))}))
+
+
+if __name__ == "__main__":
+    main()
