@@ -75,8 +75,13 @@ def make_kernel(n_steps: int, noise: bool, dtype):
             ya, ye = a / th[1], e / th[6]
             if noise:
                 n = normals6(k0, k1, step, dtype)
-                return a + sigma * n[0], p + sigma * n[1], e + sigma * n[2], \
-                    ya + sigma * n[3], ye + sigma * n[4]
+                return (
+                    a + sigma * n[0],
+                    p + sigma * n[1],
+                    e + sigma * n[2],
+                    ya + sigma * n[3],
+                    ye + sigma * n[4],
+                )
             return a, p, e, ya, ye
 
         def g_of(a, p, e, ya, ye):
@@ -149,16 +154,31 @@ def main():
             return jnp.asarray(np.pad(v[lo:hi], (0, pad), constant_values=fill))
 
         lanes = np.arange(lo, lo + a.chunk, dtype=np.uint32)
-        args = (jnp.asarray(NOMINAL, dtype), sl(idx, -1), sl(target).astype(dtype),
-                sl(t0).astype(dtype), sl(t1).astype(dtype), sl(kind), jnp.asarray(lanes),
-                jnp.asarray(lanes * np.uint32(2654435761)), jnp.asarray(1e-3, dtype))
+        args = (
+            jnp.asarray(NOMINAL, dtype),
+            sl(idx, -1),
+            sl(target).astype(dtype),
+            sl(t0).astype(dtype),
+            sl(t1).astype(dtype),
+            sl(kind),
+            jnp.asarray(lanes),
+            jnp.asarray(lanes * np.uint32(2654435761)),
+            jnp.asarray(1e-3, dtype),
+        )
         t = time.perf_counter()
         scores.append(np.asarray(run(*args))[: hi - lo])
         if compile_s is None:
             compile_s = time.perf_counter() - t
-    print(json.dumps({"scenarios": a.n, "seconds": time.perf_counter() - t_start,
-                      "first_chunk_seconds": compile_s,
-                      "mean_score": float(np.mean(np.concatenate(scores)))}))
+    print(
+        json.dumps(
+            {
+                "scenarios": a.n,
+                "seconds": time.perf_counter() - t_start,
+                "first_chunk_seconds": compile_s,
+                "mean_score": float(np.mean(np.concatenate(scores))),
+            }
+        )
+    )
 
 
 if __name__ == "__main__":

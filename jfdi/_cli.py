@@ -25,7 +25,19 @@ def _cmd_simulate(args) -> int:
     return simulate_command(args)
 
 
+def _use_all_cores() -> None:
+    # Before JAX starts: each CPU core becomes an XLA host device and the study's chunks
+    # split over them (XLA runs one device's loop on one core).
+    import os
+
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_force_host_platform_device_count" not in flags:
+        n = os.cpu_count() or 1
+        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
+
+
 def _cmd_run(args) -> int:
+    _use_all_cores()
     from ._study_cli import run_command
 
     return run_command(args)

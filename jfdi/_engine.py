@@ -45,6 +45,7 @@ def chunk_size(study: Study, model) -> int:
     """Lanes per chunk: the study's ``chunk``, else what 2 % of free memory holds (the kernel
     keeps O(states + grid) numbers per lane, nothing per step), capped at 4096 so progress
     and resume stay fine-grained."""
+    nd = len(jax.devices())
     if study.chunk:
         return int(study.chunk)
     per_lane = 8 * (40 * model.n_states + 8 * model.n_inputs + 2 * study.grid + 64)
@@ -52,7 +53,8 @@ def chunk_size(study: Study, model) -> int:
         avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
     except (ValueError, OSError):
         avail = 1 << 30
-    return int(max(64, min(4096, study.scenarios, avail * 0.02 // per_lane)))
+    size = int(max(64, min(4096, study.scenarios, avail * 0.02 // per_lane)))
+    return -(-size // nd) * nd  # whole lanes per device
 
 
 def _chunk_kernel(model, arrays, config, detector):
@@ -78,7 +80,34 @@ def _chunk_kernel(model, arrays, config, detector):
     return summary
 
 
-_kernel = eqx.filter_jit(_chunk_kernel)
+def _sharded_chunk_kernel(model, arrays, config, detector):
+    """The chunk kernel split over the local devices (CPU host devices, or GPUs) along the
+    lanes: each device runs its own lanes' loop, with no communication."""
+    devices = jax.devices()
+    nd = len(devices)
+    if nd == 1 or arrays["param"].shape[-1] % nd:
+        return _chunk_kernel(model, arrays, config, detector)
+    P = jax.sharding.PartitionSpec
+    mesh = jax.sharding.Mesh(np.array(devices), ("lanes",))
+
+    def spec(a):
+        return P(*([None] * (a.ndim - 1)), "lanes")
+
+    def local(m, a, d):
+        return _chunk_kernel(m, a, config, d)
+
+    out_specs = jax.tree.map(spec, jax.eval_shape(local, model, arrays, detector))
+    f = jax.shard_map(
+        local,
+        mesh=mesh,
+        in_specs=(P(), jax.tree.map(spec, arrays), P()),
+        out_specs=out_specs,
+        check_vma=False,
+    )
+    return f(model, arrays, detector)
+
+
+_kernel = eqx.filter_jit(_sharded_chunk_kernel)
 
 
 @dataclasses.dataclass

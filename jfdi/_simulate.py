@@ -195,21 +195,23 @@ def simulate(
             for xi, p1, p2, p3, p4 in zip(x, k1, k2, k3, k4, strict=True)
         ]
 
+    def substepped(x, a, b):
+        # RK4 steps of (b − a)/substeps; a loop, not unrolled, to keep the program small.
+        if config.substeps == 1:
+            return rk4(f_plant, x, a, b)
+        h = (b - a) / config.substeps
+
+        def step(s, x):
+            return rk4(f_plant, x, a + s * h, a + (s + 1) * h)
+
+        return jax.lax.fori_loop(0, config.substeps, step, x)
+
     def interval(x, t):
         def plain(x):
-            h = dt / config.substeps
-            for s in range(config.substeps):
-                x = rk4(f_plant, x, t + s * h, t + (s + 1) * h)
-            return x
+            return substepped(x, t, t + dt)
 
         if events is None:
             return plain(x)
-
-        def segment(x, a, b):
-            h = (b - a) / config.substeps
-            for s in range(config.substeps):
-                x = rk4(f_plant, x, a + s * h, a + (s + 1) * h)
-            return x
 
         lane_inside = jnp.any((events > t) & (events < t + dt), axis=0)
 
@@ -220,9 +222,9 @@ def simulate(
             a = jnp.broadcast_to(t, batch)
             xs = x
             for j in range(pts.shape[0]):
-                xs = segment(xs, a, pts[j])
+                xs = substepped(xs, a, pts[j])
                 a = pts[j]
-            xs = segment(xs, a, t + dt)
+            xs = substepped(xs, a, t + dt)
             xp = plain(x)
             return [jnp.where(lane_inside, u, v) for u, v in zip(xs, xp, strict=True)]
 

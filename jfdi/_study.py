@@ -322,6 +322,10 @@ class Study:
             d["examples"] = list(self.examples)
         return d
 
+    def to_toml(self) -> str:
+        """The study as a TOML study file."""
+        return to_toml(self.to_dict())
+
     def replace(self, **kw) -> Study:
         return dataclasses.replace(self, **kw)
 
