@@ -4,7 +4,7 @@ Each sample's noise is a pure function of (scenario key, sample index, channel),
 gets the same noise whatever batch or chunk it runs in, and the generator runs on
 states-major ``(channel, batch)`` arrays without ``vmap``. The bits come from Threefry-2x32
 (20 rounds, the generator behind ``jax.random``), the normals from Box–Muller on 32-bit
-uniforms (tails are exact to about 6.6σ).
+uniforms (tails are exact to about 6.6σ), the sine taken from the cosine.
 """
 
 from __future__ import annotations
@@ -46,17 +46,24 @@ def scenario_keys(seed: int, index) -> UInt32[Array, " 2 *batch"]:
     return jnp.stack([a, b])
 
 
-def normals(key: UInt32[Array, " 2 *batch"], step, n: int, dtype) -> Float[Array, " n *batch"]:
-    """``n`` standard normals for sample ``step`` of each lane's key."""
-    npairs = (n + 1) // 2
+def normal_lanes(key, step, n: int, dtype) -> list:
+    """``n`` standard normals (a list of batch-shaped arrays) for sample ``step`` of each
+    lane's key ``(2, *batch)``."""
     step = jnp.asarray(step, jnp.uint32)
     out = []
-    for j in range(npairs):
-        b0, b1 = threefry2x32(key[0], key[1], step, jnp.uint32(j))
+    for j in range((n + 1) // 2):
+        b0, b1 = threefry2x32(key[0], key[1], step, np.uint32(j))
         scale = 2.0**-32
         u1 = (b0.astype(dtype) + 0.5) * scale
         u2 = (b1.astype(dtype) + 0.5) * scale
         rad = jnp.sqrt(-2.0 * jnp.log(u1))
-        ang = (2 * np.pi) * u2
-        out += [rad * jnp.cos(ang), rad * jnp.sin(ang)]
-    return jnp.stack(out[:n])
+        # cos(2πu₂) and sin(2πu₂) from one cosine: |sin| = sqrt(1 − cos²), sign from u₂ < ½.
+        c = jnp.cos((2 * np.pi) * u2)
+        sn = jnp.sqrt(jnp.maximum(1.0 - c * c, 0.0))
+        out += [rad * c, rad * jnp.where(u2 < 0.5, sn, -sn)]
+    return out[:n]
+
+
+def normals(key, step, n: int, dtype) -> Float[Array, " n *batch"]:
+    """``n`` standard normals for sample ``step`` of each lane's key, stacked."""
+    return jnp.stack(normal_lanes(key, step, n, dtype))

@@ -41,16 +41,22 @@ class Faults(eqx.Module):
         (``t_side`` defaults to ``t``): integrating a step that ends exactly on an onset
         passes the substep's midpoint, so the step sees the value on its own side."""
         ts = t if t_side is None else t_side
-        ramp = jnp.clip(
-            (t - self.t0) / jnp.where(self.t1 > self.t0, self.t1 - self.t0, 1.0), 0.0, 1.0
-        )
-        s = jnp.where(self.kind == ABRUPT, (ts >= self.t0).astype(self.value.dtype), ramp)
-        s = jnp.where(self.active, s, 0.0)
+        dtype = self.value.dtype
+        # Per fault slot, elementwise (a Python loop, not a reduction over the slot axis: the
+        # batch kernel stays one fused loop body).
+        steps = []
+        for j in range(self.n):
+            t0, t1 = self.t0[j], self.t1[j]
+            ramp = jnp.clip((t - t0) / jnp.where(t1 > t0, t1 - t0, 1.0), 0.0, 1.0)
+            sj = jnp.where(self.kind[j] == ABRUPT, (ts >= t0).astype(dtype), ramp)
+            steps.append(jnp.where(self.active[j], sj, 0.0))
         out = {}
         for i, name in enumerate(names):
             base = nominal[name]
-            hit = (self.param == i).astype(self.value.dtype)
-            out[name] = base + jnp.sum(hit * s * (self.value - base), axis=0)
+            v = base
+            for j in range(self.n):
+                v = v + jnp.where(self.param[j] == i, steps[j] * (self.value[j] - base), 0.0)
+            out[name] = v
         return out
 
     def event_times(self) -> list:

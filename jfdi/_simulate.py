@@ -17,6 +17,7 @@ leaving O(dt⁴).
 
 from __future__ import annotations
 
+import functools
 import math
 
 import equinox as eqx
@@ -26,7 +27,7 @@ from jaxtyping import Array, Float, Int
 
 from ._errors import JfdiInputError
 from ._ph import AbstractPortHamiltonian
-from ._random import normals
+from ._random import normal_lanes
 from ._scenario import DRIFT, Scenario
 
 STATUS = ("ok", "non-finite state")
@@ -170,7 +171,8 @@ def simulate(
         for i in range(faults.n)
     ]
     ev += list(model.input_jump_times())
-    events = jnp.stack([jnp.broadcast_to(jnp.asarray(e, dtype), batch) for e in ev]) if ev else None
+    events_list = [jnp.broadcast_to(jnp.asarray(e, dtype), batch) for e in ev]
+    events = jnp.stack(events_list) if ev else None
 
     def inputs(t, side=None):
         u = model.inputs(t, side).astype(dtype)
@@ -213,7 +215,9 @@ def simulate(
         if events is None:
             return plain(x)
 
-        lane_inside = jnp.any((events > t) & (events < t + dt), axis=0)
+        lane_inside = functools.reduce(
+            jnp.logical_or, [(e > t) & (e < t + dt) for e in events_list]
+        )
 
         def split(x):
             # Lanes with an instant inside the interval step onto it; the others keep exactly
@@ -235,7 +239,7 @@ def simulate(
         theta = faults.params_at(plant, names, t)
         y = model.evaluate_lanes(x, None, theta)[1]
         if config.noise:
-            z = normals(key, k, n + m, dtype)
+            z = normal_lanes(key, k, n + m, dtype)
             x = [xi + si * zi for xi, si, zi in zip(x, sig_x, z[:n], strict=True)]
             y = [yi + si * zi for yi, si, zi in zip(y, sig_y, z[n:], strict=True)]
         return x, y, inputs(t)
@@ -287,6 +291,7 @@ def simulate(
         score=zeros,
         alarm=nan,
         cross=jnp.full((grid.shape[0], *batch), jnp.nan, dtype),
+        next_thr=jnp.broadcast_to(jnp.min(grid), batch) if grid.shape[0] else zeros,
         rmax=zl,
         xmax=[jnp.abs(v) for v in xm0],
         finite=jnp.ones(batch, bool),
@@ -348,10 +353,19 @@ def simulate(
             r = [a - b for a, b in zip(xm, xh, strict=True)]
         a = jnp.abs(rd)
         alarm = jnp.where(jnp.isnan(c["alarm"]) & (a > thr), t, c["alarm"])
+        cross, next_thr = c["cross"], c["next_thr"]
         if grid.shape[0]:
-            cross = jnp.where(jnp.isnan(c["cross"]) & (a > _bcast(grid, a[None])), t, c["cross"])
-        else:
-            cross = c["cross"]
+            # The (grid, lane) table changes only when some lane passes its lowest threshold
+            # not yet crossed: rare after the start, so that update sits behind a branch.
+            def update(cn):
+                cr, _ = cn
+                cr = jnp.where(jnp.isnan(cr) & (a > _bcast(grid, a[None])), t, cr)
+                left = jnp.where(jnp.isnan(cr), _bcast(grid, cr), jnp.inf)
+                return cr, jnp.min(left, axis=0)
+
+            cross, next_thr = jax.lax.cond(
+                jnp.any(a > next_thr), update, lambda cn: cn, (cross, next_thr)
+            )
         return dict(
             e=e,
             ein=ein,
@@ -369,6 +383,7 @@ def simulate(
             score=jnp.maximum(c["score"], a),
             alarm=alarm,
             cross=cross,
+            next_thr=next_thr,
             rmax=[jnp.maximum(u_, jnp.abs(v)) for u_, v in zip(c["rmax"], r, strict=True)],
             xmax=[jnp.maximum(u_, jnp.abs(v)) for u_, v in zip(c["xmax"], xm, strict=True)],
             finite=c["finite"],

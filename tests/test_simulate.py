@@ -448,16 +448,10 @@ def test_batched_lane_equals_alone_with_substeps(model):
     np.testing.assert_allclose(batched, alone, rtol=1e-13, atol=0)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason="BUG: with substeps > 1 the states-major batched plant takes the split branch for "
-    "every lane when any lane has an event in the interval (jnp.any over the batch in "
-    "_simulate.interval), so the other lanes integrate that interval with one RK4 step of dt "
-    "instead of substeps steps: a lane's result depends on its batch",
-)
 def test_batch_composition_does_not_change_a_lane(model):
-    # Neighbour with a fault instant inside a sample interval.
+    """A batch-mate's fault instant inside a sample interval splits that interval for the
+    batch-mate only: this lane keeps its plain substeps (regression: the split used to be
+    taken for the whole batch, changing other lanes at the 1e-10 level)."""
     alone, batched = plant_alone_and_in_batch(
         model, jfdi.make_scenario(model, [F("b", 0.8, 0.505)])
     )
@@ -572,7 +566,10 @@ def test_cli_subprocess(tmp_path):
     """The real ``jfdi simulate`` process: bad input → exit 2, one stderr line, no traceback,
     no file; a valid run's CSV and report."""
     good = tmp_path / "good.csv"
-    jobs = {"good": [*CLI_BASE, "--fault", "b=1@0.5", "--out", str(good)]}
+    # 101 samples at dt = 1 ms (not 1 s at 10 ms: with the default max_step of 1 ms that is
+    # 10 RK4 substeps per sample, whose compile currently takes minutes).
+    valid = ["simulate", "dc_motor", "--t-end", "0.1", "--dt", "0.001", "--fault", "Ra=1.3@0.05"]
+    jobs = {"good": [*valid, "--out", str(good)]}
     jobs.update({case: bad_args(case, tmp_path) for case in SUBPROCESS_CASES})
     with concurrent.futures.ThreadPoolExecutor(3) as pool:
         futures = {c: pool.submit(run_cli, *a) for c, a in jobs.items()}
@@ -590,16 +587,16 @@ def test_cli_subprocess(tmp_path):
     assert r.returncode == 0, r.stderr
     assert "Traceback" not in r.stderr
     assert "alarm at t =" in r.stdout
-    assert "isolated class: {b}" in r.stdout
+    assert "isolated class: {Ra}" in r.stdout
     with good.open() as fh:
         rows = list(csv.reader(fh))
     header, data = rows[0], np.array(rows[1:], float)
     assert header[:8] == ["t", "phi_a", "p", "phi_e", "R_d", "r_phi_a", "r_p", "r_phi_e"]
     assert len(set(header)) == len(header)
     assert data.shape == (101, len(header))
-    np.testing.assert_allclose(data[:, 0], np.arange(101) * 0.01, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(data[:, 0], np.arange(101) * 0.001, rtol=0, atol=1e-12)
     assert np.all(np.isfinite(data))
     rd = data[:, header.index("R_d")]
-    before = data[:, 0] < 0.5
-    assert np.max(np.abs(rd[before])) < 1e-3 < rd[-1]
+    before = data[:, 0] < 0.05
+    assert np.max(np.abs(rd[before])) < 1e-5 < 1e-2 < rd[-1]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["good.csv"]  # no temporary left
