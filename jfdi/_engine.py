@@ -42,9 +42,11 @@ def grid_factors(g: int) -> np.ndarray:
 
 
 def chunk_size(study: Study, model) -> int:
-    """Lanes per chunk: the study's ``chunk``, else what 2 % of free memory holds (the kernel
-    keeps O(states + grid) numbers per lane, nothing per step), capped at 4096 so progress
-    and resume stay fine-grained."""
+    """Lanes per chunk: the study's ``chunk``, else about an eighth of the study (so progress,
+    resume and distribution have several chunks), at least 256 lanes (a chunk that small is
+    already as fast per lane: the loop is compute-bound) and at most 4096 or what 2 % of free
+    memory holds (the kernel keeps O(states + grid) numbers per lane, nothing per step);
+    a whole number of lanes per local device."""
     nd = len(jax.devices())
     if study.chunk:
         return int(study.chunk)
@@ -53,8 +55,9 @@ def chunk_size(study: Study, model) -> int:
         avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
     except (ValueError, OSError):
         avail = 1 << 30
-    size = int(max(64, min(4096, study.scenarios, avail * 0.02 // per_lane)))
-    return -(-size // nd) * nd  # whole lanes per device
+    cap = int(max(256, min(4096, avail * 0.02 // per_lane)))
+    size = min(cap, max(256, -(-study.scenarios // 8)), max(study.scenarios, 1))
+    return -(-size // nd) * nd
 
 
 def _chunk_kernel(model, arrays, config, detector):
@@ -379,12 +382,28 @@ def run_study(
         elif any(not p.name.startswith(".") for p in out.iterdir()):
             raise JfdiInputError(f"{out}: exists and is not a jfdi results folder")
     size = chunk_size(study, model)
+    client = None
+    if scheduler is not None:
+        from ._distributed import connect
+
+        client = connect(scheduler)  # before DIR exists: an unreachable scheduler leaves none
     out.mkdir(parents=True, exist_ok=True)
     with _Lock(out / ".lock"):
-        return _run_locked(study, model, out, spec, size, progress, scheduler, log)
+        try:
+            return _run_locked(study, model, out, spec, size, progress, client, log)
+        finally:
+            if client is not None:
+                _close(client)
 
 
-def _run_locked(study, model, out, spec, size, progress, scheduler, log):
+def _close(client):
+    cluster = getattr(client, "cluster", None)
+    client.close()
+    if cluster is not None:
+        cluster.close()
+
+
+def _run_locked(study, model, out, spec, size, progress, client, log):
     from ._report import report
 
     started = datetime.datetime.now(datetime.UTC).isoformat()
@@ -420,20 +439,34 @@ def _run_locked(study, model, out, spec, size, progress, scheduler, log):
     iso_table = isolation_table(model)
     runner = make_runner(study, model, thr, size)
 
+    def store_bytes(c, data: bytes):
+        atomic_write_bytes(cdir / f"chunk-{c:05d}.parquet", data)
+
     def store(c, lo, hi, summary):
-        df = chunk_frame(study, model, iso_table, table, lo, hi, summary, thr, iso)
         import io
 
+        df = chunk_frame(study, model, iso_table, table, lo, hi, summary, thr, iso)
         buf = io.BytesIO()
         df.to_parquet(buf, index=False)
-        atomic_write_bytes(cdir / f"chunk-{c:05d}.parquet", buf.getvalue())
+        store_bytes(c, buf.getvalue())
 
     t_start = time.perf_counter()
-    if scheduler is not None:
+    if client is not None:
         from ._distributed import run_chunks_dask
+        from ._models import load_bond_graph
 
         run_chunks_dask(
-            scheduler, study, todo, size, thr, iso.tolist(), out, log=log, progress=progress
+            client,
+            study,
+            load_bond_graph(study.model),
+            table,
+            todo,
+            size,
+            thr,
+            iso.tolist(),
+            store_bytes,
+            log=log,
+            progress=progress,
         )
     else:
         total = sum(hi - lo for _, lo, hi in todo)
@@ -466,7 +499,7 @@ def _run_locked(study, model, out, spec, size, progress, scheduler, log):
         "versions": _versions(),
         "dtype": study.dtype,
         "backend": jax.default_backend(),
-        "scheduler": scheduler,
+        "scheduler": None if client is None else str(client.scheduler.address),
     }
     summary = report(out, study=res_study, model=model, log=log)
     _examples(study, model, out / "figures")

@@ -121,6 +121,13 @@ def make_scenario(
 _simulate_jit = eqx.filter_jit(simulate)
 
 
+@eqx.filter_jit
+def _simulate_vmap(model, scenarios, config, detector):
+    return jax.vmap(lambda s: simulate(model, s, config, detector, True), in_axes=-1, out_axes=-1)(
+        scenarios
+    )
+
+
 def stack_scenarios(scenarios) -> Scenario:
     """Stack scenarios (same model and fault-slot count) along a new trailing batch axis."""
     return jax.tree.map(lambda *xs: jnp.stack(xs, axis=-1), *scenarios)
@@ -249,7 +256,11 @@ def run_single(
             lanes.append(
                 eqx.tree_at(lambda s: s.faults, h, make_faults(model, (), scenario.faults.n))
             )
-    summary, traj = _simulate_jit(model, stack_scenarios(lanes), config, detector, True)
+    batch = stack_scenarios(lanes)
+    if config.plant == "diffrax":  # an adaptive solve per lane: vmap over the lanes
+        summary, traj = _simulate_vmap(model, batch, config, detector)
+    else:
+        summary, traj = _simulate_jit(model, batch, config, detector, True)
     traj = {k: np.asarray(v)[..., 0] for k, v in traj.items()}
     status = "ok" if int(summary.status[0]) == 0 else "non-finite state"
     if calibrate:

@@ -164,13 +164,6 @@ def test_diffrax_plant_matches_scipy(model):
     assert np.all(err < 1e-6), err
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=ValueError,
-    reason="BUG: run_single always batches its lanes (scenario + calibration replicates, "
-    "stack_scenarios adds a trailing axis even for one lane) and _diffrax_plant rejects "
-    "batched x0, so run_single(plant='diffrax') always raises ValueError",
-)
 def test_run_single_diffrax_plant_matches_scipy(model):
     faults = [ABRUPT_B, DRIFT_LA]
     run = jfdi.run_single(model, faults, t_end=2.0, dt=DT, plant="diffrax")

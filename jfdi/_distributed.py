@@ -1,0 +1,154 @@
+"""Running a study's chunks as tasks on a Dask cluster (``jfdi run --scheduler``).
+
+The client keeps the store: it generates the scenarios, sends each task its chunk's slice of
+the scenario table, and writes each returned chunk atomically into the same files as a local
+run, so resume works the same and workers need no shared file system. Workers keep one
+compiled kernel per study in memory (one compile per worker, not per chunk). Dask reschedules
+the tasks of a worker that dies; each chunk is written once, by the client, when its first
+result arrives.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import time
+
+from ._errors import JfdiInputError
+
+CONNECT_TIMEOUT_S = 10
+_CACHE: dict = {}  # on workers: (study, size, threshold) -> (model, runner, table)
+
+
+def connect(scheduler: str):
+    """A ``dask.distributed.Client`` for ``ADDRESS`` or ``local[:N]`` (a LocalCluster of N
+    single-threaded worker processes; default: one per core). Raises JfdiInputError, within
+    about ``CONNECT_TIMEOUT_S``, when the scheduler cannot be reached."""
+    try:
+        from dask.distributed import Client, LocalCluster
+    except ImportError:
+        raise JfdiInputError("--scheduler needs Dask: pip install 'jfdi[distributed]'") from None
+    if scheduler == "local" or scheduler.startswith("local:"):
+        n = scheduler.partition(":")[2]
+        try:
+            n = int(n) if n else (os.cpu_count() or 1)
+        except ValueError:
+            raise JfdiInputError(f"--scheduler {scheduler}: N must be an integer") from None
+        if n < 1:
+            raise JfdiInputError(f"--scheduler {scheduler}: N must be at least 1")
+        # One XLA device per worker process: the processes are the parallelism.
+        with _env(XLA_FLAGS="--xla_force_host_platform_device_count=1"):
+            cluster = LocalCluster(
+                n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None
+            )
+        return Client(cluster)
+    try:
+        return Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S}s")
+    except (OSError, TimeoutError, ValueError) as e:
+        msg = str(e).splitlines()[0] if str(e) else type(e).__name__
+        raise JfdiInputError(
+            f"--scheduler {scheduler}: cannot reach the Dask scheduler ({msg})"
+        ) from None
+
+
+@contextlib.contextmanager
+def _env(**values):
+    old = {k: os.environ.get(k) for k in values}
+    os.environ.update(values)
+    try:
+        yield
+    finally:
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def _chunk_task(study, graph, table, lo, hi, size, threshold, iso):
+    """On a worker: run scenarios [lo, hi) (``table`` holds just that slice) → parquet bytes."""
+    import io
+
+    import numpy as np
+
+    from ._engine import chunk_frame, make_runner
+    from ._isolation import isolation_table
+
+    key = (repr(study.to_dict()), size, threshold)
+    if key not in _CACHE:
+        model = graph.to_model()
+        _CACHE.clear()  # one study at a time per worker
+        _CACHE[key] = (model, make_runner(study, model, threshold, size), isolation_table(model))
+    model, runner, iso_table = _CACHE[key]
+    n = hi - lo
+    summary = runner.run(table, 0, n, index_offset=lo)
+    df = chunk_frame(study, model, iso_table, table, 0, n, summary, threshold, np.asarray(iso))
+    df["scenario"] = np.arange(lo, hi, dtype=np.int64)
+    buf = io.BytesIO()
+    df.to_parquet(buf, index=False)
+    return buf.getvalue()
+
+
+def run_chunks_dask(
+    client,
+    study,
+    model_graph,
+    table,
+    todo,
+    size,
+    threshold,
+    iso,
+    store,
+    *,
+    log=print,
+    progress=None,
+):
+    """Submit the chunks ``todo`` [(c, lo, hi)], storing each result with ``store(c, data)``
+    as it arrives."""
+    from dask.distributed import as_completed
+
+    from ._engine import _progress
+    from ._study import ScenarioTable
+
+    def part(lo, hi):
+        return ScenarioTable(
+            *(
+                getattr(table, f)[..., lo:hi]
+                for f in ("param", "kind", "magnitude", "onset", "t1", "noise", "plant_scale")
+            )
+        )
+
+    futures = {}
+    for c, lo, hi in todo:
+        f = client.submit(
+            _chunk_task,
+            study,
+            model_graph,
+            part(lo, hi),
+            lo,
+            hi,
+            size,
+            threshold,
+            list(iso),
+            key=f"jfdi-{study.name}-{study.seed}-{c}",
+            pure=False,
+            retries=2,
+        )
+        futures[f] = (c, lo, hi)
+    total = sum(hi - lo for _, lo, hi in todo)
+    bar = _progress(total, progress)
+    done, t0 = 0, time.perf_counter()
+    for fut in as_completed(list(futures)):
+        c, lo, hi = futures[fut]
+        store(c, fut.result())
+        done += hi - lo
+        if bar is not None:
+            bar.update(hi - lo)
+        else:
+            el = time.perf_counter() - t0
+            log(
+                f"chunk {c + 1}: {done}/{total} scenarios, {done / max(el, 1e-9):.0f} "
+                f"scenarios/s ({len(client.scheduler_info()['workers'])} workers)"
+            )
+    if bar is not None:
+        bar.close()
