@@ -11,7 +11,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
+
+# Both cores, as the engine uses them: one XLA host device per core, lanes split over them.
+os.environ.setdefault("XLA_FLAGS", f"--xla_force_host_platform_device_count={os.cpu_count()}")
 
 import jax
 import jax.numpy as jnp
@@ -65,8 +69,7 @@ def make_kernel(n_steps: int, noise: bool, dtype):
         g = k * e
         return VA - Ra * ia - g * w, g * ia - b * w, VE - Re * ie
 
-    @jax.jit
-    def run(th0, idx, target, t0, t1, kind, k0, k1, sigma):
+    def run_local(th0, idx, target, t0, t1, kind, k0, k1, sigma):
         B = idx.shape[0]
         z = jnp.zeros(B, dtype)
         Ra, La, k, J, b, Re, Le = [jnp.asarray(v, dtype) for v in NOMINAL]
@@ -115,6 +118,14 @@ def make_kernel(n_steps: int, noise: bool, dtype):
         c, _ = jax.lax.scan(body, c0, jnp.arange(1, n_steps + 1, dtype=jnp.int32))
         return c[-1]
 
+    P = jax.sharding.PartitionSpec
+    mesh = jax.sharding.Mesh(np.array(jax.devices()), ("lanes",))
+    lane = P("lanes")
+    run = jax.jit(
+        jax.shard_map(
+            run_local, mesh=mesh, in_specs=(P(), *[lane] * 7, P()), out_specs=lane, check_vma=False
+        )
+    )
     return run
 
 

@@ -70,7 +70,10 @@ def variants(tmp: Path, noise: bool, quick: bool):
 
     q = quick
     return {
-        "scipy": ((4, 12) if q else (20, 60), lambda n: [py, "baselines.py", "scipy", str(n), *nn]),
+        "scipy": (
+            (10, 30) if q else (30, 90),
+            lambda n: [py, "baselines.py", "scipy", str(n), *nn],
+        ),
         "numpy": (
             (128, 384) if q else (1024, 3072),
             lambda n: [py, "baselines.py", "numpy", str(n), *nn],

@@ -234,12 +234,14 @@ def simulate(
 
         return jax.lax.cond(jnp.any(lane_inside), split, plain, x)
 
-    def measure(x, k):
+    def noise_at(k):
+        return normal_lanes(key, k, n + m, dtype) if config.noise else []
+
+    def measure(x, k, z):
         t = k * dt
         theta = faults.params_at(plant, names, t)
         y = model.evaluate_lanes(x, None, theta)[1]
         if config.noise:
-            z = normal_lanes(key, k, n + m, dtype)
             x = [xi + si * zi for xi, si, zi in zip(x, sig_x, z[:n], strict=True)]
             y = [yi + si * zi for yi, si, zi in zip(y, sig_y, z[n:], strict=True)]
         return x, y, inputs(t)
@@ -267,7 +269,8 @@ def simulate(
         return sum(yi * ui for yi, ui in zip(y, u, strict=True)) if m else jnp.zeros(batch, dtype)
 
     # -- sample 0 ------------------------------------------------------------------------
-    xm0, ym0, u0 = measure(x0, jnp.asarray(0, jnp.int32))
+    k0 = jnp.asarray(0, jnp.int32)
+    xm0, ym0, u0 = measure(x0, k0, noise_at(k0))
     f0, p0 = evaluate_nominal(xm0, u0)
     s0 = supplied(ym0, u0)
     h0 = model.hamiltonian_lanes(xm0, nominal)
@@ -296,6 +299,10 @@ def simulate(
         xmax=[jnp.abs(v) for v in xm0],
         finite=jnp.ones(batch, bool),
         rd=zeros,
+        # Sample k's normals are drawn in step k − 1 and carried: as loop state they are
+        # computed once; drawn in place, XLA fuses (recomputes) the integer hash into each
+        # of their consumers.
+        z=noise_at(jnp.asarray(1, jnp.int32)),
     )
     corrected = detector.quadrature == "corrected"
 
@@ -411,8 +418,10 @@ def simulate(
         for xi in x:
             ok = ok & jnp.isfinite(xi)
         c = dict(c, finite=ok)
-        xm, ym, u = measure(x, k)
+        xm, ym, u = measure(x, k, c["z"])
+        z_next = noise_at(k + 1)
         c = detector_update(c, xm, ym, u, k, t)
+        c["z"] = z_next
         return c, (record(x, xm, u, ym, c, t) if save else None)
 
     ks = jnp.arange(1, config.n_steps + 1, dtype=jnp.int32)
