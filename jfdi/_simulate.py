@@ -152,6 +152,11 @@ def simulate(
     nominal = {k: v.astype(dtype) for k, v in model.params.items()}
     plant = {k: jnp.asarray(v, dtype) for k, v in scenario.plant_params.items()}
     faults = scenario.faults
+    faults = eqx.tree_at(
+        lambda f: (f.value, f.t0, f.t1),
+        faults,
+        (faults.value.astype(dtype), faults.t0.astype(dtype), faults.t1.astype(dtype)),
+    )
     n, m = model.n_states, model.n_inputs
     dt = jnp.asarray(config.dt, dtype)
     batch = jnp.broadcast_shapes(
