@@ -311,15 +311,24 @@ def simulate(
     )
     corrected = detector.quadrature == "corrected"
 
-    def deriv(v, v1, v2, k):
-        # Backward difference at sample k (second order once two past samples exist).
-        return jnp.where(k >= 2, (3 * v - 4 * v1 + v2) / (2 * dt), (v - v1) / dt)
+    def deriv(v, v1, v2):
+        # Backward difference at sample k from samples k, k − 1, k − 2. At k = 1 there is
+        # no sample −1 (v2 holds sample 0): the value is off, but unused — the start
+        # derivative is set to it, so the correction there is zero.
+        return (3 * v - 4 * v1 + v2) / (2 * dt)
 
     def deriv_start(v, v1, v2):
         # Forward difference at sample k - 2 from samples k - 2, k - 1, k.
         return (-3 * v2 + 4 * v1 - v) / (2 * dt)
 
+    def blend(w, a, b):
+        # w ? a : b for a scalar 0/1 weight, as arithmetic: a select on a scalar predicate
+        # keeps XLA's CPU loops from vectorising (≈ 20 % of the kernel here).
+        return w * a + (1 - w) * b
+
     def detector_update(c, xm, ym, u, k, t):
+        at1 = (k == 1).astype(dtype)
+        at2 = (k == 2).astype(dtype)
         f, p = evaluate_nominal(xm, u)
         s = supplied(ym, u)
         g = s - p
@@ -331,28 +340,29 @@ def simulate(
         dg0 = c["dg0"]
         if corrected:
             # Euler–Maclaurin: ∫ = trapezoid − dt²/12·(g'(t) − g'(0)) + O(dt⁴).
-            dg = deriv(g, c["g"], c["g2"], k)
-            dg0 = jnp.where(k == 2, deriv_start(g, c["g"], c["g2"]), jnp.where(k < 2, dg, dg0))
+            dg = deriv(g, c["g"], c["g2"])
+            dg0 = blend(at2, deriv_start(g, c["g"], c["g2"]), blend(at1, dg, dg0))
             rd = rd - dt**2 / 12 * (dg - dg0)
         rt, dfw = c["rt"], c["dfw"]
         if detector.form == "measured":
-            restart = (k % detector.window == 0) if detector.window else None
-            first = (k < detector.window) if detector.window else True
+            if detector.window:
+                restart = (k % detector.window == 0).astype(dtype)
+                first2 = at2 * (k < detector.window).astype(dtype)
+            else:
+                restart, first2 = None, at2
             rt_new, dfw_new, r = [], [], []
             for i in range(n):
                 ri = rt[i] + (xm[i] - c["xm"][i]) - dt / 2 * (c["f"][i] + f[i])
                 if restart is not None:
-                    ri = jnp.where(restart, 0.0, ri)
+                    ri = ri * (1 - restart)
                 rt_new.append(ri)
                 if corrected:
-                    df = deriv(f[i], c["f"][i], c["f2"][i], k)
-                    w = jnp.where(
-                        (k == 2) & first,
-                        deriv_start(f[i], c["f"][i], c["f2"][i]),
-                        jnp.where(k < 2, df, dfw[i]),
+                    df = deriv(f[i], c["f"][i], c["f2"][i])
+                    w = blend(
+                        first2, deriv_start(f[i], c["f"][i], c["f2"][i]), blend(at1, df, dfw[i])
                     )
                     if restart is not None:
-                        w = jnp.where(restart, df, w)
+                        w = blend(restart, df, w)
                     dfw_new.append(w)
                     ri = ri + dt**2 / 12 * (df - w)
                 else:
