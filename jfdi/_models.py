@@ -2,30 +2,30 @@
 
 from __future__ import annotations
 
-from importlib import resources
+import tomllib
 from pathlib import Path
 
 from ._bondgraph import BondGraph
 from ._errors import ModelError
+from ._resources import builtin_names, looks_like_path, read_builtin
 
 
 def builtin_models() -> list[str]:
     """Names of the built-in models."""
-    files = resources.files("jfdi.models").iterdir()
-    return sorted(f.name.removesuffix(".toml") for f in files if f.name.endswith(".toml"))
+    return builtin_names("jfdi.models")
 
 
 def load_bond_graph(model: str | Path) -> BondGraph:
     """The bond graph of a built-in model name or of a TOML model file."""
-    path = Path(model)
-    if path.suffix == ".toml" or path.exists() or "/" in str(model):
-        return BondGraph.from_file(path)
+    if looks_like_path(model):
+        return BondGraph.from_file(Path(model))
     if str(model) in builtin_models():
-        res = resources.files("jfdi.models") / f"{model}.toml"
-        with resources.as_file(res) as p:
-            bg = BondGraph.from_file(p)
-        bg.source = f"<built-in model {model}>"
-        return bg
+        source = f"<built-in model {model}>"
+        try:
+            data = tomllib.loads(read_builtin("jfdi.models", str(model)))
+        except tomllib.TOMLDecodeError as e:  # a broken package, not user input
+            raise RuntimeError(f"{source}: {e}") from None
+        return BondGraph.from_dict(data, source=source)
     raise ModelError(
         f"{model}: no such model file or built-in model (built-ins: {', '.join(builtin_models())})"
     )

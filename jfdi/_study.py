@@ -5,13 +5,13 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ._errors import JfdiInputError
+from ._resources import builtin_names, looks_like_path, read_builtin
 
 _TOP = {
     "name",
@@ -356,21 +356,19 @@ def to_toml(d: dict) -> str:
 
 
 def builtin_studies() -> list[str]:
-    files = resources.files("jfdi.studies").iterdir()
-    return sorted(f.name.removesuffix(".toml") for f in files if f.name.endswith(".toml"))
+    """Names of the built-in studies."""
+    return builtin_names("jfdi.studies")
 
 
 def load_study(study) -> Study:
     """A :class:`Study`, a study file path, or a built-in study name."""
     if isinstance(study, Study):
         return study
-    p = Path(study)
-    if p.suffix == ".toml" or p.exists() or "/" in str(study):
-        return Study.from_file(p)
+    if looks_like_path(study):
+        return Study.from_file(Path(study))
     if str(study) in builtin_studies():
-        res = resources.files("jfdi.studies") / f"{study}.toml"
-        with resources.as_file(res) as f:
-            return Study.from_dict(tomllib.loads(f.read_text()), source=f"<built-in study {study}>")
+        text = read_builtin("jfdi.studies", str(study))
+        return Study.from_dict(tomllib.loads(text), source=f"<built-in study {study}>")
     raise JfdiInputError(
         f"{study}: no such study file or built-in study (built-ins: {', '.join(builtin_studies())})"
     )
