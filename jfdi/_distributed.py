@@ -17,6 +17,7 @@ import time
 from ._errors import JfdiInputError
 
 CONNECT_TIMEOUT_S = 10
+WORKER_XLA_FLAGS = "--xla_force_host_platform_device_count=1"
 _CACHE: dict = {}  # on workers: (study, size, threshold) -> (model, runner, table)
 
 
@@ -36,12 +37,16 @@ def connect(scheduler: str):
             raise JfdiInputError(f"--scheduler {scheduler}: N must be an integer") from None
         if n < 1:
             raise JfdiInputError(f"--scheduler {scheduler}: N must be at least 1")
-        # One XLA device per worker process: the processes are the parallelism.
-        with _env(XLA_FLAGS="--xla_force_host_platform_device_count=1"):
+        # One XLA device per worker process, each process pinned to its own core: the
+        # processes are the parallelism (XLA splits its loops over every core it may use, so
+        # unpinned workers would fight over the same cores).
+        with _env(XLA_FLAGS=WORKER_XLA_FLAGS):
             cluster = LocalCluster(
                 n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None
             )
-        return Client(cluster)
+        client = Client(cluster)
+        client.register_plugin(_pin_to_core_plugin())
+        return client
     try:
         return Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S}s")
     except (OSError, TimeoutError, ValueError) as e:
@@ -49,6 +54,27 @@ def connect(scheduler: str):
         raise JfdiInputError(
             f"--scheduler {scheduler}: cannot reach the Dask scheduler ({msg})"
         ) from None
+
+
+def _pin_to_core_plugin():
+    """A Dask worker plugin pinning a local worker process to core ``name mod cores`` before
+    JAX starts in it (XLA sizes its thread pool from the CPUs a process may run on)."""
+    from dask.distributed import WorkerPlugin
+
+    class PinToCore(WorkerPlugin):
+        name = "jfdi-pin-to-core"
+
+        def setup(self, worker):
+            if not hasattr(os, "sched_getaffinity"):
+                return
+            cores = sorted(os.sched_getaffinity(0))
+            try:
+                index = int(worker.name)
+            except (TypeError, ValueError):
+                return
+            os.sched_setaffinity(0, {cores[index % len(cores)]})
+
+    return PinToCore()
 
 
 @contextlib.contextmanager
