@@ -71,15 +71,15 @@ def variants(tmp: Path, noise: bool, quick: bool):
     q = quick
     return {
         "scipy": (
-            (10, 30) if q else (30, 90),
+            (10, 30) if q else (50, 250),
             lambda n: [py, "baselines.py", "scipy", str(n), *nn],
         ),
         "numpy": (
-            (128, 384) if q else (1024, 3072),
+            (128, 384) if q else (1024, 4096),
             lambda n: [py, "baselines.py", "numpy", str(n), *nn],
         ),
-        "floor": ((1024, 3072) if q else (4096, 16384), lambda n: [py, "floor.py", str(n), *nn]),
-        "jfdi": ((1024, 3072) if q else (4096, 16384), jfdi_cmd),
+        "floor": ((1024, 3072) if q else (8192, 40960), lambda n: [py, "floor.py", str(n), *nn]),
+        "jfdi": ((1024, 3072) if q else (8192, 40960), jfdi_cmd),
     }
 
 

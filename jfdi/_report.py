@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import io
 import json
 import math
 from pathlib import Path
@@ -11,21 +10,64 @@ import numpy as np
 
 from ._errors import JfdiInputError
 from ._metrics import confusion, rate, roc_auc, roc_curve, threshold_for_far
-from ._store import atomic_write_bytes, atomic_write_text
+from ._store import atomic_write_text
+
+
+def _chunk_files(out: Path) -> list[Path]:
+    return sorted((out / "chunks").glob("chunk-*.parquet"))
+
+
+def _results_table(out: Path):
+    """All results as one Arrow table (chunks hold consecutive scenarios, in file order)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    files = _chunk_files(out)
+    if not files:
+        if (out / "scenarios.parquet").exists():
+            return pq.read_table(out / "scenarios.parquet")
+        raise JfdiInputError(f"{out}: no study results here")
+    return pa.concat_tables([pq.read_table(f) for f in files])
 
 
 def load_results(out):
-    """All finished chunks of a results folder as one DataFrame, sorted by scenario."""
-    import pandas as pd
+    """All finished results of a results folder as one pandas DataFrame, by scenario."""
+    return _results_table(Path(out)).to_pandas()
 
-    out = Path(out)
-    files = sorted((out / "chunks").glob("chunk-*.parquet"))
-    if not files:
-        if (out / "scenarios.parquet").exists():
-            return pd.read_parquet(out / "scenarios.parquet")
-        raise JfdiInputError(f"{out}: no study results here")
-    df = pd.concat([pd.read_parquet(f) for f in files], ignore_index=True)
-    return df.sort_values("scenario", kind="stable").reset_index(drop=True)
+
+def _write_parquet(path: Path, table) -> None:
+    """Write atomically, streaming row groups (no second in-memory copy of the file)."""
+    import os
+    import tempfile
+
+    import pyarrow.parquet as pq
+
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        pq.write_table(table, tmp, row_group_size=1 << 16)
+        with open(tmp, "rb+") as f:
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _frame_and_grid(table):
+    """The per-scenario columns as a compact DataFrame (strings as categoricals) and the
+    threshold-grid crossing times as an (scenario, grid) array, without Python objects per
+    row: a million-scenario study stays small."""
+    n = table.num_rows
+    if "alarm_grid" in table.column_names:
+        col = table.column("alarm_grid").combine_chunks()
+        flat = col.flatten().to_numpy(zero_copy_only=False).astype(float)
+        grid = flat.reshape(n, -1) if n else np.zeros((0, 0))
+        table = table.drop_columns(["alarm_grid"])
+    else:
+        grid = np.zeros((n, 0))
+    return table.to_pandas(strings_to_categorical=True), grid
 
 
 def _clean(v):
@@ -54,8 +96,10 @@ def _magnitude_bins(mag: np.ndarray, n: int = 6) -> tuple[np.ndarray, list[str]]
     return np.where(a > 0, idx, -1), [f"{edges[i]:.3g}–{edges[i + 1]:.3g}" for i in range(n)]
 
 
-def summarize(df, study, model, table) -> dict:
-    """The summary dict of a study's per-scenario results."""
+def summarize(df, study, model, table, grid=None) -> dict:
+    """The summary dict of a study's per-scenario results (``grid``: the alarm-grid crossing
+    times as a (scenario, grid) array; default: from ``df["alarm_grid"]``)."""
+    grid_times = grid
     ok = (df["status"] == "ok").to_numpy()
     faulty = (df["fault"] != "none").to_numpy()
     score = df["score"].to_numpy(float)
@@ -176,7 +220,10 @@ def summarize(df, study, model, table) -> dict:
     # Threshold sweep from the stored first-crossing times (no re-simulation).
     from ._engine import grid_factors
 
-    grid_t = np.stack(df["alarm_grid"].to_numpy()) if len(df) else np.zeros((0, 0))
+    if grid_times is not None:
+        grid_t = np.asarray(grid_times, float)
+    else:
+        grid_t = np.stack(df["alarm_grid"].to_numpy()) if len(df) else np.zeros((0, 0))
     factors = grid_factors(grid_t.shape[1]) if grid_t.size else np.zeros(0)
     sweep = []
     onset = df["onset"].to_numpy(float)
@@ -213,12 +260,13 @@ def report(out, *, study=None, model=None, log=print) -> dict:
         study = Study.from_file(out / "study.toml")
     if model is None:
         model = load_model(study.model)
-    df = load_results(out)
-    buf = io.BytesIO()
-    df.to_parquet(buf, index=False)
-    atomic_write_bytes(out / "scenarios.parquet", buf.getvalue())
+    results = _results_table(out)
+    if _chunk_files(out):
+        _write_parquet(out / "scenarios.parquet", results)
+    df, grid = _frame_and_grid(results)
+    del results
     table = isolation_table(model)
-    s = summarize(df, study, model, table)
+    s = summarize(df, study, model, table, grid)
     atomic_write_text(out / "summary.json", json.dumps(s, indent=2))
     from ._figures import study_figures
 
