@@ -102,7 +102,9 @@ def _chunk_task(study, graph, table, lo, hi, size, threshold, iso):
 
     key = (repr(study.to_dict()), size, threshold)
     if key not in _CACHE:
-        model = graph.to_model()
+        from ._study import apply_sources
+
+        model = apply_sources(study, graph.to_model())
         _CACHE.clear()  # one study at a time per worker
         _CACHE[key] = (model, make_runner(study, model, threshold, size), isolation_table(model))
     model, runner, iso_table = _CACHE[key]

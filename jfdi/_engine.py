@@ -27,6 +27,7 @@ from ._store import atomic_write_bytes, atomic_write_text
 from ._study import (
     ScenarioTable,
     Study,
+    apply_sources,
     generate_scenarios,
     load_study,
     to_toml,
@@ -368,6 +369,7 @@ def run_study(
         study = study.replace(scenarios=int(scenarios))
     model = load_model(study.model)
     validate_against_model(study, model)
+    model = apply_sources(study, model)
     out = Path(out)
     spec = _spec_identity(study)
     spec_path = out / "spec.json"

@@ -89,6 +89,7 @@ class Study:
     calibration: int = 256
     grid: int = 25
     examples: tuple[str, ...] = ()
+    sources: tuple[tuple[str, float], ...] = ()  # source name -> value (constant or offset)
     source: str = "<study>"
 
     # -- reading ---------------------------------------------------------------------------
@@ -149,8 +150,13 @@ class Study:
         if kw["dtype"] not in ("float64", "float32"):
             raise err(f"'dtype' must be float64 or float32 (got {kw['dtype']!r})")
         kw["chunk"] = num(d, "chunk", "", integer=True, default=0)
-        if "sources" in d:
-            raise err("'sources' overrides are not supported yet; edit the model file")
+        src = d.get("sources", {})
+        if not isinstance(src, dict):
+            raise err("'sources' must be a table of source name = value")
+        for k, v in src.items():
+            if not (isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)):
+                raise err(f"'sources.{k}' must be a finite number (got {v!r})")
+        kw["sources"] = tuple(sorted((str(k), float(v)) for k, v in src.items()))
 
         f = d.get("faults", {})
         check_keys(f, _FAULTS, "faults")
@@ -320,6 +326,8 @@ class Study:
         d["detector"] = det
         if self.examples:
             d["examples"] = list(self.examples)
+        if self.sources:
+            d["sources"] = dict(self.sources)
         return d
 
     def to_toml(self) -> str:
@@ -429,11 +437,30 @@ def generate_scenarios(study: Study, model, n: int | None = None) -> ScenarioTab
     return ScenarioTable(pidx, kinds, mag, t0, t1, noise, scale)
 
 
+def apply_sources(study: Study, model):
+    """The model with the study's source overrides (each source's ``value``: its constant, its
+    value after a step, or its sine's offset)."""
+    if not study.sources:
+        return model
+    import equinox as eqx
+
+    value = model.sources.value
+    for name, v in study.sources:
+        value = value.at[model.input_names.index(name)].set(v)
+    return eqx.tree_at(lambda m: m.sources.value, model, value)
+
+
 def validate_against_model(study: Study, model) -> None:
     """Checks that need the model: parameter names, magnitudes keeping values positive,
     onsets inside the horizon."""
     src = study.source
     names = model.parameter_names
+    for k, _ in study.sources:
+        if k not in model.input_names:
+            raise JfdiInputError(
+                f"{src}: sources: {k!r} is no source of model {model.name!r} "
+                f"(sources: {', '.join(model.input_names)})"
+            )
     for p in study.parameters or ():
         if p not in names:
             raise JfdiInputError(

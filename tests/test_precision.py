@@ -14,8 +14,9 @@ def summaries(tmp_path_factory):
     out = {}
     for dtype in ("float64", "float32"):
         d = tmp_path_factory.mktemp(dtype) / "out"
-        out[dtype] = jfdi.run_study(study.replace(dtype=dtype), d, scenarios=256,
-                                    progress=False, log=lambda *a: None)
+        out[dtype] = jfdi.run_study(
+            study.replace(dtype=dtype), d, scenarios=256, progress=False, log=lambda *a: None
+        )
         out[dtype + "_df"] = jfdi.load_results(d)
     return out
 
