@@ -146,6 +146,12 @@ def run_chunks_dask(
             )
         )
 
+    import hashlib
+
+    # Task keys unique to this study's content and size: two studies sharing a scheduler
+    # never share a task.
+    tag = hashlib.sha256(repr((study.to_dict(), size, threshold, len(table))).encode())
+    tag = f"{study.name}-{tag.hexdigest()[:16]}"
     futures = {}
     for c, lo, hi in todo:
         f = client.submit(
@@ -158,7 +164,7 @@ def run_chunks_dask(
             size,
             threshold,
             list(iso),
-            key=f"jfdi-{study.name}-{study.seed}-{c}",
+            key=f"jfdi-{tag}-{c}",
             pure=False,
             retries=2,
         )

@@ -213,39 +213,33 @@ def calibrate(study: Study, model, size: int) -> tuple[float, list[float]]:
 
 
 class _Lock:
+    """An exclusive ``flock`` on DIR/.lock held for the whole run: released by the kernel
+    when the process ends however it ends, so a crashed run never blocks the next one."""
+
     def __init__(self, path: Path):
         self.path = path
+        self.fd = None
 
     def __enter__(self):
+        import fcntl
+
+        fd = os.open(self.path, os.O_CREAT | os.O_RDWR, 0o644)
         try:
-            fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-        except FileExistsError:
-            try:
-                pid = int(self.path.read_text().strip() or 0)
-            except (OSError, ValueError):
-                pid = 0
-            if pid and _alive(pid):
-                raise JfdiInputError(
-                    f"{self.path.parent}: another jfdi run (pid {pid}) is writing here"
-                ) from None
-            self.path.unlink(missing_ok=True)  # stale lock of a dead run
-            fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-        os.write(fd, str(os.getpid()).encode())
-        os.close(fd)
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            other = os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
+            os.close(fd)
+            raise JfdiInputError(
+                f"{self.path.parent}: another jfdi run (pid {other}) is writing here"
+            ) from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, str(os.getpid()).encode(), 0)
+        self.fd = fd
         return self
 
     def __exit__(self, *exc):
         self.path.unlink(missing_ok=True)
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
+        os.close(self.fd)
 
 
 def _versions() -> dict:
@@ -288,6 +282,7 @@ def chunk_frame(
     detected = ok & ~np.isnan(alarm)
     onset = table.onset[lo:hi]
     delay = np.where(detected & ~healthy, alarm - onset, np.nan)
+    early = detected & ~healthy & (alarm < onset)  # a false alarm inside a faulty run
     pattern = summary.r_max.T > iso[None, :]  # (lanes, states)
     match = np.all(pattern[:, None, :] == sig[None, :, :], axis=-1)  # (lanes, classes)
     cls = np.where(match.any(axis=1) & pattern.any(axis=1), match.argmax(axis=1), -1)
@@ -324,6 +319,7 @@ def chunk_frame(
             "status": status.astype(str),
             "drift_end": np.where(k == 1, table.t1[lo:hi], np.nan).astype(float),
             "alarm": alarm.astype(float),
+            "early_alarm": early,
             "true_class": true_cls.astype(str),
             "isolation_correct": correct,
             "isolation_exact": detected & (isolated == true_cls),
@@ -340,8 +336,15 @@ def chunk_frame(
     return df
 
 
-def _spec_identity(study: Study) -> dict:
+def _spec_identity(study: Study, model) -> dict:
+    """What a results folder must match to be resumed: the study and the model's content
+    (an edited model file must not mix its chunks with the old model's)."""
+    import hashlib
+
     d = study.to_dict()
+    graph = getattr(model, "graph", None)
+    key = repr(graph._key()) if graph is not None else repr(model)
+    d["model_sha256"] = hashlib.sha256(key.encode()).hexdigest()
     return json.loads(json.dumps(d))
 
 
@@ -371,7 +374,9 @@ def run_study(
     validate_against_model(study, model)
     model = apply_sources(study, model)
     out = Path(out)
-    spec = _spec_identity(study)
+    if out.exists() and not out.is_dir():
+        raise JfdiInputError(f"{out}: exists and is not a folder")
+    spec = _spec_identity(study, model)
     spec_path = out / "spec.json"
     if out.exists():
         if spec_path.exists():

@@ -147,14 +147,15 @@ def study_figures(folder, df, summary, study, model) -> list[Path]:
     written.append(folder / "confusion.png")
 
     # Detection delays.
-    d = df["delay"].to_numpy(float)
-    d = d[np.isfinite(d)]
+    delay = df["delay"].to_numpy(float)
+    delay = np.where(delay >= 0, delay, np.nan)  # early alarms are not delays
+    d = delay[np.isfinite(delay)]
     fig, ax = plt.subplots(figsize=(6, 3.5))
     if d.size:
         for k in ("abrupt", "drift"):
-            m = np.isfinite(df["delay"].to_numpy(float)) & (df["kind"] == k).to_numpy()
+            m = np.isfinite(delay) & (df["kind"] == k).to_numpy()
             if m.any():
-                ax.hist(df["delay"].to_numpy(float)[m], bins=40, alpha=0.6, label=k)
+                ax.hist(delay[m], bins=40, alpha=0.6, label=k)
         ax.legend()
     ax.set_xlabel("detection delay (s)")
     ax.set_ylabel("scenarios")

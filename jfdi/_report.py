@@ -230,6 +230,7 @@ def summarize(df, study, model, table, grid=None) -> dict:
     for g, f in enumerate(factors):
         crossed = ok & ~np.isnan(grid_t[:, g])
         dl = (grid_t[:, g] - onset)[crossed & faulty]
+        dl = dl[dl >= 0]  # early alarms are false alarms, not delays (as in "delay" above)
         sweep.append(
             {
                 "threshold": float(study.threshold * f),
@@ -261,6 +262,14 @@ def report(out, *, study=None, model=None, log=print) -> dict:
     if model is None:
         model = load_model(study.model)
     results = _results_table(out)
+    spec_path = out / "spec.json"
+    if spec_path.exists():
+        expected = json.loads(spec_path.read_text()).get("scenarios")
+        if expected and results.num_rows < expected:
+            log(
+                f"warning: {out} holds {results.num_rows} of {expected} scenarios (an "
+                f"unfinished run; `jfdi run` on it resumes)"
+            )
     if _chunk_files(out):
         _write_parquet(out / "scenarios.parquet", results)
     df, grid = _frame_and_grid(results)

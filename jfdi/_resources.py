@@ -13,9 +13,10 @@ def builtin_names(package: str) -> list[str]:
 
 
 def looks_like_path(spec) -> bool:
-    """A file path rather than a built-in name: ends in .toml, exists, or has a slash."""
+    """A file path rather than a built-in name: ends in .toml, is a file, or has a slash (a
+    folder named like a built-in, such as a results folder, does not count)."""
     p = Path(spec)
-    return p.suffix == ".toml" or p.exists() or "/" in str(spec)
+    return p.suffix == ".toml" or p.is_file() or "/" in str(spec) or "\\" in str(spec)
 
 
 def read_builtin(package: str, name: str) -> str:

@@ -30,9 +30,10 @@ from ._ph import AbstractPortHamiltonian
 from ._random import normal_lanes
 from ._scenario import DRIFT, Scenario
 
-STATUS = ("ok", "non-finite state")
+STATUS = ("ok", "non-finite state", "solver failed")
 STATUS_OK = 0
 STATUS_NONFINITE = 1
+STATUS_SOLVER = 2
 
 
 class SimConfig(eqx.Module):
@@ -450,7 +451,7 @@ def simulate(
 
         (_, det), recs = jax.lax.scan(body, (x0, det0), ks)
     elif config.plant == "diffrax":
-        xs = _diffrax_plant(f_plant, x0, events, config, dtype)
+        xs, solver_ok = _diffrax_plant(f_plant, x0, events, config, dtype)
 
         def body(c, inp):
             k, x = inp
@@ -462,6 +463,8 @@ def simulate(
 
     bad = ~det["finite"]
     status = jnp.where(bad, STATUS_NONFINITE, STATUS_OK).astype(jnp.int32)
+    if config.plant == "diffrax":  # max steps or another solver failure: say so
+        status = jnp.where(solver_ok, status, STATUS_SOLVER).astype(jnp.int32)
 
     def mask(v):
         return jnp.where(bad, jnp.nan, v)
@@ -508,4 +511,4 @@ def _diffrax_plant(f_plant, x0, events, config, dtype):
         throw=False,
     )
     ok = sol.result == diffrax.RESULTS.successful
-    return tuple(jnp.where(ok, y, jnp.nan) for y in sol.ys)
+    return tuple(jnp.where(ok, y, jnp.nan) for y in sol.ys), ok

@@ -21,8 +21,10 @@ def simulate_command(args) -> int:
     if args.threshold is not None and not (math.isfinite(args.threshold) and args.threshold > 0):
         raise JfdiInputError(f"--threshold must be a positive number (got {args.threshold})")
     out = Path(args.out)
-    if not out.parent.exists():
+    if not out.parent.is_dir():
         raise JfdiInputError(f"--out {out}: folder {out.parent} does not exist")
+    if out.is_dir():
+        raise JfdiInputError(f"--out {out}: is a folder; give a file name")
     model = load_model(args.model)
     faults = [FaultSpec.parse(s) for s in args.fault]
     run = run_single(

@@ -17,7 +17,7 @@ from ._isolation import IsolationTable, isolation_table
 from ._ph import AbstractPortHamiltonian
 from ._random import scenario_keys
 from ._scenario import ABRUPT, DRIFT, Faults, Scenario
-from ._simulate import Detector, SimConfig, simulate
+from ._simulate import STATUS, Detector, SimConfig, simulate
 
 
 @dataclasses.dataclass(frozen=True)
@@ -262,7 +262,7 @@ def run_single(
     else:
         summary, traj = _simulate_jit(model, batch, config, detector, True)
     traj = {k: np.asarray(v)[..., 0] for k, v in traj.items()}
-    status = "ok" if int(summary.status[0]) == 0 else "non-finite state"
+    status = STATUS[int(summary.status[0])]
     if calibrate:
         e_in = float(summary.energy_in[0])
         if threshold is None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import tomllib
 from pathlib import Path
@@ -32,7 +33,7 @@ _TOP = {
     "examples",
     "sources",
 }
-_FAULTS = {"parameters", "kinds", "magnitude", "onset", "drift_duration", "count"}
+_FAULTS = {"parameters", "kinds", "magnitude", "onset", "drift_duration"}
 _NOISE = {"sigma"}
 _UNC = {"relative", "distribution"}
 _DET = {
@@ -142,6 +143,8 @@ class Study:
             raise err(f"'scenarios' must be a positive integer (got {n})")
         kw["scenarios"] = n
         kw["seed"] = num(d, "seed", "", integer=True, default=0)
+        if kw["seed"] < 0:
+            raise err(f"'seed' must be >= 0 (got {kw['seed']})")
         hf = float(num(d, "healthy_fraction", "", default=0.5))
         if not 0 <= hf <= 1:
             raise err(f"'healthy_fraction' must be in [0, 1] (got {hf})")
@@ -150,6 +153,8 @@ class Study:
         if kw["dtype"] not in ("float64", "float32"):
             raise err(f"'dtype' must be float64 or float32 (got {kw['dtype']!r})")
         kw["chunk"] = num(d, "chunk", "", integer=True, default=0)
+        if kw["chunk"] < 0:
+            raise err(f"'chunk' must be >= 0 (0: automatic; got {kw['chunk']})")
         src = d.get("sources", {})
         if not isinstance(src, dict):
             raise err("'sources' must be a table of source name = value")
@@ -201,6 +206,10 @@ class Study:
                     and v[0] <= v[1]
                 ):
                     raise err(f"'faults.{key}' must be [low, high] with low <= high")
+                if key == "drift_duration" and v[0] <= 0:
+                    raise err(
+                        "'faults.drift_duration' must be positive (a drift ends after it starts)"
+                    )
                 kw[key] = (float(v[0]), float(v[1]))
 
         nz = d.get("noise", {})
@@ -239,7 +248,9 @@ class Study:
         kw["form"] = de.get("form", "measured")
         if kw["form"] not in ("measured", "parallel"):
             raise err("'detector.form' must be measured or parallel")
-        kw["bias_correction"] = bool(de.get("bias_correction", False))
+        kw["bias_correction"] = de.get("bias_correction", False)
+        if not isinstance(kw["bias_correction"], bool):
+            raise err("'detector.bias_correction' must be true or false")
         it = de.get("isolation_thresholds", "auto")
         if it != "auto":
             if not (isinstance(it, list) and all(isinstance(v, int | float) and v > 0 for v in it)):
@@ -251,7 +262,13 @@ class Study:
         kw["isolation_thresholds"] = it
         kw["isolation_quantile"] = float(num(de, "isolation_quantile", "detector.", default=0.99))
         kw["isolation_margin"] = float(num(de, "isolation_margin", "detector.", default=1.5))
+        if not 0 <= kw["isolation_quantile"] <= 1:
+            raise err("'detector.isolation_quantile' must be in [0, 1]")
+        if kw["isolation_margin"] <= 0:
+            raise err("'detector.isolation_margin' must be positive")
         kw["calibration"] = int(num(de, "calibration", "detector.", integer=True, default=256))
+        if kw["calibration"] < 1:
+            raise err("'detector.calibration' must be at least 1")
         kw["grid"] = int(num(de, "grid", "detector.", integer=True, default=25))
 
         ex = d.get("examples", [])
@@ -267,6 +284,8 @@ class Study:
             data = tomllib.loads(path.read_text(encoding="utf-8"))
         except FileNotFoundError:
             raise JfdiInputError(f"{path}: no such study file") from None
+        except (OSError, UnicodeDecodeError) as e:
+            raise JfdiInputError(f"{path}: cannot read study file ({e})") from None
         except tomllib.TOMLDecodeError as e:
             raise JfdiInputError(f"{path}: malformed TOML: {e}") from None
         return cls.from_dict(data, source=str(path), base=path.parent)
@@ -347,11 +366,11 @@ def to_toml(d: dict) -> str:
         if isinstance(v, int | float):
             return repr(float(v)) if isinstance(v, float) else str(v)
         if isinstance(v, str):
-            return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+            return json.dumps(v)  # a JSON string is a valid TOML basic string
         if isinstance(v, list | tuple):
             return "[" + ", ".join(val(x) for x in v) + "]"
         if isinstance(v, dict):
-            return "{" + ", ".join(f"{k} = {val(x)}" for k, x in v.items()) + "}"
+            return "{" + ", ".join(f"{json.dumps(str(k))} = {val(x)}" for k, x in v.items()) + "}"
         raise TypeError(type(v))
 
     lines, tables = [], []
@@ -359,7 +378,7 @@ def to_toml(d: dict) -> str:
         (tables if isinstance(v, dict) else lines).append((k, v))
     out = [f"{k} = {val(v)}" for k, v in lines]
     for k, t in tables:
-        out += ["", f"[{k}]"] + [f"{kk} = {val(vv)}" for kk, vv in t.items()]
+        out += ["", f"[{k}]"] + [f"{json.dumps(str(kk))} = {val(vv)}" for kk, vv in t.items()]
     return "\n".join(out) + "\n"
 
 
@@ -422,12 +441,17 @@ def generate_scenarios(study: Study, model, n: int | None = None) -> ScenarioTab
         if study.magnitude["symmetric"]:
             mag = mag * rng.choice([-1.0, 1.0], n)
     t0 = rng.uniform(onset[0], onset[1], n)
-    t1 = np.minimum(t0 + rng.uniform(dur[0], dur[1], n), T)
+    t1 = t0 + rng.uniform(dur[0], dur[1], n)  # may end after T: the ramp is then cut off
     noise = np.asarray(study.noise)[rng.integers(0, len(study.noise), n)]
     if study.uncertainty_distribution == "uniform":
         eps = rng.uniform(-study.uncertainty, study.uncertainty, (len(names), n))
     else:
-        eps = rng.normal(0.0, study.uncertainty, (len(names), n))
+        # Truncated at ±4 sd, so that validation can bound the plant's parameters.
+        eps = np.clip(
+            rng.normal(0.0, study.uncertainty, (len(names), n)),
+            -4 * study.uncertainty,
+            4 * study.uncertainty,
+        )
     scale = 1.0 + eps
     pidx = np.where(healthy, -1, pidx)
     kinds = np.where(healthy, -1, kinds)
@@ -472,19 +496,32 @@ def validate_against_model(study: Study, model) -> None:
     else:
         lo = -study.magnitude["high"] if study.magnitude["symmetric"] else study.magnitude["low"]
         lo = min(lo, study.magnitude["low"])
-    graph = getattr(model, "graph", None)
-    for p in study.parameters or names:
-        positive = graph is None or graph.elements[p].type in ("I", "C", "R")
-        worst = (1 + lo) * (
-            1 - study.uncertainty if study.uncertainty_distribution == "uniform" else 1
+    # Every parameter keeps its sign (a TF/GY modulus through zero would divide by zero):
+    # the plant's value θ(1+ε)(1+m) must stay on θ's side of zero for the worst draws.
+    spread = study.uncertainty * (1 if study.uncertainty_distribution == "uniform" else 4)
+    if spread >= 1:
+        raise JfdiInputError(
+            f"{src}: uncertainty.relative {study.uncertainty} lets parameters "
+            f"reach zero ({study.uncertainty_distribution} draws)"
         )
-        if positive and worst <= 0:
+    for p in study.parameters or names:
+        if (1 + lo) * (1 - spread) <= 0:
             raise JfdiInputError(f"{src}: faults.magnitude {lo} makes parameter {p!r} non-positive")
     onset = study.onset or (0.2 * study.t_end, 0.6 * study.t_end)
     if onset[0] < 0 or onset[1] > study.t_end:
         raise JfdiInputError(f"{src}: faults.onset {list(onset)} outside [0, {study.t_end}]")
-    if study.dt > study.t_end:
-        raise JfdiInputError(f"{src}: dt {study.dt} exceeds t_end {study.t_end}")
+    from ._simulate import SimConfig
+    from ._single import FaultSpec, check_faults
+
+    try:
+        SimConfig.make(study.t_end, study.dt, max_step=study.max_step)
+    except JfdiInputError as e:
+        raise JfdiInputError(f"{src}: {e}") from None
+    for spec in study.examples:
+        try:
+            check_faults(model, [FaultSpec.parse(spec)], study.t_end)
+        except JfdiInputError as e:
+            raise JfdiInputError(f"{src}: examples: {e}") from None
     if (
         isinstance(study.isolation_thresholds, tuple)
         and len(study.isolation_thresholds) != model.n_states

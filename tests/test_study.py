@@ -530,11 +530,19 @@ def test_refuses_a_different_study_and_a_locked_dir(studies, base_run, env, tmp_
     # The same study with another scenario count is another study too.
     base = studies / "base.toml"
     assert "different study" in refused("run", base, "--out", out, "--scenarios", 32)
-    # A live run holds the lock (this test process stands in for it).
-    (out / ".lock").write_text(str(os.getpid()))
-    err = one_line_error(jfdi_cli("run", base, "--out", out, env=env))
-    assert "another jfdi run" in err and str(os.getpid()) in err
-    assert (out / ".lock").read_text() == str(os.getpid())
+    # A live run holds the lock (this test process stands in for it: an flock on DIR/.lock).
+    import fcntl
+
+    fd = os.open(out / ".lock", os.O_CREAT | os.O_RDWR)
+    os.write(fd, str(os.getpid()).encode())
+    fcntl.flock(fd, fcntl.LOCK_EX)
+    try:
+        err = one_line_error(jfdi_cli("run", base, "--out", out, env=env))
+        assert "another jfdi run" in err and str(os.getpid()) in err
+        assert (out / ".lock").read_text() == str(os.getpid())
+    finally:
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        os.close(fd)
     (out / ".lock").unlink()
     assert {f: f.stat().st_mtime_ns for f in out.rglob("*")} == before
     # A folder that is not a results folder.
