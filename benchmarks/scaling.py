@@ -58,8 +58,12 @@ def main():
         res["per_scenario_ms_1e4"] = 1e3 * (t_m - t_s) / (mid - small)
         res["per_scenario_ms_big"] = 1e3 * (t_b - t_m) / (big - mid)
         res["rss_mib"] = {small: r_s, mid: r_m, big: r_b}
-        half = base.replace(name="bench_half_horizon", t_end=base.t_end / 2,
-                            onset=(0.5, 4.0), drift_duration=(0.1, 0.75))
+        half = base.replace(
+            name="bench_half_horizon",
+            t_end=base.t_end / 2,
+            onset=(0.5, 4.0),
+            drift_duration=(0.1, 0.75),
+        )
         h1, _ = run(half, small)
         h2, _ = run(half, mid)
         res["per_scenario_ms_half_horizon"] = 1e3 * (h2 - h1) / (mid - small)
