@@ -5,6 +5,9 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import subprocess
+import sys
 
 import jax
 import numpy as np
@@ -73,3 +76,17 @@ def bond_graph_data(bg) -> dict:
         "bonds": [[b.source, b.target] for b in bg.bonds],
         "elements": elements,
     }
+
+
+CLI_ENV = {**os.environ, "JAX_PLATFORMS": "cpu"}
+
+
+def run_cli(*args: str, timeout: float = 300):
+    """``jfdi ARGS`` in a fresh interpreter (exit code and output as a user sees them)."""
+    return subprocess.run(
+        [sys.executable, "-m", "jfdi._cli", *map(str, args)],
+        capture_output=True,
+        text=True,
+        env=CLI_ENV,
+        timeout=timeout,
+    )

@@ -10,9 +10,6 @@ from __future__ import annotations
 
 import concurrent.futures
 import json
-import os
-import subprocess
-import sys
 import tomllib
 
 import equinox as eqx
@@ -21,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import bond_graph_data, to_toml, tree_allclose
+from helpers import bond_graph_data, run_cli, to_toml, tree_allclose
 from hypothesis import Phase, given, note, settings
 
 import jfdi
@@ -358,18 +355,6 @@ def test_pendulum_batched_params():
 
 
 # -- the CLI ------------------------------------------------------------------------------------
-
-CLI_ENV = {**os.environ, "JAX_PLATFORMS": "cpu"}
-
-
-def run_cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "jfdi._cli", *args],
-        capture_output=True,
-        text=True,
-        env=CLI_ENV,
-        timeout=120,
-    )
 
 
 def test_cli_table_json():

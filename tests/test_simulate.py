@@ -15,9 +15,6 @@ from __future__ import annotations
 
 import concurrent.futures
 import csv
-import os
-import subprocess
-import sys
 import types
 
 import equinox as eqx
@@ -25,6 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import run_cli
 from scipy.integrate import cumulative_simpson, cumulative_trapezoid, solve_ivp
 
 import jfdi
@@ -504,7 +502,6 @@ def test_run_single_reports_non_finite_state(model):
 
 # -- the CLI ------------------------------------------------------------------------------------
 
-CLI_ENV = {**os.environ, "JAX_PLATFORMS": "cpu"}
 CLI_BASE = ["simulate", "dc_motor", "--t-end", "1", "--dt", "0.01"]
 
 BAD_CLI = {
@@ -526,16 +523,6 @@ BAD_CLI = {
 # Each subprocess pays for importing JAX: every case in-process through ``main`` (which is all
 # the process runs), and a representative few as real processes, in parallel with a valid run.
 SUBPROCESS_CASES = ["unknown_parameter", "nan_fault_value"]
-
-
-def run_cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "jfdi._cli", *args],
-        capture_output=True,
-        text=True,
-        env=CLI_ENV,
-        timeout=300,
-    )
 
 
 def bad_args(case, tmp_path):
