@@ -395,13 +395,13 @@ def run_study(
         from ._distributed import connect
 
         client = connect(scheduler)  # before DIR exists: an unreachable scheduler leaves none
-    out.mkdir(parents=True, exist_ok=True)
-    with _Lock(out / ".lock"):
-        try:
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with _Lock(out / ".lock"):
             return _run_locked(study, model, out, spec, size, progress, client, log)
-        finally:
-            if client is not None:
-                _close(client)
+    finally:
+        if client is not None:
+            _close(client)
 
 
 def _close(client):
