@@ -45,9 +45,10 @@ def grid_factors(g: int) -> np.ndarray:
 def chunk_size(study: Study, model) -> int:
     """Lanes per chunk: the study's ``chunk``, else about an eighth of the study (so progress,
     resume and distribution have several chunks), at least 256 lanes (a chunk that small is
-    already as fast per lane: the loop is compute-bound) and at most 4096 or what 2 % of free
-    memory holds (the kernel keeps O(states + grid) numbers per lane, nothing per step);
-    a whole number of lanes per local device."""
+    already as fast per lane: the loop is compute-bound) and at most 2048 (larger chunks fall
+    out of cache: 10 % slower per lane at 4096) or what 2 % of free memory holds (the kernel
+    keeps O(states + grid) numbers per lane, nothing per step); a whole number of lanes per
+    local device."""
     nd = len(jax.devices())
     if study.chunk:
         return int(study.chunk)
@@ -56,7 +57,7 @@ def chunk_size(study: Study, model) -> int:
         avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
     except (ValueError, OSError):
         avail = 1 << 30
-    cap = int(max(256, min(4096, avail * 0.02 // per_lane)))
+    cap = int(max(256, min(2048, avail * 0.02 // per_lane)))
     size = min(cap, max(256, -(-study.scenarios // 8)), max(study.scenarios, 1))
     return -(-size // nd) * nd
 
