@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Float, UInt32
+from jaxtyping import Array, UInt32
 
 _ROT = ((13, 15, 26, 6), (17, 29, 16, 24))
 
@@ -62,8 +62,3 @@ def normal_lanes(key, step, n: int, dtype) -> list:
         sn = jnp.sqrt(jnp.maximum(1.0 - c * c, 0.0))
         out += [rad * c, rad * jnp.where(u2 < 0.5, sn, -sn)]
     return out[:n]
-
-
-def normals(key, step, n: int, dtype) -> Float[Array, " n *batch"]:
-    """``n`` standard normals for sample ``step`` of each lane's key, stacked."""
-    return jnp.stack(normal_lanes(key, step, n, dtype))

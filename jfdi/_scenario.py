@@ -59,9 +59,6 @@ class Faults(eqx.Module):
             out[name] = v
         return out
 
-    def event_times(self) -> list:
-        return [self.t0[i] for i in range(self.n)] + [self.t1[i] for i in range(self.n)]
-
 
 class Scenario(eqx.Module):
     """One scenario (or a batch, with trailing batch axes on every leaf).
