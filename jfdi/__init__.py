@@ -63,6 +63,8 @@ _EXPORTS = {
     "rate": "._metrics",
     "threshold_for_far": "._metrics",
     "confusion": "._metrics",
+    "cpu_flags": "._xla",
+    "use_cpu_flags": "._xla",
 }
 
 __all__ = sorted(_EXPORTS)
@@ -127,6 +129,7 @@ if TYPE_CHECKING:
         generate_scenarios as generate_scenarios,
         load_study as load_study,
     )
+    from ._xla import cpu_flags as cpu_flags, use_cpu_flags as use_cpu_flags
 
 
 def __getattr__(name):

@@ -20,20 +20,17 @@ def _cmd_table(args) -> int:
 
 
 def _cmd_simulate(args) -> int:
+    _use_all_cores()
     from ._simulate_cli import simulate_command
 
     return simulate_command(args)
 
 
 def _use_all_cores() -> None:
-    # Before JAX starts: each CPU core becomes an XLA host device and the study's chunks
-    # split over them (XLA runs one device's loop on one core).
-    import os
+    # Before JAX starts: one XLA host device per core, the time loop as one function.
+    from ._xla import use_cpu_flags
 
-    flags = os.environ.get("XLA_FLAGS", "")
-    if "xla_force_host_platform_device_count" not in flags:
-        n = os.cpu_count() or 1
-        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
+    use_cpu_flags()
 
 
 def _cmd_run(args) -> int:

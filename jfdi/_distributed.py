@@ -15,9 +15,10 @@ import os
 import time
 
 from ._errors import JfdiInputError
+from ._xla import cpu_flags
 
 CONNECT_TIMEOUT_S = 10
-WORKER_XLA_FLAGS = "--xla_force_host_platform_device_count=1"
+WORKER_XLA_FLAGS = cpu_flags(devices=1, flags="")
 _CACHE: dict = {}  # on workers: (study, size, threshold) -> (model, runner, table)
 
 

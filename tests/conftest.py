@@ -1,7 +1,12 @@
 import os
 
-import jax
-from hypothesis import HealthCheck, settings
+from jfdi import cpu_flags
+
+# Before JAX starts: the loop compiled the way the CLI compiles it (one device in-process).
+os.environ["XLA_FLAGS"] = cpu_flags(devices=1)
+
+import jax  # noqa: E402
+from hypothesis import HealthCheck, settings  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
