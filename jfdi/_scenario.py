@@ -40,22 +40,55 @@ class Faults(eqx.Module):
         """Plant parameters at time ``t``. Abrupt faults switch on at ``t_side >= t0``
         (``t_side`` defaults to ``t``): integrating a step that ends exactly on an onset
         passes the substep's midpoint, so the step sees the value on its own side."""
-        ts = t if t_side is None else t_side
+        return self.profile(nominal, names).at(t, t_side)
+
+    def profile(self, nominal: dict, names: tuple[str, ...]) -> FaultProfile:
+        """The faults as per-lane coefficients, computed once outside the time loop, so that
+        each parameter at a time costs one multiply-add per fault slot."""
         dtype = self.value.dtype
-        # Per fault slot, elementwise (a Python loop, not a reduction over the slot axis: the
-        # batch kernel stays one fused loop body).
-        steps = []
+        onset, inv, w_abrupt, w_drift, delta = [], [], [], [], []
         for j in range(self.n):
             t0, t1 = self.t0[j], self.t1[j]
-            ramp = jnp.clip((t - t0) / jnp.where(t1 > t0, t1 - t0, 1.0), 0.0, 1.0)
-            sj = jnp.where(self.kind[j] == ABRUPT, (ts >= t0).astype(dtype), ramp)
-            steps.append(jnp.where(self.active[j], sj, 0.0))
+            on = self.active[j]
+            onset.append(t0)
+            inv.append(1 / jnp.where(t1 > t0, t1 - t0, 1.0))
+            w_abrupt.append((on & (self.kind[j] == ABRUPT)).astype(dtype))
+            w_drift.append((on & (self.kind[j] != ABRUPT)).astype(dtype))
+            delta.append(
+                {
+                    name: jnp.where(on & (self.param[j] == i), self.value[j] - nominal[name], 0.0)
+                    for i, name in enumerate(names)
+                }
+            )
+        base = {name: nominal[name] for name in names}
+        return FaultProfile(base, onset, inv, w_abrupt, w_drift, delta)
+
+
+class FaultProfile(eqx.Module):
+    """Parameters as functions of time: θ(t) = θ_plant + Σ_j s_j(t)·Δ_j, with s_j the fault
+    slot's switch (abrupt: a step at t0; drift: a ramp from t0 to t1), Δ_j its change."""
+
+    base: dict
+    onset: list
+    inv_duration: list
+    w_abrupt: list
+    w_drift: list
+    delta: list
+
+    def at(self, t, t_side=None) -> dict:
+        ts = t if t_side is None else t_side
+        dtype = next(iter(self.base.values())).dtype if self.base else jnp.float64
+        # Blends of 0/1 weights, not selects: the batch loop body stays arithmetic.
+        steps = []
+        for j in range(len(self.onset)):
+            t0 = self.onset[j]
+            ramp = jnp.clip((t - t0) * self.inv_duration[j], 0.0, 1.0)
+            steps.append(self.w_abrupt[j] * (ts >= t0).astype(dtype) + self.w_drift[j] * ramp)
         out = {}
-        for i, name in enumerate(names):
-            base = nominal[name]
+        for name, base in self.base.items():
             v = base
-            for j in range(self.n):
-                v = v + jnp.where(self.param[j] == i, steps[j] * (self.value[j] - base), 0.0)
+            for j, sj in enumerate(steps):
+                v = v + sj * self.delta[j][name]
             out[name] = v
         return out
 

@@ -121,6 +121,17 @@ def _bcast(u, like):
     return u.reshape(u.shape + (1,) * (like.ndim - u.ndim))
 
 
+def _sorted_lanes(vs: list) -> list:
+    """Elementwise sort of a few same-shape arrays (odd–even transposition network of
+    minimum/maximum). Not ``jnp.sort``: a sort (or a reduction over a leading axis) inside
+    the time loop keeps XLA:CPU from compiling the loop as one function."""
+    vs = list(vs)
+    for p in range(len(vs)):
+        for i in range(p % 2, len(vs) - 1, 2):
+            vs[i], vs[i + 1] = jnp.minimum(vs[i], vs[i + 1]), jnp.maximum(vs[i], vs[i + 1])
+    return vs
+
+
 def noise_bias_weights(model: AbstractPortHamiltonian, params=None) -> Float[Array, " state"]:
     """w with E[P_diss(x + n)] − P_diss(x) = Σ_i w_i σ_i² for noise n ~ N(0, diag σ²) on the
     states: w = diag(H_xx R H_xx), exact for quadratic H and state-independent R."""
@@ -184,20 +195,27 @@ def simulate(
         u = model.inputs(t, side).astype(dtype)
         return [u[k] for k in range(m)]
 
-    def f_plant(x, t, side):
-        theta = faults.params_at(plant, names, t, side)
-        return model.evaluate_lanes(x, inputs(t, side), theta)[0]
+    profile = faults.profile(plant, names)
+
+    def plant_env(t, side):
+        return profile.at(t, side), inputs(t, side)
+
+    def f_env(x, env):
+        theta, u = env
+        return model.evaluate_lanes(x, u, theta)[0]
 
     def axpy(a, xs, ys):
         return [y + a * x for x, y in zip(xs, ys, strict=True)]
 
-    def rk4(f, x, a, b):
+    def rk4(env_at, x, a, b):
         h = b - a
         side = a + h / 2
-        k1 = f(x, a, side)
-        k2 = f(axpy(h / 2, k1, x), a + h / 2, side)
-        k3 = f(axpy(h / 2, k2, x), a + h / 2, side)
-        k4 = f(axpy(h, k3, x), b, side)
+        # Parameters and inputs once per stage time (k2 and k3 share theirs).
+        e0, em, e1 = env_at(a, side), env_at(a + h / 2, side), env_at(b, side)
+        k1 = f_env(x, e0)
+        k2 = f_env(axpy(h / 2, k1, x), em)
+        k3 = f_env(axpy(h / 2, k2, x), em)
+        k4 = f_env(axpy(h, k3, x), e1)
         return [
             xi + h / 6 * (p1 + 2 * p2 + 2 * p3 + p4)
             for xi, p1, p2, p3, p4 in zip(x, k1, k2, k3, k4, strict=True)
@@ -206,11 +224,11 @@ def simulate(
     def substepped(x, a, b):
         # RK4 steps of (b − a)/substeps; a loop, not unrolled, to keep the program small.
         if config.substeps == 1:
-            return rk4(f_plant, x, a, b)
+            return rk4(plant_env, x, a, b)
         h = (b - a) / config.substeps
 
         def step(s, x):
-            return rk4(f_plant, x, a + s * h, a + (s + 1) * h)
+            return rk4(plant_env, x, a + s * h, a + (s + 1) * h)
 
         return jax.lax.fori_loop(0, config.substeps, step, x)
 
@@ -228,10 +246,10 @@ def simulate(
         def split(x):
             # Lanes with an instant inside the interval step onto it; the others keep exactly
             # the plain step, so a scenario's result never depends on its batch-mates.
-            pts = jnp.sort(jnp.clip(events, t, t + dt), axis=0)
+            pts = _sorted_lanes([jnp.clip(e, t, t + dt) for e in events_list])
             a = jnp.broadcast_to(t, batch)
             xs = x
-            for j in range(pts.shape[0]):
+            for j in range(len(pts)):
                 xs = substepped(xs, a, pts[j])
                 a = pts[j]
             xs = substepped(xs, a, t + dt)
@@ -245,7 +263,7 @@ def simulate(
 
     def measure(x, k, z):
         t = k * dt
-        theta = faults.params_at(plant, names, t)
+        theta = profile.at(t)
         y = model.evaluate_lanes(x, None, theta)[1]
         if config.noise:
             x = [xi + si * zi for xi, si, zi in zip(x, sig_x, z[:n], strict=True)]
@@ -266,10 +284,7 @@ def simulate(
         return xdot, p
 
     def parallel_step(xh, t):
-        def f_nom(x, tt, side):
-            return model.evaluate_lanes(x, inputs(tt, side), nominal)[0]
-
-        return rk4(f_nom, xh, t, t + dt)
+        return rk4(lambda tt, side: (nominal, inputs(tt, side)), xh, t, t + dt)
 
     def supplied(y, u):
         return sum(yi * ui for yi, ui in zip(y, u, strict=True)) if m else jnp.zeros(batch, dtype)
@@ -384,7 +399,8 @@ def simulate(
                 cr, _ = cn
                 cr = jnp.where(jnp.isnan(cr) & (a > _bcast(grid, a[None])), t, cr)
                 left = jnp.where(jnp.isnan(cr), _bcast(grid, cr), jnp.inf)
-                return cr, jnp.min(left, axis=0)
+                # Row by row, not jnp.min(axis=0): see _sorted_lanes.
+                return cr, functools.reduce(jnp.minimum, list(left))
 
             cross, next_thr = jax.lax.cond(
                 jnp.any(a > next_thr), update, lambda cn: cn, (cross, next_thr)
@@ -451,6 +467,10 @@ def simulate(
 
         (_, det), recs = jax.lax.scan(body, (x0, det0), ks)
     elif config.plant == "diffrax":
+
+        def f_plant(x, t, side):
+            return f_env(x, plant_env(t, side))
+
         xs, solver_ok = _diffrax_plant(f_plant, x0, events, config, dtype)
 
         def body(c, inp):
