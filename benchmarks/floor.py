@@ -14,17 +14,21 @@ import json
 import os
 import time
 
-# Both cores, as the engine uses them: one XLA host device per core, lanes split over them.
-os.environ.setdefault("XLA_FLAGS", f"--xla_force_host_platform_device_count={os.cpu_count()}")
+import jfdi  # (only for its XLA settings; the kernel below is standalone)
 
-import jax
-import jax.numpy as jnp
-import numpy as np
+# The same XLA:CPU settings as the engine: one host device per core (lanes split over them),
+# and the time loop compiled as one function.
+os.environ["XLA_FLAGS"] = jfdi.cpu_flags()
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
 
 # Nominal DC motor (jfdi/models/dc_motor.toml): Ra, La, k, J, b, Re, Le; sources Va, Ve.
 NOMINAL = np.array([1.0, 0.5, 0.1, 0.5, 0.5, 10.0, 5.0])
 VA, VE = 12.0, 10.0
 T_END, DT = 10.0, 1e-3
+LANES = 256  # lanes per pass of the loop: the working set stays in cache (as in the engine)
 
 
 def _rotl(x, r):
@@ -70,6 +74,14 @@ def make_kernel(n_steps: int, noise: bool, dtype):
         return VA - Ra * ia - g * w, g * ia - b * w, VE - Re * ie
 
     def run_local(th0, idx, target, t0, t1, kind, k0, k1, sigma):
+        lanes = (idx, target, t0, t1, kind, k0, k1)
+        n = idx.shape[0]
+        if n <= LANES or n % LANES:
+            return run_pass(th0, *lanes, sigma)
+        split = tuple(v.reshape(n // LANES, LANES) for v in lanes)
+        return jax.lax.map(lambda a: run_pass(th0, *a, sigma), split).reshape(n)
+
+    def run_pass(th0, idx, target, t0, t1, kind, k0, k1, sigma):
         B = idx.shape[0]
         z = jnp.zeros(B, dtype)
         Ra, La, k, J, b, Re, Le = [jnp.asarray(v, dtype) for v in NOMINAL]

@@ -85,13 +85,43 @@ def _chunk_kernel(model, arrays, config, detector):
     return summary
 
 
+# Lanes per pass of the time loop on CPU: the loop's working set (a few dozen per-lane
+# arrays) then stays in the core's cache. Measured on the DC-motor workload, per lane:
+# 256 lanes 1.5× faster than 1024, 2× faster than 2048; 64 lanes no faster than 256.
+CPU_LANES = 256
+
+
+def _in_passes(fn, arrays, lanes: int):
+    """``fn(arrays)`` in sequential passes of ``lanes`` lanes (the last axis of every array):
+    one compiled loop, run over the passes by ``lax.map``."""
+    n = arrays["param"].shape[-1]
+    if n <= lanes or n % lanes:
+        return fn(arrays)
+    k = n // lanes
+
+    def split(a):
+        return jnp.moveaxis(a.reshape(*a.shape[:-1], k, lanes), -2, 0)
+
+    def join(a):
+        return jnp.moveaxis(a, 0, -2).reshape(*a.shape[1:-1], n)
+
+    return jax.tree.map(join, jax.lax.map(fn, jax.tree.map(split, arrays)))
+
+
+def _local_kernel(model, arrays, config, detector):
+    """One device's lanes: on CPU in cache-sized passes; on GPUs all at once."""
+    if jax.default_backend() != "cpu":
+        return _chunk_kernel(model, arrays, config, detector)
+    return _in_passes(lambda a: _chunk_kernel(model, a, config, detector), arrays, CPU_LANES)
+
+
 def _sharded_chunk_kernel(model, arrays, config, detector):
     """The chunk kernel split over the local devices (CPU host devices, or GPUs) along the
     lanes: each device runs its own lanes' loop, with no communication."""
     devices = jax.devices()
     nd = len(devices)
     if nd == 1 or arrays["param"].shape[-1] % nd:
-        return _chunk_kernel(model, arrays, config, detector)
+        return _local_kernel(model, arrays, config, detector)
     P = jax.sharding.PartitionSpec
     mesh = jax.sharding.Mesh(np.array(devices), ("lanes",))
 
@@ -99,7 +129,7 @@ def _sharded_chunk_kernel(model, arrays, config, detector):
         return P(*([None] * (a.ndim - 1)), "lanes")
 
     def local(m, a, d):
-        return _chunk_kernel(m, a, config, d)
+        return _local_kernel(m, a, config, d)
 
     out_specs = jax.tree.map(spec, jax.eval_shape(local, model, arrays, detector))
     f = jax.shard_map(
