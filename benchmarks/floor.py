@@ -48,6 +48,20 @@ def threefry(k0, k1, c0, c1):
     return x0, x1
 
 
+def sincos_2pi(u):
+    # Quadrant from round(4u), Taylor polynomials on |θ| ≤ π/4 (float32: error ≤ 1e-7);
+    # jnp.cos/jnp.sin cost 4× the hash here.
+    q = jnp.round(4 * u)
+    th = (2 * np.pi) * (u - 0.25 * q)
+    t2 = th * th
+    s = th * (1 + t2 * (-1 / 6 + t2 * (1 / 120 + t2 * (-1 / 5040 + t2 / 362880))))
+    c = 1 + t2 * (-1 / 2 + t2 * (1 / 24 + t2 * (-1 / 720 + t2 / 40320)))
+    quad = q.astype(jnp.int32) & 3
+    sin = jnp.where(quad == 0, s, jnp.where(quad == 1, c, jnp.where(quad == 2, -s, -c)))
+    cos = jnp.where(quad == 0, c, jnp.where(quad == 1, -s, jnp.where(quad == 2, -c, s)))
+    return sin, cos
+
+
 def normals6(k0, k1, step, dtype):
     out = []
     for j in range(3):
@@ -55,7 +69,8 @@ def normals6(k0, k1, step, dtype):
         u1 = (b0.astype(dtype) + 0.5) * 2.0**-32
         u2 = (b1.astype(dtype) + 0.5) * 2.0**-32
         rad = jnp.sqrt(-2.0 * jnp.log(u1))
-        out += [rad * jnp.cos(2 * np.pi * u2), rad * jnp.sin(2 * np.pi * u2)]
+        sin, cos = sincos_2pi(u2)
+        out += [rad * cos, rad * sin]
     return out
 
 

@@ -4,10 +4,13 @@ Each sample's noise is a pure function of (scenario key, sample index, channel),
 gets the same noise whatever batch or chunk it runs in, and the generator runs on
 states-major ``(channel, batch)`` arrays without ``vmap``. The bits come from Threefry-2x32
 (20 rounds, the generator behind ``jax.random``), the normals from Box–Muller on 32-bit
-uniforms (tails are exact to about 6.6σ), the sine taken from the cosine.
+uniforms (tails are exact to about 6.6σ), its sine and cosine from short polynomials
+(measured: jnp.cos alone cost 4× the whole hash on this CPU).
 """
 
 from __future__ import annotations
+
+import math
 
 import jax.numpy as jnp
 import numpy as np
@@ -37,6 +40,25 @@ def threefry2x32(k0, k1, c0, c1):
     return x0, x1
 
 
+def _sincos_2pi(u, dtype):
+    """(sin 2πu, cos 2πu) for u in [0, 1]: the quadrant from round(4u), then Taylor
+    polynomials on |θ| ≤ π/4, long enough for the dtype (error ≤ 1e-7 in float32, ≤ 1e-16 in
+    float64)."""
+    n = 5 if jnp.dtype(dtype) == jnp.float32 else 9
+    q = jnp.round(4 * u)
+    th = (2 * np.pi) * (u - 0.25 * q)
+    t2 = th * th
+    s = c = 0.0
+    for k in reversed(range(n)):  # Horner in θ²
+        s = (-1) ** k / math.factorial(2 * k + 1) + t2 * s
+        c = (-1) ** k / math.factorial(2 * k) + t2 * c
+    s = th * s
+    quad = q.astype(jnp.int32) & 3
+    sin = jnp.where(quad == 0, s, jnp.where(quad == 1, c, jnp.where(quad == 2, -s, -c)))
+    cos = jnp.where(quad == 0, c, jnp.where(quad == 1, -s, jnp.where(quad == 2, -c, s)))
+    return sin, cos
+
+
 def scenario_keys(seed: int, index) -> UInt32[Array, " 2 *batch"]:
     """Per-scenario keys from a study seed and scenario indices (any integer array)."""
     idx = jnp.asarray(index, jnp.uint32)
@@ -57,8 +79,6 @@ def normal_lanes(key, step, n: int, dtype) -> list:
         u1 = (b0.astype(dtype) + 0.5) * scale
         u2 = (b1.astype(dtype) + 0.5) * scale
         rad = jnp.sqrt(-2.0 * jnp.log(u1))
-        # cos(2πu₂) and sin(2πu₂) from one cosine: |sin| = sqrt(1 − cos²), sign from u₂ < ½.
-        c = jnp.cos((2 * np.pi) * u2)
-        sn = jnp.sqrt(jnp.maximum(1.0 - c * c, 0.0))
-        out += [rad * c, rad * jnp.where(u2 < 0.5, sn, -sn)]
+        sn, c = _sincos_2pi(u2, dtype)
+        out += [rad * c, rad * sn]
     return out[:n]

@@ -22,6 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+import scipy.stats
 from helpers import run_cli
 from scipy.integrate import cumulative_simpson, cumulative_trapezoid, solve_ivp
 
@@ -580,3 +581,26 @@ def test_cli_subprocess(tmp_path):
     before = data[:, 0] < 0.05
     assert np.max(np.abs(rd[before])) < 1e-5 < 1e-2 < rd[-1]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["good.csv"]  # no temporary left
+
+
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
+def test_lane_normals_are_standard_normal(dtype):
+    # Many lanes × samples × channels against the normal CDF (KS), plus the first moments and
+    # the polynomial sine/cosine against numpy's.
+    from jfdi._random import _sincos_2pi, normal_lanes
+
+    keys = jfdi.scenario_keys(3, np.arange(4096))
+    z = (
+        np.stack([np.stack(normal_lanes(keys, k, 5, dtype)) for k in range(10)])
+        .ravel()
+        .astype(np.float64)
+    )
+    assert abs(z.mean()) < 5 / np.sqrt(z.size)
+    assert abs(z.var() - 1) < 5 * np.sqrt(2 / z.size)
+    assert scipy.stats.kstest(z, "norm").pvalue > 1e-3
+    u = np.linspace(0, 1, 100_001)
+    s, c = (np.asarray(v, np.float64) for v in _sincos_2pi(jnp.asarray(u, dtype), dtype))
+    uu = np.asarray(jnp.asarray(u, dtype), np.float64)
+    tol = 2e-7 if dtype == "float32" else 2e-15
+    np.testing.assert_allclose(s, np.sin(2 * np.pi * uu), rtol=0, atol=tol)
+    np.testing.assert_allclose(c, np.cos(2 * np.pi * uu), rtol=0, atol=tol)
