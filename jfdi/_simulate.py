@@ -90,9 +90,12 @@ class Detector(eqx.Module):
     exactly its signature) or ``"parallel"`` (free-running nominal model driven by the
     measured inputs; faults spread through the coupling). ``bias_correction``: remove the
     mean dissipated-power bias that measurement noise adds (see README). ``quadrature``:
-    ``"trapezoid"`` or ``"corrected"`` (trapezoid with the Euler–Maclaurin end correction
+    ``"trapezoid"``, ``"corrected"`` (trapezoid with the Euler–Maclaurin end correction
     −dt²/12·(g'(t) − g'(t_start)), derivatives by second-order differences of the samples:
-    fourth order for smooth signals, at the cost of a few extra operations per sample).
+    fourth order for smooth signals, at the cost of a few extra operations per sample) or
+    ``"auto"`` (corrected in float64; the plain trapezoid in float32, where the correction's
+    gain is below the rounding floor: fault-free max|R_d|/E_in 9.7e-6 either way on the DC
+    motor, against 2.7e-8 → 1.4e-10 in float64).
     """
 
     threshold: Float[Array, ""]
@@ -100,7 +103,7 @@ class Detector(eqx.Module):
     window: int = eqx.field(static=True, default=0)
     form: str = eqx.field(static=True, default="measured")
     bias_correction: bool = eqx.field(static=True, default=False)
-    quadrature: str = eqx.field(static=True, default="corrected")
+    quadrature: str = eqx.field(static=True, default="auto")
 
 
 class Summary(eqx.Module):
@@ -119,6 +122,26 @@ class Summary(eqx.Module):
 def _bcast(u, like):
     """Right-pad ``u``'s shape with ones to ``like``'s rank (leading axes line up)."""
     return u.reshape(u.shape + (1,) * (like.ndim - u.ndim))
+
+
+def _event_steps(events, dt, config: SimConfig):
+    """Which sample intervals (k − 1)·dt … k·dt, k = 1..N, hold an instant of some lane,
+    marked once before the loop (and the neighbour where an instant is within rounding of a
+    sample): the loop then branches on one flag instead of reducing over the lanes every
+    step. The exact per-lane test stays inside the branch; a flag too many costs time, never
+    accuracy."""
+    flags = jnp.zeros(config.n_steps, bool)
+    if events is None:
+        return flags
+    e = events.reshape(-1)
+    i = jnp.floor(e / dt).astype(jnp.int32)
+    fuzz = 8 * jnp.finfo(e.dtype).eps * max(config.t_end, 1.0)
+    ok = (e > 0) & (e < config.t_end)
+    below = ok & (e - i * dt < fuzz)
+    above = ok & ((i + 1) * dt - e < fuzz)
+    for j, mark in ((i, ok), (i - 1, below), (i + 1, above)):
+        flags = flags.at[jnp.where(mark & (j >= 0), j, config.n_steps)].set(True, mode="drop")
+    return flags
 
 
 def _sorted_lanes(vs: list) -> list:
@@ -232,7 +255,7 @@ def simulate(
 
         return jax.lax.fori_loop(0, config.substeps, step, x)
 
-    def interval(x, t):
+    def interval(x, t, flagged):
         def plain(x):
             return substepped(x, t, t + dt)
 
@@ -256,7 +279,7 @@ def simulate(
             xp = plain(x)
             return [jnp.where(lane_inside, u, v) for u, v in zip(xs, xp, strict=True)]
 
-        return jax.lax.cond(jnp.any(lane_inside), split, plain, x)
+        return jax.lax.cond(flagged, split, plain, x)
 
     def noise_at(k):
         return normal_lanes(key, k, n + m, dtype) if config.noise else []
@@ -325,7 +348,11 @@ def simulate(
         # of their consumers.
         z=noise_at(jnp.asarray(1, jnp.int32)),
     )
-    corrected = detector.quadrature == "corrected"
+    if detector.quadrature not in ("auto", "corrected", "trapezoid"):
+        raise ValueError(f"unknown quadrature {detector.quadrature!r} (auto, corrected, trapezoid)")
+    corrected = detector.quadrature == "corrected" or (
+        detector.quadrature == "auto" and dtype != jnp.float32
+    )
 
     def deriv(v, v1, v2):
         # Backward difference at sample k from samples k, k − 1, k − 2. At k = 1 there is
@@ -461,11 +488,12 @@ def simulate(
 
         def body(carry, k):
             x, c = carry
-            x = interval(x, (k - 1) * dt)
+            k, flagged = k
+            x = interval(x, (k - 1) * dt, flagged)
             c, rec = after_plant(x, c, k)
             return (x, c), rec
 
-        (_, det), recs = jax.lax.scan(body, (x0, det0), ks)
+        (_, det), recs = jax.lax.scan(body, (x0, det0), (ks, _event_steps(events, dt, config)))
     elif config.plant == "diffrax":
 
         def f_plant(x, t, side):

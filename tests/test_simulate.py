@@ -604,3 +604,29 @@ def test_lane_normals_are_standard_normal(dtype):
     tol = 2e-7 if dtype == "float32" else 2e-15
     np.testing.assert_allclose(s, np.sin(2 * np.pi * uu), rtol=0, atol=tol)
     np.testing.assert_allclose(c, np.cos(2 * np.pi * uu), rtol=0, atol=tol)
+
+
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
+def test_event_flags_cover_every_interval_with_an_instant(dtype):
+    # The loop branches on precomputed flags; every interval the exact in-loop test
+    # (e > t) & (e < t + dt) finds an instant in must be flagged, also next to samples.
+    from jfdi._simulate import _event_steps
+
+    config = jfdi.SimConfig.make(2.0, 1e-3, dtype=dtype)
+    rng = np.random.default_rng(0)
+    k = rng.integers(1, 2000, 300)
+    e = np.concatenate([rng.uniform(0, 2.0, 700), k * 1e-3, k * 1e-3 + 1e-12, k * 1e-3 - 1e-12])
+    e = np.concatenate([e, [-1.0, 0.0, 2.0, 5.0]]).reshape(2, -1)  # inactive, edges
+    events = jnp.asarray(e, dtype)
+    dt = jnp.asarray(config.dt, dtype)
+    flags = np.asarray(_event_steps(events, dt, config))
+    t = (jnp.arange(1, config.n_steps + 1) - 1).astype(dtype) * dt
+    inside = np.asarray(
+        jnp.any(
+            (events.reshape(-1)[None] > t[:, None])
+            & (events.reshape(-1)[None] < (t + dt)[:, None]),
+            axis=1,
+        )
+    )
+    assert np.all(flags[inside])
+    assert flags.sum() <= 2 * inside.sum() + 10  # and not much more
