@@ -157,6 +157,16 @@ class Runner:
 
     def run(self, table: ScenarioTable, lo: int, hi: int, index_offset: int = 0):
         """Scenarios [lo, hi) of ``table``, padded to the chunk size (one compile)."""
+        return self.fetch(self.launch(table, lo, hi, index_offset), hi - lo)
+
+    @staticmethod
+    def fetch(out, n: int):
+        """The numpy summary of a :meth:`launch` (waits for it), without the padding."""
+        return jax.tree.map(lambda a: np.asarray(a)[..., :n], out)
+
+    def launch(self, table: ScenarioTable, lo: int, hi: int, index_offset: int = 0):
+        """Start scenarios [lo, hi) on the devices and return at once (JAX dispatches
+        asynchronously): the host can store the previous chunk meanwhile."""
         n = hi - lo
         pad = self.size - n
 
@@ -181,9 +191,7 @@ class Runner:
                 self.seed, np.arange(lo, lo + self.size, dtype=np.int64) + index_offset
             ),
         }
-        s = _kernel(self.model, arrays, self.config, self.detector)
-        s = jax.tree.map(lambda a: np.asarray(a)[..., :n], s)
-        return s
+        return _kernel(self.model, arrays, self.config, self.detector)
 
 
 def make_runner(study: Study, model, threshold: float, size: int) -> Runner:
@@ -511,9 +519,10 @@ def _run_locked(study, model, out, spec, size, progress, client, log):
         total = sum(hi - lo for _, lo, hi in todo)
         bar = _progress(total, progress)
         done = 0
-        for c, lo, hi in todo:
-            s = runner.run(table, lo, hi)
-            store(c, lo, hi, s)
+
+        def finish(c, lo, hi, launched):
+            nonlocal done
+            store(c, lo, hi, Runner.fetch(launched, hi - lo))
             done += hi - lo
             el = time.perf_counter() - t_start
             if bar is not None:
@@ -523,6 +532,17 @@ def _run_locked(study, model, out, spec, size, progress, client, log):
                     f"chunk {c + 1}/{len(chunks)}: {done}/{total} "
                     f"scenarios, {done / max(el, 1e-9):.0f} scenarios/s"
                 )
+
+        # One chunk in flight while the previous one is stored: the devices do not wait for
+        # the host's table and parquet work.
+        pending = None
+        for c, lo, hi in todo:
+            launched = runner.launch(table, lo, hi)
+            if pending is not None:
+                finish(*pending)
+            pending = (c, lo, hi, launched)
+        if pending is not None:
+            finish(*pending)
         if bar is not None:
             bar.close()
     elapsed = time.perf_counter() - t_start

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, UInt32
@@ -64,6 +65,12 @@ def scenario_keys(seed: int, index) -> UInt32[Array, " 2 *batch"]:
     idx = jnp.asarray(index, jnp.uint32)
     s0 = np.uint32(seed & 0xFFFFFFFF)
     s1 = np.uint32((seed >> 32) & 0xFFFFFFFF)
+    return _keys(s0, s1, idx)
+
+
+@jax.jit
+def _keys(s0, s1, idx):
+    # Compiled once per shape (op by op, the hash took 30 ms per chunk of the host's time).
     a, b = threefry2x32(s0, s1, idx, jnp.full_like(idx, 0x5EED))
     return jnp.stack([a, b])
 
