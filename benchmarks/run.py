@@ -13,7 +13,7 @@ each as whole processes at two sizes N₁ < N₂, and reports the marginal throu
 (N₂ − N₁)/(t(N₂) − t(N₁)) — start-up and compile cancel — the start-up/compile overhead, peak
 RSS, and the ratios. The same for the noise-free variant.
 
-    python benchmarks/run.py            # default sizes (≈ 10 min on 2 cores)
+    python benchmarks/run.py            # default sizes, each twice (≈ 12 min on 2 cores)
     python benchmarks/run.py --quick    # small sizes, a smoke run
 """
 
@@ -78,17 +78,20 @@ def variants(tmp: Path, noise: bool, quick: bool):
             (128, 384) if q else (1024, 4096),
             lambda n: [py, "baselines.py", "numpy", str(n), *nn],
         ),
-        "floor": ((1024, 3072) if q else (8192, 40960), lambda n: [py, "floor.py", str(n), *nn]),
-        "jfdi": ((1024, 3072) if q else (8192, 40960), jfdi_cmd),
+        "floor": ((1024, 3072) if q else (16384, 131072), lambda n: [py, "floor.py", str(n), *nn]),
+        "jfdi": ((1024, 3072) if q else (16384, 131072), jfdi_cmd),
     }
 
 
-def measure(tmp, noise, quick):
+def measure(tmp, noise, quick, repeat):
     rows = {}
     for name, ((n1, n2), cmd) in variants(tmp, noise, quick).items():
-        t1, r1, _ = timed(cmd(n1))
-        t2, r2, _ = timed(cmd(n2))
-        rate = (n2 - n1) / max(t2 - t1, 1e-9)
+        # Each size `repeat` times, alternating, and the fastest of each: timings on a shared
+        # machine only ever err slow.
+        runs = [(timed(cmd(n1)), timed(cmd(n2))) for _ in range(repeat)]
+        (t1, r1, _), (t2, r2, _) = (min(r[i] for r in runs) for i in (0, 1))
+        # Below 0.2 s the difference is within the run-to-run spread: no rate (--quick sizes).
+        rate = (n2 - n1) / (t2 - t1) if t2 - t1 > 0.2 else float("nan")
         rows[name] = {
             "n1": n1,
             "n2": n2,
@@ -114,14 +117,19 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--out", default=str(HERE / "results.json"))
+    ap.add_argument("--repeat", type=int, default=2, help="runs per size (fastest kept)")
     a = ap.parse_args()
-    results = {"machine": f"{os.cpu_count()} cores", "when": time.strftime("%Y-%m-%d %H:%M")}
+    results = {
+        "machine": f"{os.cpu_count()} cores",
+        "when": time.strftime("%Y-%m-%d %H:%M"),
+        "repeat": a.repeat,
+    }
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         for noise in (True, False):
             label = "with noise σ = 1e-3" if noise else "noise-free"
             print(f"workload {label}:")
-            results["noise" if noise else "noise_free"] = measure(tmp, noise, a.quick)
+            results["noise" if noise else "noise_free"] = measure(tmp, noise, a.quick, a.repeat)
     Path(a.out).write_text(json.dumps(results, indent=2))
     print(f"written {a.out}")
 

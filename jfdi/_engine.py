@@ -44,11 +44,10 @@ def grid_factors(g: int) -> np.ndarray:
 
 def chunk_size(study: Study, model) -> int:
     """Lanes per chunk: the study's ``chunk``, else about an eighth of the study (so progress,
-    resume and distribution have several chunks), at least 256 lanes (a chunk that small is
-    already as fast per lane: the loop is compute-bound) and at most 2048 (larger chunks fall
-    out of cache: 10 % slower per lane at 4096) or what 2 % of free memory holds (the kernel
-    keeps O(states + grid) numbers per lane, nothing per step); a whole number of lanes per
-    local device."""
+    resume and distribution have several chunks), at least 256 lanes and at most 2048 or what
+    2 % of free memory holds (the kernel keeps O(states + grid) numbers per lane, nothing per
+    step); a whole number of lanes per local device. On CPU a device runs its lanes in passes
+    of ``CPU_LANES`` anyway, so a larger chunk only amortises the per-chunk host work."""
     nd = len(jax.devices())
     if study.chunk:
         return int(study.chunk)
