@@ -17,7 +17,27 @@ def _chunk_files(out: Path) -> list[Path]:
     return sorted((out / "chunks").glob("chunk-*.parquet"))
 
 
-def _results_table(out: Path):
+# What the summary and the figures read (the per-state maxima, energies and raw alarm times
+# stay in the parquet): a million-scenario report holds a third of the table.
+SUMMARY_COLUMNS = (
+    "fault",
+    "kind",
+    "magnitude",
+    "onset",
+    "noise",
+    "score",
+    "detected",
+    "delay",
+    "isolated",
+    "status",
+    "true_class",
+    "isolation_correct",
+    "isolation_exact",
+    "alarm_grid",
+)
+
+
+def _results_table(out: Path, columns=None):
     """All results as one Arrow table (chunks hold consecutive scenarios, in file order)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
@@ -25,9 +45,16 @@ def _results_table(out: Path):
     files = _chunk_files(out)
     if not files:
         if (out / "scenarios.parquet").exists():
-            return pq.read_table(out / "scenarios.parquet")
+            return pq.read_table(out / "scenarios.parquet", columns=columns)
         raise JfdiInputError(f"{out}: no study results here")
-    return pa.concat_tables([pq.read_table(f) for f in files])
+    return pa.concat_tables([pq.read_table(f, columns=columns) for f in files])
+
+
+def _count_rows(out: Path) -> int:
+    import pyarrow.parquet as pq
+
+    files = _chunk_files(out) or [out / "scenarios.parquet"]
+    return sum(pq.ParquetFile(f).metadata.num_rows for f in files)
 
 
 def load_results(out):
@@ -35,8 +62,9 @@ def load_results(out):
     return _results_table(Path(out)).to_pandas()
 
 
-def _write_parquet(path: Path, table) -> None:
-    """Write atomically, streaming row groups (no second in-memory copy of the file)."""
+def _write_parquet(path: Path, files: list[Path]) -> None:
+    """The chunk files as one parquet file, written atomically and a chunk at a time (the
+    whole table is never in memory)."""
     import os
     import tempfile
 
@@ -45,9 +73,18 @@ def _write_parquet(path: Path, table) -> None:
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     os.close(fd)
     try:
-        pq.write_table(table, tmp, row_group_size=1 << 16)
-        with open(tmp, "rb+") as f:
-            os.fsync(f.fileno())
+        writer = None
+        try:
+            for f in files:
+                t = pq.read_table(f)
+                if writer is None:
+                    writer = pq.ParquetWriter(tmp, t.schema)
+                writer.write_table(t, row_group_size=1 << 16)
+        finally:
+            if writer is not None:
+                writer.close()
+        with open(tmp, "rb+") as fh:
+            os.fsync(fh.fileno())
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -55,19 +92,22 @@ def _write_parquet(path: Path, table) -> None:
         raise
 
 
-def _frame_and_grid(table):
+def _frame_and_grid(holder: list):
     """The per-scenario columns as a compact DataFrame (strings as categoricals) and the
-    threshold-grid crossing times as an (scenario, grid) array, without Python objects per
-    row: a million-scenario study stays small."""
+    threshold-grid crossing times as a float32 (scenario, grid) array, without Python objects
+    per row: a million-scenario study stays small. ``holder`` is a one-element list holding
+    the Arrow table, handed over so that the conversion can free it as it goes."""
+    table = holder.pop()
     n = table.num_rows
     if "alarm_grid" in table.column_names:
         col = table.column("alarm_grid").combine_chunks()
-        flat = col.flatten().to_numpy(zero_copy_only=False).astype(float)
-        grid = flat.reshape(n, -1) if n else np.zeros((0, 0))
+        flat = col.flatten().to_numpy(zero_copy_only=False)
+        grid = flat.reshape(n, -1) if n else np.zeros((0, 0), np.float32)
         table = table.drop_columns(["alarm_grid"])
+        del col, flat
     else:
-        grid = np.zeros((n, 0))
-    return table.to_pandas(strings_to_categorical=True), grid
+        grid = np.zeros((n, 0), np.float32)
+    return table.to_pandas(strings_to_categorical=True, self_destruct=True, split_blocks=True), grid
 
 
 def _clean(v):
@@ -221,7 +261,7 @@ def summarize(df, study, model, table, grid=None) -> dict:
     from ._engine import grid_factors
 
     if grid_times is not None:
-        grid_t = np.asarray(grid_times, float)
+        grid_t = np.asarray(grid_times)
     else:
         grid_t = np.stack(df["alarm_grid"].to_numpy()) if len(df) else np.zeros((0, 0))
     factors = grid_factors(grid_t.shape[1]) if grid_t.size else np.zeros(0)
@@ -261,19 +301,24 @@ def report(out, *, study=None, model=None, log=print) -> dict:
         study = Study.from_file(out / "study.toml")
     if model is None:
         model = load_model(study.model)
-    results = _results_table(out)
+    files = _chunk_files(out)
+    if not files and not (out / "scenarios.parquet").exists():
+        raise JfdiInputError(f"{out}: no study results here")
     spec_path = out / "spec.json"
     if spec_path.exists():
         expected = json.loads(spec_path.read_text()).get("scenarios")
-        if expected and results.num_rows < expected:
+        rows = _count_rows(out)
+        if expected and rows < expected:
             log(
-                f"warning: {out} holds {results.num_rows} of {expected} scenarios (an "
+                f"warning: {out} holds {rows} of {expected} scenarios (an "
                 f"unfinished run; `jfdi run` on it resumes)"
             )
-    if _chunk_files(out):
-        _write_parquet(out / "scenarios.parquet", results)
-    df, grid = _frame_and_grid(results)
+    if files:
+        _write_parquet(out / "scenarios.parquet", files)
+    results = _results_table(out, columns=list(SUMMARY_COLUMNS))
+    holder = [results]
     del results
+    df, grid = _frame_and_grid(holder)
     table = isolation_table(model)
     s = summarize(df, study, model, table, grid)
     atomic_write_text(out / "summary.json", json.dumps(s, indent=2))
