@@ -58,7 +58,9 @@ def chunk_size(study: Study, model) -> int:
         avail = 1 << 30
     cap = int(max(256, min(2048, avail * 0.02 // per_lane)))
     size = min(cap, max(256, -(-study.scenarios // 8)), max(study.scenarios, 1))
-    return -(-size // nd) * nd
+    # Whole passes per device where the chunk spans several (the last chunk is padded).
+    unit = nd * (CPU_LANES if size > nd * CPU_LANES else 1)
+    return -(-size // unit) * unit
 
 
 def _chunk_kernel(model, arrays, config, detector):
@@ -94,9 +96,10 @@ def _in_passes(fn, arrays, lanes: int):
     """``fn(arrays)`` in sequential passes of ``lanes`` lanes (the last axis of every array):
     one compiled loop, run over the passes by ``lax.map``."""
     n = arrays["param"].shape[-1]
-    if n <= lanes or n % lanes:
+    # The fewest passes of equal size at most `lanes` (chunks of whole passes have k = n/lanes).
+    k = next(k for k in range(-(-n // lanes), n + 1) if n % k == 0)
+    if k == 1 or n // k < lanes // 4:  # no split, or only a tiny one: one pass
         return fn(arrays)
-    k = n // lanes
 
     def split(a):
         return jnp.moveaxis(a.reshape(*a.shape[:-1], k, lanes), -2, 0)

@@ -12,7 +12,7 @@ over those samples with the trapezoid rule plus its Euler–Maclaurin end correc
 are the isolation residuals, and the stored energy is evaluated on the samples themselves.
 The plain trapezoid error (dt²/12)·[g'(t) − g'(0)] is bounded, not growing with the horizon
 (unlike a rectangle rule, which drifts by O(dt) per unit time); the correction removes it,
-leaving O(dt⁴).
+leaving O(dt⁴). By default the correction is applied in float64 only (see ``Detector``).
 """
 
 from __future__ import annotations

@@ -714,6 +714,22 @@ def test_results_do_not_depend_on_chunk_size(studies, base_run, tmp_path):
     assert summary == ref
 
 
+def test_results_do_not_depend_on_passes(studies, base_run, tmp_path, monkeypatch):
+    # On CPU a device runs its lanes in passes of CPU_LANES (256); shrunk here so that a
+    # chunk of 24 runs as two passes of 12 (the reference runs each chunk in one pass).
+    monkeypatch.setattr(_engine, "CPU_LANES", 12)
+    (studies / "chunk24.toml").write_text(BASE.replace("chunk = 16", "chunk = 24"))
+    out = tmp_path / "c24"
+    summary = jfdi.run_study(studies / "chunk24.toml", out, log=quiet)
+    ref_dir, ref = base_run
+    pd.testing.assert_frame_equal(
+        pd.read_parquet(out / "scenarios.parquet"),
+        pd.read_parquet(ref_dir / "scenarios.parquet"),
+        check_exact=True,
+    )
+    assert summary == ref
+
+
 def test_scenario_does_not_depend_on_its_chunk_mates():
     """Lane 0 is the same healthy scenario in both chunks; only its chunk-mates differ
     (healthy, or abrupt faults on b at onsets spread over the horizon)."""
