@@ -262,13 +262,13 @@ def simulate(
         if events is None:
             return plain(x)
 
-        lane_inside = functools.reduce(
-            jnp.logical_or, [(e > t) & (e < t + dt) for e in events_list]
-        )
-
         def split(x):
             # Lanes with an instant inside the interval step onto it; the others keep exactly
-            # the plain step, so a scenario's result never depends on its batch-mates.
+            # the plain step, so a scenario's result never depends on its batch-mates. (The
+            # per-lane test lives in the branch: unflagged steps never evaluate it.)
+            lane_inside = functools.reduce(
+                jnp.logical_or, [(e > t) & (e < t + dt) for e in events_list]
+            )
             pts = _sorted_lanes([jnp.clip(e, t, t + dt) for e in events_list])
             a = jnp.broadcast_to(t, batch)
             xs = x
