@@ -24,6 +24,10 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
+# x64 on, as in the engine (every array below has an explicit dtype): the packed normals
+# need uint64.
+jax.config.update("jax_enable_x64", True)
+
 # Nominal DC motor (jfdi/models/dc_motor.toml): Ra, La, k, J, b, Re, Le; sources Va, Ve.
 NOMINAL = np.array([1.0, 0.5, 0.1, 0.5, 0.5, 10.0, 5.0])
 VA, VE = 12.0, 10.0
@@ -74,7 +78,31 @@ def normals6(k0, k1, step, dtype):
     return out
 
 
-def make_kernel(n_steps: int, noise: bool, dtype):
+def packed6(k0, k1, step, dtype):
+    # The 6 normals of a step for the loop state: float32 pairs packed bit for bit into one
+    # uint64 each, so each pair's hash and transform run once (XLA:CPU fuses one output per
+    # loop; 6 separate arrays recompute their pair's hash in each). As in the engine.
+    n = normals6(k0, k1, step, dtype)
+    if dtype != jnp.float32:
+        return n
+    u = [jax.lax.bitcast_convert_type(v, jnp.uint32).astype(jnp.uint64) for v in n]
+    return [(a << np.uint64(32)) | b for a, b in zip(u[0::2], u[1::2], strict=True)]
+
+
+def unpack6(z, dtype):
+    if dtype != jnp.float32:
+        return z
+    out = []
+    for w in z:
+        for word in ((w >> np.uint64(32)).astype(jnp.uint32), w.astype(jnp.uint32)):
+            out.append(jax.lax.bitcast_convert_type(word, jnp.float32))
+    return out
+
+
+def make_kernel(n_steps: int, noise: bool, dtype, carry: bool | None = None):
+    # carry: the normals drawn a step ahead and carried packed (float32: the faster form
+    # here); else drawn in place. Default: carried in float32.
+    carry = (dtype == jnp.float32) if carry is None else carry
     dt = jnp.asarray(DT, dtype)
 
     def fault_coefficients(th0, idx, target, t0, t1, kind):
@@ -100,6 +128,8 @@ def make_kernel(n_steps: int, noise: bool, dtype):
         g = k * e
         return VA - Ra * ia - g * w, g * ia - b * w, VE - Re * ie
 
+    use_carry = noise and carry
+
     def run_local(th0, idx, target, t0, t1, kind, k0, k1, sigma):
         lanes = (idx, target, t0, t1, kind, k0, k1)
         n = idx.shape[0]
@@ -114,10 +144,10 @@ def make_kernel(n_steps: int, noise: bool, dtype):
         Ra, La, k, J, b, Re, Le = nominal = [jnp.asarray(v, dtype) for v in NOMINAL]
         coef = fault_coefficients(nominal, idx, target, t0, t1, kind)
 
-        def meas(a, p, e, th, step):
+        def meas(a, p, e, th, step, zc=None):
             ya, ye = a * th[7], e * th[9]
             if noise:
-                n = normals6(k0, k1, step, dtype)
+                n = unpack6(zc, dtype) if zc is not None else normals6(k0, k1, step, dtype)
                 return (
                     a + sigma * n[0],
                     p + sigma * n[1],
@@ -136,8 +166,11 @@ def make_kernel(n_steps: int, noise: bool, dtype):
         def H(a, p, e):
             return 0.5 * (a * a * rLa + p * p * rJ + e * e * rLe)
 
+        def draw(step):  # (here: the body's k1 is an RK4 stage, not the key)
+            return packed6(k0, k1, step, dtype)
+
         def body(c, step):
-            a, p, e, E, g0, h0, mx = c
+            a, p, e, E, g0, h0, mx, zc = c
             t = (step - 1).astype(dtype) * dt
             th = params_at(t, nominal, coef)
             th_m = params_at(t + dt / 2, nominal, coef)
@@ -149,17 +182,21 @@ def make_kernel(n_steps: int, noise: bool, dtype):
             a = a + dt / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
             p = p + dt / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
             e = e + dt / 6 * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2])
-            am, pm, em, ya, ye = meas(a, p, e, th_e, step.astype(jnp.uint32))
+            u32 = step.astype(jnp.uint32)
+            am, pm, em, ya, ye = meas(a, p, e, th_e, u32, zc if use_carry else None)
+            if use_carry:
+                zc = draw(u32 + 1)
             g = g_of(am, pm, em, ya, ye)
             E = E + dt / 2 * (g0 + g)
             rd = E - (H(am, pm, em) - h0)
-            return (a, p, e, E, g, h0, jnp.maximum(mx, jnp.abs(rd))), None
+            return (a, p, e, E, g, h0, jnp.maximum(mx, jnp.abs(rd)), zc), None
 
         th0 = params_at(jnp.zeros((), dtype), nominal, coef)
         am, pm, em, ya, ye = meas(z, z, z, th0, jnp.uint32(0))
-        c0 = (z, z, z, z, g_of(am, pm, em, ya, ye), H(am, pm, em), z)
+        zc = draw(jnp.uint32(1)) if use_carry else ()
+        c0 = (z, z, z, z, g_of(am, pm, em, ya, ye), H(am, pm, em), z, zc)
         c, _ = jax.lax.scan(body, c0, jnp.arange(1, n_steps + 1, dtype=jnp.int32))
-        return c[-1]
+        return c[-2]
 
     P = jax.sharding.PartitionSpec
     mesh = jax.sharding.Mesh(np.array(jax.devices()), ("lanes",))
@@ -192,8 +229,6 @@ def main():
     ap.add_argument("--float64", action="store_true")
     ap.add_argument("--chunk", type=int, default=2048)
     a = ap.parse_args()
-    if a.float64:
-        jax.config.update("jax_enable_x64", True)
     dtype = jnp.float64 if a.float64 else jnp.float32
     run = make_kernel(int(round(T_END / DT)), not a.no_noise, dtype)
     idx, target, t0, t1, kind = workload(a.n)

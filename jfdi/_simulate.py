@@ -27,7 +27,7 @@ from jaxtyping import Array, Float, Int
 
 from ._errors import JfdiInputError
 from ._ph import AbstractPortHamiltonian
-from ._random import normal_lanes
+from ._random import packed_normals, unpack_normals
 from ._scenario import DRIFT, Scenario
 
 STATUS = ("ok", "non-finite state", "solver failed")
@@ -282,13 +282,14 @@ def simulate(
         return jax.lax.cond(flagged, split, plain, x)
 
     def noise_at(k):
-        return normal_lanes(key, k, n + m, dtype) if config.noise else []
+        return packed_normals(key, k, n + m, dtype) if config.noise else []
 
     def measure(x, k, z):
         t = k * dt
         theta = profile.at(t)
         y = model.evaluate_lanes(x, None, theta)[1]
         if config.noise:
+            z = unpack_normals(z, n + m, dtype)
             x = [xi + si * zi for xi, si, zi in zip(x, sig_x, z[:n], strict=True)]
             y = [yi + si * zi for yi, si, zi in zip(y, sig_y, z[n:], strict=True)]
         return x, y, inputs(t)
@@ -343,9 +344,9 @@ def simulate(
         xmax=[jnp.abs(v) for v in xm0],
         finite=jnp.ones(batch, bool),
         rd=zeros,
-        # Sample k's normals are drawn in step k − 1 and carried: as loop state they are
-        # computed once; drawn in place, XLA fuses (recomputes) the integer hash into each
-        # of their consumers.
+        # Sample k's normals are drawn in step k − 1 and carried (packed, see
+        # packed_normals): as loop state they are computed once; drawn in place, XLA fuses
+        # (recomputes) the integer hash into each of their consumers.
         z=noise_at(jnp.asarray(1, jnp.int32)),
     )
     if detector.quadrature not in ("auto", "corrected", "trapezoid"):

@@ -607,6 +607,24 @@ def test_lane_normals_are_standard_normal(dtype):
 
 
 @pytest.mark.parametrize("dtype", ["float32", "float64"])
+@pytest.mark.parametrize("n", [1, 2, 5])
+def test_packed_normals_round_trip_bit_for_bit(dtype, n):
+    # The engine carries the normals packed (two float32 per uint64); what it reads back
+    # must be exactly the normals, so results do not depend on the carried form.
+    from jfdi._random import normal_lanes, packed_normals, unpack_normals
+
+    keys = jfdi.scenario_keys(5, np.arange(300))
+    for step in (0, 1, 977):
+        packed = packed_normals(keys, step, n, dtype)
+        if dtype == "float32":
+            assert len(packed) == (n + 1) // 2 and packed[0].dtype == jnp.uint64
+        got = np.stack(unpack_normals(packed, n, dtype))
+        want = np.stack(normal_lanes(keys, step, n, dtype))
+        assert got.dtype == want.dtype == np.dtype(dtype) and got.shape == (n, 300)
+        np.testing.assert_array_equal(got.view(np.uint8), want.view(np.uint8))
+
+
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
 def test_event_flags_cover_every_interval_with_an_instant(dtype):
     # The loop branches on precomputed flags; every interval the exact in-loop test
     # (e > t) & (e < t + dt) finds an instant in must be flagged, also next to samples.
