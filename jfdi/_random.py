@@ -17,6 +17,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, UInt32
 
+from ._pack import pack_pairs, unpack_pairs
+
 _ROT = ((13, 15, 26, 6), (17, 29, 16, 24))
 
 
@@ -91,30 +93,14 @@ def normal_lanes(key, step, n: int, dtype) -> list:
     return out[:n]
 
 
-def _packable(dtype) -> bool:
-    return jnp.dtype(dtype) == jnp.float32 and jax.config.jax_enable_x64
-
-
 def packed_normals(key, step, n: int, dtype) -> list:
-    """:func:`normal_lanes` in a form to carry as loop state: in float32 (with x64 on), the
-    two normals of each hash packed bit for bit into one uint64; otherwise the normals.
-
-    XLA:CPU fuses one output per loop, so as ``n`` separate arrays each normal recomputed
-    its pair's whole hash and transform (measured: 5 hashes and 5 transforms for 3 pairs);
-    packed, each pair is one loop. Read them back with :func:`unpack_normals`."""
-    z = normal_lanes(key, step, 2 * ((n + 1) // 2), dtype)
-    if not _packable(dtype):
-        return z[:n]
-    u = [jax.lax.bitcast_convert_type(v, jnp.uint32).astype(jnp.uint64) for v in z]
-    return [(a << np.uint64(32)) | b for a, b in zip(u[0::2], u[1::2], strict=True)]
+    """:func:`normal_lanes` as loop state: in float32, each hash's two normals packed into
+    one uint64 (see ``_pack``), so that the hash and transform of a pair run once (measured:
+    as 5 separate arrays, 5 hashes and 5 transforms for the 3 pairs). Read them back with
+    :func:`unpack_normals`."""
+    return pack_pairs(normal_lanes(key, step, n, dtype), dtype)
 
 
 def unpack_normals(z: list, n: int, dtype) -> list:
     """The ``n`` normals of :func:`packed_normals`."""
-    if not _packable(dtype):
-        return z
-    out = []
-    for w in z:
-        for word in ((w >> np.uint64(32)).astype(jnp.uint32), w.astype(jnp.uint32)):
-            out.append(jax.lax.bitcast_convert_type(word, jnp.float32))
-    return out[:n]
+    return unpack_pairs(z, dtype)[:n]

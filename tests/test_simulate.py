@@ -616,8 +616,9 @@ def test_packed_normals_round_trip_bit_for_bit(dtype, n):
     keys = jfdi.scenario_keys(5, np.arange(300))
     for step in (0, 1, 977):
         packed = packed_normals(keys, step, n, dtype)
-        if dtype == "float32":
-            assert len(packed) == (n + 1) // 2 and packed[0].dtype == jnp.uint64
+        assert len(packed) == ((n + 1) // 2 if dtype == "float32" else n)
+        if dtype == "float32" and n > 1:
+            assert packed[0].dtype == jnp.uint64
         got = np.stack(unpack_normals(packed, n, dtype))
         want = np.stack(normal_lanes(keys, step, n, dtype))
         assert got.dtype == want.dtype == np.dtype(dtype) and got.shape == (n, 300)
