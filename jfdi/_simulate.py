@@ -370,7 +370,40 @@ def simulate(
         # keeps XLA's CPU loops from vectorising (≈ 20 % of the kernel here).
         return w * a + (1 - w) * b
 
+    def reduce_sample(c, t):
+        # The per-scenario reductions of the sample the loop state holds (time t): score,
+        # alarm, grid crossings and maxima. Done one iteration later than the sample, from
+        # the carried R_d and residuals: XLA:CPU fuses one output per loop, so reductions
+        # of values computed in the same iteration each recompute them (R_d's whole chain
+        # once per reduction). On the carried values they only read.
+        a = jnp.abs(c["rd"])
+        alarm = jnp.where(jnp.isnan(c["alarm"]) & (a > thr), t, c["alarm"])
+        cross, next_thr = c["cross"], c["next_thr"]
+        if grid.shape[0]:
+            # The (grid, lane) table changes only when some lane passes its lowest threshold
+            # not yet crossed: rare after the start, so that update sits behind a branch.
+            def update(cn):
+                cr, _ = cn
+                cr = jnp.where(jnp.isnan(cr) & (a > _bcast(grid, a[None])), t, cr)
+                left = jnp.where(jnp.isnan(cr), _bcast(grid, cr), jnp.inf)
+                # Row by row, not jnp.min(axis=0): see _sorted_lanes.
+                return cr, functools.reduce(jnp.minimum, list(left))
+
+            cross, next_thr = jax.lax.cond(
+                jnp.any(a > next_thr), update, lambda cn: cn, (cross, next_thr)
+            )
+        return dict(
+            c,
+            score=jnp.maximum(c["score"], a),
+            alarm=alarm,
+            cross=cross,
+            next_thr=next_thr,
+            rmax=[jnp.maximum(u_, jnp.abs(v)) for u_, v in zip(c["rmax"], c["r"], strict=True)],
+            xmax=[jnp.maximum(u_, jnp.abs(v)) for u_, v in zip(c["xmax"], c["xm"], strict=True)],
+        )
+
     def detector_update(c, xm, ym, u, k, t):
+        c = reduce_sample(c, (k - 1) * dt)  # sample k − 1 (k = 1: sample 0, a no-op)
         at1 = (k == 1).astype(dtype)
         at2 = (k == 2).astype(dtype)
         f, p = evaluate_nominal(xm, u)
@@ -417,23 +450,8 @@ def simulate(
         else:
             xh = parallel_step(c["xh"], t - dt)
             r = [a - b for a, b in zip(xm, xh, strict=True)]
-        a = jnp.abs(rd)
-        alarm = jnp.where(jnp.isnan(c["alarm"]) & (a > thr), t, c["alarm"])
-        cross, next_thr = c["cross"], c["next_thr"]
-        if grid.shape[0]:
-            # The (grid, lane) table changes only when some lane passes its lowest threshold
-            # not yet crossed: rare after the start, so that update sits behind a branch.
-            def update(cn):
-                cr, _ = cn
-                cr = jnp.where(jnp.isnan(cr) & (a > _bcast(grid, a[None])), t, cr)
-                left = jnp.where(jnp.isnan(cr), _bcast(grid, cr), jnp.inf)
-                # Row by row, not jnp.min(axis=0): see _sorted_lanes.
-                return cr, functools.reduce(jnp.minimum, list(left))
-
-            cross, next_thr = jax.lax.cond(
-                jnp.any(a > next_thr), update, lambda cn: cn, (cross, next_thr)
-            )
         return dict(
+            c,
             e=e,
             ein=ein,
             g=g,
@@ -447,13 +465,6 @@ def simulate(
             xm=xm,
             r=r,
             xh=xh,
-            score=jnp.maximum(c["score"], a),
-            alarm=alarm,
-            cross=cross,
-            next_thr=next_thr,
-            rmax=[jnp.maximum(u_, jnp.abs(v)) for u_, v in zip(c["rmax"], r, strict=True)],
-            xmax=[jnp.maximum(u_, jnp.abs(v)) for u_, v in zip(c["xmax"], xm, strict=True)],
-            finite=c["finite"],
             rd=rd,
         )
 
@@ -510,6 +521,7 @@ def simulate(
     else:
         raise ValueError(f"unknown plant integrator {config.plant!r} (rk4 or diffrax)")
 
+    det = reduce_sample(det, jnp.asarray(config.n_steps, jnp.int32) * dt)  # the last sample
     bad = ~det["finite"]
     status = jnp.where(bad, STATUS_NONFINITE, STATUS_OK).astype(jnp.int32)
     if config.plant == "diffrax":  # max steps or another solver failure: say so
