@@ -18,6 +18,8 @@ import csv
 import types
 
 import equinox as eqx
+import hypothesis
+import hypothesis.strategies
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -604,6 +606,28 @@ def test_lane_normals_are_standard_normal(dtype):
     tol = 2e-7 if dtype == "float32" else 2e-15
     np.testing.assert_allclose(s, np.sin(2 * np.pi * uu), rtol=0, atol=tol)
     np.testing.assert_allclose(c, np.cos(2 * np.pi * uu), rtol=0, atol=tol)
+
+
+@hypothesis.given(
+    bits=hypothesis.strategies.lists(
+        hypothesis.strategies.integers(0, 2**32 - 1), min_size=1, max_size=7 * 4
+    ),
+    count=hypothesis.strategies.integers(1, 7),
+)
+@hypothesis.settings(max_examples=60, deadline=None)
+def test_pack_pairs_round_trip_any_float32_bits(bits, count):
+    # Any float32 bit patterns (NaN payloads, infinities, −0, subnormals) and any number of
+    # arrays come back exactly, in order; float64 lists pass through untouched.
+    from jfdi._pack import pack_pairs, unpack_pairs
+
+    words = np.resize(np.asarray(bits, np.uint32), (count, 4))
+    vs = [jnp.asarray(w.view(np.float32)) for w in words]
+    packed = pack_pairs(vs, jnp.float32)
+    assert len(packed) == (count + 1) // 2
+    got = np.stack([np.asarray(v) for v in unpack_pairs(packed, jnp.float32)])
+    np.testing.assert_array_equal(got.view(np.uint32), words)
+    v64 = [jnp.asarray(w.astype(np.float64)) for w in words]
+    assert all(a is b for a, b in zip(pack_pairs(v64, jnp.float64), v64, strict=True))
 
 
 @pytest.mark.parametrize("dtype", ["float32", "float64"])
