@@ -1,11 +1,14 @@
 """Loop state packed in pairs: two float32 arrays bit for bit in one uint64 array.
 
 XLA:CPU compiles every fused loop with a single output, so two loop-state arrays computed
-from a shared expression (two coupled plant states after an RK4 step, the two normals of
-one hash) are two loops that each evaluate the whole expression. Packed into one uint64,
-the pair is one loop and the shared part runs once; the next iteration unpacks them (a
-shift and a bitcast each). Only float32 pairs pack (and only with x64 on, for uint64); any
-other list is returned as it is.
+from a shared expression (the two normals of one hash) are two loops that each evaluate the
+whole expression. Packed into one uint64, the pair is one loop and the shared part runs
+once; the next iteration unpacks them (a shift and a bitcast each). Only float32 pairs pack
+(and only with x64 on, for uint64); any other list is returned as it is.
+
+It pays where the shared part is long and off the loop's critical path: for the noise,
+1.35× on the noisy kernel. Packing the coupled plant states after an RK4 step was slower
+(1.3×): the parameter reciprocals then fused into the one loop's dependency chain.
 """
 
 from __future__ import annotations
