@@ -1,0 +1,46 @@
+"""Golden tests: small float64 runs of the paper study, the three-tank study and ``jfdi
+simulate`` give exactly (bit for bit) the pinned outputs in ``tests/golden/``. A change that
+alters them regenerates them (``python tests/golden/make_golden.py``) and says why."""
+
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from golden_cases import SIMULATE, STUDIES, run_simulate_case, run_study_case
+
+GOLDEN = Path(__file__).parent / "golden"
+
+
+def assert_frames_identical(got: pd.DataFrame, want: pd.DataFrame):
+    assert list(got.columns) == list(want.columns)
+    assert len(got) == len(want)
+    for c in want.columns:
+        a, b = got[c].to_numpy(), want[c].to_numpy()
+        if a.dtype == object and len(a) and isinstance(b[0], np.ndarray):
+            a, b = np.stack(a), np.stack(b)
+        if a.dtype.kind == "f":
+            # bit for bit, NaNs included
+            assert a.dtype == b.dtype, c
+            assert np.array_equal(a.view(np.uint8), b.view(np.uint8)), f"column {c} differs"
+        else:
+            assert np.array_equal(a, b), f"column {c} differs"
+
+
+@pytest.mark.parametrize("name", sorted(STUDIES))
+def test_study_golden(name, tmp_path):
+    out = run_study_case(name, tmp_path / name)
+    got = pd.read_parquet(out / "scenarios.parquet")
+    assert_frames_identical(got, pd.read_parquet(GOLDEN / f"{name}.parquet"))
+    resolved = tomllib.loads((out / "study.toml").read_text())
+    want = tomllib.loads((GOLDEN / f"{name}.study.toml").read_text())
+    assert resolved["detector"]["threshold"] == want["detector"]["threshold"]
+    iso = resolved["detector"]["isolation_thresholds"]
+    assert iso == want["detector"]["isolation_thresholds"]
+
+
+@pytest.mark.parametrize("name", sorted(SIMULATE))
+def test_simulate_golden(name, tmp_path):
+    path = run_simulate_case(name, tmp_path / f"{name}.csv")
+    assert path.read_text() == (GOLDEN / f"{name}.csv").read_text()
