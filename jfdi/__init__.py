@@ -15,54 +15,54 @@ from typing import TYPE_CHECKING
 __version__ = "0.1.0"
 
 _EXPORTS = {
-    "BondGraph": "._bondgraph",
-    "Element": "._bondgraph",
-    "Signal": "._bondgraph",
-    "BondGraphModel": "._bgmodel",
-    "AbstractPortHamiltonian": "._ph",
-    "Sources": "._sources",
-    "IsolationTable": "._isolation",
-    "isolation_table": "._isolation",
-    "numeric_signatures": "._isolation",
-    "literal_signatures": "._isolation",
-    "builtin_models": "._models",
-    "load_model": "._models",
-    "load_bond_graph": "._models",
+    "BondGraph": "._bondgraph.graph",
+    "Element": "._bondgraph.graph",
+    "Signal": "._bondgraph.graph",
+    "BondGraphModel": "._bondgraph.compile",
+    "AbstractPortHamiltonian": "._model.ph",
+    "Sources": "._model.sources",
+    "IsolationTable": "._bondgraph.signatures",
+    "isolation_table": "._bondgraph.signatures",
+    "numeric_signatures": "._bondgraph.signatures",
+    "literal_signatures": "._bondgraph.signatures",
+    "builtin_models": "._bondgraph.library",
+    "load_model": "._bondgraph.library",
+    "load_bond_graph": "._bondgraph.library",
     "JfdiInputError": "._errors",
     "ModelError": "._errors",
     "CausalityError": "._errors",
-    "Faults": "._scenario",
-    "Scenario": "._scenario",
-    "FaultSpec": "._single",
-    "SingleRun": "._single",
-    "make_faults": "._single",
-    "make_scenario": "._single",
-    "stack_scenarios": "._single",
-    "run_single": "._single",
-    "SimConfig": "._simulate",
-    "Detector": "._simulate",
-    "Summary": "._simulate",
-    "simulate": "._simulate",
-    "noise_bias_weights": "._simulate",
-    "scenario_keys": "._random",
-    "Study": "._study",
-    "ScenarioTable": "._study",
-    "builtin_studies": "._study",
-    "generate_scenarios": "._study",
-    "load_study": "._study",
-    "run_study": "._engine",
-    "report": "._report",
-    "summarize": "._report",
-    "load_results": "._report",
-    "plot_scenario": "._figures",
-    "plot_table": "._figures",
-    "study_figures": "._figures",
-    "roc_curve": "._metrics",
-    "roc_auc": "._metrics",
-    "wilson": "._metrics",
-    "rate": "._metrics",
-    "threshold_for_far": "._metrics",
-    "confusion": "._metrics",
+    "Faults": "._scenario.faults",
+    "Scenario": "._scenario.faults",
+    "FaultSpec": "._simulate.single",
+    "SingleRun": "._simulate.single",
+    "make_faults": "._simulate.single",
+    "make_scenario": "._simulate.single",
+    "stack_scenarios": "._simulate.single",
+    "run_single": "._simulate.single",
+    "SimConfig": "._simulate.loop",
+    "Detector": "._simulate.loop",
+    "Summary": "._simulate.loop",
+    "simulate": "._simulate.loop",
+    "noise_bias_weights": "._simulate.loop",
+    "scenario_keys": "._scenario.noise",
+    "Study": "._study.spec",
+    "ScenarioTable": "._study.generate",
+    "builtin_studies": "._study.spec",
+    "generate_scenarios": "._study.generate",
+    "load_study": "._study.spec",
+    "run_study": "._run",
+    "report": "._report.report",
+    "summarize": "._report.report",
+    "load_results": "._report.report",
+    "plot_scenario": "._report.figures",
+    "plot_table": "._report.figures",
+    "study_figures": "._report.figures",
+    "roc_curve": "._stats.metrics",
+    "roc_auc": "._stats.metrics",
+    "wilson": "._stats.metrics",
+    "rate": "._stats.metrics",
+    "threshold_for_far": "._stats.metrics",
+    "confusion": "._stats.metrics",
     "cpu_flags": "._xla",
     "use_cpu_flags": "._xla",
 }
@@ -70,50 +70,47 @@ _EXPORTS = {
 __all__ = sorted(_EXPORTS)
 
 if TYPE_CHECKING:
-    from ._bgmodel import BondGraphModel as BondGraphModel
-    from ._bondgraph import BondGraph as BondGraph, Element as Element, Signal as Signal
-    from ._engine import run_study as run_study
-    from ._errors import (
-        CausalityError as CausalityError,
-        JfdiInputError as JfdiInputError,
-        ModelError as ModelError,
+    from ._bondgraph.compile import BondGraphModel as BondGraphModel
+    from ._bondgraph.graph import BondGraph as BondGraph, Element as Element, Signal as Signal
+    from ._bondgraph.library import (
+        builtin_models as builtin_models,
+        load_bond_graph as load_bond_graph,
+        load_model as load_model,
     )
-    from ._figures import (
-        plot_scenario as plot_scenario,
-        plot_table as plot_table,
-        study_figures as study_figures,
-    )
-    from ._isolation import (
+    from ._bondgraph.signatures import (
         IsolationTable as IsolationTable,
         isolation_table as isolation_table,
         literal_signatures as literal_signatures,
         numeric_signatures as numeric_signatures,
     )
-    from ._metrics import (
-        confusion as confusion,
-        rate as rate,
-        roc_auc as roc_auc,
-        roc_curve as roc_curve,
-        threshold_for_far as threshold_for_far,
-        wilson as wilson,
+    from ._errors import (
+        CausalityError as CausalityError,
+        JfdiInputError as JfdiInputError,
+        ModelError as ModelError,
     )
-    from ._models import (
-        builtin_models as builtin_models,
-        load_bond_graph as load_bond_graph,
-        load_model as load_model,
+    from ._model.ph import AbstractPortHamiltonian as AbstractPortHamiltonian
+    from ._model.sources import Sources as Sources
+    from ._report.figures import (
+        plot_scenario as plot_scenario,
+        plot_table as plot_table,
+        study_figures as study_figures,
     )
-    from ._ph import AbstractPortHamiltonian as AbstractPortHamiltonian
-    from ._random import scenario_keys as scenario_keys
-    from ._report import load_results as load_results, report as report, summarize as summarize
-    from ._scenario import Faults as Faults, Scenario as Scenario
-    from ._simulate import (
+    from ._report.report import (
+        load_results as load_results,
+        report as report,
+        summarize as summarize,
+    )
+    from ._run import run_study as run_study
+    from ._scenario.faults import Faults as Faults, Scenario as Scenario
+    from ._scenario.noise import scenario_keys as scenario_keys
+    from ._simulate.loop import (
         Detector as Detector,
         SimConfig as SimConfig,
         Summary as Summary,
         noise_bias_weights as noise_bias_weights,
         simulate as simulate,
     )
-    from ._single import (
+    from ._simulate.single import (
         FaultSpec as FaultSpec,
         SingleRun as SingleRun,
         make_faults as make_faults,
@@ -121,12 +118,21 @@ if TYPE_CHECKING:
         run_single as run_single,
         stack_scenarios as stack_scenarios,
     )
-    from ._sources import Sources as Sources
-    from ._study import (
+    from ._stats.metrics import (
+        confusion as confusion,
+        rate as rate,
+        roc_auc as roc_auc,
+        roc_curve as roc_curve,
+        threshold_for_far as threshold_for_far,
+        wilson as wilson,
+    )
+    from ._study.generate import (
         ScenarioTable as ScenarioTable,
+        generate_scenarios as generate_scenarios,
+    )
+    from ._study.spec import (
         Study as Study,
         builtin_studies as builtin_studies,
-        generate_scenarios as generate_scenarios,
         load_study as load_study,
     )
     from ._xla import cpu_flags as cpu_flags, use_cpu_flags as use_cpu_flags

@@ -485,7 +485,7 @@ def test_solver_failure_is_a_lane_status(model, short):
         assert np.isfinite(np.delete(score, list(bad))).all()
         for name in ("alarm", "energy_in", "rd_final"):
             assert np.all(np.isnan(np.asarray(getattr(summary, name))[list(bad)])), name
-    assert jfdi._simulate.STATUS[1] == "non-finite state"
+    assert jfdi._simulate.loop.STATUS[1] == "non-finite state"
 
     # The healthy lanes are untouched by their neighbours blowing up.
     ref, _ = short.single(scenarios)
@@ -589,7 +589,7 @@ def test_cli_subprocess(tmp_path):
 def test_lane_normals_are_standard_normal(dtype):
     # Many lanes × samples × channels against the normal CDF (KS), plus the first moments and
     # the polynomial sine/cosine against numpy's.
-    from jfdi._random import _sincos_2pi, normal_lanes
+    from jfdi._scenario.noise import _sincos_2pi, normal_lanes
 
     keys = jfdi.scenario_keys(3, np.arange(4096))
     z = (
@@ -618,7 +618,7 @@ def test_lane_normals_are_standard_normal(dtype):
 def test_pack_pairs_round_trip_any_float32_bits(bits, count):
     # Any float32 bit patterns (NaN payloads, infinities, −0, subnormals) and any number of
     # arrays come back exactly, in order; float64 lists pass through untouched.
-    from jfdi._pack import pack_pairs, unpack_pairs
+    from jfdi._scenario.pack import pack_pairs, unpack_pairs
 
     words = np.resize(np.asarray(bits, np.uint32), (count, 4))
     vs = [jnp.asarray(w.view(np.float32)) for w in words]
@@ -635,7 +635,7 @@ def test_pack_pairs_round_trip_any_float32_bits(bits, count):
 def test_packed_normals_round_trip_bit_for_bit(dtype, n):
     # The engine carries the normals packed (two float32 per uint64); what it reads back
     # must be exactly the normals, so results do not depend on the carried form.
-    from jfdi._random import normal_lanes, packed_normals, unpack_normals
+    from jfdi._scenario.noise import normal_lanes, packed_normals, unpack_normals
 
     keys = jfdi.scenario_keys(5, np.arange(300))
     for step in (0, 1, 977):
@@ -653,7 +653,7 @@ def test_packed_normals_round_trip_bit_for_bit(dtype, n):
 def test_event_flags_cover_every_interval_with_an_instant(dtype):
     # The loop branches on precomputed flags; every interval the exact in-loop test
     # (e > t) & (e < t + dt) finds an instant in must be flagged, also next to samples.
-    from jfdi._simulate import _event_steps
+    from jfdi._simulate.loop import _event_steps
 
     config = jfdi.SimConfig.make(2.0, 1e-3, dtype=dtype)
     rng = np.random.default_rng(0)

@@ -29,7 +29,8 @@ import scipy.stats
 from hypothesis import given, strategies as st
 
 import jfdi
-from jfdi import _cli, _engine
+from jfdi import _cli
+from jfdi._study import kernel
 
 # -- shared studies ----------------------------------------------------------------------------
 
@@ -464,7 +465,7 @@ def test_rerun_of_finished_dir_simulates_nothing(studies, base_run, monkeypatch)
     def no_kernel(*a, **kw):
         raise AssertionError("a finished study was simulated again")
 
-    monkeypatch.setattr(_engine, "_kernel", no_kernel)
+    monkeypatch.setattr(kernel, "_kernel", no_kernel)
     lines = []
     assert (
         jfdi.run_study(
@@ -650,12 +651,12 @@ def failing_run(studies, tmp_path_factory):
 
     def counting(*args):
         traces.append(args[1]["param"].shape)
-        return _engine._chunk_kernel(*args)
+        return kernel._chunk_kernel(*args)
 
     (studies / "failing.toml").write_text(FAILING)
     out = tmp_path_factory.mktemp("runs") / "failing"
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(_engine, "_kernel", eqx.filter_jit(counting))
+        mp.setattr(kernel, "_kernel", eqx.filter_jit(counting))
         summary = jfdi.run_study(studies / "failing.toml", out, log=quiet)
     return out, summary, traces
 
@@ -717,7 +718,7 @@ def test_results_do_not_depend_on_chunk_size(studies, base_run, tmp_path):
 def test_results_do_not_depend_on_passes(studies, base_run, tmp_path, monkeypatch):
     # On CPU a device runs its lanes in passes of CPU_LANES (256); shrunk here so that a
     # chunk of 24 runs as two passes of 12 (the reference runs each chunk in one pass).
-    monkeypatch.setattr(_engine, "CPU_LANES", 12)
+    monkeypatch.setattr(kernel, "CPU_LANES", 12)
     (studies / "chunk24.toml").write_text(BASE.replace("chunk = 16", "chunk = 24"))
     out = tmp_path / "c24"
     summary = jfdi.run_study(studies / "chunk24.toml", out, log=quiet)
@@ -733,7 +734,7 @@ def test_results_do_not_depend_on_passes(studies, base_run, tmp_path, monkeypatc
 def test_scenario_does_not_depend_on_its_chunk_mates():
     """Lane 0 is the same healthy scenario in both chunks; only its chunk-mates differ
     (healthy, or abrupt faults on b at onsets spread over the horizon)."""
-    from jfdi._study import ScenarioTable
+    from jfdi import ScenarioTable
 
     model = jfdi.load_model("dc_motor")
     study = jfdi.Study(
@@ -755,7 +756,7 @@ def test_scenario_does_not_depend_on_its_chunk_mates():
         kind, mag = np.where(p >= 0, 0, -1), np.where(p >= 0, 0.5, 0.0)
         return ScenarioTable(p, kind, mag, onset, onset.copy(), np.zeros(n), np.ones((7, n)))
 
-    runner = _engine.make_runner(study, model, 1.0, n)
+    runner = kernel.make_runner(study, model, 1.0, n)
     quiet_mates, faulty_mates = runner.run(table(False), 0, n), runner.run(table(True), 0, n)
     for field in ("score", "rd_final", "energy_in", "x_max", "r_max"):
         a, c = getattr(quiet_mates, field), getattr(faulty_mates, field)

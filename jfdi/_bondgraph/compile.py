@@ -1,0 +1,199 @@
+"""Bond graphs compiled to port-Hamiltonian JAX models."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+from .elements import SOURCES, STORAGES, Signal
+
+if TYPE_CHECKING:
+    from .graph import BondGraph
+from .._errors import CausalityError
+from .._model.ph import AbstractPortHamiltonian, Params
+from .._model.sources import Sources
+from .causality import CausalProgram, assign_causality, build_program
+
+
+class BondGraphModel(AbstractPortHamiltonian):
+    """A port-Hamiltonian model derived from a bond graph.
+
+    Linear storage elements (H = Σ xᵢ²/(2θᵢ)), linear resistors, (modulated) TF and GY. The
+    vector field is the bond graph's causal program evaluated elementwise, i.e. only the
+    nonzero terms of (J − R)∇H + G u; ``structure`` gives the matrices themselves.
+    """
+
+    name: str = eqx.field(static=True)
+    description: str = eqx.field(static=True)
+    state_names: tuple[str, ...] = eqx.field(static=True)
+    input_names: tuple[str, ...] = eqx.field(static=True)
+    params: dict[str, Array]
+    x0: Array
+    sources: Sources
+    program: CausalProgram = eqx.field(static=True)
+    energy_params: tuple[str, ...] = eqx.field(static=True)  # storage element of each state
+    declared_parameters: tuple[str, ...] = eqx.field(static=True)  # as in the file
+    graph: BondGraph = eqx.field(static=True)
+
+    @classmethod
+    def from_bond_graph(cls, bg: BondGraph) -> BondGraphModel:
+        """Validate ``bg``, assign causality and compile it."""
+        bg.validate()
+        storages = [e for e in bg.elements.values() if e.type in STORAGES]
+        sources = [e for e in bg.elements.values() if e.type in SOURCES]
+        state_index = {e.state: i for i, e in enumerate(storages)}
+        source_index = {e.name: i for i, e in enumerate(sources)}
+        setter = assign_causality(bg)
+        program = build_program(bg, setter, state_index, source_index)
+        forms = program.forms()
+        names = [e.name for e in sources]
+        for k, v in enumerate(program.outputs):
+            if any(base[0] == "u" for base in forms[v]):
+                raise CausalityError(
+                    f"{bg.source}: element {names[k]!r}: its port output "
+                    f"depends directly on a source (feedthrough), which the "
+                    f"y = Gᵀ∇H form cannot represent"
+                )
+        for r, ev, fv in program.resistors:
+            srcs = sorted({names[b[1]] for b in (*forms[ev], *forms[fv]) if b[0] == "u"})
+            if srcs:
+                raise CausalityError(
+                    f"{bg.source}: element {r!r}: resistor driven directly by "
+                    f"source {srcs[0]!r} (feedthrough); put a storage element "
+                    f"between them"
+                )
+        params = {
+            e.name: jnp.asarray(e.value, dtype=float)
+            for e in bg.elements.values()
+            if e.value is not None
+        }
+        sig = [e.signal or Signal() for e in sources]
+
+        def arr(field):
+            return jnp.asarray([getattr(s, field) for s in sig], dtype=float).reshape(len(sig))
+
+        return cls(
+            name=bg.name,
+            description=bg.description,
+            state_names=tuple(e.state for e in storages),
+            input_names=tuple(names),
+            params=params,
+            x0=jnp.asarray([e.initial for e in storages], dtype=float),
+            sources=Sources(
+                tuple(s.kind for s in sig),
+                arr("value"),
+                arr("before"),
+                arr("at"),
+                arr("amplitude"),
+                arr("frequency"),
+                arr("phase"),
+            ),
+            program=program,
+            energy_params=tuple(e.name for e in storages),
+            declared_parameters=tuple(params),
+            graph=bg,
+        )
+
+    # -- the port-Hamiltonian functions ---------------------------------------------------
+
+    @property
+    def parameter_names(self) -> tuple[str, ...]:
+        return self.declared_parameters
+
+    def hamiltonian(
+        self, x: Float[Array, " state *batch"], params: Params | None = None
+    ) -> Float[Array, " *batch"]:
+        p = self._p(params)
+        return sum(x[i] ** 2 / (2 * p[e]) for i, e in enumerate(self.energy_params))
+
+    def inputs(self, t: Float[Array, ""], t_side=None) -> Float[Array, " input"]:
+        return self.sources(t, t_side)
+
+    def input_jump_times(self) -> list:
+        return self.sources.jump_times()
+
+    def evaluate(
+        self,
+        x: Float[Array, " state *batch"],
+        u: Float[Array, " input *batch"] | None,
+        params: Params | None = None,
+    ):
+        """One pass of the causal program: (ẋ, y, {resistor: power}). ``u=None`` means zero
+        inputs (y and the dissipation do not depend on u: feedthrough is rejected)."""
+        p = self._p(params)
+        z = self.grad_hamiltonian(x, p)
+        if u is None:
+            zero = jnp.zeros_like(x[0])
+            uu = [zero] * self.n_inputs
+        else:
+            uu = [u[k] for k in range(self.n_inputs)]
+        env = self.program.evaluate(x, z, uu, p)
+        xdot = jnp.stack([env[v] for v in self.program.xdot])
+        if self.program.outputs:
+            y = jnp.stack([env[v] for v in self.program.outputs])
+        else:
+            y = jnp.zeros((0, *x.shape[1:]), x.dtype)
+        pd = {r: env[ev] * env[fv] for r, ev, fv in self.program.resistors}
+        return xdot, y, pd
+
+    def hamiltonian_lanes(self, xs, params=None):
+        p = self._p(params)
+        return sum(x**2 / (2 * p[e]) for x, e in zip(xs, self.energy_params, strict=True))
+
+    def evaluate_lanes(self, xs, us, params=None):
+        p = self._p(params)
+        xs = list(xs)
+        # ∇H by autodiff, lane by lane (lanes are independent, so the gradient of the summed
+        # energy is each lane's gradient).
+        zs = jax.grad(lambda v: jnp.sum(self.hamiltonian_lanes(v, p)))(xs)
+        if us is None:
+            us = [jnp.zeros_like(xs[0])] * self.n_inputs
+        env = self.program.evaluate(xs, zs, list(us), p)
+        xdot = [env[v] for v in self.program.xdot]
+        y = [env[v] for v in self.program.outputs]
+        pd = {r: env[ev] * env[fv] for r, ev, fv in self.program.resistors}
+        return xdot, y, pd
+
+    def vector_field(self, x, u, params=None):
+        return self.evaluate(x, u, params)[0]
+
+    def output(self, x, params=None):
+        return self.evaluate(x, None, params)[1]
+
+    def dissipation_terms(self, x, params=None):
+        return self.evaluate(x, None, params)[2]
+
+    def dissipation(self, x, params=None):
+        terms = self.dissipation_terms(x, params)
+        return sum(terms.values()) if terms else jnp.zeros_like(x[0])
+
+    def structure(self, x: Float[Array, " state"], params: Params | None = None):
+        """(J, R, G) at one state, from the causal program: ẋ = A z + G u is linear in the
+        co-energies z = ∇H and the inputs u; J and −R are A's skew and symmetric parts."""
+        p = self._p(params)
+        zero_u = jnp.zeros((self.n_inputs,), x.dtype)
+
+        def f(z, u):
+            env = self.program.evaluate(x, list(z), list(u), p)
+            return jnp.stack([env[v] for v in self.program.xdot])
+
+        z0 = jnp.zeros_like(x)
+        A = jax.jacfwd(f, argnums=0)(z0, zero_u)
+        G = jax.jacfwd(f, argnums=1)(z0, zero_u).reshape(self.n_states, self.n_inputs)
+        return (A - A.T) / 2, -(A + A.T) / 2, G
+
+    def structural_signatures(self) -> dict[str, frozenset[str]]:
+        forms = self.program.forms()
+        sig: dict[str, set[str]] = {name: set() for name in self.params}
+        for i, v in enumerate(self.program.xdot):
+            for (kind, j), ps in forms[v].items():
+                involved = set(ps)
+                if kind == "z":
+                    involved.add(self.energy_params[j])  # z_j = x_j / θ_j
+                for name in involved:
+                    sig[name].add(self.state_names[i])
+        return {k: frozenset(v) for k, v in sig.items()}

@@ -1,0 +1,63 @@
+"""Bond graph vocabulary: element types, the keys each type takes in a model file, and the
+element, signal and bond records a graph is made of."""
+
+from __future__ import annotations
+
+import dataclasses
+
+SOURCES = ("Se", "Sf")
+STORAGES = ("I", "C")
+TWO_PORTS = ("TF", "GY")
+JUNCTIONS = ("0", "1")
+ELEMENT_TYPES = (*SOURCES, *STORAGES, "R", *TWO_PORTS, *JUNCTIONS)
+SIGNALS = ("constant", "step", "sine")
+
+KEYS = {
+    "Se": {"type", "value", "signal", "before", "at", "amplitude", "frequency", "phase"},
+    "I": {"type", "value", "state", "initial"},
+    "R": {"type", "value"},
+    "TF": {"type", "value", "modulated_by"},
+    "0": {"type"},
+}
+KEYS["Sf"] = KEYS["Se"]
+KEYS["C"] = KEYS["I"]
+KEYS["GY"] = KEYS["TF"]
+KEYS["1"] = KEYS["0"]
+TOP_KEYS = {"name", "description", "bonds", "elements"}
+
+
+@dataclasses.dataclass(frozen=True)
+class Signal:
+    """A source's signal: ``constant`` (``value``), ``step`` (``before`` until ``at``, then
+    ``value``) or ``sine`` (``value + amplitude·sin(2π·frequency·t + phase)``)."""
+
+    kind: str = "constant"
+    value: float = 0.0
+    before: float = 0.0
+    at: float = 0.0
+    amplitude: float = 0.0
+    frequency: float = 0.0
+    phase: float = 0.0
+
+
+@dataclasses.dataclass(frozen=True)
+class Element:
+    """One bond graph element. ``value`` is the parameter (I, C, R, TF, GY) or, for sources,
+    held in ``signal``."""
+
+    name: str
+    type: str
+    value: float | None = None
+    state: str | None = None
+    initial: float = 0.0
+    modulated_by: str | None = None
+    signal: Signal | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class Bond:
+    """A bond; power is positive from ``source`` to ``target``."""
+
+    index: int
+    source: str
+    target: str

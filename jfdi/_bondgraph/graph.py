@@ -1,0 +1,298 @@
+"""Bond graphs: the Python builder, the TOML model file format, and their validation.
+
+A bond graph here is plain Python data (names, types, values and bonds). It is turned into a
+port-Hamiltonian JAX model by :meth:`BondGraph.to_model` (causality in ``causality.py``, the
+compiled model in ``compile.py``).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+from typing import Any
+
+from .._errors import ModelError
+from .elements import (
+    ELEMENT_TYPES,
+    JUNCTIONS,
+    KEYS,
+    SIGNALS,
+    SOURCES,
+    STORAGES,
+    TOP_KEYS,
+    TWO_PORTS,
+    Bond,
+    Element,
+    Signal,
+)
+
+
+def _finite(x: Any) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+
+
+class BondGraph:
+    """A bond graph under construction (Python builder) or read from a model file.
+
+    **Example:**
+
+    ```python
+    bg = BondGraph("rlc")
+    bg.add("V", "Se", value=1.0).add("s", "1").add("R1", "R", value=2.0)
+    bg.add("L1", "I", value=0.1, state="p").add("C1", "C", value=0.01, state="q")
+    bg.bond("V", "s").bond("s", "R1").bond("s", "L1").bond("s", "C1")
+    model = bg.to_model()
+    ```
+    """
+
+    def __init__(self, name: str, description: str = "", *, source: str | None = None):
+        self.name = name
+        self.description = description
+        self.source = source if source is not None else f"<bond graph {name!r}>"
+        self.elements: dict[str, Element] = {}
+        self.bonds: list[Bond] = []
+
+    # Equal graphs compare and hash equal, so a model loaded twice reuses compiled code (the
+    # graph is static structure of the compiled model).
+    def _key(self):
+        return (self.name, self.description, tuple(self.elements.values()), tuple(self.bonds))
+
+    def __eq__(self, other):
+        return isinstance(other, BondGraph) and self._key() == other._key()
+
+    def __hash__(self):
+        return hash(self._key())
+
+    # -- builder ---------------------------------------------------------------------------
+
+    def _err(self, what: str, problem: str) -> ModelError:
+        return ModelError(f"{self.source}: {what}: {problem}")
+
+    def add(self, name: str, type: str, value: float | None = None, **keys: Any) -> BondGraph:
+        """Add an element. Keys are those of the model file (``state``, ``initial``,
+        ``modulated_by``, ``signal``, ``before``, ``at``, ``amplitude``, ``frequency``,
+        ``phase``). Returns the graph, so calls chain."""
+        spec = dict(keys, type=type)
+        if value is not None:
+            spec["value"] = value
+        self._add_spec(name, spec)
+        return self
+
+    def bond(self, source: str, target: str) -> BondGraph:
+        """Add a bond with power positive from ``source`` to ``target``."""
+        self.bonds.append(Bond(len(self.bonds), source, target))
+        return self
+
+    def _add_spec(self, name: str, spec: Any) -> None:
+        what = f"element {name!r}"
+        if not isinstance(spec, dict):
+            raise self._err(what, "must be a table")
+        if name in self.elements:
+            raise self._err(what, "defined twice")
+        etype = spec.get("type")
+        if etype is None:
+            raise self._err(what, "missing 'type'")
+        if not isinstance(etype, str) or etype not in ELEMENT_TYPES:
+            raise self._err(what, f"unknown type {etype!r} (one of {', '.join(ELEMENT_TYPES)})")
+        unknown = sorted(set(spec) - KEYS[etype])
+        if unknown:
+            raise self._err(what, f"unknown key {unknown[0]!r} for type {etype}")
+
+        def number(key: str, default: float | None = None) -> float:
+            if key not in spec:
+                if default is None:
+                    raise self._err(what, f"missing {key!r}")
+                return default
+            v = spec[key]
+            if not _finite(v):
+                raise self._err(what, f"{key!r} must be a finite number (got {v!r})")
+            return float(v)
+
+        value = None
+        state = None
+        initial = 0.0
+        modulated_by = None
+        signal = None
+        if etype in SOURCES:
+            kind = spec.get("signal", "constant")
+            if kind not in SIGNALS:
+                raise self._err(what, f"unknown signal {kind!r} (one of {', '.join(SIGNALS)})")
+            allowed = {
+                "constant": {"value"},
+                "step": {"value", "before", "at"},
+                "sine": {"value", "amplitude", "frequency", "phase"},
+            }[kind]
+            extra = sorted(set(spec) - allowed - {"type", "signal"})
+            if extra:
+                raise self._err(what, f"key {extra[0]!r} does not apply to a {kind} signal")
+            signal = Signal(
+                kind=kind,
+                value=number("value"),
+                before=number("before", 0.0),
+                at=number("at", 0.0 if kind != "step" else None),
+                amplitude=number("amplitude", 0.0 if kind != "sine" else None),
+                frequency=number("frequency", 0.0 if kind != "sine" else None),
+                phase=number("phase", 0.0),
+            )
+            if kind == "step" and signal.at < 0:
+                raise self._err(what, f"step time 'at' must be >= 0 (got {signal.at})")
+            if kind == "sine" and signal.frequency < 0:
+                raise self._err(what, f"'frequency' must be >= 0 (got {signal.frequency})")
+        elif etype in (*STORAGES, "R"):
+            value = number("value")
+            if value <= 0:
+                raise self._err(what, f"'value' must be positive (got {value})")
+            if etype in STORAGES:
+                state = spec.get("state", name)
+                if not isinstance(state, str) or not state.isidentifier():
+                    if "state" not in spec:
+                        raise self._err(
+                            what,
+                            "the element name is not an identifier, so it "
+                            "cannot be the state name: give 'state'",
+                        )
+                    raise self._err(what, f"'state' must be an identifier (got {state!r})")
+                initial = number("initial", 0.0)
+        elif etype in TWO_PORTS:
+            value = number("value")
+            if value == 0:
+                raise self._err(what, "'value' (the modulus) must be nonzero")
+            modulated_by = spec.get("modulated_by")
+            if modulated_by is not None and not isinstance(modulated_by, str):
+                raise self._err(what, f"'modulated_by' must be a state name (got {modulated_by!r})")
+        self.elements[name] = Element(name, etype, value, state, initial, modulated_by, signal)
+
+    # -- file format -----------------------------------------------------------------------
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], *, source: str = "<model>") -> BondGraph:
+        """Build from the parsed contents of a model file (see the README for the format)."""
+        unknown = sorted(set(data) - TOP_KEYS)
+        if unknown:
+            raise ModelError(f"{source}: unknown top-level key {unknown[0]!r}")
+        name = data.get("name")
+        if not isinstance(name, str) or not name:
+            raise ModelError(f"{source}: 'name' must be a non-empty string")
+        description = data.get("description", "")
+        if not isinstance(description, str):
+            raise ModelError(f"{source}: 'description' must be a string")
+        bg = cls(name, description, source=source)
+        elements = data.get("elements")
+        if not isinstance(elements, dict) or not elements:
+            raise ModelError(f"{source}: 'elements' must be a non-empty table")
+        for ename, spec in elements.items():
+            bg._add_spec(str(ename), spec)
+        bonds = data.get("bonds")
+        if not isinstance(bonds, list) or not bonds:
+            raise ModelError(f"{source}: 'bonds' must be a non-empty list of [from, to] pairs")
+        for i, b in enumerate(bonds):
+            if not (isinstance(b, list) and len(b) == 2 and all(isinstance(s, str) for s in b)):
+                raise ModelError(f"{source}: bond {i} must be a pair [from, to] (got {b!r})")
+            bg.bond(b[0], b[1])
+        return bg
+
+    @classmethod
+    def from_file(cls, path: str | Path) -> BondGraph:
+        """Read a TOML model file."""
+        path = Path(path)
+        try:
+            text = path.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            raise ModelError(f"{path}: no such model file") from None
+        except (OSError, UnicodeDecodeError) as e:
+            raise ModelError(f"{path}: cannot read model file ({e})") from None
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as e:
+            raise ModelError(f"{path}: malformed TOML: {e}") from None
+        return cls.from_dict(data, source=str(path))
+
+    # -- validation ------------------------------------------------------------------------
+
+    def bonds_of(self, name: str) -> list[Bond]:
+        return [b for b in self.bonds if name in (b.source, b.target)]
+
+    def validate(self) -> None:
+        """Check structure: bonds name elements, bond counts and directions, unique state
+        names, modulating states exist, one connected graph. Raises ModelError."""
+        if not self.elements:
+            raise ModelError(f"{self.source}: the bond graph has no elements")
+        for b in self.bonds:
+            for end in (b.source, b.target):
+                if end not in self.elements:
+                    raise self._err(
+                        f"bond {b.index} [{b.source!r}, {b.target!r}]", f"names no element {end!r}"
+                    )
+            if b.source == b.target:
+                raise self._err(f"bond {b.index}", f"connects {b.source!r} to itself")
+        states: dict[str, str] = {}
+        for e in self.elements.values():
+            if e.state is not None:
+                if e.state in states:
+                    raise self._err(
+                        f"element {e.name!r}",
+                        f"state name {e.state!r} already used by {states[e.state]!r}",
+                    )
+                states[e.state] = e.name
+        for e in self.elements.values():
+            what = f"element {e.name!r}"
+            bonds = self.bonds_of(e.name)
+            ins = [b for b in bonds if b.target == e.name]
+            outs = [b for b in bonds if b.source == e.name]
+            if e.type in SOURCES and (len(bonds) != 1 or len(outs) != 1):
+                raise self._err(
+                    what,
+                    f"a source needs exactly one bond pointing out "
+                    f"(has {len(ins)} in, {len(outs)} out)",
+                )
+            if e.type in (*STORAGES, "R") and (len(bonds) != 1 or len(ins) != 1):
+                raise self._err(
+                    what,
+                    f"an {e.type} element needs exactly one bond pointing in "
+                    f"(has {len(ins)} in, {len(outs)} out)",
+                )
+            if e.type in TWO_PORTS and (len(ins) != 1 or len(outs) != 1):
+                raise self._err(
+                    what,
+                    f"a {e.type} needs one bond in and one bond out "
+                    f"(has {len(ins)} in, {len(outs)} out)",
+                )
+            if e.type in JUNCTIONS and len(bonds) < 2:
+                raise self._err(
+                    what, f"a {e.type}-junction needs at least two bonds (has {len(bonds)})"
+                )
+            if e.modulated_by is not None and e.modulated_by not in states:
+                raise self._err(what, f"'modulated_by' names no state {e.modulated_by!r}")
+        # One connected graph: an isolated part would be a second, unrelated system. A
+        # modulation (signal from a state to a TF/GY) connects too, as in the DC motor.
+        names = list(self.elements)
+        links = {n: set() for n in names}
+        for b in self.bonds:
+            links[b.source].add(b.target)
+            links[b.target].add(b.source)
+        for e in self.elements.values():
+            if e.modulated_by is not None:
+                links[e.name].add(states[e.modulated_by])
+                links[states[e.modulated_by]].add(e.name)
+        seen = {names[0]}
+        stack = [names[0]]
+        while stack:
+            for m in links[stack.pop()]:
+                if m not in seen:
+                    seen.add(m)
+                    stack.append(m)
+        missing = [n for n in names if n not in seen]
+        if missing:
+            raise self._err(
+                f"element {missing[0]!r}",
+                f"not connected to element {names[0]!r} (the graph is disconnected)",
+            )
+        if not any(e.type in STORAGES for e in self.elements.values()):
+            raise ModelError(f"{self.source}: the bond graph has no storage (I or C) element")
+
+    def to_model(self):
+        """Validate, assign causality and compile to a :class:`BondGraphModel`."""
+        from .compile import BondGraphModel
+
+        return BondGraphModel.from_bond_graph(self)

@@ -1,0 +1,212 @@
+"""Fault isolation (signature) tables: which states each parameter's fault touches."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .._model.ph import AbstractPortHamiltonian
+from .elements import JUNCTIONS, STORAGES, TWO_PORTS
+from .graph import BondGraph
+
+
+@dataclasses.dataclass(frozen=True)
+class IsolationTable:
+    """Signature table of a model.
+
+    ``signatures`` maps each parameter to the set of states whose derivative depends on it
+    (structurally). ``numeric`` is the same from the sparsity of ∂f/∂θ (autodiff at random
+    states); ``literal`` is the paper's topological rule (Sec. III-D step 4), for comparison.
+    ``classes`` groups parameters with identical signatures: they cannot be told apart.
+    """
+
+    model: str
+    states: tuple[str, ...]
+    parameters: tuple[str, ...]
+    signatures: dict[str, frozenset[str]]
+    numeric: dict[str, frozenset[str]]
+    literal: dict[str, frozenset[str]] | None
+    classes: tuple[frozenset[str], ...]
+
+    def class_of(self, pattern) -> frozenset[str] | None:
+        """The isolability class whose signature equals the set of states ``pattern``, or
+        ``None`` ("unknown")."""
+        pattern = frozenset(pattern)
+        if not pattern:
+            return None
+        for c in self.classes:
+            if self.signatures[next(iter(c))] == pattern:
+                return c
+        return None
+
+    def class_of_parameter(self, name: str) -> frozenset[str]:
+        return next(c for c in self.classes if name in c)
+
+    def signature_matrix(self) -> np.ndarray:
+        """(class, state) booleans in the model's state order, rows in ``classes`` order."""
+        return np.array(
+            [[s in self.signatures[next(iter(c))] for s in self.states] for c in self.classes],
+            dtype=bool,
+        )
+
+    def literal_differences(self) -> dict[str, tuple[frozenset[str], frozenset[str]]]:
+        """Parameters where the paper's literal rule gives another set: name → (rule, actual)."""
+        if self.literal is None:
+            return {}
+        return {
+            p: (self.literal[p], self.signatures[p])
+            for p in self.parameters
+            if self.literal[p] != self.signatures[p]
+        }
+
+    def to_json(self) -> dict:
+        return {
+            "model": self.model,
+            "states": sorted(self.states),
+            "parameters": sorted(self.parameters),
+            "signatures": {p: sorted(self.signatures[p]) for p in sorted(self.parameters)},
+            "classes": sorted(sorted(c) for c in self.classes),
+        }
+
+    def format(self) -> str:
+        w = max(len("Fault on"), *(len(p) for p in self.parameters)) + 3
+        lines = [f"Isolation table: {self.model}", "", f"{'Fault on':<{w}}affects states"]
+        for p in self.parameters:
+            states = [s for s in self.states if s in self.signatures[p]]
+            lines.append(f"{p:<{w}}{', '.join(states) if states else '(none)'}")
+        lines += ["", "Isolability classes (parameters in one class cannot be told apart):"]
+        for c in sorted(sorted(c) for c in self.classes):
+            lines.append("  {" + ", ".join(c) + "}")
+        diff = self.literal_differences()
+        if self.literal is not None:
+            lines.append("")
+            if not diff:
+                lines.append(
+                    "The paper's literal topological rule (Sec. III-D) agrees on every parameter."
+                )
+            else:
+                lines.append("The paper's literal topological rule (Sec. III-D) differs for:")
+                for p, (rule, actual) in diff.items():
+                    lines.append(
+                        f"  {p}: rule gives {{{', '.join(sorted(rule))}}}, "
+                        f"structure gives {{{', '.join(sorted(actual))}}}"
+                    )
+        return "\n".join(lines)
+
+
+def numeric_signatures(
+    model: AbstractPortHamiltonian, n_samples: int = 5, seed: int = 0
+) -> dict[str, frozenset[str]]:
+    """Sparsity of ∂f/∂θ by ``jax.jacfwd`` at random states, inputs and parameter values
+    (so that no sample sits on an accidental zero)."""
+    rng = np.random.default_rng(seed)
+    n, m = model.n_states, model.n_inputs
+    names = model.parameter_names
+    jac_fn = jax.jit(jax.jacfwd(lambda p, x, u: model.vector_field(x, u, p)))
+    touched = {p: np.zeros(n, bool) for p in names}
+    for _ in range(n_samples):
+        x = jnp.asarray(rng.standard_normal(n), model.x0.dtype)
+        u = jnp.asarray(rng.standard_normal(m), model.x0.dtype)
+        scale = np.exp(rng.uniform(-0.5, 0.5, len(names)))
+        p0 = {k: model.params[k] * scale[j] for j, k in enumerate(names)}
+        jac = jac_fn(p0, x, u)
+        for p in names:
+            touched[p] |= np.asarray(jac[p] != 0)
+    return {
+        p: frozenset(s for s, t in zip(model.state_names, touched[p], strict=True) if t)
+        for p in names
+    }
+
+
+def literal_signatures(bg: BondGraph) -> dict[str, frozenset[str]]:
+    """The paper's rule, literally: an R touches the states stored on the junction it is
+    attached to; an I/C touches its own junction's states and those of the junctions directly
+    connected to it, through TF/GY or not. (A TF/GY modulus, which the rule does not cover,
+    gets the states of the junctions on both of its sides.)"""
+
+    def neighbours(n):
+        return [b.target if b.source == n else b.source for b in bg.bonds_of(n)]
+
+    def stored_on(node):
+        out = set()
+        for m in [node, *neighbours(node)] if bg.elements[node].type in JUNCTIONS else [node]:
+            e = bg.elements[m]
+            if e.type in STORAGES:
+                out.add(e.state)
+        return out
+
+    def connected_junctions(node):
+        # Junctions reachable from ``node`` by one bond, looking through TF/GY elements.
+        found, stack, seen = set(), [node], {node}
+        while stack:
+            n = stack.pop()
+            for m in neighbours(n):
+                if m in seen:
+                    continue
+                seen.add(m)
+                t = bg.elements[m].type
+                if t in JUNCTIONS:
+                    found.add(m)
+                elif t in TWO_PORTS:
+                    stack.append(m)
+        return found
+
+    out = {}
+    for name, e in bg.elements.items():
+        if e.value is None:
+            continue
+        (home, *_) = neighbours(name)
+        if e.type == "R":
+            out[name] = frozenset(stored_on(home))
+        elif e.type in STORAGES:
+            states = {e.state} | stored_on(home)
+            if bg.elements[home].type in JUNCTIONS:
+                for j in connected_junctions(home):
+                    states |= stored_on(j)
+            out[name] = frozenset(states)
+        else:
+            states = set()
+            for side in neighbours(name):
+                states |= stored_on(side)
+            out[name] = frozenset(states)
+    return out
+
+
+def isolation_table(
+    model: AbstractPortHamiltonian, *, n_samples: int = 5, seed: int = 0
+) -> IsolationTable:
+    """Build the isolation table of ``model``.
+
+    **Arguments:** ``model``, a port-Hamiltonian model; ``n_samples``/``seed`` for the autodiff
+    cross-check.
+
+    **Returns:** an :class:`IsolationTable`. For bond graph models the signatures come from
+    the derived structure and are checked against the autodiff sparsity (they must agree; a
+    mismatch raises ``RuntimeError``); for hand-written models the autodiff sparsity is used.
+    """
+    numeric = numeric_signatures(model, n_samples, seed)
+    structural = model.structural_signatures()
+    if structural is not None and structural != numeric:
+        bad = sorted(p for p in numeric if numeric[p] != structural[p])
+        raise RuntimeError(
+            f"model {model.name!r}: structural and autodiff signatures disagree for {bad}"
+        )
+    signatures = structural if structural is not None else numeric
+    graph = getattr(model, "graph", None)
+    literal = literal_signatures(graph) if isinstance(graph, BondGraph) else None
+    groups: dict[frozenset[str], set[str]] = {}
+    for p in model.parameter_names:
+        groups.setdefault(signatures[p], set()).add(p)
+    classes = tuple(sorted((frozenset(g) for g in groups.values()), key=lambda c: sorted(c)))
+    return IsolationTable(
+        model.name,
+        tuple(model.state_names),
+        model.parameter_names,
+        signatures,
+        numeric,
+        literal,
+        classes,
+    )

@@ -1,0 +1,5 @@
+"""The ``jfdi`` command line (``jfdi._cli:main``)."""
+
+from .main import main
+
+__all__ = ["main"]

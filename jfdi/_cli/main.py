@@ -1,0 +1,148 @@
+"""The ``jfdi`` command line. JAX is imported inside the commands, not at start-up."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+
+def _cmd_table(args) -> int:
+    from .._bondgraph.library import load_model
+    from .._bondgraph.signatures import isolation_table
+
+    table = isolation_table(load_model(args.model))
+    if args.json:
+        print(json.dumps(table.to_json(), indent=2))
+    else:
+        print(table.format())
+    return 0
+
+
+def _cmd_simulate(args) -> int:
+    _use_all_cores()
+    from .simulate import simulate_command
+
+    return simulate_command(args)
+
+
+def _use_all_cores() -> None:
+    # Before JAX starts: one XLA host device per core, the time loop as one function.
+    from .._xla import use_cpu_flags
+
+    use_cpu_flags()
+
+
+def _cmd_run(args) -> int:
+    _use_all_cores()
+    from .study import run_command
+
+    return run_command(args)
+
+
+def _cmd_report(args) -> int:
+    from .study import report_command
+
+    return report_command(args)
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="jfdi",
+        description="Energetic fault detection and isolation on bond graph models, and Monte "
+        "Carlo fault studies.",
+    )
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+
+    t = sub.add_parser("table", help="print a model's fault isolation (signature) table")
+    t.add_argument("model", metavar="MODEL", help="model file (.toml) or built-in model name")
+    t.add_argument("--json", action="store_true", help="machine-readable output")
+    t.set_defaults(func=_cmd_table)
+
+    s = sub.add_parser("simulate", help="simulate one fault scenario and write a CSV")
+    s.add_argument("model", metavar="MODEL", help="model file (.toml) or built-in model name")
+    s.add_argument("--t-end", type=float, required=True, metavar="T", help="horizon (s)")
+    s.add_argument("--dt", type=float, required=True, metavar="DT", help="sampling period (s)")
+    s.add_argument(
+        "--fault",
+        action="append",
+        default=[],
+        metavar="SPEC",
+        help="PARAM=VALUE@T0 (abrupt) or PARAM=VALUE@T0:T1 (drift); repeatable",
+    )
+    s.add_argument(
+        "--noise",
+        type=float,
+        default=0.0,
+        metavar="SIGMA",
+        help="measurement noise σ on every measured channel (default 0)",
+    )
+    s.add_argument("--seed", type=int, default=0, metavar="S", help="noise seed")
+    s.add_argument(
+        "--threshold",
+        type=float,
+        default=None,
+        help="detection threshold on |R_d| in J (default: automatic, see README)",
+    )
+    s.add_argument(
+        "--window",
+        type=float,
+        default=None,
+        help="restart window t_w of the isolation residuals in s (default: T/10)",
+    )
+    s.add_argument(
+        "--parallel",
+        action="store_true",
+        help="isolation residuals from a free-running nominal model",
+    )
+    s.add_argument("--out", required=True, metavar="FILE.csv", help="output CSV")
+    s.set_defaults(func=_cmd_simulate)
+
+    r = sub.add_parser("run", help="run a Monte Carlo fault study")
+    r.add_argument(
+        "study",
+        metavar="STUDY",
+        nargs="?",
+        default=None,
+        help="study file (.toml) or built-in study name (default: the paper study)",
+    )
+    r.add_argument(
+        "--out", default=None, metavar="DIR", help="results folder (default ./jfdi-results)"
+    )
+    r.add_argument(
+        "--scenarios",
+        type=int,
+        default=None,
+        metavar="N",
+        help="override the study's scenario count",
+    )
+    r.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="Dask scheduler address, or local[:N] for a local cluster",
+    )
+    r.set_defaults(func=_cmd_run)
+
+    rep = sub.add_parser("report", help="rebuild a study's summary and figures from its results")
+    rep.add_argument("dir", metavar="DIR")
+    rep.set_defaults(func=_cmd_report)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = _parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 0
+    from .._errors import JfdiInputError
+
+    try:
+        return args.func(args)
+    except JfdiInputError as e:
+        print(f"jfdi: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("jfdi: interrupted", file=sys.stderr)
+        return 130
