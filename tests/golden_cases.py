@@ -29,13 +29,10 @@ STUDIES = {
 
 # name -> jfdi simulate arguments
 SIMULATE = {
-    "simulate_dc_motor_noisy": [
-        "dc_motor", "--t-end", "2", "--dt", "0.01", "--fault", "b=1.0@1.0", "--noise", "0.001",
-        "--seed", "7",
-    ],
-    "simulate_dc_motor_drift_parallel": [
-        "dc_motor", "--t-end", "2", "--dt", "0.005", "--fault", "Ra=1.5@0.5:1.5", "--parallel",
-    ],
+    "simulate_dc_motor_noisy": "dc_motor --t-end 2 --dt 0.01 --fault b=1.0@1.0 --noise 0.001 "
+    "--seed 7".split(),
+    "simulate_dc_motor_drift_parallel": "dc_motor --t-end 2 --dt 0.005 --fault Ra=1.5@0.5:1.5 "
+    "--parallel".split(),
 }
 
 
