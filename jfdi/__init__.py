@@ -39,8 +39,8 @@ _EXPORTS = {
     "make_scenario": "._simulate.single",
     "stack_scenarios": "._simulate.single",
     "run_single": "._simulate.single",
-    "SimConfig": "._simulate.loop",
-    "Detector": "._simulate.loop",
+    "SimConfig": "._simulate.config",
+    "Detector": "._simulate.config",
     "Summary": "._simulate.loop",
     "simulate": "._simulate.loop",
     "noise_bias_weights": "._simulate.loop",
@@ -103,9 +103,8 @@ if TYPE_CHECKING:
     from ._run import run_study as run_study
     from ._scenario.faults import Faults as Faults, Scenario as Scenario
     from ._scenario.noise import scenario_keys as scenario_keys
+    from ._simulate.config import Detector as Detector, SimConfig as SimConfig
     from ._simulate.loop import (
-        Detector as Detector,
-        SimConfig as SimConfig,
         Summary as Summary,
         noise_bias_weights as noise_bias_weights,
         simulate as simulate,

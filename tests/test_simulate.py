@@ -485,7 +485,7 @@ def test_solver_failure_is_a_lane_status(model, short):
         assert np.isfinite(np.delete(score, list(bad))).all()
         for name in ("alarm", "energy_in", "rd_final"):
             assert np.all(np.isnan(np.asarray(getattr(summary, name))[list(bad)])), name
-    assert jfdi._simulate.loop.STATUS[1] == "non-finite state"
+    assert jfdi._simulate.status.STATUS[1] == "non-finite state"
 
     # The healthy lanes are untouched by their neighbours blowing up.
     ref, _ = short.single(scenarios)

@@ -18,92 +18,17 @@ leaving O(dt⁴). By default the correction is applied in float64 only (see ``De
 from __future__ import annotations
 
 import functools
-import math
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float, Int
 
-from .._errors import JfdiInputError
 from .._model.ph import AbstractPortHamiltonian
 from .._scenario.faults import DRIFT, Scenario
 from .._scenario.noise import packed_normals, unpack_normals
-
-STATUS = ("ok", "non-finite state", "solver failed")
-STATUS_OK = 0
-STATUS_NONFINITE = 1
-STATUS_SOLVER = 2
-
-
-class SimConfig(eqx.Module):
-    """Time grid and plant integrator (all static: they shape the compiled loop).
-
-    ``substeps``: RK4 steps per sample interval for the plant (intervals that contain a fault
-    or source-jump instant are split there instead, so nothing is smeared across a step).
-    ``plant``: ``"rk4"`` (fused fixed-step RK4, the study engine's) or ``"diffrax"``
-    (adaptive Tsit5 with the fault instants as jump times; the plant is solved first and then
-    sampled). ``noise``: whether noise is generated at all (σ = 0 everywhere → ``False``).
-    """
-
-    t_end: float = eqx.field(static=True)
-    dt: float = eqx.field(static=True)
-    substeps: int = eqx.field(static=True, default=1)
-    plant: str = eqx.field(static=True, default="rk4")
-    noise: bool = eqx.field(static=True, default=True)
-    dtype: str = eqx.field(static=True, default="float64")
-    rtol: float = eqx.field(static=True, default=1e-10)
-    atol: float = eqx.field(static=True, default=1e-12)
-
-    @property
-    def n_steps(self) -> int:
-        return int(round(self.t_end / self.dt))
-
-    @staticmethod
-    def make(t_end: float, dt: float, *, max_step: float | None = None, **kw) -> SimConfig:
-        """Validated config; ``max_step`` (default dt) sets ``substeps = ceil(dt/max_step)``."""
-        for name, v in (("t_end", t_end), ("dt", dt)):
-            if not (isinstance(v, int | float) and math.isfinite(v)):
-                raise JfdiInputError(f"{name} must be a finite number (got {v!r})")
-        if dt <= 0:
-            raise JfdiInputError(f"dt must be positive (got {dt})")
-        if t_end <= 0:
-            raise JfdiInputError(f"the horizon must be positive (got {t_end})")
-        if dt > t_end:
-            raise JfdiInputError(f"dt ({dt}) must not exceed the horizon ({t_end})")
-        n = t_end / dt
-        if abs(n - round(n)) > 1e-9 * max(1.0, n):
-            raise JfdiInputError(f"the horizon {t_end} is not a whole number of dt = {dt}")
-        substeps = kw.pop("substeps", None)
-        if substeps is None:
-            substeps = 1 if max_step is None else max(1, math.ceil(dt / max_step - 1e-9))
-        return SimConfig(float(t_end), float(dt), int(substeps), **kw)
-
-
-class Detector(eqx.Module):
-    """Detector settings.
-
-    ``threshold``: alarm when |R_d| exceeds it (J). ``grid``: extra thresholds whose first
-    crossing times are recorded too (threshold sweeps without re-simulating). ``window``:
-    restart period of the isolation residuals in samples (0: never). ``form``: ``"measured"``
-    (nominal vector field on the measured state, the form under which a single fault shows
-    exactly its signature) or ``"parallel"`` (free-running nominal model driven by the
-    measured inputs; faults spread through the coupling). ``bias_correction``: remove the
-    mean dissipated-power bias that measurement noise adds (see README). ``quadrature``:
-    ``"trapezoid"``, ``"corrected"`` (trapezoid with the Euler–Maclaurin end correction
-    −dt²/12·(g'(t) − g'(t_start)), derivatives by second-order differences of the samples:
-    fourth order for smooth signals, at the cost of a few extra operations per sample) or
-    ``"auto"`` (corrected in float64; the plain trapezoid in float32, where the correction's
-    gain is below the rounding floor: fault-free max|R_d|/E_in 9.7e-6 either way on the DC
-    motor, against 2.7e-8 → 1.4e-10 in float64).
-    """
-
-    threshold: Float[Array, ""]
-    grid: Float[Array, " grid"]
-    window: int = eqx.field(static=True, default=0)
-    form: str = eqx.field(static=True, default="measured")
-    bias_correction: bool = eqx.field(static=True, default=False)
-    quadrature: str = eqx.field(static=True, default="auto")
+from .config import Detector, SimConfig
+from .status import Status
 
 
 class Summary(eqx.Module):
@@ -523,9 +448,9 @@ def simulate(
 
     det = reduce_sample(det, jnp.asarray(config.n_steps, jnp.int32) * dt)  # the last sample
     bad = ~det["finite"]
-    status = jnp.where(bad, STATUS_NONFINITE, STATUS_OK).astype(jnp.int32)
+    status = jnp.where(bad, Status.NONFINITE, Status.OK).astype(jnp.int32)
     if config.plant == "diffrax":  # max steps or another solver failure: say so
-        status = jnp.where(solver_ok, status, STATUS_SOLVER).astype(jnp.int32)
+        status = jnp.where(solver_ok, status, Status.SOLVER).astype(jnp.int32)
 
     def mask(v):
         return jnp.where(bad, jnp.nan, v)

@@ -17,7 +17,9 @@ from .._errors import JfdiInputError
 from .._model.ph import AbstractPortHamiltonian
 from .._scenario.faults import ABRUPT, DRIFT, Faults, Scenario
 from .._scenario.noise import scenario_keys
-from .loop import STATUS, Detector, SimConfig, simulate
+from .config import Detector, SimConfig
+from .loop import simulate
+from .status import STATUS
 
 
 @dataclasses.dataclass(frozen=True)

@@ -14,7 +14,8 @@ import numpy as np
 from .._detect.grid import grid_factors
 from .._scenario.faults import Faults, Scenario
 from .._scenario.noise import scenario_keys
-from .._simulate.loop import Detector, SimConfig, simulate
+from .._simulate.config import Detector, SimConfig
+from .._simulate.loop import simulate
 from .generate import ScenarioTable
 from .spec import Study
 

@@ -448,7 +448,7 @@ def validate_against_model(study: Study, model) -> None:
     onset = study.onset or (0.2 * study.t_end, 0.6 * study.t_end)
     if onset[0] < 0 or onset[1] > study.t_end:
         raise JfdiInputError(f"{src}: faults.onset {list(onset)} outside [0, {study.t_end}]")
-    from .._simulate.loop import SimConfig
+    from .._simulate.config import SimConfig
     from .._simulate.single import FaultSpec, check_faults
 
     try:

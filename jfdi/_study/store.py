@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._simulate.loop import STATUS
+from .._simulate.status import STATUS
 from .generate import ScenarioTable
 from .spec import Study
 

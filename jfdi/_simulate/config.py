@@ -1,0 +1,94 @@
+"""Settings of a simulation: the time grid and plant integrator, and the detector; and the
+defaults that single runs and studies share."""
+
+from __future__ import annotations
+
+import math
+
+import equinox as eqx
+from jaxtyping import Array, Float
+
+from .._errors import JfdiInputError
+
+# The plant's default step bound: one sample, at most 1 ms.
+DEFAULT_MAX_STEP_S = 1e-3
+
+
+def default_max_step(dt: float) -> float:
+    """The plant's step bound when none is given: ``min(dt, 1 ms)``."""
+    return min(dt, DEFAULT_MAX_STEP_S)
+
+
+def default_window(t_end: float) -> float:
+    """The isolation residuals' restart window when none is given: a tenth of the horizon."""
+    return t_end / 10
+
+
+class SimConfig(eqx.Module):
+    """Time grid and plant integrator (all static: they shape the compiled loop).
+
+    ``substeps``: RK4 steps per sample interval for the plant (intervals that contain a fault
+    or source-jump instant are split there instead, so nothing is smeared across a step).
+    ``plant``: ``"rk4"`` (fused fixed-step RK4, the study engine's) or ``"diffrax"``
+    (adaptive Tsit5 with the fault instants as jump times; the plant is solved first and then
+    sampled). ``noise``: whether noise is generated at all (σ = 0 everywhere → ``False``).
+    """
+
+    t_end: float = eqx.field(static=True)
+    dt: float = eqx.field(static=True)
+    substeps: int = eqx.field(static=True, default=1)
+    plant: str = eqx.field(static=True, default="rk4")
+    noise: bool = eqx.field(static=True, default=True)
+    dtype: str = eqx.field(static=True, default="float64")
+    rtol: float = eqx.field(static=True, default=1e-10)
+    atol: float = eqx.field(static=True, default=1e-12)
+
+    @property
+    def n_steps(self) -> int:
+        return int(round(self.t_end / self.dt))
+
+    @staticmethod
+    def make(t_end: float, dt: float, *, max_step: float | None = None, **kw) -> SimConfig:
+        """Validated config; ``max_step`` (default dt) sets ``substeps = ceil(dt/max_step)``."""
+        for name, v in (("t_end", t_end), ("dt", dt)):
+            if not (isinstance(v, int | float) and math.isfinite(v)):
+                raise JfdiInputError(f"{name} must be a finite number (got {v!r})")
+        if dt <= 0:
+            raise JfdiInputError(f"dt must be positive (got {dt})")
+        if t_end <= 0:
+            raise JfdiInputError(f"the horizon must be positive (got {t_end})")
+        if dt > t_end:
+            raise JfdiInputError(f"dt ({dt}) must not exceed the horizon ({t_end})")
+        n = t_end / dt
+        if abs(n - round(n)) > 1e-9 * max(1.0, n):
+            raise JfdiInputError(f"the horizon {t_end} is not a whole number of dt = {dt}")
+        substeps = kw.pop("substeps", None)
+        if substeps is None:
+            substeps = 1 if max_step is None else max(1, math.ceil(dt / max_step - 1e-9))
+        return SimConfig(float(t_end), float(dt), int(substeps), **kw)
+
+
+class Detector(eqx.Module):
+    """Detector settings.
+
+    ``threshold``: alarm when |R_d| exceeds it (J). ``grid``: extra thresholds whose first
+    crossing times are recorded too (threshold sweeps without re-simulating). ``window``:
+    restart period of the isolation residuals in samples (0: never). ``form``: ``"measured"``
+    (nominal vector field on the measured state, the form under which a single fault shows
+    exactly its signature) or ``"parallel"`` (free-running nominal model driven by the
+    measured inputs; faults spread through the coupling). ``bias_correction``: remove the
+    mean dissipated-power bias that measurement noise adds (see README). ``quadrature``:
+    ``"trapezoid"``, ``"corrected"`` (trapezoid with the Euler–Maclaurin end correction
+    −dt²/12·(g'(t) − g'(t_start)), derivatives by second-order differences of the samples:
+    fourth order for smooth signals, at the cost of a few extra operations per sample) or
+    ``"auto"`` (corrected in float64; the plain trapezoid in float32, where the correction's
+    gain is below the rounding floor: fault-free max|R_d|/E_in 9.7e-6 either way on the DC
+    motor, against 2.7e-8 → 1.4e-10 in float64).
+    """
+
+    threshold: Float[Array, ""]
+    grid: Float[Array, " grid"]
+    window: int = eqx.field(static=True, default=0)
+    form: str = eqx.field(static=True, default="measured")
+    bias_correction: bool = eqx.field(static=True, default=False)
+    quadrature: str = eqx.field(static=True, default="auto")
