@@ -4,8 +4,8 @@
   is split over them, each device running its own lanes' loop on one core.
 - The time loop compiled as one function (``xla_cpu_small_while_loop_byte_threshold``):
   by default XLA:CPU runs a large loop body as a sequence of separately dispatched kernels;
-  above the byte threshold it hoists the whole loop into one call instead. Measured on the
-  DC-motor workload: 1.4× (the hand-fused floor) and 1.3× (the engine) faster.
+  above the byte threshold it hoists the whole loop into one call instead, which saves the
+  dispatch of every kernel at every step (measured gain: benchmarks/README.md).
 
 Both are ignored by other backends (GPU runs are unchanged).
 """

@@ -4,8 +4,8 @@ Each sample's noise is a pure function of (scenario key, sample index, channel),
 gets the same noise whatever batch or chunk it runs in, and the generator runs on
 states-major ``(channel, batch)`` arrays without ``vmap``. The bits come from Threefry-2x32
 (20 rounds, the generator behind ``jax.random``), the normals from Box–Muller on 32-bit
-uniforms (tails are exact to about 6.6σ), its sine and cosine from short polynomials
-(measured: jnp.cos alone cost 4× the whole hash on this CPU).
+uniforms (tails are exact to about 6.6σ), its sine and cosine from short polynomials, which
+cost far less than ``jnp.sin``/``jnp.cos`` on XLA:CPU (measured: benchmarks/README.md).
 """
 
 from __future__ import annotations
@@ -72,7 +72,7 @@ def scenario_keys(seed: int, index) -> UInt32[Array, " 2 *batch"]:
 
 @jax.jit
 def _keys(s0, s1, idx):
-    # Compiled once per shape (op by op, the hash took 30 ms per chunk of the host's time).
+    # Compiled once per shape: run op by op, the hash costs the host time on every chunk.
     a, b = threefry2x32(s0, s1, idx, jnp.full_like(idx, 0x5EED))
     return jnp.stack([a, b])
 
@@ -95,9 +95,9 @@ def normal_lanes(key, step, n: int, dtype) -> list:
 
 def packed_normals(key, step, n: int, dtype) -> list:
     """:func:`normal_lanes` as loop state: in float32, each hash's two normals packed into
-    one uint64 (see ``_pack``), so that the hash and transform of a pair run once (measured:
-    as 5 separate arrays, 5 hashes and 5 transforms for the 3 pairs). Read them back with
-    :func:`unpack_normals`."""
+    one uint64 (see ``_pack``), so that the hash and transform of a pair run once (as separate
+    arrays, XLA:CPU computes each normal in its own loop, repeating its pair's hash and
+    transform). Read them back with :func:`unpack_normals`."""
     return pack_pairs(normal_lanes(key, step, n, dtype), dtype)
 
 

@@ -6,9 +6,10 @@ whole expression. Packed into one uint64, the pair is one loop and the shared pa
 once; the next iteration unpacks them (a shift and a bitcast each). Only float32 pairs pack
 (and only with x64 on, for uint64); any other list is returned as it is.
 
-It pays where the shared part is long and off the loop's critical path: for the noise,
-1.35× on the noisy kernel. Packing the coupled plant states after an RK4 step was slower
-(1.3×): the parameter reciprocals then fused into the one loop's dependency chain.
+It pays where the shared part is long and off the loop's critical path, as for the noise
+(the hash and Box–Muller transform of a pair). It does not pay for the coupled plant states
+after an RK4 step: the parameter reciprocals then fuse into the one loop's dependency chain
+(measurements of both: benchmarks/README.md).
 """
 
 from __future__ import annotations
