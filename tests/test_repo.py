@@ -1,5 +1,6 @@
-"""The repository's own promises: README's test command is what CI runs; studies/ mirrors
-the built-in studies; the public API is importable and lazy."""
+"""The repository's own promises: README's test command is what CI runs; its performance table
+names the script that reproduces it and points to the performance notes; studies/ mirrors the
+built-in studies; the public API is importable and lazy."""
 
 import re
 import subprocess
@@ -14,6 +15,12 @@ def test_ci_runs_the_readme_test_command():
     (cmd,) = re.findall(r"^TEST_COMMAND='(.+)'$", ci, flags=re.M)
     assert cmd in (ROOT / "README.md").read_text()
     assert "pytest" in cmd
+
+
+def test_readme_performance_points_to_the_benchmarks():
+    readme = (ROOT / "README.md").read_text()
+    assert "python benchmarks/run.py" in readme and (ROOT / "benchmarks" / "run.py").is_file()
+    assert "(benchmarks/README.md)" in readme and (ROOT / "benchmarks" / "README.md").is_file()
 
 
 def test_studies_folder_mirrors_builtins():
