@@ -107,8 +107,7 @@ class BondGraphModel(AbstractPortHamiltonian):
     def hamiltonian(
         self, x: Float[Array, " state *batch"], params: Params | None = None
     ) -> Float[Array, " *batch"]:
-        p = self._p(params)
-        return sum(x[i] ** 2 / (2 * p[e]) for i, e in enumerate(self.energy_params))
+        return self.hamiltonian_lanes(list(x), params)
 
     def inputs(self, t: Float[Array, ""], t_side=None) -> Float[Array, " input"]:
         return self.sources(t, t_side)
@@ -122,29 +121,25 @@ class BondGraphModel(AbstractPortHamiltonian):
         u: Float[Array, " input *batch"] | None,
         params: Params | None = None,
     ):
-        """One pass of the causal program: (ẋ, y, {resistor: power}). ``u=None`` means zero
-        inputs (y and the dissipation do not depend on u: feedthrough is rejected)."""
-        p = self._p(params)
-        z = self.grad_hamiltonian(x, p)
-        if u is None:
-            zero = jnp.zeros_like(x[0])
-            uu = [zero] * self.n_inputs
-        else:
-            uu = [u[k] for k in range(self.n_inputs)]
-        env = self.program.evaluate(x, z, uu, p)
-        xdot = jnp.stack([env[v] for v in self.program.xdot])
-        if self.program.outputs:
-            y = jnp.stack([env[v] for v in self.program.outputs])
-        else:
-            y = jnp.zeros((0, *x.shape[1:]), x.dtype)
-        pd = {r: env[ev] * env[fv] for r, ev, fv in self.program.resistors}
-        return xdot, y, pd
+        """(ẋ, y, {resistor: power}) on stacked arrays: :meth:`evaluate_lanes` on the rows.
+        ``u=None`` means zero inputs (y and the dissipation do not depend on u: feedthrough
+        is rejected)."""
+        xdot, y, pd = self.evaluate_lanes(list(x), None if u is None else list(u), params)
+        batch = jnp.broadcast_shapes(*(v.shape for v in xdot))
+        xdot = jnp.stack([jnp.broadcast_to(v, batch) for v in xdot])
+        y = jnp.stack([jnp.broadcast_to(v, batch) for v in y]) if y else jnp.zeros((0, *batch))
+        return xdot, y.astype(xdot.dtype), pd
 
     def hamiltonian_lanes(self, xs, params=None):
+        """H = Σᵢ xᵢ²/(2θᵢ) on a list of per-state arrays (the one implementation; the stacked
+        :meth:`hamiltonian` calls it on the rows)."""
         p = self._p(params)
         return sum(x**2 / (2 * p[e]) for x, e in zip(xs, self.energy_params, strict=True))
 
     def evaluate_lanes(self, xs, us, params=None):
+        """One pass of the causal program on per-state / per-input arrays (the one
+        implementation; the stacked :meth:`evaluate` calls it): (ẋ list, y list,
+        {resistor: power})."""
         p = self._p(params)
         xs = list(xs)
         # ∇H by autodiff, lane by lane (lanes are independent, so the gradient of the summed
