@@ -14,7 +14,7 @@ import json
 import os
 import time
 
-import jfdi  # (only for its XLA settings; the kernel below is standalone)
+import jfdi  # its XLA settings and its noise generator; the rest of the kernel is standalone
 
 # The same XLA:CPU settings as the engine: one host device per core (lanes split over them),
 # and the time loop compiled as one function.
@@ -35,68 +35,20 @@ T_END, DT = 10.0, 1e-3
 LANES = 256  # lanes per pass of the loop: the working set stays in cache (as in the engine)
 
 
-def _rotl(x, r):
-    return (x << np.uint32(r)) | (x >> np.uint32(32 - r))
-
-
-def threefry(k0, k1, c0, c1):
-    ks = (k0, k1, k0 ^ k1 ^ np.uint32(0x1BD11BDA))
-    x0, x1 = c0 + k0, c1 + k1
-    rot = ((13, 15, 26, 6), (17, 29, 16, 24))
-    for i in range(5):
-        for r in rot[i % 2]:
-            x0 = x0 + x1
-            x1 = _rotl(x1, r) ^ x0
-        x0 = x0 + ks[(i + 1) % 3]
-        x1 = x1 + ks[(i + 2) % 3] + np.uint32(i + 1)
-    return x0, x1
-
-
-def sincos_2pi(u):
-    # Quadrant from round(4u), Taylor polynomials on |θ| ≤ π/4 (float32: error ≤ 1e-7);
-    # jnp.cos/jnp.sin cost 4× the hash here.
-    q = jnp.round(4 * u)
-    th = (2 * np.pi) * (u - 0.25 * q)
-    t2 = th * th
-    s = th * (1 + t2 * (-1 / 6 + t2 * (1 / 120 + t2 * (-1 / 5040 + t2 / 362880))))
-    c = 1 + t2 * (-1 / 2 + t2 * (1 / 24 + t2 * (-1 / 720 + t2 / 40320)))
-    quad = q.astype(jnp.int32) & 3
-    sin = jnp.where(quad == 0, s, jnp.where(quad == 1, c, jnp.where(quad == 2, -s, -c)))
-    cos = jnp.where(quad == 0, c, jnp.where(quad == 1, -s, jnp.where(quad == 2, -c, s)))
-    return sin, cos
-
-
 def normals6(k0, k1, step, dtype):
-    out = []
-    for j in range(3):
-        b0, b1 = threefry(k0, k1, step, jnp.full_like(k0, j))
-        u1 = (b0.astype(dtype) + 0.5) * 2.0**-32
-        u2 = (b1.astype(dtype) + 0.5) * 2.0**-32
-        rad = jnp.sqrt(-2.0 * jnp.log(u1))
-        sin, cos = sincos_2pi(u2)
-        out += [rad * cos, rad * sin]
-    return out
+    # The engine's counter-based generator (Threefry-2x32 and Box–Muller), one normal per
+    # measured channel plus one spare: the floor pays the same for its noise as the engine.
+    return jfdi.normal_lanes((k0, k1), step, 6, dtype)
 
 
 def packed6(k0, k1, step, dtype):
-    # The 6 normals of a step for the loop state: float32 pairs packed bit for bit into one
-    # uint64 each, so each pair's hash and transform run once (XLA:CPU fuses one output per
-    # loop; 6 separate arrays recompute their pair's hash in each). As in the engine.
-    n = normals6(k0, k1, step, dtype)
-    if dtype != jnp.float32:
-        return n
-    u = [jax.lax.bitcast_convert_type(v, jnp.uint32).astype(jnp.uint64) for v in n]
-    return [(a << np.uint64(32)) | b for a, b in zip(u[0::2], u[1::2], strict=True)]
+    # The 6 normals of a step as loop state, float32 pairs packed into one uint64 each, as in
+    # the engine (see jfdi.packed_normals).
+    return jfdi.packed_normals((k0, k1), step, 6, dtype)
 
 
 def unpack6(z, dtype):
-    if dtype != jnp.float32:
-        return z
-    out = []
-    for w in z:
-        for word in ((w >> np.uint64(32)).astype(jnp.uint32), w.astype(jnp.uint32)):
-            out.append(jax.lax.bitcast_convert_type(word, jnp.float32))
-    return out
+    return jfdi.unpack_normals(z, 6, dtype)
 
 
 def make_kernel(n_steps: int, noise: bool, dtype, carry: bool | None = None):

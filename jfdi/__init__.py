@@ -45,6 +45,9 @@ _EXPORTS = {
     "simulate": "._simulate.loop",
     "noise_bias_weights": "._simulate.loop",
     "scenario_keys": "._scenario.noise",
+    "normal_lanes": "._scenario.noise",
+    "packed_normals": "._scenario.noise",
+    "unpack_normals": "._scenario.noise",
     "Study": "._study.spec",
     "ScenarioTable": "._study.generate",
     "builtin_studies": "._study.spec",
@@ -102,7 +105,12 @@ if TYPE_CHECKING:
     )
     from ._run import run_study as run_study
     from ._scenario.faults import Faults as Faults, Scenario as Scenario
-    from ._scenario.noise import scenario_keys as scenario_keys
+    from ._scenario.noise import (
+        normal_lanes as normal_lanes,
+        packed_normals as packed_normals,
+        scenario_keys as scenario_keys,
+        unpack_normals as unpack_normals,
+    )
     from ._simulate.config import Detector as Detector, SimConfig as SimConfig
     from ._simulate.loop import (
         Summary as Summary,
