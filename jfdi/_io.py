@@ -1,11 +1,32 @@
-"""Atomic file writes: a temporary file in the same folder, fsync'd, then renamed into place,
-so a crash never leaves a partial file under the final name."""
+"""Writing files: atomic writes (a temporary file in the same folder, fsync'd, then renamed
+into place, so a crash never leaves a partial file under the final name) and TOML."""
 
 from __future__ import annotations
 
+import math
 import os
 import tempfile
 from pathlib import Path
+
+
+def to_toml(d: dict) -> str:
+    """``d`` as TOML text (with ``tomli-w``). NaN and infinities are refused (``ValueError``):
+    a written study or model must read back as the same, valid, input."""
+
+    def check(v, where):
+        if isinstance(v, float) and not math.isfinite(v):
+            raise ValueError(f"TOML writer: {where} is {v} (non-finite values are never written)")
+        if isinstance(v, dict):
+            for k, x in v.items():
+                check(x, f"{where}.{k}" if where else str(k))
+        elif isinstance(v, list | tuple):
+            for i, x in enumerate(v):
+                check(x, f"{where}[{i}]")
+
+    check(d, "")
+    import tomli_w
+
+    return tomli_w.dumps(d)
 
 
 def atomic_write_bytes(path, data: bytes) -> None:

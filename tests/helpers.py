@@ -3,14 +3,13 @@ path the usual pytest way)."""
 
 from __future__ import annotations
 
-import json
-import math
 import os
 import subprocess
 import sys
 
 import jax
 import numpy as np
+import tomli_w
 
 
 def tree_allclose(x, y, rtol: float = 1e-10, atol: float = 1e-12) -> bool:
@@ -26,34 +25,10 @@ def tree_allclose(x, y, rtol: float = 1e-10, atol: float = 1e-12) -> bool:
     return True
 
 
-def _toml_value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        if math.isnan(v):
-            return "nan"
-        if math.isinf(v):
-            return "inf" if v > 0 else "-inf"
-        return repr(v)
-    if isinstance(v, str):
-        return json.dumps(v)
-    if isinstance(v, list | tuple):
-        return "[" + ", ".join(_toml_value(i) for i in v) + "]"
-    raise TypeError(f"no TOML for {v!r}")
-
-
 def to_toml(data: dict) -> str:
-    """A model-file dict (``name``, ``description``, ``bonds``, ``elements``) as TOML text."""
-    lines = []
-    for k, v in data.items():
-        if k != "elements":
-            lines.append(f"{k} = {_toml_value(v)}")
-    for name, spec in data.get("elements", {}).items():
-        lines += ["", f"[elements.{json.dumps(name)}]"]
-        lines += [f"{k} = {_toml_value(v)}" for k, v in spec.items()]
-    return "\n".join(lines) + "\n"
+    """A model-file dict (``name``, ``description``, ``bonds``, ``elements``) as TOML text
+    (NaN and infinities included: bad-input tests write them on purpose)."""
+    return tomli_w.dumps(data)
 
 
 def bond_graph_data(bg) -> dict:

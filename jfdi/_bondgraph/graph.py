@@ -7,11 +7,11 @@ compiled model in ``compile.py``).
 
 from __future__ import annotations
 
-import math
 import tomllib
 from pathlib import Path
 from typing import Any
 
+from .. import _validate as V
 from .._errors import ModelError
 from .elements import (
     ELEMENT_TYPES,
@@ -28,8 +28,50 @@ from .elements import (
 )
 
 
-def _finite(x: Any) -> bool:
-    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+def _required(where: V.Where, spec: dict, key: str, check, **kw):
+    if key not in spec:
+        raise where.error(None, f"missing {key!r}")
+    return where.check(key, spec[key], check, **kw)
+
+
+def _is_state_name(name: str) -> bool:
+    try:
+        V.state_name(name)
+    except V.Invalid:
+        return False
+    return True
+
+
+def _state_problem(name: str) -> str:
+    try:
+        V.state_name(name)
+    except V.Invalid as e:
+        return str(e)
+    return ""
+
+
+_SIGNAL_KEYS = {
+    "constant": {"value"},
+    "step": {"value", "before", "at"},
+    "sine": {"value", "amplitude", "frequency", "phase"},
+}
+
+
+def _signal(where: V.Where, spec: dict) -> Signal:
+    """A source's signal from its element table."""
+    kind = where.check("signal", spec.get("signal", "constant"), V.choice, SIGNALS)
+    extra = sorted(set(spec) - _SIGNAL_KEYS[kind] - {"type", "signal"})
+    if extra:
+        raise where.error(None, f"key {extra[0]!r} does not apply to a {kind} signal")
+    needed = _SIGNAL_KEYS[kind] - {"before", "phase"}
+    values = {}
+    for key in ("value", "before", "at", "amplitude", "frequency", "phase"):
+        kw = {"low": 0} if key in ("at", "frequency") else {}
+        if key in needed:
+            values[key] = _required(where, spec, key, V.number, **kw)
+        else:
+            values[key] = where.check(key, spec.get(key, 0.0), V.number, **kw)
+    return Signal(kind=kind, **values)
 
 
 class BondGraph:
@@ -47,9 +89,10 @@ class BondGraph:
     """
 
     def __init__(self, name: str, description: str = "", *, source: str | None = None):
-        self.name = name
-        self.description = description
         self.source = source if source is not None else f"<bond graph {name!r}>"
+        top = V.Where(self.source, "", ModelError)
+        self.name = top.check("name", name, V.text, nonempty=True)
+        self.description = top.check("description", description, V.text)
         self.elements: dict[str, Element] = {}
         self.bonds: list[Bond] = []
 
@@ -85,82 +128,52 @@ class BondGraph:
         return self
 
     def _add_spec(self, name: str, spec: Any) -> None:
-        what = f"element {name!r}"
+        """One element from its model-file table (the builder's ``add`` comes here too):
+        every key and value through :mod:`jfdi._validate`."""
+        if not isinstance(name, str) or not name:
+            raise self._err(f"element {name!r}", "the name must be a non-empty string")
+        where = V.Where(self.source, f"element {name!r}:", ModelError)
         if not isinstance(spec, dict):
-            raise self._err(what, "must be a table")
+            raise where.error(None, f"must be a table (got {spec!r})")
         if name in self.elements:
-            raise self._err(what, "defined twice")
-        etype = spec.get("type")
-        if etype is None:
-            raise self._err(what, "missing 'type'")
+            raise where.error(None, "defined twice")
+        if "type" not in spec:
+            raise where.error(None, "missing 'type'")
+        etype = spec["type"]
         if not isinstance(etype, str) or etype not in ELEMENT_TYPES:
-            raise self._err(what, f"unknown type {etype!r} (one of {', '.join(ELEMENT_TYPES)})")
+            raise where.error(None, f"unknown type {etype!r} (one of {', '.join(ELEMENT_TYPES)})")
+        if etype not in JUNCTIONS:  # junction names name no parameter, port or column
+            where.check("name", name, V.name)
         unknown = sorted(set(spec) - KEYS[etype])
         if unknown:
-            raise self._err(what, f"unknown key {unknown[0]!r} for type {etype}")
-
-        def number(key: str, default: float | None = None) -> float:
-            if key not in spec:
-                if default is None:
-                    raise self._err(what, f"missing {key!r}")
-                return default
-            v = spec[key]
-            if not _finite(v):
-                raise self._err(what, f"{key!r} must be a finite number (got {v!r})")
-            return float(v)
-
-        value = None
-        state = None
-        initial = 0.0
-        modulated_by = None
-        signal = None
-        if etype in SOURCES:
-            kind = spec.get("signal", "constant")
-            if kind not in SIGNALS:
-                raise self._err(what, f"unknown signal {kind!r} (one of {', '.join(SIGNALS)})")
-            allowed = {
-                "constant": {"value"},
-                "step": {"value", "before", "at"},
-                "sine": {"value", "amplitude", "frequency", "phase"},
-            }[kind]
-            extra = sorted(set(spec) - allowed - {"type", "signal"})
-            if extra:
-                raise self._err(what, f"key {extra[0]!r} does not apply to a {kind} signal")
-            signal = Signal(
-                kind=kind,
-                value=number("value"),
-                before=number("before", 0.0),
-                at=number("at", 0.0 if kind != "step" else None),
-                amplitude=number("amplitude", 0.0 if kind != "sine" else None),
-                frequency=number("frequency", 0.0 if kind != "sine" else None),
-                phase=number("phase", 0.0),
+            raise where.error(
+                None,
+                f"unknown key {unknown[0]!r} for type {etype} "
+                f"(allowed: {', '.join(sorted(KEYS[etype]))})",
             )
-            if kind == "step" and signal.at < 0:
-                raise self._err(what, f"step time 'at' must be >= 0 (got {signal.at})")
-            if kind == "sine" and signal.frequency < 0:
-                raise self._err(what, f"'frequency' must be >= 0 (got {signal.frequency})")
+        value = state = modulated_by = signal = None
+        initial = 0.0
+        if etype in SOURCES:
+            signal = _signal(where, spec)
         elif etype in (*STORAGES, "R"):
-            value = number("value")
-            if value <= 0:
-                raise self._err(what, f"'value' must be positive (got {value})")
+            value = _required(where, spec, "value", V.number, low=0, low_open=True, tiny=True)
             if etype in STORAGES:
-                state = spec.get("state", name)
-                if not isinstance(state, str) or not state.isidentifier():
-                    if "state" not in spec:
-                        raise self._err(
-                            what,
-                            "the element name is not an identifier, so it "
-                            "cannot be the state name: give 'state'",
-                        )
-                    raise self._err(what, f"'state' must be an identifier (got {state!r})")
-                initial = number("initial", 0.0)
+                if "state" not in spec and not _is_state_name(name):
+                    raise where.error(
+                        "state",
+                        f"the element name {name!r} cannot be the state name "
+                        f"({_state_problem(name)}): give 'state'",
+                    )
+                state = where.check("state", spec.get("state", name), V.state_name)
+                initial = where.check("initial", spec.get("initial", 0.0), V.number)
         elif etype in TWO_PORTS:
-            value = number("value")
+            value = _required(where, spec, "value", V.number)
             if value == 0:
-                raise self._err(what, "'value' (the modulus) must be nonzero")
+                raise where.error("value", "'value' (the modulus) must be nonzero")
+            where.check("value", value, V.number, tiny=True)
             modulated_by = spec.get("modulated_by")
-            if modulated_by is not None and not isinstance(modulated_by, str):
-                raise self._err(what, f"'modulated_by' must be a state name (got {modulated_by!r})")
+            if modulated_by is not None:
+                where.check("modulated_by", modulated_by, V.name)
         self.elements[name] = Element(name, etype, value, state, initial, modulated_by, signal)
 
     # -- file format -----------------------------------------------------------------------
@@ -168,15 +181,10 @@ class BondGraph:
     @classmethod
     def from_dict(cls, data: dict[str, Any], *, source: str = "<model>") -> BondGraph:
         """Build from the parsed contents of a model file (see the README for the format)."""
-        unknown = sorted(set(data) - TOP_KEYS)
-        if unknown:
-            raise ModelError(f"{source}: unknown top-level key {unknown[0]!r}")
-        name = data.get("name")
-        if not isinstance(name, str) or not name:
-            raise ModelError(f"{source}: 'name' must be a non-empty string")
-        description = data.get("description", "")
-        if not isinstance(description, str):
-            raise ModelError(f"{source}: 'description' must be a string")
+        top = V.Where(source, "", ModelError)
+        top.table(data, TOP_KEYS)
+        name = top.check("name", data.get("name"), V.text, nonempty=True)
+        description = top.check("description", data.get("description", ""), V.text)
         bg = cls(name, description, source=source)
         elements = data.get("elements")
         if not isinstance(elements, dict) or not elements:

@@ -6,6 +6,19 @@ import argparse
 import json
 import sys
 
+from .. import _validate as V
+
+
+class _UsageError(Exception):
+    """A bad command line (argparse's message); ``main`` prints it as one line, exit 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (no usage block): ``jfdi: error: MESSAGE``."""
+
+    def error(self, message):
+        raise _UsageError(f"{message} (see {self.prog} --help)")
+
 
 def _cmd_table(args) -> int:
     from .._bondgraph.library import load_model
@@ -47,7 +60,7 @@ def _cmd_report(args) -> int:
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = _Parser(
         prog="jfdi",
         description="Energetic fault detection and isolation on bond graph models, and Monte "
         "Carlo fault studies.",
@@ -61,32 +74,43 @@ def _parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("simulate", help="simulate one fault scenario and write a CSV")
     s.add_argument("model", metavar="MODEL", help="model file (.toml) or built-in model name")
-    s.add_argument("--t-end", type=float, required=True, metavar="T", help="horizon (s)")
-    s.add_argument("--dt", type=float, required=True, metavar="DT", help="sampling period (s)")
+    s.add_argument(
+        "--t-end", type=V.arg(V.positive), required=True, metavar="T", help="horizon (s)"
+    )
+    s.add_argument(
+        "--dt", type=V.arg(V.positive), required=True, metavar="DT", help="sampling period (s)"
+    )
     s.add_argument(
         "--fault",
         action="append",
         default=[],
+        type=V.arg(_fault, str),
         metavar="SPEC",
         help="PARAM=VALUE@T0 (abrupt) or PARAM=VALUE@T0:T1 (drift); repeatable",
     )
     s.add_argument(
         "--noise",
-        type=float,
+        type=V.arg(V.number, low=0),
         default=0.0,
         metavar="SIGMA",
         help="measurement noise σ on every measured channel (default 0)",
     )
-    s.add_argument("--seed", type=int, default=0, metavar="S", help="noise seed")
+    s.add_argument(
+        "--seed",
+        type=V.arg(V.integer, int, low=0, high=V.MAX_SEED),
+        default=0,
+        metavar="S",
+        help="noise seed",
+    )
     s.add_argument(
         "--threshold",
-        type=float,
+        type=V.arg(V.positive),
         default=None,
         help="detection threshold on |R_d| in J (default: automatic, see README)",
     )
     s.add_argument(
         "--window",
-        type=float,
+        type=V.arg(V.number, low=0),
         default=None,
         help="restart window t_w of the isolation residuals in s (default: T/10)",
     )
@@ -111,7 +135,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     r.add_argument(
         "--scenarios",
-        type=int,
+        type=V.arg(V.integer, int, low=1, high=V.MAX_SCENARIOS),
         default=None,
         metavar="N",
         help="override the study's scenario count",
@@ -130,9 +154,19 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _fault(s: str) -> str:
+    """A ``--fault`` spec, checked by the study files' rule (names, finite numbers)."""
+    V.fault_spec(s)
+    return s
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = _parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except _UsageError as e:
+        print(f"jfdi: error: {e}", file=sys.stderr)
+        return 2
     if args.command is None:
         parser.print_help()
         return 0

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 from .._errors import JfdiInputError
@@ -12,14 +11,14 @@ def simulate_command(args) -> int:
     from .._bondgraph.library import load_model
     from .._simulate.single import FaultSpec, run_single
 
-    for name in ("t_end", "dt", "noise"):
-        v = getattr(args, name)
-        if not math.isfinite(v):
-            raise JfdiInputError(f"--{name.replace('_', '-')} must be finite (got {v})")
-    if args.noise < 0:
-        raise JfdiInputError(f"--noise must be >= 0 (got {args.noise})")
-    if args.threshold is not None and not (math.isfinite(args.threshold) and args.threshold > 0):
-        raise JfdiInputError(f"--threshold must be a positive number (got {args.threshold})")
+    # Each flag's type and range are checked by argparse (jfdi._validate); here what needs
+    # several flags, the output path, and the model.
+    if args.dt > args.t_end:
+        raise JfdiInputError(f"--dt {args.dt} must not exceed --t-end {args.t_end}")
+    if args.window is not None and 0 < args.window < args.dt:
+        raise JfdiInputError(
+            f"--window must be 0 (no restart) or at least --dt {args.dt} (got {args.window})"
+        )
     out = Path(args.out)
     if not out.parent.is_dir():
         raise JfdiInputError(f"--out {out}: folder {out.parent} does not exist")
@@ -27,6 +26,7 @@ def simulate_command(args) -> int:
         raise JfdiInputError(f"--out {out}: is a folder; give a file name")
     model = load_model(args.model)
     faults = [FaultSpec.parse(s) for s in args.fault]
+    _check_signs(model, faults)
     run = run_single(
         model,
         faults,
@@ -55,3 +55,17 @@ def simulate_command(args) -> int:
     else:
         print("no alarm")
     return 0
+
+
+def _check_signs(model, faults) -> None:
+    """A faulted parameter keeps its nominal value's sign and is not zero (as in studies: a
+    TF/GY modulus through zero divides by zero; an I, C or R must stay positive)."""
+    for f in faults:
+        if f.param not in model.params:
+            return  # run_single names the unknown parameter
+        nominal = float(model.params[f.param])
+        if f.value == 0 or (f.value > 0) != (nominal > 0):
+            raise JfdiInputError(
+                f"--fault {f.param}={f.value}@{f.t0}: {f.param} must keep the sign of its "
+                f"nominal value {nominal:g} and not be zero (got {f.value})"
+            )

@@ -1,51 +1,196 @@
-"""Study specifications (TOML or Python) and scenario generation as arrays."""
+"""Study specifications (TOML or Python): the fields, where each lives in a study file, and
+their validation (through :mod:`jfdi._validate`, in ``Study.__post_init__``, so that a study
+from a file and one built in Python pass the same checks)."""
 
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
+import os
 import tomllib
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
+from .. import _validate as V
 from .._errors import JfdiInputError
+from .._io import to_toml
 from .._resources import builtin_names, looks_like_path, read_builtin
 
-_TOP = {
-    "name",
-    "description",
-    "model",
-    "t_end",
-    "dt",
-    "max_step",
-    "seed",
-    "scenarios",
-    "healthy_fraction",
-    "dtype",
-    "chunk",
-    "faults",
-    "noise",
-    "uncertainty",
-    "detector",
-    "examples",
-    "sources",
+__all__ = ["Study", "apply_sources", "builtin_studies", "load_study", "to_toml"]
+
+# Where each field lives in a study file: field -> (section, key); "" is the top level. The
+# ``sources`` section is a table of source name = value (the whole section is the field).
+_PLACE = {
+    "name": ("", "name"),
+    "description": ("", "description"),
+    "model": ("", "model"),
+    "t_end": ("", "t_end"),
+    "dt": ("", "dt"),
+    "max_step": ("", "max_step"),
+    "seed": ("", "seed"),
+    "scenarios": ("", "scenarios"),
+    "healthy_fraction": ("", "healthy_fraction"),
+    "dtype": ("", "dtype"),
+    "chunk": ("", "chunk"),
+    "examples": ("", "examples"),
+    "parameters": ("faults", "parameters"),
+    "kinds": ("faults", "kinds"),
+    "magnitude": ("faults", "magnitude"),
+    "onset": ("faults", "onset"),
+    "drift_duration": ("faults", "drift_duration"),
+    "noise": ("noise", "sigma"),
+    "uncertainty": ("uncertainty", "relative"),
+    "uncertainty_distribution": ("uncertainty", "distribution"),
+    "threshold": ("detector", "threshold"),
+    "target_false_alarm": ("detector", "target_false_alarm"),
+    "window": ("detector", "window"),
+    "form": ("detector", "form"),
+    "bias_correction": ("detector", "bias_correction"),
+    "isolation_thresholds": ("detector", "isolation_thresholds"),
+    "isolation_quantile": ("detector", "isolation_quantile"),
+    "isolation_margin": ("detector", "isolation_margin"),
+    "calibration": ("detector", "calibration"),
+    "grid": ("detector", "grid"),
 }
-_FAULTS = {"parameters", "kinds", "magnitude", "onset", "drift_duration"}
-_NOISE = {"sigma"}
-_UNC = {"relative", "distribution"}
-_DET = {
-    "threshold",
-    "target_false_alarm",
-    "window",
-    "form",
-    "bias_correction",
-    "isolation_thresholds",
-    "isolation_quantile",
-    "isolation_margin",
-    "calibration",
-    "grid",
+_SECTIONS = {s: {k for s2, k in _PLACE.values() if s2 == s} for s, _ in _PLACE.values() if s}
+_TOP = {k for s, k in _PLACE.values() if not s} | set(_SECTIONS) | {"sources"}
+_REQUIRED = ("name", "model", "t_end", "dt")
+FORMS = ("measured", "parallel")
+KINDS = ("abrupt", "drift")
+DTYPES = ("float64", "float32")
+DISTRIBUTIONS = ("uniform", "normal")
+
+
+def _optional(check):
+    def run(v):
+        return None if v is None else check(v)
+
+    return run
+
+
+def _auto_or(check, what, auto="auto"):
+    """``auto`` (as ``None`` when it is "all") or a value passing ``check``."""
+
+    def run(v):
+        if isinstance(v, str):
+            if v != auto:
+                raise V.Invalid(f"must be {auto!r} or {what} (got {v!r})")
+            return None if auto == "all" else v
+        return check(v)
+
+    return run
+
+
+def _magnitude(v):
+    """A list of nonzero relative changes, or a ``{low, high, symmetric}`` table."""
+    if isinstance(v, dict):
+        bad = sorted(set(v) - {"low", "high", "symmetric"})
+        if bad:
+            raise V.Invalid(f"unknown key {bad[0]!r} (allowed: high, low, symmetric)")
+        for k in ("low", "high"):
+            if k not in v:
+                raise V.Invalid(f"a {{low, high}} table needs {k!r}")
+        out = {}
+        for k in ("low", "high"):
+            try:
+                out[k] = V.number(v[k])
+            except V.Invalid as e:
+                raise V.Invalid(f"{k} {e}") from None
+        if not out["low"] < out["high"]:
+            raise V.Invalid(f"needs low < high (got {out['low']}, {out['high']})")
+        try:
+            out["symmetric"] = V.boolean(v.get("symmetric", False))
+        except V.Invalid as e:
+            raise V.Invalid(f"symmetric {e}") from None
+        return out
+    if not isinstance(v, list | tuple):
+        raise V.Invalid(f"must be a list of numbers or a {{low, high}} table (got {v!r})")
+    out = V.numbers(v)
+    if 0 in out:
+        raise V.Invalid("must not contain 0 (that is a healthy scenario)")
+    return out
+
+
+def _noise(v):
+    return V.numbers(v if isinstance(v, list | tuple) else [v], low=0)
+
+
+def _examples(v):
+    specs = V.strings(v)
+    for i, s in enumerate(specs):
+        try:
+            V.fault_spec(s)
+        except V.Invalid as e:
+            raise V.Invalid(f"item {i + 1}: {e}") from None
+    return specs
+
+
+def _sources(v):
+    """Source overrides: a table (or pairs) of source name -> value, as sorted pairs."""
+    pairs = v.items() if isinstance(v, dict) else v
+    if not isinstance(pairs, Iterable):
+        raise V.Invalid(f"must be a table of source name = value (got {v!r})")
+    out = {}
+    for item in pairs:
+        if not (isinstance(item, list | tuple) and len(item) == 2):
+            raise V.Invalid(f"must be a table of source name = value (got {v!r})")
+        k, x = item
+        try:
+            out[V.name(k)] = V.number(x)
+        except V.Invalid as e:
+            raise V.Invalid(f"{k}: {e}") from None
+    return tuple(sorted(out.items()))
+
+
+def _model(v):
+    return V.text(os.fspath(v) if isinstance(v, os.PathLike) else v, nonempty=True)
+
+
+# Each field's check (value in, normalised value out, or V.Invalid).
+_CHECKS = {
+    "name": lambda v: V.text(v, nonempty=True),
+    "model": _model,
+    "description": V.text,
+    "t_end": V.positive,
+    "dt": V.positive,
+    "max_step": _optional(V.positive),
+    "scenarios": lambda v: V.integer(v, low=1, high=V.MAX_SCENARIOS),
+    "seed": lambda v: V.integer(v, low=0, high=V.MAX_SEED),
+    "healthy_fraction": lambda v: V.number(v, low=0, high=1),
+    "dtype": lambda v: V.choice(v, DTYPES),
+    "chunk": lambda v: V.integer(v, low=0, high=V.MAX_SCENARIOS),
+    "examples": _examples,
+    "parameters": _optional(_auto_or(V.names, "a list of parameter names", auto="all")),
+    "kinds": lambda v: V.choices(v, KINDS),
+    "magnitude": _magnitude,
+    "onset": _optional(lambda v: V.interval(v, low=0)),
+    "drift_duration": _optional(lambda v: V.interval(v, low=0, low_open=True)),
+    "noise": _noise,
+    "uncertainty": lambda v: V.number(v, low=0, high=1, high_open=True),
+    "uncertainty_distribution": lambda v: V.choice(v, DISTRIBUTIONS),
+    "threshold": _auto_or(V.positive, "a positive number"),
+    "target_false_alarm": lambda v: V.number(v, low=0, high=1, low_open=True, high_open=True),
+    "window": _optional(lambda v: V.number(v, low=0)),
+    "form": lambda v: V.choice(v, FORMS),
+    "bias_correction": V.boolean,
+    "isolation_thresholds": _auto_or(
+        lambda v: V.numbers(v, low=0, low_open=True), "a list of positive numbers, one per state"
+    ),
+    "isolation_quantile": lambda v: V.number(v, low=0, high=1),
+    "isolation_margin": V.positive,
+    "calibration": lambda v: V.integer(v, low=1, high=V.MAX_CALIBRATION),
+    "grid": lambda v: V.integer(v, low=1, high=V.MAX_GRID),
+    "sources": _sources,
 }
+
+
+def _where(source: str, field: str) -> tuple[V.Where, str]:
+    """The place of a field in a study file: its section and its key."""
+    if field == "sources":
+        return V.Where(source, "[sources]"), ""
+    section, key = _PLACE[field]
+    return V.Where(source, f"[{section}]" if section else ""), key
 
 
 @dataclasses.dataclass(frozen=True)
@@ -56,6 +201,9 @@ class Study:
     grid, drawn uniformly) or ``{low, high}`` (uniform), optionally ``symmetric = true``
     (random sign). ``noise`` σ levels are drawn uniformly per scenario. ``uncertainty``
     draws each plant parameter as θ·(1 + ε), ε uniform in ±relative (or normal, sd relative).
+
+    Every field is checked when a study is made (from a file or in Python): a bad value is a
+    one-line :class:`JfdiInputError` naming the source, the section and the field.
     """
 
     name: str
@@ -91,188 +239,69 @@ class Study:
     sources: tuple[tuple[str, float], ...] = ()  # source name -> value (constant or offset)
     source: str = "<study>"
 
+    def __post_init__(self):
+        if not isinstance(self.source, str):
+            object.__setattr__(self, "source", str(self.source))
+        for field, check in _CHECKS.items():
+            where, key = _where(self.source, field)
+            object.__setattr__(self, field, where.check(key, getattr(self, field), check))
+        self._check_together()
+
+    def _check_together(self) -> None:
+        """Checks across fields: dt within the horizon, the work per scenario bounded, the
+        window and the onsets inside the horizon."""
+        top = V.Where(self.source)
+        if self.dt > self.t_end:
+            raise top.error("dt", f"must not exceed t_end = {self.t_end} (got {self.dt})")
+        samples = round(self.t_end / self.dt)
+        max_step = self.max_step if self.max_step is not None else min(self.dt, 1e-3)
+        substeps = max(1, math.ceil(self.dt / max_step - 1e-9))
+        if samples * substeps > V.MAX_PLANT_STEPS:
+            raise top.error(
+                "max_step" if substeps > 1 else "dt",
+                f"{samples} samples × {substeps} plant steps per sample = "
+                f"{samples * substeps:.3g} steps per scenario; at most {V.MAX_PLANT_STEPS:.0e}",
+            )
+        det = V.Where(self.source, "[detector]")
+        w = self.window
+        if w is not None and 0 < w < self.dt:
+            raise det.error(
+                "window", f"must be 0 (no restart) or at least dt = {self.dt} (got {w})"
+            )
+        if w is not None and w > self.t_end:
+            raise det.error(
+                "window", f"must be at most t_end = {self.t_end}, or 0 for no restart (got {w})"
+            )
+        if self.onset is not None and self.onset[1] > self.t_end:
+            raise V.Where(self.source, "[faults]").error(
+                "onset", f"must lie in [0, t_end = {self.t_end}] (got {list(self.onset)})"
+            )
+
     # -- reading ---------------------------------------------------------------------------
 
     @classmethod
     def from_dict(cls, d: dict, *, source: str = "<study>", base: Path | None = None) -> Study:
-        def err(msg):
-            return JfdiInputError(f"{source}: {msg}")
-
-        def check_keys(table, allowed, where):
-            if not isinstance(table, dict):
-                raise err(f"'{where}' must be a table")
-            bad = sorted(set(table) - allowed)
-            if bad:
-                raise err(f"unknown key {bad[0]!r}" + (f" in [{where}]" if where else ""))
-
-        check_keys(d, _TOP, "")
+        """A study from the parsed contents of a study file: the structure (tables, unknown
+        keys, required keys) here, every value in ``__post_init__``."""
+        top = V.Where(source)
+        top.table(d, _TOP)
+        for key in _REQUIRED:
+            if key not in d:
+                raise top.error(None, f"missing {key!r}")
         kw: dict[str, Any] = {"source": source}
-        for k in ("name", "model"):
-            if not isinstance(d.get(k), str) or not d.get(k):
-                raise err(f"'{k}' must be a non-empty string")
-            kw[k] = d[k]
-        model = d["model"]
+        for section in _SECTIONS:
+            V.Where(source, f"[{section}]").table(d.get(section, {}), _SECTIONS[section])
+        for field, (section, key) in _PLACE.items():
+            table = d.get(section, {}) if section else d
+            if key in table:
+                kw[field] = table[key]
+        if "sources" in d:
+            if not isinstance(d["sources"], dict):
+                raise V.Where(source, "[sources]").error(None, "must be a table of name = value")
+            kw["sources"] = d["sources"]
+        model = top.check("model", d["model"], V.text, nonempty=True)
         if base is not None and (model.endswith(".toml") or "/" in model):
             kw["model"] = str((base / model).resolve()) if not Path(model).is_absolute() else model
-        kw["description"] = str(d.get("description", ""))
-
-        def num(table, key, where, *, positive=False, integer=False, default=None):
-            if key not in table:
-                return default
-            v = table[key]
-            ok = isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
-            if not ok or (integer and not isinstance(v, int)):
-                raise err(
-                    f"'{where}{key}' must be a finite {'integer' if integer else 'number'}"
-                    f" (got {v!r})"
-                )
-            if positive and v <= 0:
-                raise err(f"'{where}{key}' must be positive (got {v})")
-            return v
-
-        for key in ("t_end", "dt"):
-            if key not in d:
-                raise err(f"missing '{key}'")
-            kw[key] = float(num(d, key, "", positive=True))
-        if d.get("max_step") is not None:
-            kw["max_step"] = float(num(d, "max_step", "", positive=True))
-        n = num(d, "scenarios", "", integer=True, default=1000)
-        if n <= 0:
-            raise err(f"'scenarios' must be a positive integer (got {n})")
-        kw["scenarios"] = n
-        kw["seed"] = num(d, "seed", "", integer=True, default=0)
-        if kw["seed"] < 0:
-            raise err(f"'seed' must be >= 0 (got {kw['seed']})")
-        hf = float(num(d, "healthy_fraction", "", default=0.5))
-        if not 0 <= hf <= 1:
-            raise err(f"'healthy_fraction' must be in [0, 1] (got {hf})")
-        kw["healthy_fraction"] = hf
-        kw["dtype"] = d.get("dtype", "float64")
-        if kw["dtype"] not in ("float64", "float32"):
-            raise err(f"'dtype' must be float64 or float32 (got {kw['dtype']!r})")
-        kw["chunk"] = num(d, "chunk", "", integer=True, default=0)
-        if kw["chunk"] < 0:
-            raise err(f"'chunk' must be >= 0 (0: automatic; got {kw['chunk']})")
-        src = d.get("sources", {})
-        if not isinstance(src, dict):
-            raise err("'sources' must be a table of source name = value")
-        for k, v in src.items():
-            if not (isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)):
-                raise err(f"'sources.{k}' must be a finite number (got {v!r})")
-        kw["sources"] = tuple(sorted((str(k), float(v)) for k, v in src.items()))
-
-        f = d.get("faults", {})
-        check_keys(f, _FAULTS, "faults")
-        params = f.get("parameters", "all")
-        if params != "all":
-            if not (
-                isinstance(params, list) and params and all(isinstance(p, str) for p in params)
-            ):
-                raise err("'faults.parameters' must be \"all\" or a list of parameter names")
-            kw["parameters"] = tuple(params)
-        kinds = f.get("kinds", ["abrupt", "drift"])
-        if not (isinstance(kinds, list) and kinds and set(kinds) <= {"abrupt", "drift"}):
-            raise err(f"'faults.kinds' must be a non-empty list of abrupt/drift (got {kinds!r})")
-        kw["kinds"] = tuple(kinds)
-        mag = f.get("magnitude", [-0.5, -0.2, 0.2, 0.5])
-        if isinstance(mag, list):
-            if not mag or not all(isinstance(v, int | float) and math.isfinite(v) for v in mag):
-                raise err("'faults.magnitude' list must hold finite numbers")
-            if any(v == 0 for v in mag):
-                raise err("'faults.magnitude' must not contain 0 (that is a healthy scenario)")
-            kw["magnitude"] = tuple(float(v) for v in mag)
-        elif isinstance(mag, dict):
-            check_keys(mag, {"low", "high", "symmetric"}, "faults.magnitude")
-            lo = float(num(mag, "low", "faults.magnitude."))
-            hi = float(num(mag, "high", "faults.magnitude."))
-            if not lo < hi:
-                raise err(f"'faults.magnitude' needs low < high (got {lo}, {hi})")
-            kw["magnitude"] = {
-                "low": lo,
-                "high": hi,
-                "symmetric": bool(mag.get("symmetric", False)),
-            }
-        else:
-            raise err("'faults.magnitude' must be a list or a {low, high} table")
-        for key in ("onset", "drift_duration"):
-            if key in f:
-                v = f[key]
-                if not (
-                    isinstance(v, list)
-                    and len(v) == 2
-                    and all(isinstance(x, int | float) and math.isfinite(x) for x in v)
-                    and v[0] <= v[1]
-                ):
-                    raise err(f"'faults.{key}' must be [low, high] with low <= high")
-                if key == "drift_duration" and v[0] <= 0:
-                    raise err(
-                        "'faults.drift_duration' must be positive (a drift ends after it starts)"
-                    )
-                kw[key] = (float(v[0]), float(v[1]))
-
-        nz = d.get("noise", {})
-        check_keys(nz, _NOISE, "noise")
-        sig = nz.get("sigma", [0.0])
-        sig = sig if isinstance(sig, list) else [sig]
-        if not sig or not all(isinstance(s, int | float) and math.isfinite(s) for s in sig):
-            raise err("'noise.sigma' must be a number or a list of numbers")
-        if any(s < 0 for s in sig):
-            raise err(f"'noise.sigma' must be >= 0 (got {min(sig)})")
-        kw["noise"] = tuple(float(s) for s in sig)
-
-        un = d.get("uncertainty", {})
-        check_keys(un, _UNC, "uncertainty")
-        kw["uncertainty"] = float(num(un, "relative", "uncertainty.", default=0.0))
-        if not 0 <= kw["uncertainty"] < 1:
-            raise err(f"'uncertainty.relative' must be in [0, 1) (got {kw['uncertainty']})")
-        kw["uncertainty_distribution"] = un.get("distribution", "uniform")
-        if kw["uncertainty_distribution"] not in ("uniform", "normal"):
-            raise err("'uncertainty.distribution' must be uniform or normal")
-
-        de = d.get("detector", {})
-        check_keys(de, _DET, "detector")
-        thr = de.get("threshold", "auto")
-        if thr != "auto":
-            thr = float(num(de, "threshold", "detector.", positive=True))
-        kw["threshold"] = thr
-        far = float(num(de, "target_false_alarm", "detector.", default=0.01))
-        if not 0 < far < 1:
-            raise err(f"'detector.target_false_alarm' must be in (0, 1) (got {far})")
-        kw["target_false_alarm"] = far
-        if "window" in de:
-            kw["window"] = float(num(de, "window", "detector."))
-            if kw["window"] < 0:
-                raise err("'detector.window' must be >= 0")
-        kw["form"] = de.get("form", "measured")
-        if kw["form"] not in ("measured", "parallel"):
-            raise err("'detector.form' must be measured or parallel")
-        kw["bias_correction"] = de.get("bias_correction", False)
-        if not isinstance(kw["bias_correction"], bool):
-            raise err("'detector.bias_correction' must be true or false")
-        it = de.get("isolation_thresholds", "auto")
-        if it != "auto":
-            if not (isinstance(it, list) and all(isinstance(v, int | float) and v > 0 for v in it)):
-                raise err(
-                    "'detector.isolation_thresholds' must be \"auto\" or a list of "
-                    "positive numbers, one per state"
-                )
-            it = tuple(float(v) for v in it)
-        kw["isolation_thresholds"] = it
-        kw["isolation_quantile"] = float(num(de, "isolation_quantile", "detector.", default=0.99))
-        kw["isolation_margin"] = float(num(de, "isolation_margin", "detector.", default=1.5))
-        if not 0 <= kw["isolation_quantile"] <= 1:
-            raise err("'detector.isolation_quantile' must be in [0, 1]")
-        if kw["isolation_margin"] <= 0:
-            raise err("'detector.isolation_margin' must be positive")
-        kw["calibration"] = int(num(de, "calibration", "detector.", integer=True, default=256))
-        if kw["calibration"] < 1:
-            raise err("'detector.calibration' must be at least 1")
-        kw["grid"] = int(num(de, "grid", "detector.", integer=True, default=25))
-
-        ex = d.get("examples", [])
-        if not (isinstance(ex, list) and all(isinstance(e, str) for e in ex)):
-            raise err("'examples' must be a list of fault specs (PARAM=VALUE@T0[:T1])")
-        kw["examples"] = tuple(ex)
         return cls(**kw)
 
     @classmethod
@@ -353,31 +382,6 @@ class Study:
 
     def replace(self, **kw) -> Study:
         return dataclasses.replace(self, **kw)
-
-
-def to_toml(d: dict) -> str:
-    """A small TOML writer for the resolved study (scalars, lists, one level of tables)."""
-
-    def val(v):
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        if isinstance(v, int | float):
-            return repr(float(v)) if isinstance(v, float) else str(v)
-        if isinstance(v, str):
-            return json.dumps(v)  # a JSON string is a valid TOML basic string
-        if isinstance(v, list | tuple):
-            return "[" + ", ".join(val(x) for x in v) + "]"
-        if isinstance(v, dict):
-            return "{" + ", ".join(f"{json.dumps(str(k))} = {val(x)}" for k, x in v.items()) + "}"
-        raise TypeError(type(v))
-
-    lines, tables = [], []
-    for k, v in d.items():
-        (tables if isinstance(v, dict) else lines).append((k, v))
-    out = [f"{k} = {val(v)}" for k, v in lines]
-    for k, t in tables:
-        out += ["", f"[{k}]"] + [f"{json.dumps(str(kk))} = {val(vv)}" for kk, vv in t.items()]
-    return "\n".join(out) + "\n"
 
 
 def builtin_studies() -> list[str]:

@@ -1,0 +1,325 @@
+"""One validation layer for every input: model files, study files, CLI flags and the Python
+constructors (``BondGraph.add``, ``Study(...)``).
+
+Two levels:
+
+- **Value checks** (``number``, ``integer``, ``boolean``, ``choice``, ``text``, ``name``,
+  ``state_name``, ``numbers``, ``choices``, ``names``, ``fault_spec``): one value in, the
+  normalised value out (``1`` → ``1.0`` for a number, a list → a tuple), or :class:`Invalid`
+  with the problem in words (``must be one of measured, parallel (got 'measurd')``). Strict:
+  a boolean is not a number, a float is not a count, a string is not a boolean; numbers are
+  finite and bounded (below).
+- **Where a value comes from** (:class:`Where`): a file (or ``<study>``) and a section turn
+  :class:`Invalid` into one line, ``FILE: [SECTION] FIELD: PROBLEM``, raised as
+  :class:`JfdiInputError` (the CLI prints it and exits with status 2). :func:`arg` turns a
+  value check into an ``argparse`` type for the CLI flags.
+
+Bounds (documented in the README's formats):
+
+- every number: finite and ``|v| ≤ MAX_ABS`` (10¹⁵⁰), so that squares and products of two
+  inputs stay finite in float64 (σ = 10³⁰⁰ would turn every score into NaN);
+- positive physical parameters (I, C, R, the TF/GY modulus): ``|v| ≥ MIN_ABS`` (10⁻¹⁵⁰) too,
+  so that 1/θ stays finite;
+- counts (scenarios, calibration, grid, chunk) and the work per scenario are bounded so that
+  a typo cannot allocate terabytes or hang (``MAX_SCENARIOS``, ``MAX_CALIBRATION``,
+  ``MAX_GRID``, ``MAX_PLANT_STEPS``).
+
+Names: elements that carry a parameter, a port or a state (everything but junctions), states,
+faulted parameters and source overrides follow one rule, :data:`NAME_RULE`; a class label
+joins names with ``|`` and splits them back, so a name never contains one. State names must
+not collide with the columns ``jfdi simulate`` writes (:data:`RESERVED_STATE_NAMES`,
+:data:`RESERVED_STATE_PREFIXES`).
+
+Nothing heavy is imported here: the CLI uses it before JAX starts.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers as _numbers
+import re
+from collections.abc import Callable, Iterable
+from typing import Any
+
+from ._errors import JfdiInputError
+
+NAME_RULE = "[A-Za-z_][A-Za-z0-9_.]*"
+_NAME = re.compile(NAME_RULE)
+RESERVED_STATE_NAMES = ("t", "R_d")
+RESERVED_STATE_PREFIXES = ("r_", "x_H_", "x_true_", "u_", "y_")
+
+MAX_ABS = 1e150
+MIN_ABS = 1e-150
+MAX_SEED = 2**62
+MAX_SCENARIOS = 10_000_000
+MAX_CALIBRATION = 1_000_000
+MAX_GRID = 1_000
+# Plant steps per scenario (samples × RK4 substeps): 10⁸ is minutes per scenario already.
+MAX_PLANT_STEPS = 100_000_000
+
+
+class Invalid(ValueError):
+    """A value that breaks a rule; the message is the problem (``must be ... (got ...)``)."""
+
+
+def _got(v: Any) -> str:
+    return f"(got {v!r})"
+
+
+def _is_bool(v: Any) -> bool:
+    return isinstance(v, bool) or type(v).__name__ == "bool_"  # numpy booleans too
+
+
+# -- scalars -------------------------------------------------------------------------------------
+
+
+def number(
+    v: Any,
+    *,
+    low: float | None = None,
+    high: float | None = None,
+    low_open: bool = False,
+    high_open: bool = False,
+    nonzero: bool = False,
+    tiny: bool = False,
+) -> float:
+    """A finite real number (not a boolean, not a string) with ``|v| ≤ MAX_ABS``, in the
+    given range (``low``/``high``, open ends with ``low_open``/``high_open``); ``nonzero``
+    refuses 0, ``tiny`` also refuses ``0 < |v| < MIN_ABS``."""
+    if _is_bool(v) or not isinstance(v, _numbers.Real):
+        raise Invalid(f"must be a finite number {_got(v)}")
+    x = float(v)
+    if not math.isfinite(x):
+        raise Invalid(f"must be a finite number {_got(v)}")
+    if abs(x) > MAX_ABS:
+        raise Invalid(f"must be at most {MAX_ABS:g} in magnitude {_got(v)}")
+    if low is not None and (x <= low if low_open else x < low):
+        if low == 0 and low_open:
+            raise Invalid(f"must be positive {_got(v)}")
+        raise Invalid(f"must be {'>' if low_open else '>='} {low:g} {_got(v)}")
+    if high is not None and (x >= high if high_open else x > high):
+        raise Invalid(f"must be {'<' if high_open else '<='} {high:g} {_got(v)}")
+    if nonzero and x == 0:
+        raise Invalid(f"must be nonzero {_got(v)}")
+    if tiny and 0 < abs(x) < MIN_ABS:
+        raise Invalid(f"must be at least {MIN_ABS:g} in magnitude {_got(v)}")
+    return x
+
+
+def positive(v: Any) -> float:
+    """A number > 0 (and ≤ MAX_ABS)."""
+    return number(v, low=0, low_open=True)
+
+
+def integer(v: Any, *, low: int | None = None, high: int | None = None) -> int:
+    """A whole number given as an integer (``1.0`` is refused: a float is not a count; a
+    boolean is not a number), in ``[low, high]``."""
+    if _is_bool(v) or not isinstance(v, _numbers.Integral):
+        raise Invalid(f"must be an integer {_got(v)}")
+    n = int(v)
+    if low is not None and n < low:
+        raise Invalid(("must be positive " if low == 1 else f"must be >= {low} ") + _got(v))
+    if high is not None and n > high:
+        raise Invalid(f"must be at most {high:,} {_got(v)}".replace(",", " "))
+    return n
+
+
+def boolean(v: Any) -> bool:
+    """``true`` or ``false`` (not ``0``, not ``"false"``)."""
+    if not _is_bool(v):
+        raise Invalid(f"must be true or false {_got(v)}")
+    return bool(v)
+
+
+def text(v: Any, *, nonempty: bool = False) -> str:
+    if not isinstance(v, str):
+        raise Invalid(f"must be a string {_got(v)}")
+    if nonempty and not v:
+        raise Invalid("must be a non-empty string")
+    return v
+
+
+def choice(v: Any, allowed: Iterable[str]) -> str:
+    """One of the ``allowed`` strings; the error names them."""
+    allowed = tuple(allowed)
+    if not isinstance(v, str) or v not in allowed:
+        raise Invalid(f"must be one of {', '.join(allowed)} {_got(v)}")
+    return v
+
+
+def name(v: Any) -> str:
+    """A name following :data:`NAME_RULE` (elements, parameters, sources, states)."""
+    if not isinstance(v, str) or not _NAME.fullmatch(v):
+        raise Invalid(
+            f"must be a name matching {NAME_RULE} (an ASCII identifier, dots allowed) {_got(v)}"
+        )
+    return v
+
+
+def state_name(v: Any) -> str:
+    """A :func:`name` that is none of the columns ``jfdi simulate`` generates."""
+    name(v)
+    if v in RESERVED_STATE_NAMES or v.startswith(RESERVED_STATE_PREFIXES):
+        raise Invalid(
+            f"{v!r} is reserved: jfdi simulate writes the columns "
+            f"{', '.join(RESERVED_STATE_NAMES)} and "
+            f"{', '.join(p + '*' for p in RESERVED_STATE_PREFIXES)}; choose another state name"
+        )
+    return v
+
+
+# -- lists ---------------------------------------------------------------------------------------
+
+
+def _items(v: Any, check: Callable[[Any], Any], *, length, nonempty, unique, what) -> tuple:
+    if not isinstance(v, list | tuple):
+        raise Invalid(f"must be a list of {what} {_got(v)}")
+    if length is not None and len(v) != length:
+        raise Invalid(f"must be a list of {length} {what} {_got(v)}")
+    if nonempty and not v:
+        raise Invalid(f"must be a non-empty list of {what}")
+    out = []
+    for i, x in enumerate(v):
+        try:
+            out.append(check(x))
+        except Invalid as e:
+            raise Invalid(f"item {i + 1}: {e}") from None
+    if unique:
+        seen = set()
+        for x in out:
+            if x in seen:
+                raise Invalid(f"lists {x!r} twice (a duplicate would weight the draws)")
+            seen.add(x)
+    return tuple(out)
+
+
+def numbers(
+    v: Any, *, length: int | None = None, nonempty: bool = True, unique: bool = False, **kw
+) -> tuple[float, ...]:
+    """A list of :func:`number` (each with the ranges of ``kw``), as a tuple of floats."""
+
+    def one(x):
+        return number(x, **kw)
+
+    return _items(v, one, length=length, nonempty=nonempty, unique=unique, what="numbers")
+
+
+def choices(v: Any, allowed: Iterable[str], *, unique: bool = True) -> tuple[str, ...]:
+    allowed = tuple(allowed)
+
+    def one(x):
+        return choice(x, allowed)
+
+    return _items(v, one, length=None, nonempty=True, unique=unique, what="strings")
+
+
+def names(v: Any, *, unique: bool = True) -> tuple[str, ...]:
+    return _items(v, name, length=None, nonempty=True, unique=unique, what="names")
+
+
+def strings(v: Any) -> tuple[str, ...]:
+    return _items(v, text, length=None, nonempty=False, unique=False, what="strings")
+
+
+def interval(v: Any, **kw) -> tuple[float, float]:
+    """``[low, high]`` with ``low <= high``, each a :func:`number` with the ranges of ``kw``."""
+    lo, hi = numbers(v, length=2, **kw)
+    if lo > hi:
+        raise Invalid(f"must be [low, high] with low <= high {_got(v)}")
+    return lo, hi
+
+
+# -- fault specs ---------------------------------------------------------------------------------
+
+FAULT_FORMAT = "PARAM=VALUE@T0 (abrupt) or PARAM=VALUE@T0:T1 (drift)"
+_FAULT = re.compile(r"\s*([^=\s]*)\s*=\s*([^@]+)@([^:]+)(?::(.+))?\s*")
+
+
+def fault_spec(v: Any) -> tuple[str, float, float, float | None]:
+    """``PARAM=VALUE@T0`` or ``PARAM=VALUE@T0:T1`` → (param, value, t0, t1 or None); PARAM a
+    :func:`name`, the numbers finite and bounded."""
+    if not isinstance(v, str):
+        raise Invalid(f"must be a fault spec {FAULT_FORMAT} {_got(v)}")
+    m = _FAULT.fullmatch(v)
+    if not m:
+        raise Invalid(f"expected {FAULT_FORMAT} {_got(v)}")
+    try:
+        param = name(m.group(1))
+    except Invalid as e:
+        raise Invalid(f"PARAM {e}") from None
+    out = []
+    for label, s in zip(("VALUE", "T0", "T1"), m.group(2, 3, 4), strict=True):
+        if s is None:
+            out.append(None)
+            continue
+        try:
+            x = float(s)
+        except ValueError:
+            raise Invalid(f"{label} must be a number (got {s.strip()!r})") from None
+        try:
+            out.append(number(x))
+        except Invalid as e:
+            raise Invalid(f"{label} {e}") from None
+    return param, out[0], out[1], out[2]
+
+
+# -- where a value comes from ---------------------------------------------------------------------
+
+
+class Where:
+    """A place values come from: ``source`` (a file, ``<study>``, ``<bond graph 'x'>``) and a
+    ``section`` (``"[detector]"``, ``"element 'R1':"``, or ``""`` for the top level). Turns a
+    value check's :class:`Invalid` into the one-line :class:`JfdiInputError`
+    ``SOURCE: SECTION FIELD: PROBLEM``."""
+
+    def __init__(self, source: str, section: str = "", error=JfdiInputError):
+        self.source = source
+        self.section = section
+        self.error_class = error
+
+    def sub(self, section: str) -> Where:
+        return Where(self.source, section, self.error_class)
+
+    def error(self, field: str | None, problem: str) -> JfdiInputError:
+        parts = [p for p in (self.section, f"{field}:" if field else "") if p]
+        return self.error_class(f"{self.source}: {' '.join(parts + [problem])}")
+
+    def check(self, field: str, v: Any, check: Callable[..., Any], *args, **kw) -> Any:
+        """``check(v, *args, **kw)``, or the one-line error naming ``field``."""
+        try:
+            return check(v, *args, **kw)
+        except Invalid as e:
+            raise self.error(field, str(e)) from None
+
+    def table(self, v: Any, allowed: Iterable[str], field: str | None = None) -> dict:
+        """``v`` as a table whose keys are all among ``allowed`` (the error names them)."""
+        if not isinstance(v, dict):
+            raise self.error(field, f"must be a table {_got(v)}")
+        allowed = tuple(allowed)
+        for k in v:
+            if k not in allowed:
+                where = f" in {field}" if field else ""
+                raise self.error(
+                    None, f"unknown key {k!r}{where} (allowed: {', '.join(sorted(allowed))})"
+                )
+        return v
+
+
+def arg(check: Callable[..., Any], convert: Callable[[str], Any] = float, **kw):
+    """A value check as an ``argparse`` type: the flag's text through ``convert`` (``float``
+    or ``int``), then ``check``; a bad value is argparse's one-line error (exit status 2)."""
+    import argparse
+
+    def parse(s: str):
+        try:
+            v = convert(s)
+        except ValueError:
+            kind = "an integer" if convert is int else "a number"
+            raise argparse.ArgumentTypeError(f"must be {kind} (got {s!r})") from None
+        try:
+            return check(v, **kw)
+        except Invalid as e:
+            raise argparse.ArgumentTypeError(str(e)) from None
+
+    parse.__name__ = getattr(check, "__name__", "value")
+    return parse
