@@ -298,10 +298,9 @@ class Where:
         allowed = tuple(allowed)
         for k in v:
             if k not in allowed:
-                where = f" in {field}" if field else ""
-                raise self.error(
-                    None, f"unknown key {k!r}{where} (allowed: {', '.join(sorted(allowed))})"
-                )
+                where = f" in {self.section}" if self.section.startswith("[") else ""
+                problem = f"unknown key {k!r}{where} (allowed: {', '.join(sorted(allowed))})"
+                raise (self.sub("") if where else self).error(field, problem)
         return v
 
 

@@ -584,7 +584,7 @@ BAD = {
     "zero scenarios": (BASE.replace("scenarios = 160", "scenarios = 0"), "scenarios"),
     "negative noise": (
         BASE.replace("sigma = [0.0, 0.001]", "sigma = [0.0, -0.001]"),
-        "noise.sigma",
+        "[noise] sigma",
     ),
     "malformed TOML": (BASE.replace('name = "test_base"', 'name = "test_base'), "malformed TOML"),
     "missing file": (None, "no such study file"),
