@@ -169,7 +169,7 @@ class BondGraph:
         elif etype in TWO_PORTS:
             value = _required(where, spec, "value", V.number)
             if value == 0:
-                raise where.error("value", "'value' (the modulus) must be nonzero")
+                raise where.error("value", "must be nonzero (it is the modulus) (got 0.0)")
             where.check("value", value, V.number, tiny=True)
             modulated_by = spec.get("modulated_by")
             if modulated_by is not None:

@@ -19,6 +19,11 @@ def simulate_command(args) -> int:
         raise JfdiInputError(
             f"--window must be 0 (no restart) or at least --dt {args.dt} (got {args.window})"
         )
+    if args.window is not None and args.window > args.t_end:
+        raise JfdiInputError(
+            f"--window must be at most --t-end {args.t_end}, or 0 for no restart "
+            f"(got {args.window})"
+        )
     out = Path(args.out)
     if not out.parent.is_dir():
         raise JfdiInputError(f"--out {out}: folder {out.parent} does not exist")
