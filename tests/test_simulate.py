@@ -653,7 +653,7 @@ def test_packed_normals_round_trip_bit_for_bit(dtype, n):
 def test_event_flags_cover_every_interval_with_an_instant(dtype):
     # The loop branches on precomputed flags; every interval the exact in-loop test
     # (e > t) & (e < t + dt) finds an instant in must be flagged, also next to samples.
-    from jfdi._simulate.loop import _event_steps
+    from jfdi._plant.events import event_steps as _event_steps
 
     config = jfdi.SimConfig.make(2.0, 1e-3, dtype=dtype)
     rng = np.random.default_rng(0)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 
 import equinox as eqx
+import numpy as np
 from jaxtyping import Array, Float
 
 from .._errors import JfdiInputError
@@ -24,14 +25,57 @@ def default_window(t_end: float) -> float:
     return t_end / 10
 
 
+PLANTS = ("rk4", "diffrax")
+FORMS = ("measured", "parallel")
+QUADRATURES = ("auto", "corrected", "trapezoid")
+DTYPES = ("float32", "float64")
+
+
+def _choice(owner: str, name: str, value, allowed: tuple) -> None:
+    if not (isinstance(value, str) and value in allowed):
+        raise JfdiInputError(f"{owner}.{name}: unknown {value!r} (allowed: {', '.join(allowed)})")
+
+
+def _is_bool(value) -> bool:
+    # A boolean is not a number: True would run as 1. Arrays (also traced ones) by dtype.
+    return isinstance(value, bool | np.bool_) or getattr(value, "dtype", None) == np.bool_
+
+
+def _number(owner: str, name: str, value, *, positive: bool = False) -> None:
+    ok = (
+        not _is_bool(value)
+        and isinstance(value, int | float | np.integer | np.floating)
+        and math.isfinite(value)
+        and (value > 0 or not positive)
+    )
+    if not ok:
+        what = "a positive finite number" if positive else "a finite number"
+        raise JfdiInputError(f"{owner}.{name} must be {what} (got {value!r})")
+
+
+def _count(owner: str, name: str, value, minimum: int) -> None:
+    if _is_bool(value) or not isinstance(value, int | np.integer) or value < minimum:
+        raise JfdiInputError(f"{owner}.{name} must be a whole number >= {minimum} (got {value!r})")
+
+
+def _flag(owner: str, name: str, value) -> None:
+    if not isinstance(value, bool | np.bool_):
+        raise JfdiInputError(f"{owner}.{name} must be true or false (got {value!r})")
+
+
 class SimConfig(eqx.Module):
     """Time grid and plant integrator (all static: they shape the compiled loop).
 
-    ``substeps``: RK4 steps per sample interval for the plant (intervals that contain a fault
-    or source-jump instant are split there instead, so nothing is smeared across a step).
-    ``plant``: ``"rk4"`` (fused fixed-step RK4, the study engine's) or ``"diffrax"``
-    (adaptive Tsit5 with the fault instants as jump times; the plant is solved first and then
-    sampled). ``noise``: whether noise is generated at all (σ = 0 everywhere → ``False``).
+    - ``t_end``, ``dt``: the horizon and the sample period (s).
+    - ``substeps``: RK4 steps per sample interval for the plant (intervals that contain a
+      fault or source-jump instant are split there instead, so nothing is smeared across a
+      step).
+    - ``plant``: ``"rk4"`` (fused fixed-step RK4, the study engine's) or ``"diffrax"``
+      (adaptive Tsit5 with the fault instants as jump times; the plant is solved first and
+      then sampled).
+    - ``noise``: whether noise is generated at all (σ = 0 everywhere → ``False``).
+    - ``dtype``: ``"float64"`` or ``"float32"``.
+    - ``rtol``, ``atol``: the adaptive plant's tolerances.
     """
 
     t_end: float = eqx.field(static=True)
@@ -43,6 +87,16 @@ class SimConfig(eqx.Module):
     rtol: float = eqx.field(static=True, default=1e-10)
     atol: float = eqx.field(static=True, default=1e-12)
 
+    def __check_init__(self):
+        _number("SimConfig", "t_end", self.t_end, positive=True)
+        _number("SimConfig", "dt", self.dt, positive=True)
+        _count("SimConfig", "substeps", self.substeps, 1)
+        _choice("SimConfig", "plant", self.plant, PLANTS)
+        _flag("SimConfig", "noise", self.noise)
+        _choice("SimConfig", "dtype", self.dtype, DTYPES)
+        _number("SimConfig", "rtol", self.rtol, positive=True)
+        _number("SimConfig", "atol", self.atol, positive=True)
+
     @property
     def n_steps(self) -> int:
         return int(round(self.t_end / self.dt))
@@ -51,8 +105,10 @@ class SimConfig(eqx.Module):
     def make(t_end: float, dt: float, *, max_step: float | None = None, **kw) -> SimConfig:
         """Validated config; ``max_step`` (default dt) sets ``substeps = ceil(dt/max_step)``."""
         for name, v in (("t_end", t_end), ("dt", dt)):
-            if not (isinstance(v, int | float) and math.isfinite(v)):
+            if _is_bool(v) or not (isinstance(v, int | float) and math.isfinite(v)):
                 raise JfdiInputError(f"{name} must be a finite number (got {v!r})")
+        if max_step is not None:
+            _number("SimConfig", "max_step", max_step, positive=True)
         if dt <= 0:
             raise JfdiInputError(f"dt must be positive (got {dt})")
         if t_end <= 0:
@@ -65,25 +121,25 @@ class SimConfig(eqx.Module):
         substeps = kw.pop("substeps", None)
         if substeps is None:
             substeps = 1 if max_step is None else max(1, math.ceil(dt / max_step - 1e-9))
+        _count("SimConfig", "substeps", substeps, 1)
         return SimConfig(float(t_end), float(dt), int(substeps), **kw)
 
 
 class Detector(eqx.Module):
     """Detector settings.
 
-    ``threshold``: alarm when |R_d| exceeds it (J). ``grid``: extra thresholds whose first
-    crossing times are recorded too (threshold sweeps without re-simulating). ``window``:
-    restart period of the isolation residuals in samples (0: never). ``form``: ``"measured"``
-    (nominal vector field on the measured state, the form under which a single fault shows
-    exactly its signature) or ``"parallel"`` (free-running nominal model driven by the
-    measured inputs; faults spread through the coupling). ``bias_correction``: remove the
-    mean dissipated-power bias that measurement noise adds (see README). ``quadrature``:
-    ``"trapezoid"``, ``"corrected"`` (trapezoid with the Euler–Maclaurin end correction
-    −dt²/12·(g'(t) − g'(t_start)), derivatives by second-order differences of the samples:
-    fourth order for smooth signals, at the cost of a few extra operations per sample) or
-    ``"auto"`` (corrected in float64; the plain trapezoid in float32, where the correction's
-    gain is below the rounding floor: fault-free max|R_d|/E_in 9.7e-6 either way on the DC
-    motor, against 2.7e-8 → 1.4e-10 in float64).
+    - ``threshold``: alarm when |R_d| exceeds it (J).
+    - ``grid``: extra thresholds whose first crossing times are recorded too (threshold
+      sweeps without re-simulating).
+    - ``window``: restart period of the isolation residuals in samples (0: never).
+    - ``form``: ``"measured"`` (nominal vector field on the measured state, the form under
+      which a single fault shows exactly its signature) or ``"parallel"`` (free-running
+      nominal model driven by the measured inputs; faults spread through the coupling).
+    - ``bias_correction``: remove the mean dissipated-power bias that measurement noise adds.
+    - ``quadrature``: ``"trapezoid"``, ``"corrected"`` (with the Euler–Maclaurin end
+      correction, fourth order for smooth signals, at the cost of a few extra operations per
+      sample; see ``jfdi._residuals.quadrature``) or ``"auto"`` (corrected in float64; the
+      plain trapezoid in float32, where the correction's gain is below the rounding floor).
     """
 
     threshold: Float[Array, ""]
@@ -92,3 +148,12 @@ class Detector(eqx.Module):
     form: str = eqx.field(static=True, default="measured")
     bias_correction: bool = eqx.field(static=True, default=False)
     quadrature: str = eqx.field(static=True, default="auto")
+
+    def __check_init__(self):
+        for name in ("threshold", "grid"):
+            if _is_bool(getattr(self, name)):
+                raise JfdiInputError(f"Detector.{name} must be a number, not a boolean")
+        _count("Detector", "window", self.window, 0)
+        _choice("Detector", "form", self.form, FORMS)
+        _flag("Detector", "bias_correction", self.bias_correction)
+        _choice("Detector", "quadrature", self.quadrature, QUADRATURES)

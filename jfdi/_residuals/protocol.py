@@ -1,0 +1,64 @@
+"""What a residual family is, for the simulation loop: an object with
+
+- ``init(sample0) -> state``: the family's loop state at sample 0;
+- ``step(state, sample, k) -> state``: the state at sample ``k`` from the one at k − 1;
+- ``value(state) -> residual``: the residual at the state's sample (lanes, or one lane);
+- ``record(state) -> {name: array}``: what a trajectory may keep of it.
+
+States are equinox Modules with named fields, in the lane layout (one batch-shaped array per
+state, batch trailing), so a family is elementwise over the lanes and any number of families
+run in one fused loop. A :class:`Sample` is what every family reads: the measurements and the
+nominal model evaluated on them once per sample.
+"""
+
+from __future__ import annotations
+
+import abc
+
+import equinox as eqx
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+from .._model.ph import AbstractPortHamiltonian
+
+
+class Sample(eqx.Module):
+    """One sample as the residuals see it (lists are lanes)."""
+
+    t: Float[Array, ""]  # the sample's time
+    x_meas: list  # measured states
+    y_meas: list  # measured port outputs
+    u: list  # inputs
+    xdot: list  # nominal vector field at (x_meas, u)
+    p_diss: Float[Array, " *batch"]  # nominal dissipated power at x_meas
+
+
+def nominal_sample(model: AbstractPortHamiltonian, nominal: dict, t, x_meas, y_meas, u):
+    """The :class:`Sample` of measurements at time ``t``, the nominal model evaluated once.
+
+    - ``model``, ``nominal``: the detector's model and its parameters.
+    - ``t``: the sample's time; ``x_meas``, ``y_meas``, ``u``: the measurements (lanes).
+    """
+    xdot, _, pd = model.evaluate_lanes(x_meas, u, nominal)
+    p = sum(pd.values()) if pd else jnp.zeros_like(x_meas[0])
+    return Sample(t, x_meas, y_meas, u, xdot, p)
+
+
+class AbstractResidual(eqx.Module):
+    """A residual family: see the module docstring."""
+
+    @abc.abstractmethod
+    def init(self, sample0: Sample):
+        """The family's state at sample 0."""
+
+    @abc.abstractmethod
+    def step(self, state, sample: Sample, k):
+        """The state at sample ``k`` (int32 scalar; ``sample`` is sample k)."""
+
+    @abc.abstractmethod
+    def value(self, state):
+        """The residual at ``state``'s sample."""
+
+    @abc.abstractmethod
+    def record(self, state) -> dict:
+        """Named arrays of ``state`` a trajectory may keep."""
