@@ -43,7 +43,7 @@ _EXPORTS = {
     "Detector": "._simulate.config",
     "Summary": "._simulate.loop",
     "simulate": "._simulate.loop",
-    "noise_bias_weights": "._simulate.loop",
+    "noise_bias_weights": "._residuals.energy",
     "scenario_keys": "._scenario.noise",
     "Study": "._study.spec",
     "ScenarioTable": "._study.generate",
@@ -100,15 +100,12 @@ if TYPE_CHECKING:
         report as report,
         summarize as summarize,
     )
+    from ._residuals.energy import noise_bias_weights as noise_bias_weights
     from ._run import run_study as run_study
     from ._scenario.faults import Faults as Faults, Scenario as Scenario
     from ._scenario.noise import scenario_keys as scenario_keys
     from ._simulate.config import Detector as Detector, SimConfig as SimConfig
-    from ._simulate.loop import (
-        Summary as Summary,
-        noise_bias_weights as noise_bias_weights,
-        simulate as simulate,
-    )
+    from ._simulate.loop import Summary as Summary, simulate as simulate
     from ._simulate.single import (
         FaultSpec as FaultSpec,
         SingleRun as SingleRun,

@@ -93,5 +93,5 @@ class EnergyResidual(AbstractResidual):
     def value(self, state: EnergyState) -> Lane:
         return state.residual
 
-    def record(self, state: EnergyState) -> dict:
+    def record(self, state: EnergyState, sample: Sample) -> dict:
         return {"R_d": state.residual}

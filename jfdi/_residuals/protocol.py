@@ -3,12 +3,14 @@
 - ``init(sample0) -> state``: the family's loop state at sample 0;
 - ``step(state, sample, k) -> state``: the state at sample ``k`` from the one at k − 1;
 - ``value(state) -> residual``: the residual at the state's sample (lanes, or one lane);
-- ``record(state) -> {name: array}``: what a trajectory may keep of it.
+- ``record(state, sample) -> {name: array}``: what a trajectory may keep of it at the
+  state's sample.
 
 States are equinox Modules with named fields, in the lane layout (one batch-shaped array per
 state, batch trailing), so a family is elementwise over the lanes and any number of families
 run in one fused loop. A :class:`Sample` is what every family reads: the measurements and the
-nominal model evaluated on them once per sample.
+nominal model evaluated on them once per sample, and the previous sample's measured states
+(the loop carries them once, for every family and the monitor).
 """
 
 from __future__ import annotations
@@ -27,21 +29,25 @@ class Sample(eqx.Module):
 
     t: Float[Array, ""]  # the sample's time
     x_meas: list  # measured states
+    x_prev: list  # measured states at the previous sample (sample 0: its own)
     y_meas: list  # measured port outputs
     u: list  # inputs
     xdot: list  # nominal vector field at (x_meas, u)
     p_diss: Float[Array, " *batch"]  # nominal dissipated power at x_meas
 
 
-def nominal_sample(model: AbstractPortHamiltonian, nominal: dict, t, x_meas, y_meas, u):
+def nominal_sample(
+    model: AbstractPortHamiltonian, nominal: dict, t, x_meas, y_meas, u, x_prev=None
+) -> Sample:
     """The :class:`Sample` of measurements at time ``t``, the nominal model evaluated once.
 
     - ``model``, ``nominal``: the detector's model and its parameters.
     - ``t``: the sample's time; ``x_meas``, ``y_meas``, ``u``: the measurements (lanes).
+    - ``x_prev``: the previous sample's measured states (default ``x_meas``: sample 0).
     """
     xdot, _, pd = model.evaluate_lanes(x_meas, u, nominal)
     p = sum(pd.values()) if pd else jnp.zeros_like(x_meas[0])
-    return Sample(t, x_meas, y_meas, u, xdot, p)
+    return Sample(t, x_meas, x_meas if x_prev is None else x_prev, y_meas, u, xdot, p)
 
 
 class AbstractResidual(eqx.Module):
@@ -60,5 +66,5 @@ class AbstractResidual(eqx.Module):
         """The residual at ``state``'s sample."""
 
     @abc.abstractmethod
-    def record(self, state) -> dict:
-        """Named arrays of ``state`` a trajectory may keep."""
+    def record(self, state, sample: Sample) -> dict:
+        """Named arrays a trajectory may keep at ``state``'s sample ``sample``."""

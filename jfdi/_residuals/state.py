@@ -23,7 +23,6 @@ class MeasuredState(eqx.Module):
     """The measured form's loop state (lists: one lane per state)."""
 
     total: list  # x_m − x_m(t_s) − trapezoid ∫ f, since the last restart
-    x_prev: list  # x_m at the state's sample
     field: tuple  # a Quadrature of each f_i
     residual: list  # r at the state's sample (with the end correction)
 
@@ -39,7 +38,7 @@ class MeasuredResidual(AbstractResidual):
     def init(self, sample0: Sample) -> MeasuredState:
         zl = [jnp.zeros(self.batch, self.dt.dtype)] * len(sample0.x_meas)
         field = tuple(Quadrature.start(f, self.corrected) for f in sample0.xdot)
-        return MeasuredState(zl, sample0.x_meas, field, zl)
+        return MeasuredState(zl, field, zl)
 
     def step(self, state: MeasuredState, sample: Sample, k) -> MeasuredState:
         dt = self.dt
@@ -55,7 +54,7 @@ class MeasuredResidual(AbstractResidual):
         total, field, r = [], [], []
         xm, f = sample.x_meas, sample.xdot
         for i, q in enumerate(state.field):
-            ri = state.total[i] + (xm[i] - state.x_prev[i]) - q.increment(f[i], dt)
+            ri = state.total[i] + (xm[i] - sample.x_prev[i]) - q.increment(f[i], dt)
             if restart is not None:
                 ri = ri * (1 - restart)
             total.append(ri)
@@ -65,13 +64,13 @@ class MeasuredResidual(AbstractResidual):
                 # r = x − ∫ f: the trapezoid's correction enters with the opposite sign.
                 ri = ri + correction
             r.append(ri)
-        return MeasuredState(total, xm, tuple(field), r)
+        return MeasuredState(total, tuple(field), r)
 
     def value(self, state: MeasuredState) -> list:
         return state.residual
 
-    def record(self, state: MeasuredState) -> dict:
-        x_h = [a - b for a, b in zip(state.x_prev, state.residual, strict=True)]
+    def record(self, state: MeasuredState, sample: Sample) -> dict:
+        x_h = [a - b for a, b in zip(sample.x_meas, state.residual, strict=True)]
         return {"r": state.residual, "x_H": x_h}
 
 
@@ -102,5 +101,5 @@ class ParallelResidual(AbstractResidual):
     def value(self, state: ParallelState) -> list:
         return state.residual
 
-    def record(self, state: ParallelState) -> dict:
+    def record(self, state: ParallelState, sample: Sample) -> dict:
         return {"r": state.residual, "x_H": state.estimate}

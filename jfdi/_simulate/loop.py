@@ -56,7 +56,7 @@ class LoopState(eqx.Module):
 
     plant: object  # the integrator's state
     noise: list  # the next sample's normals, packed: drawn one step ahead (see below)
-    x_meas: list  # measured states, reduced by the monitor one iteration later
+    x_meas: list  # measured states: the next sample's x_prev, and reduced one iteration later
     energy: EnergyState
     isolation: eqx.Module  # the state residuals' state (measured or parallel form)
     monitor: MonitorState
@@ -75,9 +75,10 @@ class Pipeline(eqx.Module):
     dt: Float[Array, ""]
     batch: tuple = eqx.field(static=True)
 
-    def sample(self, k, x_meas, y_meas, u) -> Sample:
+    def sample(self, k, x_meas, y_meas, u, x_prev=None) -> Sample:
         """Sample ``k``'s measurements with the nominal model evaluated on them."""
-        return nominal_sample(self.model, self.nominal, k * self.dt, x_meas, y_meas, u)
+        t = k * self.dt
+        return nominal_sample(self.model, self.nominal, t, x_meas, y_meas, u, x_prev)
 
 
 def _pipeline(model, scenario: Scenario, config: SimConfig, detector: Detector):
@@ -151,8 +152,8 @@ def _record(parts: Pipeline, names: tuple, x: list, sample: Sample, state: LoopS
         "u": [jnp.broadcast_to(v, parts.batch) for v in sample.u],
         "y_meas": sample.y_meas,
     }
-    out |= parts.energy.record(state.energy)
-    out |= parts.isolation.record(state.isolation)
+    out |= parts.energy.record(state.energy, sample)
+    out |= parts.isolation.record(state.isolation, sample)
     batch, dtype = parts.batch, parts.dt.dtype
     return {
         k: _stack(v, batch, dtype) if isinstance(v, list) else v
@@ -178,7 +179,7 @@ def _iteration(parts: Pipeline, names: tuple, c: LoopState, k, per_step):
         parts.isolation.value(c.isolation),
         c.x_meas,
     )
-    sample = parts.sample(k, x_meas, y_meas, u)
+    sample = parts.sample(k, x_meas, y_meas, u, c.x_meas)
     energy = parts.energy.step(c.energy, sample, k)
     isolation = parts.isolation.step(c.isolation, sample, k)
     state = LoopState(plant_state, noise, x_meas, energy, isolation, monitor)
