@@ -10,7 +10,6 @@ counts with one-line ``JfdiInputError``s.
 from __future__ import annotations
 
 import equinox as eqx
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -40,7 +39,7 @@ def test_rk4_plant_by_hand_matches_simulate():
     plant = RK4Plant(dyn, events, dt, (), config.substeps, config.n_steps, config.t_end)
     state, flags, ok = plant.init(list(model.x0))
     assert ok is None and int(np.sum(flags)) >= 1
-    step = jax.jit(plant.step)
+    step = eqx.filter_jit(plant.step)
     xs = [np.asarray(plant.states(state))]
     for k in range(1, config.n_steps + 1):
         state = step(state, jnp.asarray(k, jnp.int32), flags[k - 1])

@@ -8,7 +8,6 @@ Euler–Maclaurin end correction O(dt⁴)), and the energy and state families' p
 from __future__ import annotations
 
 import equinox as eqx
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -79,7 +78,7 @@ def by_hand(family, model, config, traj):
         x_prev = list(jnp.asarray(traj["x_meas"][max(int(k) - 1, 0)]))
         return nominal_sample(model, nominal, k * dt, *lanes, x_prev)
 
-    step = jax.jit(family.step)
+    step = eqx.filter_jit(family.step)
     state = family.init(sample(jnp.asarray(0, jnp.int32)))
     values = [family.value(state)]
     for k in range(1, config.n_steps + 1):
