@@ -29,7 +29,7 @@ from .._plant.measure import Sensors
 from .._plant.rk4 import RK4Plant
 from .._residuals.energy import EnergyResidual, EnergyState, noise_bias_weights
 from .._residuals.protocol import AbstractResidual, Sample, nominal_sample
-from .._residuals.state import MeasuredResidual, ParallelResidual
+from .._residuals.state import MeasuredResidual, MeasuredState, ParallelResidual, ParallelState
 from .._scenario.faults import Scenario
 from .config import Detector, SimConfig
 from .status import Status
@@ -55,10 +55,10 @@ class LoopState(eqx.Module):
     """What the time loop carries from sample k − 1 to sample k."""
 
     plant: object  # the integrator's state
-    noise: list  # the next sample's normals, packed: drawn one step ahead (see below)
+    noise: list  # the next sample's normals, packed: drawn one step ahead (see _iteration)
     x_meas: list  # measured states: the next sample's x_prev, and reduced one iteration later
     energy: EnergyState
-    isolation: eqx.Module  # the state residuals' state (measured or parallel form)
+    isolation: MeasuredState | ParallelState  # the state residuals'
     monitor: MonitorState
 
 
@@ -97,6 +97,8 @@ def _pipeline(model, scenario: Scenario, config: SimConfig, detector: Detector):
     batch = jnp.broadcast_shapes(
         scenario.sigma.shape[1:], faults.param.shape[1:], *(v.shape for v in plant.values())
     )
+    # Lane form: one array of batch shape per state / channel, so the compiled loop is the
+    # few elementwise terms of the model, with no stacking or slicing per step.
     x0 = [jnp.broadcast_to(v, batch) for v in model.x0.astype(dtype)]
     sigma = jnp.broadcast_to(scenario.sigma.astype(dtype), (n + m, *batch))
     sig_x, sig_y = list(sigma[:n]), list(sigma[n:])
