@@ -43,7 +43,7 @@ _EXPORTS = {
     "Detector": "._simulate.config",
     "Summary": "._simulate.loop",
     "simulate": "._simulate.loop",
-    "noise_bias_weights": "._simulate.loop",
+    "noise_bias_weights": "._residuals.energy",
     "scenario_keys": "._scenario.noise",
     "normal_lanes": "._scenario.noise",
     "packed_normals": "._scenario.noise",
@@ -103,6 +103,7 @@ if TYPE_CHECKING:
         report as report,
         summarize as summarize,
     )
+    from ._residuals.energy import noise_bias_weights as noise_bias_weights
     from ._run import run_study as run_study
     from ._scenario.faults import Faults as Faults, Scenario as Scenario
     from ._scenario.noise import (
@@ -112,11 +113,7 @@ if TYPE_CHECKING:
         unpack_normals as unpack_normals,
     )
     from ._simulate.config import Detector as Detector, SimConfig as SimConfig
-    from ._simulate.loop import (
-        Summary as Summary,
-        noise_bias_weights as noise_bias_weights,
-        simulate as simulate,
-    )
+    from ._simulate.loop import Summary as Summary, simulate as simulate
     from ._simulate.single import (
         FaultSpec as FaultSpec,
         SingleRun as SingleRun,
