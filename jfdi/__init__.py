@@ -33,11 +33,11 @@ _EXPORTS = {
     "CausalityError": "._errors",
     "Faults": "._scenario.faults",
     "Scenario": "._scenario.faults",
-    "FaultSpec": "._simulate.single",
+    "FaultSpec": "._scenario.faults",
     "SingleRun": "._simulate.single",
-    "make_faults": "._simulate.single",
-    "make_scenario": "._simulate.single",
-    "stack_scenarios": "._simulate.single",
+    "make_faults": "._scenario.faults",
+    "make_scenario": "._scenario.scenario",
+    "stack_scenarios": "._scenario.scenario",
     "run_single": "._simulate.single",
     "SimConfig": "._simulate.config",
     "Detector": "._simulate.config",
@@ -52,7 +52,7 @@ _EXPORTS = {
     "load_study": "._study.spec",
     "run_study": "._run",
     "report": "._report.report",
-    "summarize": "._report.report",
+    "summarize": "._report.summary",
     "load_results": "._report.report",
     "plot_scenario": "._report.figures",
     "plot_table": "._report.figures",
@@ -95,28 +95,27 @@ if TYPE_CHECKING:
         plot_table as plot_table,
         study_figures as study_figures,
     )
-    from ._report.report import (
-        load_results as load_results,
-        report as report,
-        summarize as summarize,
-    )
+    from ._report.report import load_results as load_results, report as report
+    from ._report.summary import summarize as summarize
     from ._run import run_study as run_study
-    from ._scenario.faults import Faults as Faults, Scenario as Scenario
+    from ._scenario.faults import (
+        Faults as Faults,
+        FaultSpec as FaultSpec,
+        Scenario as Scenario,
+        make_faults as make_faults,
+    )
     from ._scenario.noise import scenario_keys as scenario_keys
+    from ._scenario.scenario import (
+        make_scenario as make_scenario,
+        stack_scenarios as stack_scenarios,
+    )
     from ._simulate.config import Detector as Detector, SimConfig as SimConfig
     from ._simulate.loop import (
         Summary as Summary,
         noise_bias_weights as noise_bias_weights,
         simulate as simulate,
     )
-    from ._simulate.single import (
-        FaultSpec as FaultSpec,
-        SingleRun as SingleRun,
-        make_faults as make_faults,
-        make_scenario as make_scenario,
-        run_single as run_single,
-        stack_scenarios as stack_scenarios,
-    )
+    from ._simulate.single import SingleRun as SingleRun, run_single as run_single
     from ._stats.metrics import (
         confusion as confusion,
         rate as rate,

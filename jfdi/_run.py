@@ -9,7 +9,8 @@ from pathlib import Path
 from ._io import atomic_write_text
 from ._report.figures import plot_scenario
 from ._report.report import report
-from ._simulate.single import FaultSpec, run_single
+from ._scenario.faults import FaultSpec
+from ._simulate.single import run_single
 from ._study.kernel import chunk_size
 from ._study.run import Lock, check_folder, close_client, prepare, simulate_study, spec_identity
 from ._study.spec import Study

@@ -1,22 +1,170 @@
-"""Fault scenarios as arrays: parametric faults, measurement noise, plant parameters."""
+"""The fault vocabulary: what a fault acts on (its *target*), how it enters over time (its
+*profile*: abrupt or drift), the readable fault specs of single runs, and the fault arrays the
+time loop reads.
+
+Two ways to give a fault's size, converted in one place (:func:`absolute_value`): single runs
+give the faulty parameter's new value; studies give a magnitude relative to the plant's value,
+value = plant value · (1 + magnitude).
+"""
 
 from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+import re
 
 import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int, UInt32
 
-ABRUPT = 0
-DRIFT = 1
-KINDS = {"abrupt": ABRUPT, "drift": DRIFT}
+from .._errors import JfdiInputError
+
+
+class Profile(enum.IntEnum):
+    """How a fault enters: a step to its value at t0, or a linear ramp from t0 to t1."""
+
+    ABRUPT = 0
+    DRIFT = 1
+
+    @property
+    def label(self) -> str:
+        return self.name.lower()
+
+
+# The profile codes as plain ints (what the fault arrays hold).
+ABRUPT = int(Profile.ABRUPT)
+DRIFT = int(Profile.DRIFT)
+KINDS = {p.label: int(p) for p in Profile}
+PROFILE_LABELS = tuple(p.label for p in Profile)  # indexed by code
+
+
+class TargetKind(enum.Enum):
+    """What a fault acts on. Parameters today; sensors and actuators are the next kinds."""
+
+    PARAMETER = "parameter"
+
+
+@dataclasses.dataclass(frozen=True)
+class Target:
+    """A fault's target: its kind and the name of the parameter (sensor, actuator) hit."""
+
+    kind: TargetKind
+    name: str
+
+    @classmethod
+    def parameter(cls, name: str) -> Target:
+        return cls(TargetKind.PARAMETER, name)
+
+    def index(self, model) -> int:
+        """The target's index among the model's parameters (for a parameter target)."""
+        return model.parameter_names.index(self.name)
+
+
+def absolute_value(plant_value, magnitude):
+    """The faulty value of a parameter whose plant value is ``plant_value``, for a fault of
+    relative ``magnitude`` (studies): plant value · (1 + magnitude)."""
+    return plant_value * (1 + magnitude)
+
+
+@dataclasses.dataclass(frozen=True)
+class FaultSpec:
+    """A parametric fault: ``param`` goes to ``value`` at ``t0`` (abrupt, ``t1 is None``) or
+    ramps linearly from its nominal value at ``t0`` to ``value`` at ``t1`` (drift)."""
+
+    param: str
+    value: float
+    t0: float
+    t1: float | None = None
+
+    @property
+    def target(self) -> Target:
+        return Target.parameter(self.param)
+
+    @property
+    def profile(self) -> Profile:
+        return Profile.ABRUPT if self.t1 is None else Profile.DRIFT
+
+    @property
+    def kind(self) -> str:
+        """The profile's name: ``"abrupt"`` or ``"drift"``."""
+        return self.profile.label
+
+    def __str__(self) -> str:
+        return f"{self.param}={self.value}@{self.t0}" + (
+            f":{self.t1}" if self.t1 is not None else ""
+        )
+
+    @classmethod
+    def parse(cls, spec: str) -> FaultSpec:
+        """``PARAM=VALUE@T0`` (abrupt) or ``PARAM=VALUE@T0:T1`` (drift)."""
+        m = re.fullmatch(r"\s*([A-Za-z_][\w.]*)\s*=\s*([^@]+)@([^:]+)(?::(.+))?\s*", spec)
+        if not m:
+            raise JfdiInputError(f"fault {spec!r}: expected PARAM=VALUE@T0 or PARAM=VALUE@T0:T1")
+        try:
+            nums = [float(v) for v in m.group(2, 3) if v is not None]
+            t1 = float(m.group(4)) if m.group(4) is not None else None
+        except ValueError:
+            raise JfdiInputError(f"fault {spec!r}: VALUE, T0 and T1 must be numbers") from None
+        return cls(m.group(1), nums[0], nums[1], t1)
+
+
+def check_faults(model, faults, t_end: float, where: str = "fault") -> None:
+    """Validate fault specs against a model and horizon (raises JfdiInputError)."""
+    for f in faults:
+        label = f"{where} {f}"
+        if f.param not in model.params:
+            raise JfdiInputError(
+                f"{label}: unknown parameter {f.param!r} (model "
+                f"{model.name!r} has {', '.join(model.parameter_names)})"
+            )
+        for name, v in (("value", f.value), ("t0", f.t0), ("t1", f.t1)):
+            if v is not None and not math.isfinite(v):
+                raise JfdiInputError(f"{label}: {name} must be finite")
+        if f.value <= 0 and _positive(model, f.param):
+            raise JfdiInputError(f"{label}: {f.param} must stay positive (got {f.value})")
+        if not 0 <= f.t0 <= t_end:
+            raise JfdiInputError(f"{label}: onset {f.t0} outside [0, {t_end}]")
+        if f.t1 is not None and not f.t1 > f.t0:
+            raise JfdiInputError(f"{label}: drift end t1 = {f.t1} must be after t0 = {f.t0}")
+
+
+def _positive(model, name) -> bool:
+    """Whether parameter ``name`` must stay positive (storage and resistor values)."""
+    graph = getattr(model, "graph", None)
+    if graph is None:
+        return True
+    return graph.elements[name].type in ("I", "C", "R")
+
+
+def make_faults(model, faults, n_slots: int | None = None) -> Faults:
+    """Fault specs → fault arrays (padded with inactive slots to ``n_slots``)."""
+    faults = list(faults)
+    n = max(1, len(faults)) if n_slots is None else n_slots
+    pad = n - len(faults)
+    idx = [f.target.index(model) for f in faults] + [0] * pad
+    kind = [int(f.profile) for f in faults] + [ABRUPT] * pad
+    value = [f.value for f in faults] + [0.0] * pad
+    t0 = [f.t0 for f in faults] + [0.0] * pad
+    t1 = [f.t0 if f.t1 is None else f.t1 for f in faults] + [0.0] * pad
+    active = [True] * len(faults) + [False] * pad
+    return Faults(
+        jnp.asarray(idx),
+        jnp.asarray(kind),
+        jnp.asarray(value, float),
+        jnp.asarray(t0, float),
+        jnp.asarray(t1, float),
+        jnp.asarray(active),
+    )
 
 
 class Faults(eqx.Module):
     """Parametric faults, one per entry of the ``fault`` axis (any trailing batch axes).
 
-    ``param`` indexes the model's parameters; ``kind`` is 0 (abrupt: step to ``value`` at
-    ``t0``) or 1 (drift: linear ramp from the plant's value at ``t0`` to ``value`` at ``t1``,
-    held after); ``active`` switches an entry off (healthy scenarios keep the same shapes).
+    ``param`` indexes the model's parameters (the target); ``kind`` is the :class:`Profile`
+    code, ``ABRUPT`` (step to ``value`` at ``t0``) or ``DRIFT`` (linear ramp from the plant's
+    value at ``t0`` to ``value`` at ``t1``, held after); ``value`` is absolute; ``active``
+    switches an entry off (healthy scenarios keep the same shapes).
     """
 
     param: Int[Array, " fault *batch"]
@@ -31,6 +179,23 @@ class Faults(eqx.Module):
         """``n`` inactive fault slots (a healthy scenario)."""
         z = jnp.zeros((n,))
         return cls(jnp.zeros((n,), int), jnp.zeros((n,), int), z, z, z, jnp.zeros((n,), bool))
+
+    @classmethod
+    def relative(cls, plant_values, param, kind, magnitude, onset, t1) -> Faults:
+        """One fault slot per lane from a study's scenario arrays (lanes last): ``param``
+        (-1: healthy), ``kind`` (-1: healthy), relative ``magnitude``, ``onset`` and ``t1``
+        (NaN when healthy); ``plant_values`` (parameter, lanes) are the plant's values the
+        magnitudes are relative to (see :func:`absolute_value`)."""
+        idx = jnp.maximum(param, 0)
+        base = jnp.take_along_axis(plant_values, idx[None], axis=0)[0]
+        return cls(
+            param=idx[None],
+            kind=jnp.maximum(kind, 0)[None],
+            value=absolute_value(base, magnitude)[None],
+            t0=jnp.nan_to_num(onset)[None],
+            t1=jnp.nan_to_num(t1)[None],
+            active=(param >= 0)[None],
+        )
 
     @property
     def n(self) -> int:

@@ -1,25 +1,110 @@
-"""Running a study's chunks as tasks on a Dask cluster (``jfdi run --scheduler``).
+"""Executors: where a study's chunks run. Both have ``run(todo, store)``: run the chunks
+``todo`` [(c, lo, hi)] and hand each chunk's parquet bytes to ``store(c, data)`` as it
+finishes.
 
-The client keeps the store: it generates the scenarios, sends each task its chunk's slice of
-the scenario table, and writes each returned chunk atomically into the same files as a local
-run, so resume works the same and workers need no shared file system. Workers keep one
-compiled kernel per study in memory (one compile per worker, not per chunk). Dask reschedules
-the tasks of a worker that dies; each chunk is written once, by the client, when its first
-result arrives.
+- :class:`LocalExecutor`: this process's devices, through the chunk kernel (which splits a
+  chunk over the devices and into passes), with one chunk in flight while the previous one
+  is stored.
+- :class:`DaskExecutor`: chunks as tasks on a Dask cluster (``jfdi run --scheduler``). The
+  client keeps the store: it sends each task its chunk's slice of the scenario table and
+  writes each returned chunk into the same files as a local run, so resume works the same
+  and workers need no shared file system. Workers keep one compiled kernel per study in
+  memory (one compile per worker, not per chunk). Dask reschedules the tasks of a worker
+  that dies; each chunk is stored once, when its first result arrives.
 """
 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
+import hashlib
 import os
-import time
 
+import numpy as np
+
+from .._bondgraph.library import load_bond_graph
+from .._bondgraph.signatures import isolation_table
+from .._detect.isolation import Isolator
 from .._errors import JfdiInputError
 from .._xla import cpu_flags
+from .generate import ScenarioTable
+from .kernel import Runner, make_runner
+from .progress import ChunkProgress
+from .spec import Study, apply_sources
+from .store import chunk_parquet
 
 CONNECT_TIMEOUT_S = 10
 WORKER_XLA_FLAGS = cpu_flags(devices=1, flags="")
-_CACHE: dict = {}  # on workers: (study, size, threshold) -> (model, runner, table)
+_CACHE: dict = {}  # on workers: (study, size, threshold) -> (model, runner, isolator)
+
+
+@dataclasses.dataclass
+class StudyChunks:
+    """What running a study's chunks needs.
+
+    - ``study``, ``model``: the study and its model (sources applied).
+    - ``table``: the study's scenarios; ``size``: scenarios per chunk; ``n_chunks``: chunks in
+      the whole study (for progress lines).
+    - ``threshold``, ``iso``: the resolved detection and isolation thresholds.
+    """
+
+    study: Study
+    model: object
+    table: ScenarioTable
+    size: int
+    n_chunks: int
+    threshold: float
+    iso: np.ndarray
+
+
+def make_executor(work: StudyChunks, client=None, *, log=print, progress=None):
+    """The local executor, or the Dask one when a ``client`` is given."""
+    if client is None:
+        return LocalExecutor(work, log=log, progress=progress)
+    return DaskExecutor(client, work, log=log, progress=progress)
+
+
+def _isolator(model) -> Isolator:
+    return Isolator.of(isolation_table(model), model.parameter_names)
+
+
+class LocalExecutor:
+    """Chunks on this process's devices."""
+
+    scheduler = None
+
+    def __init__(self, work: StudyChunks, *, log=print, progress=None):
+        self.work, self.log, self.progress = work, log, progress
+        self.runner = make_runner(work.study, work.model, work.threshold, work.size)
+        self.isolator = _isolator(work.model)
+
+    def run(self, todo, store) -> None:
+        w = self.work
+        prog = ChunkProgress(
+            sum(hi - lo for _, lo, hi in todo), w.n_chunks, self.progress, self.log
+        )
+
+        def finish(c, lo, hi, launched):
+            summary = Runner.fetch(launched, hi - lo)
+            store(
+                c,
+                chunk_parquet(
+                    w.study, w.model, self.isolator, w.table, lo, hi, summary, w.threshold, w.iso
+                ),
+            )
+            prog.chunk_done(c, hi - lo)
+
+        # One chunk in flight while the previous one is stored: the devices do not wait for
+        # the host's table and parquet work.
+        pending = None
+        for c, lo, hi in todo:
+            launched = self.runner.launch(w.table, lo, hi)
+            if pending is not None:
+                finish(*pending)
+            pending = (c, lo, hi, launched)
+        if pending is not None:
+            finish(*pending)
+        prog.close()
 
 
 def connect(scheduler: str):
@@ -94,97 +179,65 @@ def _env(**values):
 
 def _chunk_task(study, graph, table, lo, hi, size, threshold, iso):
     """On a worker: run scenarios [lo, hi) (``table`` holds just that slice) → parquet bytes."""
-    import io
-
-    import numpy as np
-
-    from .._bondgraph.signatures import isolation_table
-    from .kernel import make_runner
-    from .store import chunk_frame
-
     key = (repr(study.to_dict()), size, threshold)
     if key not in _CACHE:
-        from .spec import apply_sources
-
         model = apply_sources(study, graph.to_model())
         _CACHE.clear()  # one study at a time per worker
-        _CACHE[key] = (model, make_runner(study, model, threshold, size), isolation_table(model))
-    model, runner, iso_table = _CACHE[key]
+        _CACHE[key] = (model, make_runner(study, model, threshold, size), _isolator(model))
+    model, runner, isolator = _CACHE[key]
     n = hi - lo
     summary = runner.run(table, 0, n, index_offset=lo)
-    df = chunk_frame(study, model, iso_table, table, 0, n, summary, threshold, np.asarray(iso))
-    df["scenario"] = np.arange(lo, hi, dtype=np.int64)
-    buf = io.BytesIO()
-    df.to_parquet(buf, index=False)
-    return buf.getvalue()
+    return chunk_parquet(
+        study, model, isolator, table, 0, n, summary, threshold, np.asarray(iso), first=lo
+    )
 
 
-def run_chunks_dask(
-    client,
-    study,
-    model_graph,
-    table,
-    todo,
-    size,
-    threshold,
-    iso,
-    store,
-    *,
-    log=print,
-    progress=None,
-):
-    """Submit the chunks ``todo`` [(c, lo, hi)], storing each result with ``store(c, data)``
-    as it arrives."""
-    from dask.distributed import as_completed
+class DaskExecutor:
+    """Chunks as tasks on the Dask cluster of ``client``."""
 
-    from .generate import ScenarioTable
-    from .progress import progress_bar
+    def __init__(self, client, work: StudyChunks, *, log=print, progress=None):
+        self.client, self.work, self.log, self.progress = client, work, log, progress
+        self.graph = load_bond_graph(work.study.model)
+        self.scheduler = str(client.scheduler.address)
 
-    def part(lo, hi):
-        return ScenarioTable(
-            *(
-                getattr(table, f)[..., lo:hi]
-                for f in ("param", "kind", "magnitude", "onset", "t1", "noise", "plant_scale")
+    def _part(self, lo, hi) -> ScenarioTable:
+        t = self.work.table
+        return ScenarioTable(*(getattr(t, f.name)[..., lo:hi] for f in dataclasses.fields(t)))
+
+    def run(self, todo, store) -> None:
+        from dask.distributed import as_completed
+
+        w, client = self.work, self.client
+        # Task keys unique to this study's content and size: two studies sharing a scheduler
+        # never share a task.
+        tag = hashlib.sha256(repr((w.study.to_dict(), w.size, w.threshold, len(w.table))).encode())
+        tag = f"{w.study.name}-{tag.hexdigest()[:16]}"
+        futures = {}
+        for c, lo, hi in todo:
+            f = client.submit(
+                _chunk_task,
+                w.study,
+                self.graph,
+                self._part(lo, hi),
+                lo,
+                hi,
+                w.size,
+                w.threshold,
+                list(np.asarray(w.iso).tolist()),
+                key=f"jfdi-{tag}-{c}",
+                pure=False,
+                retries=2,
             )
+            futures[f] = (c, lo, hi)
+        prog = ChunkProgress(
+            sum(hi - lo for _, lo, hi in todo),
+            None,
+            self.progress,
+            self.log,
+            suffix=lambda: f"{len(client.scheduler_info()['workers'])} workers",
         )
-
-    import hashlib
-
-    # Task keys unique to this study's content and size: two studies sharing a scheduler
-    # never share a task.
-    tag = hashlib.sha256(repr((study.to_dict(), size, threshold, len(table))).encode())
-    tag = f"{study.name}-{tag.hexdigest()[:16]}"
-    futures = {}
-    for c, lo, hi in todo:
-        f = client.submit(
-            _chunk_task,
-            study,
-            model_graph,
-            part(lo, hi),
-            lo,
-            hi,
-            size,
-            threshold,
-            list(iso),
-            key=f"jfdi-{tag}-{c}",
-            pure=False,
-            retries=2,
-        )
-        futures[f] = (c, lo, hi)
-    total = sum(hi - lo for _, lo, hi in todo)
-    bar = progress_bar(total, progress)
-    done, t0 = 0, time.perf_counter()
-    for fut in as_completed(list(futures)):
-        c, lo, hi = futures[fut]
-        store(c, fut.result())
-        done += hi - lo
-        if bar is not None:
-            bar.update(hi - lo)
-        else:
-            el = time.perf_counter() - t0
-            log(
-                f"chunk {c + 1}: {done}/{total} scenarios, {done / max(el, 1e-9):.0f} "
-                f"scenarios/s ({len(client.scheduler_info()['workers'])} workers)"
-            )
-    if bar is not None:
-        bar.close()
+        for fut in as_completed(list(futures)):
+            c, lo, hi = futures[fut]
+            store(c, fut.result())
+            prog.chunk_done(c, hi - lo)
+        prog.close()

@@ -6,14 +6,16 @@ import dataclasses
 
 import numpy as np
 
+from .._scenario.faults import ABRUPT, KINDS
 from .spec import Study
 
 
 @dataclasses.dataclass
 class ScenarioTable:
-    """All scenarios of a study as host arrays (length N): the fault's parameter index
-    (-1 healthy), kind (0 abrupt, 1 drift, -1 healthy), relative magnitude, onset, drift end,
-    noise σ, and the plant's parameter multipliers (parameter, N)."""
+    """All scenarios of a study as host arrays (length N): the fault's target (a parameter
+    index, -1 healthy), profile (``ABRUPT``/``DRIFT`` code, -1 healthy), magnitude relative to
+    the plant's value (see ``absolute_value``), onset, drift end, noise σ, and the plant's
+    parameter multipliers (parameter, N)."""
 
     param: np.ndarray
     kind: np.ndarray
@@ -39,9 +41,7 @@ def generate_scenarios(study: Study, model, n: int | None = None) -> ScenarioTab
     dur = study.drift_duration or (0.05 * T, 0.3 * T)
     healthy = rng.random(n) < study.healthy_fraction
     pidx = np.array([names.index(p) for p in allowed])[rng.integers(0, len(allowed), n)]
-    kinds = np.array([0 if k == "abrupt" else 1 for k in study.kinds])[
-        rng.integers(0, len(study.kinds), n)
-    ]
+    kinds = np.array([KINDS[k] for k in study.kinds])[rng.integers(0, len(study.kinds), n)]
     if isinstance(study.magnitude, tuple):
         mag = np.asarray(study.magnitude)[rng.integers(0, len(study.magnitude), n)]
     else:
@@ -65,5 +65,5 @@ def generate_scenarios(study: Study, model, n: int | None = None) -> ScenarioTab
     kinds = np.where(healthy, -1, kinds)
     mag = np.where(healthy, 0.0, mag)
     t0 = np.where(healthy, np.nan, t0)
-    t1 = np.where(healthy | (kinds == 0), t0, t1)
+    t1 = np.where(healthy | (kinds == ABRUPT), t0, t1)
     return ScenarioTable(pidx, kinds, mag, t0, t1, noise, scale)

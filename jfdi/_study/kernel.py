@@ -1,5 +1,13 @@
 """The chunk kernel: one chunk of scenarios as one compiled batch program, split over the local
-devices and, on CPU, run in cache-sized passes; and the runner that feeds it chunks."""
+devices and, on CPU, run on each device in passes of one lane count; and the runner that pads
+chunks to that layout and feeds them to the kernel.
+
+Layout of a chunk of n scenarios on D devices with at most L lanes per pass
+(:func:`lane_layout`): each device gets ceil(n / D) lanes, run in P = ceil(that / L) passes
+of ceil(that / P) lanes; the chunk is padded with healthy noise-free lanes to D · P · lanes
+and the padding sliced off the results. Every chunk of a study has one layout, so the kernel
+compiles once per study, for any scenario count, chunk size and device count.
+"""
 
 from __future__ import annotations
 
@@ -21,14 +29,61 @@ from .spec import Study
 
 CALIBRATION_OFFSET = 1 << 31  # calibration scenarios use indices no study scenario uses
 
+# Lanes per pass of the time loop on CPU: the loop's working set (a few dozen per-lane
+# arrays) then stays in the core's cache (benchmarks/README.md has the measurements). GPUs
+# run all of a device's lanes in one pass.
+CPU_LANES = 256
+
+
+@dataclasses.dataclass(frozen=True)
+class LaneLayout:
+    """How a chunk's lanes run: ``devices`` × ``passes`` (in sequence) × ``lanes``."""
+
+    devices: int
+    passes: int
+    lanes: int
+
+    @property
+    def size(self) -> int:
+        """The padded chunk size (a whole number of passes on every device)."""
+        return self.devices * self.passes * self.lanes
+
+
+def lane_layout(n: int, devices: int | None = None, max_lanes: int | None = -1) -> LaneLayout:
+    """The layout of a chunk of ``n`` scenarios on ``devices`` (default: the local devices)
+    with at most ``max_lanes`` lanes per pass (``None``: one pass; default: ``CPU_LANES`` on
+    CPU, one pass elsewhere). The fewest passes, then the fewest lanes per pass; a padded
+    chunk has the layout of the chunk it was padded from."""
+    if devices is None:
+        devices = len(jax.devices())
+    if max_lanes == -1:
+        max_lanes = CPU_LANES if jax.default_backend() == "cpu" else None
+    per_device = -(-max(n, 1) // devices)
+    passes = 1 if max_lanes is None else -(-per_device // max_lanes)
+    return LaneLayout(devices, passes, -(-per_device // passes))
+
+
+def _xp(a):
+    return jnp if isinstance(a, jax.Array) else np
+
+
+def split_passes(a, passes: int):
+    """(..., passes · lanes) → (passes, ..., lanes): pass p holds lanes [p·lanes, (p+1)·lanes)."""
+    lanes = a.shape[-1] // passes
+    return _xp(a).moveaxis(a.reshape(*a.shape[:-1], passes, lanes), -2, 0)
+
+
+def join_passes(a):
+    """The inverse of :func:`split_passes`."""
+    return _xp(a).moveaxis(a, 0, -2).reshape(*a.shape[1:-1], a.shape[0] * a.shape[-1])
+
 
 def chunk_size(study: Study, model) -> int:
     """Lanes per chunk: the study's ``chunk``, else about an eighth of the study (so progress,
     resume and distribution have several chunks), at least 256 lanes and at most 2048 or what
     2 % of free memory holds (the kernel keeps O(states + grid) numbers per lane, nothing per
-    step); a whole number of lanes per local device. On CPU a device runs its lanes in passes
-    of ``CPU_LANES`` anyway, so a larger chunk only amortises the per-chunk host work."""
-    nd = len(jax.devices())
+    step), rounded up to its padded layout (no lane of a chunk is padding but the last
+    chunk's)."""
     if study.chunk:
         return int(study.chunk)
     per_lane = 8 * (40 * model.n_states + 8 * model.n_inputs + 2 * study.grid + 64)
@@ -38,26 +93,22 @@ def chunk_size(study: Study, model) -> int:
         avail = 1 << 30
     cap = int(max(256, min(2048, avail * 0.02 // per_lane)))
     size = min(cap, max(256, -(-study.scenarios // 8)), max(study.scenarios, 1))
-    # Whole passes per device where the chunk spans several (the last chunk is padded).
-    unit = nd * (CPU_LANES if size > nd * CPU_LANES else 1)
-    return -(-size // unit) * unit
+    return lane_layout(size).size
 
 
 def _chunk_kernel(model, arrays, config, detector):
-    """One chunk, states-major: every array has the lanes as its last axis."""
+    """One pass of lanes, states-major: every array has the lanes as its last axis."""
     names = model.parameter_names
     dtype = jnp.dtype(config.dtype)
     plant = {p: model.params[p].astype(dtype) * arrays["scale"][i] for i, p in enumerate(names)}
     stacked = jnp.stack([plant[p] for p in names])
-    idx = jnp.maximum(arrays["param"], 0)
-    base = jnp.take_along_axis(stacked, idx[None], axis=0)[0]
-    faults = Faults(
-        param=idx[None],
-        kind=jnp.maximum(arrays["kind"], 0)[None],
-        value=(base * (1 + arrays["magnitude"]))[None],
-        t0=jnp.nan_to_num(arrays["onset"])[None],
-        t1=jnp.nan_to_num(arrays["t1"])[None],
-        active=(arrays["param"] >= 0)[None],
+    faults = Faults.relative(
+        stacked,
+        arrays["param"],
+        arrays["kind"],
+        arrays["magnitude"],
+        arrays["onset"],
+        arrays["t1"],
     )
     nch = model.n_states + model.n_inputs
     sigma = jnp.broadcast_to(arrays["noise"].astype(dtype), (nch, arrays["noise"].shape[0]))
@@ -66,59 +117,41 @@ def _chunk_kernel(model, arrays, config, detector):
     return summary
 
 
-# Lanes per pass of the time loop on CPU: the loop's working set (a few dozen per-lane
-# arrays) then stays in the core's cache. Measured on the DC-motor workload, per lane:
-# 256 lanes 1.5× faster than 1024, 2× faster than 2048; 64 lanes no faster than 256.
-CPU_LANES = 256
-
-
-def _in_passes(fn, arrays, lanes: int):
-    """``fn(arrays)`` in sequential passes of ``lanes`` lanes (the last axis of every array):
-    one compiled loop, run over the passes by ``lax.map``."""
-    n = arrays["param"].shape[-1]
-    # The fewest passes of equal size at most `lanes` (chunks of whole passes have k = n/lanes).
-    k = next(k for k in range(-(-n // lanes), n + 1) if n % k == 0)
-    if k == 1 or n // k < lanes // 4:  # no split, or only a tiny one: one pass
-        return fn(arrays)
-
-    def split(a):
-        return jnp.moveaxis(a.reshape(*a.shape[:-1], k, lanes), -2, 0)
-
-    def join(a):
-        return jnp.moveaxis(a, 0, -2).reshape(*a.shape[1:-1], n)
-
-    return jax.tree.map(join, jax.lax.map(fn, jax.tree.map(split, arrays)))
-
-
-def _local_kernel(model, arrays, config, detector):
-    """One device's lanes: on CPU in cache-sized passes; on GPUs all at once."""
-    if jax.default_backend() != "cpu":
+def _device_kernel(model, arrays, config, detector, passes: int):
+    """One device's lanes in ``passes`` sequential passes: one compiled loop at one lane
+    count, run over the passes by ``lax.map``."""
+    if passes == 1:
         return _chunk_kernel(model, arrays, config, detector)
-    return _in_passes(lambda a: _chunk_kernel(model, a, config, detector), arrays, CPU_LANES)
+    split = jax.tree.map(lambda a: split_passes(a, passes), arrays)
+    out = jax.lax.map(lambda a: _chunk_kernel(model, a, config, detector), split)
+    return jax.tree.map(join_passes, out)
 
 
 def _sharded_chunk_kernel(model, arrays, config, detector):
-    """The chunk kernel split over the local devices (CPU host devices, or GPUs) along the
-    lanes: each device runs its own lanes' loop, with no communication."""
-    devices = jax.devices()
-    nd = len(devices)
-    if nd == 1 or arrays["param"].shape[-1] % nd:
-        return _local_kernel(model, arrays, config, detector)
+    """The chunk kernel on its padded layout: split over the local devices (CPU host devices,
+    or GPUs) along the lanes, each device running its own lanes' passes with no
+    communication."""
+    n = arrays["param"].shape[-1]
+    layout = lane_layout(n)
+    if layout.size != n:
+        raise ValueError(f"a chunk of {n} lanes is not padded to its layout {layout}")
+    if layout.devices == 1:
+        return _device_kernel(model, arrays, config, detector, layout.passes)
     P = jax.sharding.PartitionSpec
-    mesh = jax.sharding.Mesh(np.array(devices), ("lanes",))
+    mesh = jax.sharding.Mesh(np.array(jax.devices()), ("lanes",))
 
     def spec(a):
         return P(*([None] * (a.ndim - 1)), "lanes")
 
     def local(m, a, d):
-        return _local_kernel(m, a, config, d)
+        return _device_kernel(m, a, config, d, layout.passes)
 
-    out_specs = jax.tree.map(spec, jax.eval_shape(local, model, arrays, detector))
+    shapes = jax.eval_shape(lambda m, a, d: _chunk_kernel(m, a, config, d), model, arrays, detector)
     f = jax.shard_map(
         local,
         mesh=mesh,
         in_specs=(P(), jax.tree.map(spec, arrays), P()),
-        out_specs=out_specs,
+        out_specs=jax.tree.map(spec, shapes),
         check_vma=False,
     )
     return f(model, arrays, detector)
@@ -129,7 +162,8 @@ _kernel = eqx.filter_jit(_sharded_chunk_kernel)
 
 @dataclasses.dataclass
 class Runner:
-    """A compiled kernel for one study: model, config, detector; runs chunks of ``size``."""
+    """A compiled kernel for one study: model, config, detector; runs chunks of at most
+    ``size`` scenarios, each padded to ``size``'s layout (one compile)."""
 
     model: object
     config: SimConfig
@@ -138,7 +172,7 @@ class Runner:
     seed: int
 
     def run(self, table: ScenarioTable, lo: int, hi: int, index_offset: int = 0):
-        """Scenarios [lo, hi) of ``table``, padded to the chunk size (one compile)."""
+        """Scenarios [lo, hi) of ``table`` (at most ``size``), waiting for the result."""
         return self.fetch(self.launch(table, lo, hi, index_offset), hi - lo)
 
     @staticmethod
@@ -150,7 +184,10 @@ class Runner:
         """Start scenarios [lo, hi) on the devices and return at once (JAX dispatches
         asynchronously): the host can store the previous chunk meanwhile."""
         n = hi - lo
-        pad = self.size - n
+        if not 0 < n <= self.size:
+            raise ValueError(f"chunk [{lo}, {hi}) is not 1 to {self.size} scenarios")
+        padded = lane_layout(self.size).size
+        pad = padded - n
 
         def take(a, fill):
             v = a[..., lo:hi]
@@ -170,7 +207,7 @@ class Runner:
             "scale": jnp.asarray(take(table.plant_scale, 1.0), dt),
             # Keys outside the kernel: the seed is data, not part of what is compiled.
             "key": scenario_keys(
-                self.seed, np.arange(lo, lo + self.size, dtype=np.int64) + index_offset
+                self.seed, np.arange(lo, lo + padded, dtype=np.int64) + index_offset
             ),
         }
         return _kernel(self.model, arrays, self.config, self.detector)

@@ -14,22 +14,20 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from .._bondgraph.library import load_bond_graph, load_model
-from .._bondgraph.signatures import isolation_table
+from .._bondgraph.library import load_model
+from .._detect.calibration import calibrate_thresholds
 from .._errors import JfdiInputError
 from .._io import atomic_write_bytes, atomic_write_text
-from .._stats.metrics import threshold_for_far
+from .executors import StudyChunks, make_executor
 from .generate import generate_scenarios
-from .kernel import CALIBRATION_OFFSET, Runner, make_runner
-from .progress import progress_bar
+from .kernel import CALIBRATION_OFFSET, make_runner
 from .spec import Study, apply_sources, load_study, to_toml, validate_against_model
-from .store import chunk_frame
 
 
 def calibrate(study: Study, model, size: int) -> tuple[float, list[float]]:
-    """Thresholds from healthy calibration scenarios (their own seeds, the study's noise and
-    uncertainty): the detection threshold reaching the target false-alarm rate, and per-state
-    isolation thresholds margin × quantile of max|r_i| (+ 10⁻⁴ × median max|x_i|)."""
+    """The study's thresholds: its own where given, else calibrated (``calibrate_thresholds``)
+    on ``study.calibration`` healthy scenarios with their own seeds and the study's noise and
+    uncertainty; failed runs are left out."""
     n = max(study.calibration, 1)
     healthy = generate_scenarios(study.replace(healthy_fraction=1.0, seed=study.seed + 1), model, n)
     runner = make_runner(study, model, 1.0, size)
@@ -41,20 +39,18 @@ def calibrate(study: Study, model, size: int) -> tuple[float, list[float]]:
         rmax.append(s.r_max[:, ok])
         xmax.append(s.x_max[:, ok])
     scores = np.concatenate(scores)
-    rmax = np.concatenate(rmax, axis=1)
-    xmax = np.concatenate(xmax, axis=1)
     if scores.size == 0:
         raise JfdiInputError(f"{study.source}: every calibration scenario failed; check dt")
-    thr = study.threshold
-    if thr == "auto":
-        thr = threshold_for_far(scores, study.target_false_alarm)
-        thr = max(thr, 1e-12)
-    iso = study.isolation_thresholds
-    if iso == "auto":
-        iso = study.isolation_margin * np.quantile(
-            rmax, study.isolation_quantile, axis=1
-        ) + 1e-4 * np.median(xmax, axis=1)
-        iso = [float(max(v, 1e-15)) for v in iso]
+    cal = calibrate_thresholds(
+        scores,
+        np.concatenate(rmax, axis=1),
+        np.concatenate(xmax, axis=1),
+        target_false_alarm=study.target_false_alarm,
+        isolation_quantile=study.isolation_quantile,
+        isolation_margin=study.isolation_margin,
+    )
+    thr = cal.detection if study.threshold == "auto" else study.threshold
+    iso = cal.isolation if study.isolation_thresholds == "auto" else study.isolation_thresholds
     return float(thr), [float(v) for v in iso]
 
 
@@ -183,67 +179,14 @@ def simulate_study(study, model, out, spec, size, progress, client, log):
     todo = [c for c in chunks if not (cdir / f"chunk-{c[0]:05d}.parquet").exists()]
     if len(todo) < len(chunks):
         log(f"resuming: {len(chunks) - len(todo)} of {len(chunks)} chunks already done")
-    iso_table = isolation_table(model)
-    runner = make_runner(study, model, thr, size)
 
-    def store_bytes(c, data: bytes):
+    def store(c, data: bytes):
         atomic_write_bytes(cdir / f"chunk-{c:05d}.parquet", data)
 
-    def store(c, lo, hi, summary):
-        import io
-
-        df = chunk_frame(study, model, iso_table, table, lo, hi, summary, thr, iso)
-        buf = io.BytesIO()
-        df.to_parquet(buf, index=False)
-        store_bytes(c, buf.getvalue())
-
+    work = StudyChunks(study, model, table, size, len(chunks), thr, iso)
+    executor = make_executor(work, client, log=log, progress=progress)
     t_start = time.perf_counter()
-    if client is not None:
-        from .executors import run_chunks_dask
-
-        run_chunks_dask(
-            client,
-            study,
-            load_bond_graph(study.model),
-            table,
-            todo,
-            size,
-            thr,
-            iso.tolist(),
-            store_bytes,
-            log=log,
-            progress=progress,
-        )
-    else:
-        total = sum(hi - lo for _, lo, hi in todo)
-        bar = progress_bar(total, progress)
-        done = 0
-
-        def finish(c, lo, hi, launched):
-            nonlocal done
-            store(c, lo, hi, Runner.fetch(launched, hi - lo))
-            done += hi - lo
-            el = time.perf_counter() - t_start
-            if bar is not None:
-                bar.update(hi - lo)
-            else:
-                log(
-                    f"chunk {c + 1}/{len(chunks)}: {done}/{total} "
-                    f"scenarios, {done / max(el, 1e-9):.0f} scenarios/s"
-                )
-
-        # One chunk in flight while the previous one is stored: the devices do not wait for
-        # the host's table and parquet work.
-        pending = None
-        for c, lo, hi in todo:
-            launched = runner.launch(table, lo, hi)
-            if pending is not None:
-                finish(*pending)
-            pending = (c, lo, hi, launched)
-        if pending is not None:
-            finish(*pending)
-        if bar is not None:
-            bar.close()
+    executor.run(todo, store)
     elapsed = time.perf_counter() - t_start
     manifest = {
         "study": study.name,
@@ -257,7 +200,7 @@ def simulate_study(study, model, out, spec, size, progress, client, log):
         "versions": _versions(),
         "dtype": study.dtype,
         "backend": jax.default_backend(),
-        "scheduler": None if client is None else str(client.scheduler.address),
+        "scheduler": executor.scheduler,
     }
     manifest["throughput_scenarios_per_s"] = (
         sum(hi - lo for _, lo, hi in todo) / elapsed if todo and elapsed > 0 else None

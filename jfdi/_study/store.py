@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import io
+
 import numpy as np
 
+from .._detect.isolation import Isolator
+from .._scenario.faults import DRIFT, PROFILE_LABELS
 from .._simulate.status import STATUS
 from .generate import ScenarioTable
 from .spec import Study
@@ -12,7 +16,7 @@ from .spec import Study
 def chunk_frame(
     study: Study,
     model,
-    table_iso,
+    isolator: Isolator,
     table: ScenarioTable,
     lo: int,
     hi: int,
@@ -24,13 +28,11 @@ def chunk_frame(
     import pandas as pd
 
     names = model.parameter_names
-    sig = table_iso.signature_matrix()
-    labels = ["|".join(sorted(c)) for c in table_iso.classes]
     p = table.param[lo:hi]
     k = table.kind[lo:hi]
     healthy = p < 0
     fault = np.where(healthy, "none", np.asarray(names, object)[np.maximum(p, 0)])
-    kind = np.where(healthy, "none", np.where(k == 1, "drift", "abrupt"))
+    kind = np.where(healthy, "none", np.asarray(PROFILE_LABELS, object)[np.maximum(k, 0)])
     status = np.asarray(STATUS, object)[summary.status]
     ok = summary.status == 0
     alarm = summary.alarm
@@ -38,27 +40,12 @@ def chunk_frame(
     onset = table.onset[lo:hi]
     delay = np.where(detected & ~healthy, alarm - onset, np.nan)
     early = detected & ~healthy & (alarm < onset)  # a false alarm inside a faulty run
-    pattern = summary.r_max.T > iso[None, :]  # (lanes, states)
-    match = np.all(pattern[:, None, :] == sig[None, :, :], axis=-1)  # (lanes, classes)
-    cls = np.where(match.any(axis=1) & pattern.any(axis=1), match.argmax(axis=1), -1)
-    lab = np.where(cls >= 0, np.asarray(labels, object)[np.maximum(cls, 0)], "unknown")
-    isolated = np.where(detected, lab, "")
-    true_cls = np.asarray(
-        [
-            labels[next(i for i, c in enumerate(table_iso.classes) if f in c)]
-            if f != "none"
-            else "none"
-            for f in fault
-        ],
-        object,
-    )
-    correct = np.array(
-        [
-            d and f != "none" and f in s.split("|")
-            for d, f, s in zip(detected, fault, isolated, strict=True)
-        ],
-        bool,
-    )
+    cls = isolator.classify(summary.r_max, iso)
+    true_cls = isolator.true_class(p)
+    isolated = isolator.label(cls, detected)
+    # The classes partition the parameters: the true parameter is in the isolated class
+    # exactly when the isolated class is the true class.
+    correct = detected & ~healthy & (cls == true_cls)
     df = pd.DataFrame(
         {
             "scenario": np.arange(lo, hi, dtype=np.int64),
@@ -72,12 +59,12 @@ def chunk_frame(
             "delay": delay.astype(float),
             "isolated": isolated.astype(str),
             "status": status.astype(str),
-            "drift_end": np.where(k == 1, table.t1[lo:hi], np.nan).astype(float),
+            "drift_end": np.where(k == DRIFT, table.t1[lo:hi], np.nan).astype(float),
             "alarm": alarm.astype(float),
             "early_alarm": early,
-            "true_class": true_cls.astype(str),
+            "true_class": isolator.label(true_cls).astype(str),
             "isolation_correct": correct,
-            "isolation_exact": detected & (isolated == true_cls),
+            "isolation_exact": correct,
             "energy_in": summary.energy_in.astype(float),
             "rd_final": summary.rd_final.astype(float),
         }
@@ -89,3 +76,16 @@ def chunk_frame(
     # float32: crossing times need no more (1 µs at 10 s), and it halves the largest column.
     df["alarm_grid"] = list(summary.crossings.T.astype(np.float32))
     return df
+
+
+def chunk_parquet(
+    study: Study, model, isolator: Isolator, table, lo, hi, summary, thr, iso, first=None
+):
+    """A chunk's rows (:func:`chunk_frame`) as parquet bytes; ``first``: the index of the
+    chunk's first scenario where ``table`` holds only the chunk (default: ``lo``)."""
+    df = chunk_frame(study, model, isolator, table, lo, hi, summary, thr, iso)
+    if first is not None:
+        df["scenario"] = np.arange(first, first + hi - lo, dtype=np.int64)
+    buf = io.BytesIO()
+    df.to_parquet(buf, index=False)
+    return buf.getvalue()

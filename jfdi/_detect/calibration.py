@@ -1,0 +1,64 @@
+"""The calibration rule, shared by studies and ``jfdi simulate``: thresholds from healthy
+runs (fault-free scenarios with the same noise, other seeds).
+
+- Detection threshold on max|R_d|: the smallest value whose false-alarm rate on the healthy
+  scores ("score > threshold") is at most ``target_false_alarm``, floored at
+  ``THRESHOLD_FLOOR`` (noise-free healthy scores can be exactly zero).
+- Isolation thresholds, per state i: ``isolation_margin`` × the ``isolation_quantile`` of
+  max|r_i| over the healthy runs, plus ``STATE_SCALE`` × the median of max|x_i| (a
+  noise-free healthy residual is at the rounding floor: the margin alone would put the
+  threshold there, where any rounding difference in a faulty run would cross it), floored
+  at ``ISOLATION_FLOOR``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from .._stats.metrics import threshold_for_far
+
+TARGET_FALSE_ALARM = 0.01
+ISOLATION_QUANTILE = 0.99
+ISOLATION_MARGIN = 1.5
+STATE_SCALE = 1e-4
+THRESHOLD_FLOOR = 1e-12
+ISOLATION_FLOOR = 1e-15
+
+
+@dataclasses.dataclass(frozen=True)
+class Thresholds:
+    """Calibrated thresholds: ``detection`` on |R_d| (J) and ``isolation``, one per state."""
+
+    detection: float
+    isolation: tuple[float, ...]
+
+
+def calibrate_thresholds(
+    score,
+    r_max,
+    x_max,
+    *,
+    target_false_alarm: float = TARGET_FALSE_ALARM,
+    isolation_quantile: float = ISOLATION_QUANTILE,
+    isolation_margin: float = ISOLATION_MARGIN,
+) -> Thresholds:
+    """Thresholds from the healthy runs that finished (failed runs left out by the caller).
+
+    - ``score``: max|R_d| of each healthy run, shape (run,).
+    - ``r_max``, ``x_max``: max|r_i| and max|x_i|, shape (state, run).
+    - ``target_false_alarm``, ``isolation_quantile``, ``isolation_margin``: see the module.
+
+    Raises ``ValueError`` when there are no runs.
+    """
+    score = np.asarray(score)
+    if score.size == 0:
+        raise ValueError("no healthy runs to calibrate on")
+    thr = threshold_for_far(score, target_false_alarm)
+    thr = max(thr, THRESHOLD_FLOOR)
+    iso = isolation_margin * np.quantile(
+        np.asarray(r_max), isolation_quantile, axis=1
+    ) + STATE_SCALE * np.median(np.asarray(x_max), axis=1)
+    iso = tuple(float(max(v, ISOLATION_FLOOR)) for v in iso)
+    return Thresholds(float(thr), iso)

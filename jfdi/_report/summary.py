@@ -1,0 +1,258 @@
+"""The summary of a study's per-scenario results: detection (ROC, rates), isolation
+(accuracy, confusion), delays, breakdowns by fault, kind, noise and magnitude, sensitivity,
+and the threshold sweep from the stored crossing times."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from .._detect.grid import grid_factors
+from .._detect.isolation import class_label
+from .._stats.metrics import confusion, rate, roc_auc, roc_curve, threshold_for_far
+
+ROC_POINTS = 400  # the summary's ROC is thinned to about this many points (the parquet has all)
+
+
+@dataclasses.dataclass
+class _Columns:
+    """The columns every section reads, as numpy arrays (``ok``: the scenario finished)."""
+
+    df: object
+    ok: np.ndarray
+    faulty: np.ndarray
+    score: np.ndarray
+    det: np.ndarray
+    noise: np.ndarray
+
+    @classmethod
+    def of(cls, df) -> _Columns:
+        return cls(
+            df,
+            (df["status"] == "ok").to_numpy(),
+            (df["fault"] != "none").to_numpy(),
+            df["score"].to_numpy(float),
+            df["detected"].to_numpy(bool),
+            df["noise"].to_numpy(float),
+        )
+
+    @property
+    def neg(self) -> np.ndarray:
+        """The scores of the healthy scenarios that finished."""
+        return self.score[self.ok & ~self.faulty]
+
+
+def _clean(v):
+    """JSON-ready values: numpy to Python, non-finite floats to None."""
+    if isinstance(v, dict):
+        return {str(k): _clean(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_clean(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return [_clean(x) for x in v.tolist()]
+    if isinstance(v, np.generic):
+        v = v.item()
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
+def _magnitude_bins(mag: np.ndarray, n: int = 6) -> tuple[np.ndarray, list[str]]:
+    """Bin index of each |magnitude| (-1: zero) and the bin labels: the distinct values where
+    there are at most ``n``, else ``n`` quantile bins."""
+    a = np.abs(mag)
+    vals = np.unique(a[a > 0])
+    if vals.size <= n:
+        idx = np.searchsorted(vals, a)
+        return np.where(a > 0, idx, -1), [f"{v:.3g}" for v in vals]
+    edges = np.quantile(a[a > 0], np.linspace(0, 1, n + 1))
+    idx = np.clip(np.searchsorted(edges, a, side="right") - 1, 0, n - 1)
+    return np.where(a > 0, idx, -1), [f"{edges[i]:.3g}–{edges[i + 1]:.3g}" for i in range(n)]
+
+
+def _detection(c: _Columns, study, model) -> dict:
+    """Counts, the ROC of max|R_d| and the rates at the study threshold."""
+    ok, faulty, score, det = c.ok, c.faulty, c.score, c.det
+    pos, neg = score[ok & faulty], c.neg
+    fpr, tpr, thr = roc_curve(pos, neg)
+    if fpr.size > ROC_POINTS:  # keep the JSON readable; the parquet has every score
+        keep = np.linspace(0, fpr.size - 1, ROC_POINTS).astype(int)
+        keep = np.unique(np.r_[keep, fpr.size - 1])
+        fpr, tpr, thr = fpr[keep], tpr[keep], thr[keep]
+    s: dict = {
+        "study": study.name,
+        "model": model.name,
+        "scenarios": int(len(c.df)),
+        "failed": int((~ok).sum()),
+        "healthy": int((ok & ~faulty).sum()),
+        "faulty": int((ok & faulty).sum()),
+        "score": "max over the horizon of |R_d(t)| (J)",
+        "roc_auc": roc_auc(pos, neg),
+        "roc": {"fpr": fpr, "tpr": tpr, "thresholds": thr},
+        "threshold": float(study.threshold),
+        "target_false_alarm": study.target_false_alarm,
+    }
+    fa = rate(det[ok & ~faulty])
+    dr = rate(det[ok & faulty])
+    s["false_alarm_rate"], s["false_alarm_ci95"] = fa["rate"], fa["ci95"]
+    s["detection_rate"], s["detection_ci95"] = dr["rate"], dr["ci95"]
+    s["missed_detection_rate"] = 1 - dr["rate"] if dr["n"] else math.nan
+    return s
+
+
+def _isolation(c: _Columns, model, table) -> dict:
+    """Isolation accuracy and exact-class rate over detected faulty scenarios (the logic only
+    runs after an alarm), and the confusion matrices by class and by parameter."""
+    df, ok, faulty, det = c.df, c.ok, c.faulty, c.det
+    dmask = ok & faulty & det
+    ia = rate(df["isolation_correct"].to_numpy(bool)[dmask])
+    ex = rate(df["isolation_exact"].to_numpy(bool)[dmask])
+    s: dict = {}
+    s["isolation_accuracy"], s["isolation_accuracy_ci95"] = ia["rate"], ia["ci95"]
+    s["exact_class_rate"], s["exact_class_ci95"] = ex["rate"], ex["ci95"]
+    labels = sorted(class_label(cl) for cl in table.classes) + ["unknown", "none"]
+    true = np.where(faulty, df["true_class"].to_numpy(object), "none")[ok]
+    pred = np.where(det, df["isolated"].to_numpy(object), "none")[ok]
+    s["confusion"] = {
+        "labels": labels,
+        "matrix": confusion(true, pred, labels, labels),
+        "rows": "true class (none: healthy)",
+        "columns": "isolated class",
+    }
+    params = list(model.parameter_names)
+    true_p = df["fault"].to_numpy(object)[ok]
+    s["confusion_by_parameter"] = {
+        "rows": params + ["none"],
+        "columns": labels,
+        "matrix": confusion(true_p, pred, params + ["none"], labels),
+    }
+    return s
+
+
+def _delays(c: _Columns) -> dict:
+    """Detection delays of detected faulty scenarios; an alarm before the onset is a false
+    alarm inside a faulty run: counted, not a delay."""
+    d = c.df["delay"].to_numpy(float)[c.ok & c.faulty & c.det]
+    d = d[np.isfinite(d)]
+    early = int((d < 0).sum())
+    d = d[d >= 0]
+    delay = {
+        "n": int(d.size),
+        "median": float(np.median(d)) if d.size else None,
+        "p90": float(np.quantile(d, 0.9)) if d.size else None,
+        "mean": float(d.mean()) if d.size else None,
+    }
+    return {"early_alarms": early, "delay": delay}
+
+
+def _breakdowns(c: _Columns, mb: np.ndarray, mlabels: list[str]) -> dict:
+    """AUC and detection rate by fault, kind, noise level (with the false-alarm rate) and
+    |magnitude| bin."""
+    ok, faulty, score, det, noise, neg = c.ok, c.faulty, c.score, c.det, c.noise, c.neg
+
+    def by(col):
+        out = {}
+        col_v = c.df[col].to_numpy()
+        for v in sorted(set(col_v[ok & faulty])):
+            m = ok & faulty & (col_v == v)
+            out[str(v)] = {
+                "n": int(m.sum()),
+                "auc": roc_auc(score[m], neg),
+                "detection_rate": rate(det[m])["rate"],
+            }
+        return out
+
+    s = {"by_fault": by("fault"), "by_kind": by("kind"), "by_noise": {}, "by_magnitude": {}}
+    for v in sorted(set(noise[ok])):
+        m, h = ok & faulty & (noise == v), ok & ~faulty & (noise == v)
+        s["by_noise"][f"{v:g}"] = {
+            "n": int(m.sum()),
+            "auc": roc_auc(score[m], score[h]),
+            "detection_rate": rate(det[m])["rate"],
+            "false_alarm_rate": rate(det[h])["rate"],
+            "healthy_score_median": float(np.median(score[h])) if h.any() else None,
+        }
+    for i, lab in enumerate(mlabels):
+        m = ok & faulty & (mb == i)
+        s["by_magnitude"][lab] = {
+            "n": int(m.sum()),
+            "auc": roc_auc(score[m], neg),
+            "detection_rate": rate(det[m])["rate"],
+        }
+    return s
+
+
+def _sensitivity(c: _Columns, model, mb: np.ndarray, mlabels: list[str]) -> dict:
+    """Detection probability over |magnitude| bin × noise level, and the smallest |magnitude|
+    bin detected in ≥ 90 % of (at least 5) cases per parameter."""
+    ok, faulty, det, noise = c.ok, c.faulty, c.det, c.noise
+    levels = sorted(set(noise[ok]))
+    grid = np.full((len(mlabels), len(levels)), np.nan)
+    for i in range(len(mlabels)):
+        for j, v in enumerate(levels):
+            m = ok & faulty & (mb == i) & (noise == v)
+            if m.any():
+                grid[i, j] = det[m].mean()
+    mdf = {}
+    fault = c.df["fault"].to_numpy(object)
+    for p in model.parameter_names:
+        best = None
+        for i, lab in enumerate(mlabels):
+            m = ok & (fault == p) & (mb == i)
+            if m.sum() >= 5 and det[m].mean() >= 0.9:
+                best = lab
+                break
+        mdf[p] = best
+    return {
+        "sensitivity": {"magnitude_bins": mlabels, "noise": levels, "detection": grid},
+        "minimum_detectable_magnitude": mdf,
+    }
+
+
+def _sweep(c: _Columns, study, grid_t: np.ndarray) -> dict:
+    """Rates and median delay at each grid threshold, from the stored first-crossing times
+    (no re-simulation), and the threshold that meets the target false-alarm rate."""
+    ok, faulty = c.ok, c.faulty
+    factors = grid_factors(grid_t.shape[1]) if grid_t.size else np.zeros(0)
+    sweep = []
+    onset = c.df["onset"].to_numpy(float)
+    for g, f in enumerate(factors):
+        crossed = ok & ~np.isnan(grid_t[:, g])
+        dl = (grid_t[:, g] - onset)[crossed & faulty]
+        dl = dl[dl >= 0]  # early alarms are false alarms, not delays (as in "delay")
+        sweep.append(
+            {
+                "threshold": float(study.threshold * f),
+                "false_alarm_rate": rate(crossed[ok & ~faulty])["rate"],
+                "detection_rate": rate(crossed[ok & faulty])["rate"],
+                "median_delay": float(np.median(dl)) if dl.size else None,
+            }
+        )
+    neg = c.neg
+    at_target = threshold_for_far(neg, study.target_false_alarm) if neg.size else None
+    return {"sweep": sweep, "threshold_at_target_far": at_target}
+
+
+def summarize(df, study, model, table, grid=None) -> dict:
+    """The summary dict of a study's per-scenario results.
+
+    - ``df``: the per-scenario table (``scenarios.parquet`` columns).
+    - ``study``, ``model``, ``table``: the resolved study, its model and isolation table.
+    - ``grid``: the alarm-grid crossing times as a (scenario, grid) array (default: from
+      ``df["alarm_grid"]``).
+    """
+    c = _Columns.of(df)
+    if grid is not None:
+        grid_t = np.asarray(grid)
+    else:
+        grid_t = np.stack(df["alarm_grid"].to_numpy()) if len(df) else np.zeros((0, 0))
+    mb, mlabels = _magnitude_bins(df["magnitude"].to_numpy(float))
+    s = _detection(c, study, model)
+    s |= _isolation(c, model, table)
+    s |= _delays(c)
+    s |= _breakdowns(c, mb, mlabels)
+    s |= _sensitivity(c, model, mb, mlabels)
+    s |= _sweep(c, study, grid_t)
+    return _clean(s)

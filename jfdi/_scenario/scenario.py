@@ -1,0 +1,45 @@
+"""Scenarios: a model's plant parameters, its faults, the measurement noise and the noise key,
+built from readable fault specs (one scenario) or stacked into a batch."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from .._errors import JfdiInputError
+from .faults import Scenario, make_faults
+from .noise import scenario_keys
+
+__all__ = ["Scenario", "make_scenario", "stack_scenarios"]
+
+
+def make_scenario(
+    model,
+    faults=(),
+    *,
+    noise=0.0,
+    seed: int = 0,
+    index: int = 0,
+    plant_params: dict | None = None,
+) -> Scenario:
+    """One scenario.
+
+    - ``faults``: :class:`FaultSpec` list (absolute values).
+    - ``noise``: σ for every measured channel (scalar) or per channel (states, then port
+      outputs).
+    - ``seed``, ``index``: the noise key (see ``scenario_keys``).
+    - ``plant_params``: the plant's own values (default: the model's).
+    """
+    nch = model.n_states + model.n_inputs
+    sigma = jnp.broadcast_to(jnp.asarray(noise, float), (nch,))
+    if not bool(jnp.all(jnp.isfinite(sigma))) or bool(jnp.any(sigma < 0)):
+        raise JfdiInputError(f"noise σ must be finite and >= 0 (got {noise!r})")
+    params = dict(model.params)
+    if plant_params:
+        params.update({k: jnp.asarray(v, float) for k, v in plant_params.items()})
+    return Scenario(params, make_faults(model, faults), sigma, scenario_keys(seed, index))
+
+
+def stack_scenarios(scenarios) -> Scenario:
+    """Stack scenarios (same model and fault-slot count) along a new trailing batch axis."""
+    return jax.tree.map(lambda *xs: jnp.stack(xs, axis=-1), *scenarios)
