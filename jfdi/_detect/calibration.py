@@ -1,9 +1,12 @@
 """The calibration rule, shared by studies and ``jfdi simulate``: thresholds from healthy
-runs (fault-free scenarios with the same noise, other seeds).
+runs (fault-free scenarios with the study's or the run's noise, other seeds).
 
 - Detection threshold on max|R_d|: the smallest value whose false-alarm rate on the healthy
-  scores ("score > threshold") is at most ``target_false_alarm``, floored at
-  ``THRESHOLD_FLOOR`` (noise-free healthy scores can be exactly zero).
+  scores ("score > threshold") is at most ``target_false_alarm``; at least
+  ``energy_floor`` × the median energy the healthy runs were supplied (∫|yᵀu|dt), the
+  numerical floor of R_d: without noise every healthy score is that floor, and a fault that
+  dissipates nothing (a gyrator's modulus) moves R_d only within it; and at least
+  ``THRESHOLD_FLOOR``.
 - Isolation thresholds, per state i: ``isolation_margin`` × the ``isolation_quantile`` of
   max|r_i| over the healthy runs, plus ``STATE_SCALE`` × the median of max|x_i| (a
   noise-free healthy residual is at the rounding floor: the margin alone would put the
@@ -22,6 +25,7 @@ from .._stats.metrics import threshold_for_far
 TARGET_FALSE_ALARM = 0.01
 ISOLATION_QUANTILE = 0.99
 ISOLATION_MARGIN = 1.5
+ENERGY_FLOOR = 1e-6
 STATE_SCALE = 1e-4
 THRESHOLD_FLOOR = 1e-12
 ISOLATION_FLOOR = 1e-15
@@ -39,16 +43,20 @@ def calibrate_thresholds(
     score,
     r_max,
     x_max,
+    energy_in,
     *,
     target_false_alarm: float = TARGET_FALSE_ALARM,
     isolation_quantile: float = ISOLATION_QUANTILE,
     isolation_margin: float = ISOLATION_MARGIN,
+    energy_floor: float = ENERGY_FLOOR,
 ) -> Thresholds:
     """Thresholds from the healthy runs that finished (failed runs left out by the caller).
 
     - ``score``: max|R_d| of each healthy run, shape (run,).
     - ``r_max``, ``x_max``: max|r_i| and max|x_i|, shape (state, run).
-    - ``target_false_alarm``, ``isolation_quantile``, ``isolation_margin``: see the module.
+    - ``energy_in``: the energy each healthy run was supplied, shape (run,).
+    - ``target_false_alarm``, ``isolation_quantile``, ``isolation_margin``, ``energy_floor``:
+      see the module.
 
     Raises ``ValueError`` when there are no runs.
     """
@@ -56,7 +64,7 @@ def calibrate_thresholds(
     if score.size == 0:
         raise ValueError("no healthy runs to calibrate on")
     thr = threshold_for_far(score, target_false_alarm)
-    thr = max(thr, THRESHOLD_FLOOR)
+    thr = max(thr, THRESHOLD_FLOOR, energy_floor * float(np.median(np.asarray(energy_in))))
     iso = isolation_margin * np.quantile(
         np.asarray(r_max), isolation_quantile, axis=1
     ) + STATE_SCALE * np.median(np.asarray(x_max), axis=1)

@@ -203,6 +203,7 @@ def run_single(
             np.asarray(healthy.score)[1:][ok],
             np.asarray(healthy.r_max)[:, 1:][:, ok],
             np.asarray(healthy.x_max)[:, 1:][:, ok],
+            np.asarray(healthy.energy_in)[1:][ok],
             target_false_alarm=target_false_alarm,
             isolation_quantile=isolation_quantile,
             isolation_margin=isolation_margin,

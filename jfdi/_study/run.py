@@ -31,13 +31,14 @@ def calibrate(study: Study, model, size: int) -> tuple[float, list[float]]:
     n = max(study.calibration, 1)
     healthy = generate_scenarios(study.replace(healthy_fraction=1.0, seed=study.seed + 1), model, n)
     runner = make_runner(study, model, 1.0, size)
-    scores, rmax, xmax = [], [], []
+    scores, rmax, xmax, ein = [], [], [], []
     for lo in range(0, n, size):
         s = runner.run(healthy, lo, min(lo + size, n), index_offset=CALIBRATION_OFFSET)
         ok = s.status == 0
         scores.append(s.score[ok])
         rmax.append(s.r_max[:, ok])
         xmax.append(s.x_max[:, ok])
+        ein.append(s.energy_in[ok])
     scores = np.concatenate(scores)
     if scores.size == 0:
         raise JfdiInputError(f"{study.source}: every calibration scenario failed; check dt")
@@ -45,6 +46,7 @@ def calibrate(study: Study, model, size: int) -> tuple[float, list[float]]:
         scores,
         np.concatenate(rmax, axis=1),
         np.concatenate(xmax, axis=1),
+        np.concatenate(ein),
         target_false_alarm=study.target_false_alarm,
         isolation_quantile=study.isolation_quantile,
         isolation_margin=study.isolation_margin,
