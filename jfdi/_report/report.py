@@ -19,8 +19,8 @@ def _chunk_files(out: Path) -> list[Path]:
     return sorted((out / "chunks").glob("chunk-*.parquet"))
 
 
-# What the summary and the figures read (the per-state maxima, energies and raw alarm times
-# stay in the parquet): a million-scenario report holds a third of the table.
+# What the summary and the figures read: the per-state maxima, energies and raw alarm times
+# stay in the parquet, so a large study's report holds only part of its table in memory.
 SUMMARY_COLUMNS = (
     "fault",
     "kind",
@@ -85,7 +85,7 @@ def _write_parquet(path: Path, files: list[Path]) -> None:
 def _frame_and_grid(holder: list):
     """The per-scenario columns as a compact DataFrame (strings as categoricals) and the
     threshold-grid crossing times as a float32 (scenario, grid) array, without Python objects
-    per row: a million-scenario study stays small. ``holder`` is a one-element list holding
+    per row, so that a large study stays small in memory. ``holder`` is a one-element list holding
     the Arrow table, handed over so that the conversion can free it as it goes."""
     table = holder.pop()
     n = table.num_rows

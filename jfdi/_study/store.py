@@ -73,7 +73,8 @@ def chunk_frame(
         df[f"r_max_{s}"] = summary.r_max[i].astype(float)
     for i, s in enumerate(model.state_names):
         df[f"x_max_{s}"] = summary.x_max[i].astype(float)
-    # float32: crossing times need no more (1 µs at 10 s), and it halves the largest column.
+    # float32: its resolution (about 1e-7 relative to the horizon) is far below dt, and it
+    # halves the largest column.
     df["alarm_grid"] = list(summary.crossings.T.astype(np.float32))
     return df
 
