@@ -72,5 +72,8 @@ def _examples(study: Study, model, folder: Path) -> None:
             dt=study.dt,
             max_step=study.max_step,
             window=study.window,
+            target_false_alarm=study.target_false_alarm,
+            isolation_quantile=study.isolation_quantile,
+            isolation_margin=study.isolation_margin,
         )
         plot_scenario(run, folder / f"example-{i + 1}.png", title=f"a) R_d, fault {spec}")

@@ -18,12 +18,12 @@ from .._detect.calibration import (
     TARGET_FALSE_ALARM,
     calibrate_thresholds,
 )
-from .._detect.isolation import Isolator
+from .._detect.isolation import Isolator, class_label
 from .._errors import JfdiInputError
 from .._model.ph import AbstractPortHamiltonian
 from .._scenario.faults import FaultSpec, check_faults, make_faults
 from .._scenario.scenario import make_scenario, stack_scenarios
-from .config import Detector, SimConfig
+from .config import Detector, SimConfig, default_max_step, default_window
 from .loop import simulate
 from .status import STATUS
 
@@ -72,7 +72,7 @@ class SingleRun:
     def isolated_label(self) -> str:
         if not self.detected:
             return ""
-        return "unknown" if self.isolated is None else "|".join(sorted(self.isolated))
+        return "unknown" if self.isolated is None else class_label(self.isolated)
 
     def columns(self) -> dict[str, np.ndarray]:
         """CSV columns: t, states, R_d, r_<state>, then the nominal computed states x_H_<state>,
@@ -164,7 +164,7 @@ def run_single(
     config = SimConfig.make(
         t_end,
         dt,
-        max_step=min(dt, 1e-3) if max_step is None else max_step,
+        max_step=default_max_step(dt) if max_step is None else max_step,
         plant=plant,
         noise=bool(np.any(np.asarray(noise) > 0)),
     )
@@ -173,7 +173,7 @@ def run_single(
     if form not in ("measured", "parallel"):
         raise JfdiInputError(f"isolation form must be 'measured' or 'parallel' (got {form!r})")
     if window is None:
-        window = t_end / 10
+        window = default_window(t_end)
     if not (math.isfinite(window) and window >= 0):
         raise JfdiInputError(f"window must be >= 0 (got {window})")
     scenario = make_scenario(model, faults, noise=noise, seed=seed)

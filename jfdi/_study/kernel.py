@@ -22,7 +22,7 @@ import numpy as np
 from .._detect.grid import grid_factors
 from .._scenario.faults import Faults, Scenario
 from .._scenario.noise import scenario_keys
-from .._simulate.config import Detector, SimConfig
+from .._simulate.config import Detector, SimConfig, default_max_step, default_window
 from .._simulate.loop import simulate
 from .generate import ScenarioTable
 from .spec import Study
@@ -214,14 +214,17 @@ class Runner:
 
 
 def make_runner(study: Study, model, threshold: float, size: int) -> Runner:
+    """The runner of ``study`` on ``model`` with detection threshold ``threshold`` (the grid
+    around it) for chunks of at most ``size`` scenarios: the study's horizon, steps, noise,
+    dtype and detector settings, with the defaults of ``jfdi._simulate.config``."""
     config = SimConfig.make(
         study.t_end,
         study.dt,
-        max_step=study.max_step if study.max_step is not None else min(study.dt, 1e-3),
+        max_step=study.max_step if study.max_step is not None else default_max_step(study.dt),
         noise=any(s > 0 for s in study.noise),
         dtype=study.dtype,
     )
-    window = study.window if study.window is not None else study.t_end / 10
+    window = study.window if study.window is not None else default_window(study.t_end)
     detector = Detector(
         jnp.asarray(threshold, study.dtype),
         jnp.asarray(threshold * grid_factors(study.grid), study.dtype),
