@@ -9,7 +9,8 @@ from pathlib import Path
 from ._io import atomic_write_text
 from ._report.figures import plot_scenario
 from ._report.report import report
-from ._simulate.single import FaultSpec, run_single
+from ._scenario.faults import FaultSpec
+from ._simulate.single import run_single
 from ._study.kernel import chunk_size
 from ._study.run import Lock, check_folder, close_client, prepare, simulate_study, spec_identity
 from ._study.spec import Study
@@ -71,5 +72,8 @@ def _examples(study: Study, model, folder: Path) -> None:
             dt=study.dt,
             max_step=study.max_step,
             window=study.window,
+            target_false_alarm=study.target_false_alarm,
+            isolation_quantile=study.isolation_quantile,
+            isolation_margin=study.isolation_margin,
         )
         plot_scenario(run, folder / f"example-{i + 1}.png", title=f"a) R_d, fault {spec}")
