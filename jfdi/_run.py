@@ -6,13 +6,22 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from ._io import atomic_write_text
+from ._errors import JfdiInputError
+from ._io import atomic_write_text, os_problem
 from ._report.figures import plot_scenario
 from ._report.report import report
 from ._scenario.faults import FaultSpec
 from ._simulate.single import run_single
 from ._study.kernel import chunk_size
-from ._study.run import Lock, check_folder, close_client, prepare, simulate_study, spec_identity
+from ._study.run import (
+    Lock,
+    NewFiles,
+    check_folder,
+    close_client,
+    prepare,
+    simulate_study,
+    spec_identity,
+)
 from ._study.spec import Study
 
 
@@ -47,16 +56,32 @@ def run_study(
         from ._study.executors import connect
 
         client = connect(scheduler)  # before DIR exists: an unreachable scheduler leaves none
+    created = not out.exists()
     try:
-        out.mkdir(parents=True, exist_ok=True)
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise JfdiInputError(f"{out}: cannot create the folder ({os_problem(e)})") from None
         with Lock(out / ".lock"):
-            resolved, manifest = simulate_study(
-                study, model, out, spec, size, progress, client, log
-            )
-            summary = report(out, study=resolved, model=model, log=log)
+            new = NewFiles()
+            try:
+                resolved, manifest = simulate_study(
+                    study, model, out, spec, size, progress, client, log, new
+                )
+            except BaseException:
+                new.undo()  # failed before its first chunk: leave nothing that blocks a retry
+                raise
+            summary = report(out, study=resolved, model=model, log=log, lock=False)
             _examples(study, model, out / "figures")
             atomic_write_text(out / "manifest.json", json.dumps(manifest, indent=2))
             return summary
+    except BaseException:
+        if created:
+            try:
+                out.rmdir()  # only when this run made it and nothing is left in it
+            except OSError:
+                pass
+        raise
     finally:
         if client is not None:
             close_client(client)

@@ -173,10 +173,34 @@ def main(argv: list[str] | None = None) -> int:
     from .._errors import JfdiInputError
 
     try:
-        return args.func(args)
+        status = args.func(args)
+        sys.stdout.flush()  # here, not at exit: a closed pipe is handled below
+        return status
+    except BrokenPipeError:
+        # The reader of stdout left (`jfdi simulate … | head -1`): stop quietly, as a Unix
+        # tool killed by SIGPIPE does (exit status 128 + 13), files already written stay.
+        _detach_stdout()
+        return 141
     except JfdiInputError as e:
         print(f"jfdi: error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:
+        # A file problem not caught where it happened: still one line, naming the file.
+        where = f"{e.filename}: " if e.filename else ""
+        print(f"jfdi: error: {where}{e.strerror or e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("jfdi: interrupted", file=sys.stderr)
         return 130
+
+
+def _detach_stdout() -> None:
+    """Point stdout at /dev/null, so the interpreter's final flush cannot fail again."""
+    import os
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):
+        pass

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from .._errors import JfdiInputError
+from .._io import writable_folder
 
 
 def simulate_command(args) -> int:
@@ -25,10 +26,11 @@ def simulate_command(args) -> int:
             f"(got {args.window})"
         )
     out = Path(args.out)
-    if not out.parent.is_dir():
-        raise JfdiInputError(f"--out {out}: folder {out.parent} does not exist")
     if out.is_dir():
         raise JfdiInputError(f"--out {out}: is a folder; give a file name")
+    writable_folder(out.parent, f"--out {out}: folder")
+    if not out.parent.is_dir():
+        raise JfdiInputError(f"--out {out}: folder {out.parent} does not exist")
     model = load_model(args.model)
     faults = [FaultSpec.parse(s) for s in args.fault]
     _check_signs(model, faults)

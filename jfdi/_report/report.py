@@ -9,14 +9,17 @@ from pathlib import Path
 import numpy as np
 
 from .._errors import JfdiInputError
-from .._io import atomic_file, atomic_write_text
+from .._io import (
+    Lock,
+    atomic_file,
+    atomic_write_text,
+    read_json,
+    remove_stale_temporaries,
+    writable_folder,
+)
 from .summary import summarize
 
 __all__ = ["load_results", "report", "summarize"]
-
-
-def _chunk_files(out: Path) -> list[Path]:
-    return sorted((out / "chunks").glob("chunk-*.parquet"))
 
 
 # What the summary and the figures read: the per-state maxima, energies and raw alarm times
@@ -37,26 +40,91 @@ SUMMARY_COLUMNS = (
     "isolation_exact",
     "alarm_grid",
 )
+_TEXT = ("fault", "kind", "isolated", "status", "true_class")
+_BOOL = ("detected", "isolation_correct", "isolation_exact")
 
 
-def _results_table(out: Path, columns=None):
-    """All results as one Arrow table (chunks hold consecutive scenarios, in file order)."""
+def _column_ok(name: str, t) -> bool:
+    import pyarrow as pa
+
+    if name in _TEXT:
+        return pa.types.is_string(t) or pa.types.is_large_string(t)
+    if name in _BOOL:
+        return pa.types.is_boolean(t)
+    if name == "alarm_grid":
+        return pa.types.is_list(t) and pa.types.is_floating(t.value_type)
+    return pa.types.is_floating(t)
+
+
+def _check_table_file(path: Path) -> int:
+    """The row count of a results parquet file with every summary column of the right type;
+    else a one-line error naming the file."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    files = _chunk_files(out)
-    if not files:
-        if (out / "scenarios.parquet").exists():
-            return pq.read_table(out / "scenarios.parquet", columns=columns)
-        raise JfdiInputError(f"{out}: no study results here")
-    return pa.concat_tables([pq.read_table(f, columns=columns) for f in files])
+    try:
+        f = pq.ParquetFile(path)
+        schema, rows = f.schema_arrow, f.metadata.num_rows
+    except (pa.ArrowException, OSError) as e:
+        why = str(e).splitlines()[0] if str(e) else type(e).__name__
+        raise JfdiInputError(f"{path}: unreadable or corrupted parquet file ({why})") from None
+    for c in SUMMARY_COLUMNS:
+        if c not in schema.names or not _column_ok(c, schema.field(c).type):
+            raise JfdiInputError(f"{path}: corrupted (column {c!r} missing or of the wrong type)")
+    return rows
 
 
-def _count_rows(out: Path) -> int:
+def _checked_chunks(out: Path, expected: int | None) -> tuple[list[Path], int]:
+    """The chunk files by number, each verified (whole, checksum, schema) and holding
+    scenarios after the previous one's (an unfinished run may have gaps), within the study's
+    ``expected`` count; a bad one is a one-line error naming it. Returns them and their
+    total row count."""
+    from .._study.store import ChunkError, chunk_files, verify_chunk
+
+    files = chunk_files(out / "chunks")
+    end = total = 0
+    for f in files:
+        try:
+            first, rows = verify_chunk(f)
+        except ChunkError as e:
+            raise JfdiInputError(
+                f"{f}: {e}; `jfdi run` on {out} recomputes it (or remove it)"
+            ) from None
+        if first < end or (expected is not None and first + rows > expected):
+            raise JfdiInputError(
+                f"{f}: holds scenarios {first}..{first + rows - 1}, which overlap another "
+                f"chunk or lie outside the study; remove it and resume with `jfdi run`"
+            )
+        _check_table_file(f)
+        end, total = first + rows, total + rows
+    return files, total
+
+
+def _read(path: Path, columns=None):
+    import pyarrow as pa
     import pyarrow.parquet as pq
 
-    files = _chunk_files(out) or [out / "scenarios.parquet"]
-    return sum(pq.ParquetFile(f).metadata.num_rows for f in files)
+    try:
+        return pq.read_table(path, columns=columns)
+    except (pa.ArrowException, OSError) as e:
+        why = str(e).splitlines()[0] if str(e) else type(e).__name__
+        raise JfdiInputError(f"{path}: unreadable or corrupted parquet file ({why})") from None
+
+
+def _results_table(out: Path, columns=None, files=None):
+    """All results as one Arrow table (chunks hold consecutive scenarios, by chunk number;
+    ``files``: the already checked chunk files)."""
+    import pyarrow as pa
+
+    if files is None:
+        files, _ = _checked_chunks(out, None)
+    if not files:
+        path = out / "scenarios.parquet"
+        if path.exists():
+            _check_table_file(path)
+            return _read(path, columns)
+        raise JfdiInputError(f"{out}: no study results here")
+    return pa.concat_tables([_read(f, columns) for f in files])
 
 
 def load_results(out):
@@ -73,7 +141,7 @@ def _write_parquet(path: Path, files: list[Path]) -> None:
         writer = None
         try:
             for f in files:
-                t = pq.read_table(f)
+                t = _read(f)
                 if writer is None:
                     writer = pq.ParquetWriter(tmp, t.schema)
                 writer.write_table(t, row_group_size=1 << 16)
@@ -100,36 +168,69 @@ def _frame_and_grid(holder: list):
     return table.to_pandas(strings_to_categorical=True, self_destruct=True, split_blocks=True), grid
 
 
-def report(out, *, study=None, model=None, log=print) -> dict:
-    """Rebuild ``scenarios.parquet``, ``summary.json`` and ``figures/`` of a results folder."""
+def _spec(out: Path, model, check_model: bool) -> int | None:
+    """The study's scenario count from spec.json (None without one), after checking, where
+    ``check_model``, that the model still has the content the results were made with."""
+    spec_path = out / "spec.json"
+    if not spec_path.exists():
+        return None
+    spec = read_json(spec_path)
+    expected, digest = spec.get("scenarios"), spec.get("model_sha256")
+    if not (isinstance(expected, int) and not isinstance(expected, bool) and expected > 0):
+        raise JfdiInputError(f"{spec_path}: corrupted ('scenarios' is not a positive integer)")
+    if check_model:
+        from .._study.store import model_digest
+
+        if digest != model_digest(model):
+            raise JfdiInputError(
+                f"{out}: the model {spec.get('model', '?')!r} changed since these results were "
+                f"made (its content does not match spec.json's model_sha256); restore it, or "
+                f"run the study again into another folder"
+            )
+    return expected
+
+
+def report(out, *, study=None, model=None, log=print, lock: bool = True) -> dict:
+    """Rebuild ``scenarios.parquet``, ``summary.json`` and ``figures/`` of a results folder.
+    ``lock``: hold the folder's lock meanwhile (``run_study`` already holds it)."""
+    out = Path(out)
+    if not out.is_dir():
+        raise JfdiInputError(f"{out}: no such results folder")
+    writable_folder(out)
+    if not lock:
+        return _report(out, study, model, log)
+    with Lock(out / ".lock"):
+        for d in (out, out / "figures"):
+            remove_stale_temporaries(d)  # of a killed report (no live writer: the lock)
+        return _report(out, study, model, log)
+
+
+def _report(out: Path, study, model, log) -> dict:
     from .._bondgraph.library import load_model
     from .._bondgraph.signatures import isolation_table
     from .._study.spec import Study
 
-    out = Path(out)
-    if not out.is_dir():
-        raise JfdiInputError(f"{out}: no such results folder")
     if study is None:
         if not (out / "study.toml").exists():
             raise JfdiInputError(f"{out}: no study.toml here (not a jfdi results folder)")
         study = Study.from_file(out / "study.toml")
+    check_model = model is None
     if model is None:
         model = load_model(study.model)
-    files = _chunk_files(out)
-    if not files and not (out / "scenarios.parquet").exists():
-        raise JfdiInputError(f"{out}: no study results here")
-    spec_path = out / "spec.json"
-    if spec_path.exists():
-        expected = json.loads(spec_path.read_text()).get("scenarios")
-        rows = _count_rows(out)
-        if expected and rows < expected:
-            log(
-                f"warning: {out} holds {rows} of {expected} scenarios (an "
-                f"unfinished run; `jfdi run` on it resumes)"
-            )
+    expected = _spec(out, model, check_model)
+    files, rows = _checked_chunks(out, expected)
+    if not files:
+        if not (out / "scenarios.parquet").exists():
+            raise JfdiInputError(f"{out}: no study results here")
+        rows = _check_table_file(out / "scenarios.parquet")
+    if expected and rows < expected:
+        log(
+            f"warning: {out} holds {rows} of {expected} scenarios (an "
+            f"unfinished run; `jfdi run` on it resumes)"
+        )
     if files:
         _write_parquet(out / "scenarios.parquet", files)
-    results = _results_table(out, columns=list(SUMMARY_COLUMNS))
+    results = _results_table(out, columns=list(SUMMARY_COLUMNS), files=files)
     holder = [results]
     del results
     df, grid = _frame_and_grid(holder)

@@ -6,7 +6,6 @@ from __future__ import annotations
 import datetime
 import json
 import math
-import os
 import sys
 import time
 from pathlib import Path
@@ -17,11 +16,21 @@ import numpy as np
 from .._bondgraph.library import load_model
 from .._detect.calibration import calibrate_thresholds
 from .._errors import JfdiInputError
-from .._io import atomic_write_bytes, atomic_write_text
+from .._io import (
+    Lock,
+    atomic_write_bytes,
+    atomic_write_text,
+    read_json,
+    remove_stale_temporaries,
+    writable_folder,
+)
 from .executors import StudyChunks, make_executor
 from .generate import generate_scenarios
 from .kernel import CALIBRATION_OFFSET, make_runner
 from .spec import Study, apply_sources, load_study, to_toml, validate_against_model
+from .store import ChunkError, chunk_files, chunk_name, model_digest, verify_chunk
+
+__all__ = ["Lock", "check_folder", "prepare", "simulate_study", "spec_identity"]
 
 
 def calibrate(study: Study, model, size: int) -> tuple[float, list[float]]:
@@ -53,37 +62,13 @@ def calibrate(study: Study, model, size: int) -> tuple[float, list[float]]:
     )
     thr = cal.detection if study.threshold == "auto" else study.threshold
     iso = cal.isolation if study.isolation_thresholds == "auto" else study.isolation_thresholds
-    return float(thr), [float(v) for v in iso]
-
-
-class Lock:
-    """An exclusive ``flock`` on DIR/.lock held for the whole run: released by the kernel
-    when the process ends however it ends, so a crashed run never blocks the next one."""
-
-    def __init__(self, path: Path):
-        self.path = path
-        self.fd = None
-
-    def __enter__(self):
-        import fcntl
-
-        fd = os.open(self.path, os.O_CREAT | os.O_RDWR, 0o644)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            other = os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
-            os.close(fd)
-            raise JfdiInputError(
-                f"{self.path.parent}: another jfdi run (pid {other}) is writing here"
-            ) from None
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, str(os.getpid()).encode(), 0)
-        self.fd = fd
-        return self
-
-    def __exit__(self, *exc):
-        self.path.unlink(missing_ok=True)
-        os.close(self.fd)
+    thr, iso = float(thr), [float(v) for v in iso]
+    if not all(math.isfinite(v) and v > 0 for v in (thr, *iso)):
+        raise JfdiInputError(
+            f"{study.source}: calibration gave thresholds that are not positive finite numbers "
+            f"(detection {thr}, isolation {iso}); check the noise, uncertainty and dt"
+        )
+    return thr, iso
 
 
 def _versions() -> dict:
@@ -101,12 +86,8 @@ def _versions() -> dict:
 def spec_identity(study: Study, model) -> dict:
     """What a results folder must match to be resumed: the study and the model's content
     (an edited model file must not mix its chunks with the old model's)."""
-    import hashlib
-
     d = study.to_dict()
-    graph = getattr(model, "graph", None)
-    key = repr(graph._key()) if graph is not None else repr(model)
-    d["model_sha256"] = hashlib.sha256(key.encode()).hexdigest()
+    d["model_sha256"] = model_digest(model)
     return json.loads(json.dumps(d))
 
 
@@ -115,23 +96,27 @@ def prepare(study, scenarios: int | None = None):
     other, with the study's source overrides applied."""
     study = load_study(study)
     if scenarios is not None:
-        if scenarios <= 0:
-            raise JfdiInputError(f"--scenarios must be positive (got {scenarios})")
-        study = study.replace(scenarios=int(scenarios))
+        study = study.replace(scenarios=scenarios)  # checked there: 1.5 or True is refused
     model = load_model(study.model)
     validate_against_model(study, model)
     return study, apply_sources(study, model)
 
 
+def holds_results(out: Path) -> bool:
+    """Whether ``out`` holds stored scenario results (chunks or scenarios.parquet)."""
+    return bool(chunk_files(out / "chunks")) or (out / "scenarios.parquet").exists()
+
+
 def check_folder(out: Path, spec: dict) -> None:
-    """Refuse a results folder holding another study's results (or anything else)."""
-    if out.exists() and not out.is_dir():
-        raise JfdiInputError(f"{out}: exists and is not a folder")
+    """Refuse a results folder holding another study's results (or anything else), or one
+    that cannot be written. A folder with the spec of another study but no results (a run
+    killed before its first chunk) is no loss: the run replaces its setup."""
+    writable_folder(out)
     spec_path = out / "spec.json"
     if out.exists():
         if spec_path.exists():
-            old = json.loads(spec_path.read_text())
-            if old != spec:
+            old = read_json(spec_path)
+            if old != spec and holds_results(out):
                 raise JfdiInputError(
                     f"{out}: holds results of a different study "
                     f"({old.get('name')!r}); use another --out"
@@ -141,6 +126,103 @@ def check_folder(out: Path, spec: dict) -> None:
             raise JfdiInputError(f"{out}: exists and is not a jfdi results folder")
 
 
+class NewFiles:
+    """The setup files and folders a run creates in DIR. A run that fails before storing
+    its first chunk removes them (:meth:`undo`), so nothing it leaves blocks the corrected
+    run; once a chunk is stored they belong to the results and stay."""
+
+    def __init__(self):
+        self.paths: list[Path] = []
+        self.stored = False
+
+    def write(self, path: Path, text: str) -> None:
+        if not path.exists():
+            self.paths.append(path)
+        atomic_write_text(path, text)
+
+    def mkdir(self, path: Path) -> None:
+        if not path.exists():
+            path.mkdir()
+            self.paths.append(path)
+
+    def undo(self) -> None:
+        if self.stored:
+            return
+        for p in reversed(self.paths):  # spec.json, written first, goes last
+            try:
+                p.rmdir() if p.is_dir() else p.unlink(missing_ok=True)
+            except OSError:
+                pass
+
+
+def read_resolved(path: Path, model) -> dict:
+    """resolved.json (the thresholds and chunk size of a run), checked."""
+    d = read_json(path)
+
+    def positive(v) -> bool:
+        return isinstance(v, int | float) and not isinstance(v, bool) and 0 < v < math.inf
+
+    iso = d.get("isolation_thresholds")
+    ok = (
+        positive(d.get("threshold"))
+        and isinstance(iso, list)
+        and len(iso) == model.n_states
+        and all(positive(v) for v in iso)
+        and isinstance(d.get("chunk"), int)
+        and positive(d["chunk"])
+    )
+    if not ok:
+        raise JfdiInputError(
+            f"{path}: corrupted (want a positive threshold, {model.n_states} positive "
+            f"isolation_thresholds and a positive integer chunk); remove it to recalibrate"
+        )
+    return d
+
+
+def _setup(study, model, out: Path, spec: dict, size: int, new: NewFiles, log) -> dict:
+    """Inside the lock: clean up after killed runs, then read the resolved thresholds or
+    calibrate and write spec.json and resolved.json (only once calibration succeeded)."""
+    check_folder(out, spec)  # again, now that no other run can write here
+    gone = [p for d in (out, out / "chunks", out / "figures") for p in remove_stale_temporaries(d)]
+    if gone:
+        log(f"removed {len(gone)} temporary file(s) left by a killed run")
+    spec_path, resolved_path = out / "spec.json", out / "resolved.json"
+    if spec_path.exists() and read_json(spec_path) != spec:  # another study's, no results
+        log(f"{out}: replacing the setup of a different study that stored no results")
+        for name in ("study.toml", "resolved.json", "spec.json"):
+            (out / name).unlink(missing_ok=True)
+    if spec_path.exists() and resolved_path.exists():
+        return read_resolved(resolved_path, model)
+    t0 = time.perf_counter()
+    thr, iso = calibrate(study, model, size)
+    resolved = {
+        "threshold": thr,
+        "isolation_thresholds": iso,
+        "chunk": size,
+        "calibration_seconds": time.perf_counter() - t0,
+    }
+    new.write(spec_path, json.dumps(spec, indent=2))
+    new.write(resolved_path, json.dumps(resolved, indent=2))
+    return resolved
+
+
+def chunks_to_run(cdir: Path, chunks, log) -> list:
+    """The chunks without a good file: missing ones, and bad ones (unreadable, truncated,
+    checksum or scenario range wrong), which are logged and recomputed."""
+    todo = []
+    for c, lo, hi in chunks:
+        path = cdir / chunk_name(c)
+        if not path.exists():
+            todo.append((c, lo, hi))
+            continue
+        try:
+            verify_chunk(path, lo, hi)
+        except ChunkError as e:
+            log(f"{path}: {e}; recomputing it")
+            todo.append((c, lo, hi))
+    return todo
+
+
 def close_client(client):
     cluster = getattr(client, "cluster", None)
     client.close()
@@ -148,42 +230,30 @@ def close_client(client):
         cluster.close()
 
 
-def simulate_study(study, model, out, spec, size, progress, client, log):
+def simulate_study(study, model, out, spec, size, progress, client, log, new=None):
     """Inside the lock: calibrate (or read the resolved thresholds), write the resolved
-    study, and run every chunk not yet stored. Returns the resolved study and the manifest."""
+    study, and run every chunk not yet stored (or stored badly). ``new``: a :class:`NewFiles`
+    recording what this run creates. Returns the resolved study and the manifest."""
+    new = NewFiles() if new is None else new
     started = datetime.datetime.now(datetime.UTC).isoformat()
-    spec_path = out / "spec.json"
-    resolved_path = out / "resolved.json"
-    # The spec first: a run killed during calibration leaves a folder that resumes.
-    atomic_write_text(spec_path, json.dumps(spec, indent=2))
-    if resolved_path.exists():
-        resolved = json.loads(resolved_path.read_text())
-        size = resolved["chunk"]
-    else:
-        t0 = time.perf_counter()
-        thr, iso = calibrate(study, model, size)
-        resolved = {
-            "threshold": thr,
-            "isolation_thresholds": iso,
-            "chunk": size,
-            "calibration_seconds": time.perf_counter() - t0,
-        }
-        atomic_write_text(resolved_path, json.dumps(resolved, indent=2))
+    resolved = _setup(study, model, out, spec, size, new, log)
+    size = resolved["chunk"]
     thr = resolved["threshold"]
     iso = np.asarray(resolved["isolation_thresholds"])
     res_study = study.replace(threshold=thr, isolation_thresholds=tuple(iso.tolist()), chunk=size)
-    atomic_write_text(out / "study.toml", to_toml(res_study.to_dict()))
+    new.write(out / "study.toml", to_toml(res_study.to_dict()))
     table = generate_scenarios(study, model)
     n = len(table)
     chunks = [(c, c * size, min((c + 1) * size, n)) for c in range(math.ceil(n / size))]
     cdir = out / "chunks"
-    cdir.mkdir(exist_ok=True)
-    todo = [c for c in chunks if not (cdir / f"chunk-{c[0]:05d}.parquet").exists()]
+    new.mkdir(cdir)
+    todo = chunks_to_run(cdir, chunks, log)
     if len(todo) < len(chunks):
         log(f"resuming: {len(chunks) - len(todo)} of {len(chunks)} chunks already done")
 
     def store(c, data: bytes):
-        atomic_write_bytes(cdir / f"chunk-{c:05d}.parquet", data)
+        atomic_write_bytes(cdir / chunk_name(c), data)
+        new.stored = True
 
     work = StudyChunks(study, model, table, size, len(chunks), thr, iso)
     executor = make_executor(work, client, log=log, progress=progress)

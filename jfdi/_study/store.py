@@ -1,8 +1,17 @@
-"""The results store: per-scenario rows of a chunk, and the chunk files they go to."""
+"""The results store: per-scenario rows of a chunk, and the chunk files they go to.
+
+A chunk file ``chunks/chunk-NNNNN.parquet`` (five digits or more) holds the consecutive
+scenarios ``[first, first + rows)``. Its parquet key-value metadata records ``first``,
+``rows`` and the SHA-256 of every byte before the parquet footer (the data pages), so a
+truncated, emptied or altered chunk is found without decoding it (:func:`verify_chunk`)."""
 
 from __future__ import annotations
 
+import hashlib
 import io
+import re
+import struct
+from pathlib import Path
 
 import numpy as np
 
@@ -82,11 +91,119 @@ def chunk_frame(
 def chunk_parquet(
     study: Study, model, isolator: Isolator, table, lo, hi, summary, thr, iso, first=None
 ):
-    """A chunk's rows (:func:`chunk_frame`) as parquet bytes; ``first``: the index of the
-    chunk's first scenario where ``table`` holds only the chunk (default: ``lo``)."""
+    """A chunk's rows (:func:`chunk_frame`) as parquet bytes with their checksum; ``first``:
+    the index of the chunk's first scenario where ``table`` holds only the chunk (default:
+    ``lo``)."""
     df = chunk_frame(study, model, isolator, table, lo, hi, summary, thr, iso)
-    if first is not None:
+    first = lo if first is None else first
+    if first != lo:
         df["scenario"] = np.arange(first, first + hi - lo, dtype=np.int64)
-    buf = io.BytesIO()
-    df.to_parquet(buf, index=False)
-    return buf.getvalue()
+    return frame_parquet(df, first)
+
+
+# -- chunk files ---------------------------------------------------------------------------------
+
+_FIRST, _ROWS, _SHA = b"jfdi.first", b"jfdi.rows", b"jfdi.sha256"
+_CHUNK_NAME = re.compile(r"chunk-(\d+)\.parquet")
+
+
+class ChunkError(Exception):
+    """A chunk file that is not what jfdi wrote (the message says how)."""
+
+
+def frame_parquet(df, first: int) -> bytes:
+    """``df`` (rows for scenarios ``first``, ``first + 1``, …) as parquet bytes whose
+    key-value metadata holds ``first``, the row count and the SHA-256 of the data pages."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    t = pa.Table.from_pandas(df, preserve_index=False)
+    sink = io.BytesIO()
+    writer = pq.ParquetWriter(sink, t.schema)
+    try:
+        writer.write_table(t)
+        data = sink.getvalue()  # everything before the footer, which close() writes
+        writer.add_key_value_metadata(
+            {
+                _FIRST: str(first),
+                _ROWS: str(t.num_rows),
+                _SHA: hashlib.sha256(data).hexdigest(),
+            }
+        )
+    finally:
+        writer.close()
+    out = sink.getvalue()
+    assert out.startswith(data) and _footer_start(out) == len(data)
+    return out
+
+
+def _footer_start(data: bytes) -> int:
+    (n,) = struct.unpack("<I", data[-8:-4])
+    return len(data) - 8 - n
+
+
+def chunk_name(c: int) -> str:
+    return f"chunk-{c:05d}.parquet"
+
+
+def chunk_number(path) -> int | None:
+    """The number of a chunk file's name, or None for another name."""
+    m = _CHUNK_NAME.fullmatch(Path(path).name)
+    return int(m.group(1)) if m else None
+
+
+def chunk_files(folder) -> list[Path]:
+    """The chunk files in ``folder``, by chunk number (not by name: ``chunk-100000`` comes
+    after ``chunk-99999``)."""
+    found = [(chunk_number(p), p) for p in Path(folder).glob("chunk-*.parquet")]
+    return [p for c, p in sorted((c, p) for c, p in found if c is not None)]
+
+
+def verify_chunk(path, lo: int | None = None, hi: int | None = None) -> tuple[int, int]:
+    """``(first, rows)`` of a chunk file after checking it: a whole parquet file whose data
+    matches its checksum (files from before checksums: every row readable, scenarios
+    consecutive) and, where given, holding exactly scenarios ``[lo, hi)``. Raises
+    :class:`ChunkError` saying what is wrong."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    try:
+        data = Path(path).read_bytes()
+    except OSError as e:
+        raise ChunkError(f"cannot be read ({e.strerror or type(e).__name__})") from None
+    if len(data) < 12 or data[:4] != b"PAR1" or data[-4:] != b"PAR1":
+        raise ChunkError("is empty or truncated (not a whole parquet file)")
+    if not 4 <= _footer_start(data) <= len(data) - 8:
+        raise ChunkError("is truncated or corrupted (bad parquet footer)")
+    try:
+        meta = pq.ParquetFile(pa.BufferReader(data)).metadata
+        kv = meta.metadata or {}
+        rows = meta.num_rows
+        if _SHA in kv:
+            if hashlib.sha256(data[: _footer_start(data)]).hexdigest() != kv[_SHA].decode():
+                raise ChunkError("is corrupted (its data does not match its checksum)")
+            first = int(kv[_FIRST])
+            if int(kv[_ROWS]) != rows:
+                raise ChunkError(f"holds {rows} rows, its metadata says {int(kv[_ROWS])}")
+        else:
+            t = pq.read_table(pa.BufferReader(data))
+            scen = t.column("scenario").to_numpy()
+            first = int(scen[0]) if rows else 0
+            if not np.array_equal(scen, np.arange(first, first + rows)):
+                raise ChunkError("holds scenarios that are not consecutive")
+    except ChunkError:
+        raise
+    except (pa.ArrowException, OSError, KeyError, ValueError, IndexError) as e:
+        why = str(e).splitlines()[0] if str(e) else type(e).__name__
+        raise ChunkError(f"is corrupted ({why})") from None
+    if lo is not None and (first, rows) != (lo, hi - lo):
+        raise ChunkError(f"holds scenarios {first}..{first + rows - 1}, expected {lo}..{hi - 1}")
+    return first, rows
+
+
+def model_digest(model) -> str:
+    """SHA-256 of a model's content (its bond graph), as spec.json's ``model_sha256``: an
+    edited model file must not mix its results with the old model's."""
+    graph = getattr(model, "graph", None)
+    key = repr(graph._key()) if graph is not None else repr(model)
+    return hashlib.sha256(key.encode()).hexdigest()
