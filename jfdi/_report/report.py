@@ -178,7 +178,9 @@ def _spec(out: Path, model, check_model: bool) -> int | None:
     expected, digest = spec.get("scenarios"), spec.get("model_sha256")
     if not (isinstance(expected, int) and not isinstance(expected, bool) and expected > 0):
         raise JfdiInputError(f"{spec_path}: corrupted ('scenarios' is not a positive integer)")
-    if check_model:
+    if digest is not None and not isinstance(digest, str):
+        raise JfdiInputError(f"{spec_path}: corrupted ('model_sha256' is not a string)")
+    if check_model and digest is not None:  # (folders of older versions may have none)
         from .._study.store import model_digest
 
         if digest != model_digest(model):
