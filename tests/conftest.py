@@ -1,3 +1,7 @@
+"""Test configuration: XLA flags and float64 before JAX starts, the hypothesis profiles, and
+the fixtures several test files share (a study run or a compile each; session scope builds
+it once for the whole suite)."""
+
 import os
 
 from jfdi import cpu_flags
@@ -25,3 +29,94 @@ settings.register_profile(
     suppress_health_check=[HealthCheck.too_slow],
 )
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "jfdi"))
+
+
+# -- shared fixtures ------------------------------------------------------------------------------
+# Each one runs or compiles something several test files use; session scope builds it once for
+# the whole suite (none of them is changed by the tests that read it).
+
+import types  # noqa: E402
+
+import equinox as eqx  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import pytest  # noqa: E402
+from helpers import BASE_STUDY, FAILING_STUDY, quiet  # noqa: E402
+
+import jfdi  # noqa: E402
+from jfdi._study import kernel  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def model():
+    """The paper's DC motor (files with another model define their own ``model``)."""
+    return jfdi.load_model("dc_motor")
+
+
+@pytest.fixture(scope="module", params=jfdi.builtin_models())
+def builtin(request):
+    """Each built-in model in turn."""
+    return jfdi.load_model(request.param)
+
+
+@pytest.fixture(scope="session")
+def short(model):
+    """1 s at dt = 10 ms with noise: ``single`` (jitted ``simulate`` with trajectories; one
+    scenario, or a states-major batch), ``vmapped`` (jitted vmap over a trailing batch axis,
+    at most one trace) and ``counted`` (its traced function). One compiled configuration for
+    the noise, batch and solver-failure tests."""
+    config = jfdi.SimConfig.make(1.0, 1e-2, noise=True)
+    # Healthy max |R_d| is ~0.02 J here (σ = 1e-3, dt = 10 ms).
+    det = jfdi.Detector(jnp.asarray(0.1), jnp.asarray([1e-3, 1e-1, 1.0]))
+
+    def run_vmapped(s):
+        return jax.vmap(lambda s: jfdi.simulate(model, s, config, det)[0], in_axes=-1)(s)
+
+    counted = eqx.debug.assert_max_traces(run_vmapped, max_traces=1)
+    return types.SimpleNamespace(
+        single=jax.jit(lambda s: jfdi.simulate(model, s, config, det, True)),
+        vmapped=jax.jit(counted),
+        counted=counted,
+    )
+
+
+@pytest.fixture(scope="session")
+def env(tmp_path_factory):
+    """The environment of ``jfdi`` subprocesses: one persistent JAX compilation cache."""
+    e = dict(os.environ)
+    e["JAX_COMPILATION_CACHE_DIR"] = str(tmp_path_factory.mktemp("jax-cache"))
+    e.pop("JAX_PLATFORM_NAME", None)
+    return e
+
+
+@pytest.fixture(scope="session")
+def studies(tmp_path_factory):
+    """A folder holding ``base.toml`` (``helpers.BASE_STUDY``); tests add their variants."""
+    d = tmp_path_factory.mktemp("studies")
+    (d / "base.toml").write_text(BASE_STUDY)
+    return d
+
+
+@pytest.fixture(scope="session")
+def base_run(studies, tmp_path_factory):
+    """The base study, uninterrupted, in this process: (results folder, summary)."""
+    out = tmp_path_factory.mktemp("runs") / "base"
+    summary = jfdi.run_study(studies / "base.toml", out, log=quiet)
+    return out, summary
+
+
+@pytest.fixture(scope="session")
+def failing_run(studies, tmp_path_factory):
+    """The failing study (``helpers.FAILING_STUDY``), with a kernel that counts its traces:
+    (results folder, summary, the traced chunk shapes)."""
+    traces = []
+
+    def counting(*args):
+        traces.append(args[1]["param"].shape)
+        return kernel._chunk_kernel(*args)
+
+    (studies / "failing.toml").write_text(FAILING_STUDY)
+    out = tmp_path_factory.mktemp("runs") / "failing"
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(kernel, "_kernel", eqx.filter_jit(counting))
+        summary = jfdi.run_study(studies / "failing.toml", out, log=quiet)
+    return out, summary, traces

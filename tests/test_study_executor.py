@@ -13,7 +13,7 @@ import equinox as eqx
 import numpy as np
 import pandas as pd
 import pytest
-from helpers import CLI_ENV
+from helpers import CLI_ENV, quiet
 
 import jfdi
 from jfdi._study import executors, kernel
@@ -106,10 +106,6 @@ sigma = [0.0, 0.001]
 calibration = 16
 window = 0.005
 """
-
-
-def quiet(*args, **kw):
-    pass
 
 
 def fast_study(path, chunk: int = 0):

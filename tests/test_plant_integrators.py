@@ -1,10 +1,8 @@
-"""Plant integrators and the measurement step (jfdi._plant), and the simulation settings'
-validation.
+"""The plant's integrator interface (jfdi._plant: ``RK4Plant`` init / step / states, the
+measurement step ``Sensors``), driven by hand with an event instant inside a sample interval.
 
-Covers: the integrator interface (init / step / states) driven by hand reproducing
-simulate's plant states, with an event instant inside a sample interval; the measurement
-step without noise; ``SimConfig`` rejecting unknown plants, booleans as numbers and bad
-counts with one-line ``JfdiInputError``s.
+Reference: the plant states ``simulate`` itself records for the same scenario (and, without
+noise, the measurement equal to the state).
 """
 
 from __future__ import annotations
@@ -12,7 +10,6 @@ from __future__ import annotations
 import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
-import pytest
 
 import jfdi
 from jfdi._plant.dynamics import Dynamics
@@ -51,39 +48,3 @@ def test_rk4_plant_by_hand_matches_simulate():
     xm, ym, u = sensors.measure(plant.states(state), jnp.asarray(config.n_steps), [])
     np.testing.assert_array_equal(np.asarray(xm), xs[-1])
     assert len(ym) == len(u) == model.n_inputs
-
-
-@pytest.mark.parametrize(
-    "kw, words",
-    [
-        (dict(plant="rk5"), ["plant", "rk4, diffrax"]),
-        (dict(dtype="float16"), ["dtype", "float32, float64"]),
-        (dict(substeps=0), ["substeps"]),
-        (dict(substeps=True), ["substeps"]),
-        (dict(noise=1), ["noise"]),
-        (dict(rtol=True), ["rtol"]),
-    ],
-)
-def test_simconfig_rejects_bad_settings(kw, words):
-    with pytest.raises(jfdi.JfdiInputError) as info:
-        jfdi.SimConfig.make(1.0, 1e-2, **kw)
-    msg = str(info.value)
-    assert "\n" not in msg
-    for w in words:
-        assert w in msg
-
-
-@pytest.mark.parametrize("t_end, dt", [(True, 0.1), (1.0, True)])
-def test_simconfig_rejects_boolean_times(t_end, dt):
-    with pytest.raises(jfdi.JfdiInputError):
-        jfdi.SimConfig.make(t_end, dt)
-    with pytest.raises(jfdi.JfdiInputError):
-        jfdi.SimConfig(t_end, dt)
-
-
-def test_simulate_rejects_unknown_record_name():
-    model = jfdi.load_model("dc_motor")
-    config = jfdi.SimConfig.make(0.01, 1e-3, noise=False)
-    detector = jfdi.Detector(jnp.asarray(np.inf), jnp.zeros(0))
-    with pytest.raises(jfdi.JfdiInputError, match="R_d"):
-        jfdi.simulate(model, jfdi.make_scenario(model), config, detector, record=("Rd",))

@@ -16,11 +16,6 @@ from jfdi._simulate import single
 
 
 @pytest.fixture(scope="module")
-def model():
-    return jfdi.load_model("dc_motor")
-
-
-@pytest.fixture(scope="module")
 def table(model):
     return jfdi.isolation_table(model)
 

@@ -1,6 +1,12 @@
-"""The validation layer (``jfdi._validate``) and its consumers, by what is validated: single
-values, study files and ``Study(...)``, model files and the builder, the CLI flags, and the
-TOML round trip. Every refusal is one line naming the file, the section and the field."""
+"""Validation of study files and ``Study(...)`` (jfdi._study.spec on jfdi._validate): every bad
+value the redesign issue found, booleans for numbers, floats for counts, unknown keys, absurd
+sizes, missing keys; the Python constructor validating and normalising like the file; and
+the TOML round trip of valid studies.
+
+References: the expected one-line error (``s.toml: [section] field: ...``) per case; for
+valid studies, the study re-read from its own TOML (every built-in study, and hypothesis
+over random valid study dicts, one numeric field then mutated to a bad value).
+"""
 
 from __future__ import annotations
 
@@ -8,98 +14,14 @@ import math
 import tomllib
 
 import pytest
-import tomli_w
-from helpers import run_cli
+from helpers import SMALL_STUDY
 from hypothesis import given, settings, strategies as st
 
 import jfdi
-from jfdi import _validate as V
-from jfdi._io import to_toml
-
-# -- single values ------------------------------------------------------------------------------
-
-
-@pytest.mark.parametrize("bad", [True, False, "1", None, [1.0], float("nan"), float("inf")])
-def test_number_refuses_non_numbers(bad):
-    with pytest.raises(V.Invalid):
-        V.number(bad)
-
-
-@pytest.mark.parametrize("bad", [1.0, 1.5, True, "3", None, float("inf")])
-def test_a_count_is_an_integer(bad):
-    with pytest.raises(V.Invalid, match="integer"):
-        V.integer(bad)
-
-
-@pytest.mark.parametrize("bad", [0, 1, "false", "true", None, 0.0])
-def test_boolean_is_true_or_false(bad):
-    with pytest.raises(V.Invalid, match="true or false"):
-        V.boolean(bad)
-
-
-def test_numbers_are_bounded():
-    assert V.number(1e150) == 1e150
-    for bad in (1e151, -1e300, 1e300):
-        with pytest.raises(V.Invalid, match="at most 1e\\+150"):
-            V.number(bad)
-    assert V.number(1e-300) == 1e-300  # tiny is fine unless it is a divisor
-    with pytest.raises(V.Invalid, match="at least 1e-150"):
-        V.number(1e-300, tiny=True)
-
-
-def test_integers_keep_their_type():
-    assert V.integer(3) == 3 and type(V.integer(3)) is int
-    assert type(V.number(3)) is float
-
-
-@pytest.mark.parametrize("good", ["R1", "_x", "a.b", "Ra", "x_2.y"])
-def test_names_rule_accepts(good):
-    assert V.name(good) == good
-
-
-@pytest.mark.parametrize("bad", ["R 2", "Ω1", "", "R|a", "1a", "a-b", "a=b", 5, None])
-def test_names_rule_refuses(bad):
-    with pytest.raises(V.Invalid, match=r"\[A-Za-z_\]"):
-        V.name(bad)
-
-
-@pytest.mark.parametrize("bad", ["t", "R_d", "r_x", "x_H_p", "x_true_p", "u_V", "y_V"])
-def test_reserved_state_names(bad):
-    with pytest.raises(V.Invalid, match="reserved"):
-        V.state_name(bad)
-    assert V.state_name("x_H") == "x_H" and V.state_name("tt") == "tt"
-
-
-def test_choice_names_the_allowed_values():
-    with pytest.raises(V.Invalid) as info:
-        V.choice("measurd", ("measured", "parallel"))
-    assert str(info.value) == "must be one of measured, parallel (got 'measurd')"
-
-
-def test_fault_spec():
-    assert V.fault_spec("b=1.0@3.5") == ("b", 1.0, 3.5, None)
-    assert V.fault_spec(" Ra = 1.5@0.5:1.5 ") == ("Ra", 1.5, 0.5, 1.5)
-    for bad in ("R|a=1@0.5", "R 2=1@0.5", "Ω1=1@0.5", "=1@0.5", "b=x@1", "b=1@nan", "b=1e300@1"):
-        with pytest.raises(V.Invalid):
-            V.fault_spec(bad)
-
-
-# -- study files and Study(...) -----------------------------------------------------------------
-
-BASE = dict(
-    name="v",
-    model="dc_motor",
-    t_end=1.0,
-    dt=0.01,
-    max_step=0.01,
-    scenarios=16,
-    chunk=16,
-    detector={"calibration": 16},
-)
 
 
 def study_error(change: dict) -> str:
-    d = {**BASE}
+    d = {**SMALL_STUDY}
     for k, v in change.items():
         if isinstance(v, dict) and isinstance(d.get(k), dict):
             d[k] = {**d[k], **v}
@@ -262,7 +184,7 @@ def test_other_bad_values(change, where):
 
 
 def test_missing_required_key():
-    d = dict(BASE)
+    d = dict(SMALL_STUDY)
     del d["dt"]
     with pytest.raises(jfdi.JfdiInputError, match="missing 'dt'"):
         jfdi.Study.from_dict(d, source="s.toml")
@@ -304,193 +226,7 @@ def test_python_constructor_normalises():
     assert s.sources == (("Va", 6.0),) and s.parameters == ("b",)
 
 
-# -- model files and the builder ----------------------------------------------------------------
-
-
-def motor(**elements):
-    data = {
-        "name": "m",
-        "bonds": [["V", "s"], ["s", "R1"], ["s", "L1"]],
-        "elements": {
-            "V": {"type": "Se", "value": 1.0},
-            "s": {"type": "1"},
-            "R1": {"type": "R", "value": 2.0},
-            "L1": {"type": "I", "value": 0.5, "state": "p"},
-        },
-    }
-    data["elements"].update(elements)
-    return data
-
-
-def renamed(old: str, new: str) -> dict:
-    data = motor()
-    data["elements"] = {(new if k == old else k): v for k, v in data["elements"].items()}
-    data["bonds"] = [[new if e == old else e for e in b] for b in data["bonds"]]
-    return data
-
-
-def model_error(data) -> str:
-    text = tomli_w.dumps(data)
-    with pytest.raises(jfdi.ModelError) as info:
-        jfdi.BondGraph.from_dict(tomllib.loads(text), source="m.toml").to_model()
-    msg = str(info.value)
-    assert "\n" not in msg and msg.startswith("m.toml: "), msg
-    return msg
-
-
-@pytest.mark.parametrize("bad", ["R 2", "Ω1", "", "R|a", "2R"])
-def test_element_names_rule(bad):
-    msg = model_error(renamed("R1", bad))
-    assert f"element {bad!r}" in msg
-
-
-def test_element_names_rule_in_the_builder():
-    with pytest.raises(jfdi.ModelError, match="element 'R 2'"):
-        jfdi.BondGraph("b").add("R 2", "R", 1.0)
-
-
-def test_junction_names_are_free():
-    model = jfdi.BondGraph.from_dict(renamed("s", "1a")).to_model()
-    assert model.parameter_names  # compiles
-
-
-@pytest.mark.parametrize("state", ["t", "R_d", "r_x", "x_H_p", "x_true_p", "u_V", "y_V"])
-def test_reserved_state_names_in_models(state):
-    msg = model_error(motor(L1={"type": "I", "value": 0.5, "state": state}))
-    assert "element 'L1'" in msg and "reserved" in msg
-
-
-def test_element_name_that_is_a_reserved_state():
-    data = renamed("L1", "t")
-    del data["elements"]["t"]["state"]
-    msg = model_error(data)
-    assert "element 't'" in msg and "give 'state'" in msg
-
-
-@pytest.mark.parametrize(
-    "element, spec, words",
-    [
-        ("R1", {"type": "R", "value": True}, ["value", "finite number"]),
-        ("R1", {"type": "R", "value": 1e300}, ["value", "1e+150"]),
-        ("R1", {"type": "R", "value": 1e-300}, ["value", "1e-150"]),
-        ("L1", {"type": "I", "value": 0.5, "state": "p", "initial": 1e300}, ["initial"]),
-        ("L1", {"type": "I", "value": 0.5, "state": "p", "initial": True}, ["initial"]),
-        ("V", {"type": "Se", "value": 1e300}, ["value"]),
-        ("V", {"type": "Se", "value": True}, ["value"]),
-        ("V", {"type": "Se", "value": 1.0, "signal": "square"}, ["one of constant"]),
-        ("V", {"type": "Se", "value": 1.0, "signal": "sine", "amplitude": 1.0}, ["frequency"]),
-        ("V", {"type": "Se", "value": 1.0, "signal": "step", "at": -1.0}, ["at"]),
-        ("R1", {"type": "R", "value": 1.0, "colour": "red"}, ["unknown key 'colour'"]),
-        ("L1", {"type": "I", "value": 0.5, "state": 5}, ["state"]),
-    ],
-)
-def test_bad_element_values(element, spec, words):
-    msg = model_error(motor(**{element: spec}))
-    assert f"element {element!r}" in msg
-    for w in words:
-        assert w in msg, msg
-
-
-def test_bad_top_level():
-    assert "unknown key 'nmae'" in model_error({**motor(), "nmae": "x"})
-    assert "name:" in model_error({**motor(), "name": 5})
-    assert "description:" in model_error({**motor(), "description": 5})
-
-
-# -- the CLI ------------------------------------------------------------------------------------
-
-
-def one_line(code: int, err: str) -> str:
-    assert code == 2, err
-    assert "Traceback" not in err
-    lines = err.strip().splitlines()
-    assert len(lines) == 1, err
-    assert lines[0].startswith("jfdi: error: ")
-    return lines[0]
-
-
-def write_study(tmp_path, change: dict):
-    d = {**BASE, **change}
-    path = tmp_path / "x.toml"
-    path.write_text(tomli_w.dumps(d), "utf-8")
-    return path
-
-
-@pytest.mark.parametrize(
-    "change, where",
-    [
-        ({"detector": {"form": "measurd"}}, "[detector] form: must be one of measured, parallel"),
-        ({"faults": {"magnitude": [True]}}, "[faults] magnitude:"),
-        ({"noise": {"sigma": [True]}}, "[noise] sigma:"),
-        ({"noise": {"sigma": 1e300}}, "[noise] sigma:"),
-        ({"detector": {"isolation_thresholds": [math.inf] * 3}}, "isolation_thresholds:"),
-        ({"scenarios": 1.0}, "scenarios:"),
-    ],
-)
-def test_cli_run_bad_study(tmp_path, capsys, change, where):
-    from jfdi._cli import main
-
-    path = write_study(tmp_path, change)
-    out = tmp_path / "out"
-    code = main(["run", str(path), "--out", str(out)])
-    captured = capsys.readouterr()
-    line = one_line(code, captured.err)
-    assert f"{path}: " in line and where in line
-    assert captured.out == ""
-    assert not out.exists()
-
-
-@pytest.mark.parametrize(
-    "flags, words",
-    [
-        (["run", "--scenarios", "1.5"], ["--scenarios", "integer"]),
-        (["run", "--scenarios", "0"], ["--scenarios", "positive"]),
-        (["run", "--scenarios", "1e12"], ["--scenarios"]),
-        (["run", "--scenarios", str(10**12)], ["--scenarios", "at most"]),
-        (["simulate", "dc_motor", "--t-end", "1", "--dt", "0.01", "--noise", "1e300"], ["--noise"]),
-        (["simulate", "dc_motor", "--t-end", "1", "--dt", "0.01", "--seed", "1.5"], ["--seed"]),
-        (["simulate", "dc_motor", "--t-end", "1", "--dt", "0.01", "--seed", "-1"], ["--seed"]),
-        (["simulate", "dc_motor", "--t-end", "1", "--dt", "0.01", "--fault", "R|a=1@0.5"], []),
-        (["simulate", "dc_motor", "--t-end", "1", "--dt", "0.01", "--threshold", "0"], []),
-        (["simulate", "dc_motor", "--t-end", "1", "--dt", "0.01", "--window", "-1"], []),
-        (["simulate", "dc_motor", "--t-end", "1", "--dt", "0.01", "--window", "0.001"], ["dt"]),
-        (["simulate", "dc_motor", "--t-end", "1", "--dt", "0.01", "--fault", "k=0@0.5"], ["sign"]),
-        (["simulate", "dc_motor", "--t-end", "1", "--dt", "0.01", "--fault", "k=-1@0.5"], ["sign"]),
-        (["simulate", "dc_motor", "--t-end", "inf", "--dt", "0.01"], ["--t-end", "finite"]),
-    ],
-)
-def test_cli_bad_flags(tmp_path, capsys, flags, words):
-    from jfdi._cli import main
-
-    out = tmp_path / ("x.csv" if flags[0] == "simulate" else "dir")
-    code = main([*flags, "--out", str(out)])
-    captured = capsys.readouterr()
-    line = one_line(code, captured.err)
-    for w in words:
-        assert w in line, line
-    assert captured.out == ""
-    assert list(tmp_path.iterdir()) == []
-
-
-def test_cli_subprocess_one_line(tmp_path):
-    """The real process: ``--scenarios 1.5`` and a bad study file, exit 2, one line, no DIR."""
-    r = run_cli("run", "--scenarios", "1.5", "--out", tmp_path / "a")
-    assert "--scenarios" in one_line(r.returncode, r.stderr)
-    path = write_study(tmp_path, {"detector": {"form": "measurd"}})
-    r = run_cli("run", path, "--out", tmp_path / "b")
-    assert "[detector] form" in one_line(r.returncode, r.stderr)
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["x.toml"]
-
-
-# -- TOML writing and the round trip ------------------------------------------------------------
-
-
-def test_to_toml_refuses_non_finite():
-    for bad in (math.nan, math.inf, -math.inf):
-        with pytest.raises(ValueError, match="non-finite"):
-            to_toml({"detector": {"threshold": bad}})
-        with pytest.raises(ValueError, match="non-finite"):
-            to_toml({"sigma": [0.0, bad]})
+# -- the round trip ----------------------------------------------------------------------------
 
 
 @pytest.mark.parametrize("name", jfdi.builtin_studies())
@@ -503,6 +239,8 @@ def test_builtin_studies_round_trip(tmp_path, name):
 
 
 finite = st.floats(-1e3, 1e3, allow_nan=False, allow_infinity=False)
+
+
 positive = st.floats(1e-3, 1e3, allow_nan=False, allow_infinity=False)
 
 

@@ -24,11 +24,6 @@ from jfdi._scenario.faults import (
 )
 
 
-@pytest.fixture(scope="module")
-def model():
-    return jfdi.load_model("dc_motor")
-
-
 def test_public_names_live_in_scenario():
     assert jfdi.FaultSpec is FaultSpec
     assert jfdi.make_faults is fv.make_faults
