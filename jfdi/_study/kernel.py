@@ -1,12 +1,18 @@
 """The chunk kernel: one chunk of scenarios as one compiled batch program, split over the local
-devices and, on CPU, run on each device in passes of one lane count; and the runner that pads
-chunks to that layout and feeds them to the kernel.
+devices and, on CPU, run on each device in passes of one fixed lane count; and the runner that
+pads chunks to that layout and feeds them to the kernel.
 
-Layout of a chunk of n scenarios on D devices with at most L lanes per pass
-(:func:`lane_layout`): each device gets ceil(n / D) lanes, run in P = ceil(that / L) passes
-of ceil(that / P) lanes; the chunk is padded with healthy noise-free lanes to D · P · lanes
-and the padding sliced off the results. Every chunk of a study has one layout, so the kernel
-compiles once per study, for any scenario count, chunk size and device count.
+Layout of a chunk of n scenarios on D devices (:func:`lane_layout`): on CPU, each device gets
+P = ceil(ceil(n / D) / L) passes of exactly L = ``CPU_LANES`` lanes; elsewhere one pass of
+ceil(n / D) lanes. The chunk is padded with healthy noise-free lanes to D · P · lanes and the
+padding sliced off the results. Every chunk of a study has one layout, so the kernel compiles
+once per study, for any scenario count, chunk size and device count.
+
+Why a fixed lane count on CPU: XLA compiles the time loop for the lane count it is given,
+and a program for another count may round differently (measured: one-lane passes gave other
+float64 bits than wider passes in a few per cent of the paper study's scenarios). With every
+pass at L lanes, every scenario of every study runs in the same compiled pass, whatever the
+chunk size and device count: the results are bit-identical across them on one machine.
 """
 
 from __future__ import annotations
@@ -29,10 +35,12 @@ from .spec import Study
 
 CALIBRATION_OFFSET = 1 << 31  # calibration scenarios use indices no study scenario uses
 
-# Lanes per pass of the time loop on CPU: the loop's working set (a few dozen per-lane
-# arrays) then stays in the core's cache (benchmarks/README.md has the measurements). GPUs
-# run all of a device's lanes in one pass.
-CPU_LANES = 256
+# Lanes of every pass of the time loop on CPU (padded): one compiled pass for every chunk size
+# and device count (see the module docstring), and a working set (a few dozen per-lane arrays)
+# that stays in the core's cache; 64 lanes per pass ran as fast as 256 per lane
+# (benchmarks/README.md), and pad a small chunk less. GPUs run all of a device's lanes in
+# one pass.
+CPU_LANES = 64
 
 
 @dataclasses.dataclass(frozen=True)
@@ -49,18 +57,19 @@ class LaneLayout:
         return self.devices * self.passes * self.lanes
 
 
-def lane_layout(n: int, devices: int | None = None, max_lanes: int | None = -1) -> LaneLayout:
+def lane_layout(n: int, devices: int | None = None, pass_lanes: int | None = -1) -> LaneLayout:
     """The layout of a chunk of ``n`` scenarios on ``devices`` (default: the local devices)
-    with at most ``max_lanes`` lanes per pass (``None``: one pass; default: ``CPU_LANES`` on
-    CPU, one pass elsewhere). The fewest passes, then the fewest lanes per pass; a padded
-    chunk has the layout of the chunk it was padded from."""
+    in passes of exactly ``pass_lanes`` lanes (``None``: one pass of each device's share;
+    default: ``CPU_LANES`` on CPU, one pass elsewhere). A padded chunk has the layout of the
+    chunk it was padded from."""
     if devices is None:
         devices = len(jax.devices())
-    if max_lanes == -1:
-        max_lanes = CPU_LANES if jax.default_backend() == "cpu" else None
+    if pass_lanes == -1:
+        pass_lanes = CPU_LANES if jax.default_backend() == "cpu" else None
     per_device = -(-max(n, 1) // devices)
-    passes = 1 if max_lanes is None else -(-per_device // max_lanes)
-    return LaneLayout(devices, passes, -(-per_device // passes))
+    if pass_lanes is None:
+        return LaneLayout(devices, 1, per_device)
+    return LaneLayout(devices, -(-per_device // pass_lanes), pass_lanes)
 
 
 def _xp(a):
@@ -83,7 +92,7 @@ def chunk_size(study: Study, model) -> int:
     resume and distribution have several chunks), at least 256 lanes and at most 2048 or what
     2 % of free memory holds (the kernel keeps O(states + grid) numbers per lane, nothing per
     step), rounded up to its padded layout (no lane of a chunk is padding but the last
-    chunk's)."""
+    chunk's) and at most the study."""
     if study.chunk:
         return int(study.chunk)
     per_lane = 8 * (40 * model.n_states + 8 * model.n_inputs + 2 * study.grid + 64)
@@ -93,7 +102,7 @@ def chunk_size(study: Study, model) -> int:
         avail = 1 << 30
     cap = int(max(256, min(2048, avail * 0.02 // per_lane)))
     size = min(cap, max(256, -(-study.scenarios // 8)), max(study.scenarios, 1))
-    return lane_layout(size).size
+    return min(lane_layout(size).size, max(study.scenarios, 1))
 
 
 def _chunk_kernel(model, arrays, config, detector):
