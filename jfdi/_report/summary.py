@@ -18,7 +18,9 @@ ROC_POINTS = 400  # the summary's ROC is thinned to about this many points (the 
 
 @dataclasses.dataclass
 class _Columns:
-    """The columns every section reads, as numpy arrays (``ok``: the scenario finished)."""
+    """The columns every section reads, as numpy arrays (``ok``: the scenario finished with a
+    finite score; the engine marks a non-finite one failed, and a row that says "ok" with a
+    NaN score, e.g. from an older engine, is not counted as finished either)."""
 
     df: object
     ok: np.ndarray
@@ -29,11 +31,12 @@ class _Columns:
 
     @classmethod
     def of(cls, df) -> _Columns:
+        score = df["score"].to_numpy(float)
         return cls(
             df,
-            (df["status"] == "ok").to_numpy(),
+            (df["status"] == "ok").to_numpy() & np.isfinite(score),
             (df["fault"] != "none").to_numpy(),
-            df["score"].to_numpy(float),
+            score,
             df["detected"].to_numpy(bool),
             df["noise"].to_numpy(float),
         )

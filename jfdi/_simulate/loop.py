@@ -188,16 +188,45 @@ def _iteration(parts: Pipeline, names: tuple, c: LoopState, k, per_step):
     return state, (_record(parts, names, x, sample, state) if names else None)
 
 
-def _summary(parts: Pipeline, c: LoopState, ok) -> Summary:
-    """The per-scenario results; a scenario whose plant went non-finite is NaN throughout."""
-    mon = c.monitor
-    bad = ~mon.finite
-    status = jnp.where(bad, Status.NONFINITE, Status.OK).astype(jnp.int32)
+def _finite_all(lanes: list, batch):
+    out = jnp.ones(batch, bool)
+    for v in lanes:
+        out = out & jnp.isfinite(v)
+    return out
+
+
+def _status(parts: Pipeline, c: LoopState, ok):
+    """Each lane's :class:`Status` and whether its numbers are finite. The plant's finiteness
+    is tracked in the loop; the rest is read off the carried reductions at the end: a NaN
+    ever seen stays NaN in a running maximum (``jnp.maximum`` propagates it) and an
+    infinity stays infinite, so the maxima (and R_d's last value) are finite exactly when
+    every sample was. The most upstream failure is the one reported."""
+    mon, batch = c.monitor, parts.batch
+    energy = jnp.isfinite(mon.score) & jnp.isfinite(c.energy.residual)
+    checks = (  # lowest priority first
+        (Status.NONFINITE_RESIDUAL, _finite_all(mon.r_max, batch)),
+        (Status.NONFINITE_ENERGY, energy & jnp.isfinite(c.energy.energy_in)),
+        (Status.NONFINITE_MEASUREMENT, _finite_all(mon.x_max, batch)),
+        (Status.NONFINITE, mon.finite),
+    )
+    status = jnp.full(batch, Status.OK, jnp.int32)
+    finite = jnp.ones(batch, bool)
+    for code, good in checks:
+        status = jnp.where(good, status, code).astype(jnp.int32)
+        finite = finite & good
     if ok is not None:  # max steps or another solver failure: say so
         status = jnp.where(ok, status, Status.SOLVER).astype(jnp.int32)
+    return status, finite
+
+
+def _summary(parts: Pipeline, c: LoopState, ok) -> Summary:
+    """The per-scenario results; a scenario with a non-finite plant state, measurement or
+    residual is a failure (its status says which) and NaN throughout."""
+    mon = c.monitor
+    status, finite = _status(parts, c, ok)
 
     def mask(v):
-        return jnp.where(bad, jnp.nan, v)
+        return jnp.where(finite, v, jnp.nan)
 
     batch, dtype = parts.batch, parts.dt.dtype
     return Summary(

@@ -1,0 +1,288 @@
+"""Issue 12, wrong numbers: a non-finite score, residual or measurement is a failed scenario
+that says which (never "ok"), calibration never yields a non-finite threshold, the summary
+never counts NaN scores; and float64/float32 results are bit-identical for any chunk size and
+XLA device count on one machine."""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import sys
+import types
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+import pandas as pd
+import pytest
+
+import jfdi
+from jfdi import ScenarioTable
+from jfdi._bondgraph.signatures import isolation_table
+from jfdi._detect.calibration import calibrate_thresholds
+from jfdi._detect.isolation import Isolator
+from jfdi._detect.monitor import Monitor
+from jfdi._errors import JfdiInputError
+from jfdi._report.summary import summarize
+from jfdi._simulate.loop import _status
+from jfdi._simulate.status import STATUS, Status
+from jfdi._stats.metrics import roc_auc
+from jfdi._study import kernel
+from jfdi._study.store import chunk_frame
+
+ROOT = Path(__file__).resolve().parent.parent
+
+# -- non-finite numbers are failures -----------------------------------------------------------
+
+
+def test_status_messages_keep_the_pinned_ones():
+    assert STATUS[:3] == ("ok", "non-finite state", "solver failed")
+    assert len(set(STATUS)) == len(STATUS) == len(Status)
+    assert [s.message for s in Status] == list(STATUS)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_running_maxima_keep_a_non_finite_sample(bad):
+    """The end-of-run check relies on it: a NaN or infinity seen once stays in the maxima."""
+    mon = Monitor(jnp.asarray(1.0), jnp.asarray([0.5, 2.0]))
+    st = mon.init([jnp.zeros(2)], (2,), jnp.float64)
+    for k, v in enumerate([0.1, bad, 0.2, 0.3]):
+        rd = jnp.asarray([v, 0.1])
+        st = mon.step(st, k * 0.1, rd, [rd], [rd])
+    for got in (st.score, st.r_max[0], st.x_max[0]):
+        got = np.asarray(got)
+        assert not np.isfinite(got[0]) and got[1] == 0.1
+        assert np.isnan(got[0]) == bool(np.isnan(bad))
+
+
+def _loop_state(score=0.0, rd=0.0, e_in=1.0, r=0.0, x=1.0, plant=True):
+    """The parts of a finished loop's state that :func:`_status` reads, one lane each."""
+    a = lambda v: jnp.asarray([v], jnp.float64)  # noqa: E731
+    monitor = types.SimpleNamespace(
+        score=a(score), r_max=[a(0.0), a(r)], x_max=[a(x), a(1.0)], finite=jnp.asarray([plant])
+    )
+    energy = types.SimpleNamespace(residual=a(rd), energy_in=a(e_in))
+    return types.SimpleNamespace(monitor=monitor, energy=energy)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+@pytest.mark.parametrize(
+    "field, status",
+    [
+        ("score", Status.NONFINITE_ENERGY),
+        ("rd", Status.NONFINITE_ENERGY),
+        ("e_in", Status.NONFINITE_ENERGY),
+        ("r", Status.NONFINITE_RESIDUAL),
+        ("x", Status.NONFINITE_MEASUREMENT),
+    ],
+)
+def test_each_non_finite_reduction_names_its_failure(field, status, bad):
+    parts = types.SimpleNamespace(batch=(1,))
+    code, finite = _status(parts, _loop_state(**{field: bad}), None)
+    assert int(code[0]) == status and not bool(finite[0])
+    code, finite = _status(parts, _loop_state(), None)
+    assert int(code[0]) == Status.OK and bool(finite[0])
+    # The most upstream failure is reported: the plant, then the measurements.
+    code, _ = _status(parts, _loop_state(plant=False, **{field: bad}), None)
+    assert int(code[0]) == Status.NONFINITE
+    code, _ = _status(parts, _loop_state(score=bad, r=bad, x=bad), None)
+    assert int(code[0]) == Status.NONFINITE_MEASUREMENT
+
+
+def _healthy_table(noise) -> ScenarioTable:
+    n = len(noise)
+    nan = np.full(n, np.nan)
+    return ScenarioTable(
+        np.full(n, -1),
+        np.full(n, -1),
+        np.zeros(n),
+        nan,
+        nan.copy(),
+        np.asarray(noise),
+        np.ones((7, n)),
+    )
+
+
+SHORT = dict(name="nf", model="dc_motor", t_end=0.05, dt=0.001, noise=(0.001,), threshold=1.0)
+
+
+def test_overflowing_noise_fails_the_scenario_and_spares_its_mates():
+    """σ = 1e300 (beyond what a study file accepts; the kernel must be safe anyway): the
+    noisy measurements stay finite but R_d overflows to NaN. Those lanes fail with their
+    numbers NaN; the other lanes keep exactly the bits they have without them."""
+    model = jfdi.load_model("dc_motor")
+    study = jfdi.Study(scenarios=6, isolation_thresholds=(1.0,) * 3, **SHORT)
+    noise = [0.001, 1e300, 1e200, 0.0, 1e300, 0.001]
+    runner = kernel.make_runner(study, model, 1.0, len(noise))
+    s = runner.run(_healthy_table(noise), 0, len(noise))
+    bad = np.asarray(noise) > 1e150
+    assert [STATUS[c] for c in s.status[bad]] == ["non-finite energy residual"] * 3
+    assert (s.status[~bad] == Status.OK).all()
+    for name in ("score", "alarm", "energy_in", "rd_final"):
+        assert np.isnan(getattr(s, name)[bad]).all(), name
+    for name in ("crossings", "r_max", "x_max"):
+        assert np.isnan(getattr(s, name)[:, bad]).all(), name
+    assert np.isfinite(s.score[~bad]).all() and np.isfinite(s.r_max[:, ~bad]).all()
+    # Lanes 0, 3, 5 alone (same keys: index_offset) give the same bits.
+    for lane in np.nonzero(~bad)[0]:
+        alone = runner.run(_healthy_table([noise[lane]]), 0, 1, index_offset=int(lane))
+        assert alone.score.tobytes() == s.score[lane : lane + 1].tobytes()
+        assert alone.r_max.tobytes() == s.r_max[:, lane : lane + 1].tobytes()
+
+
+def test_summary_counts_no_nan_score(tmp_path):
+    """Healthy lanes with overflowing noise fail; the summary's ROC is the finite runs' (not
+    a perfect 1.0 from NaN healthy scores), and a row that claims "ok" with a NaN score is
+    counted failed."""
+    model = jfdi.load_model("dc_motor")
+    names = model.parameter_names
+    n = 16
+    study = jfdi.Study(scenarios=n, isolation_thresholds=(1e-3,) * 3, **SHORT)
+    b = names.index("b")
+    p = np.where(np.arange(n) % 2 == 1, b, -1)
+    onset = np.where(p >= 0, 0.02, np.nan)
+    noise = np.where(np.arange(n) % 4 == 0, 1e300, 0.001)  # half of the healthy runs
+    table = ScenarioTable(
+        p,
+        np.where(p >= 0, 0, -1),
+        np.where(p >= 0, 0.3, 0.0),
+        onset,
+        onset.copy(),
+        noise,
+        np.ones((7, n)),
+    )
+    thr, iso = 1e-3, np.full(3, 1e-3)
+    s = kernel.make_runner(study, model, thr, n).run(table, 0, n)
+    isolator = Isolator.of(isolation_table(model), names)
+    df = chunk_frame(study, model, isolator, table, 0, n, s, thr, iso)
+    failed = df["status"] != "ok"
+    assert (failed == (noise > 1)).all()
+    assert (df.loc[failed, "status"] == "non-finite energy residual").all()
+    assert df.loc[failed, "score"].isna().all() and not df.loc[failed, "detected"].any()
+    got = summarize(df, study, model, isolation_table(model))
+    ok = ~failed
+    pos = df.loc[ok & (df["fault"] != "none"), "score"].to_numpy()
+    neg = df.loc[ok & (df["fault"] == "none"), "score"].to_numpy()
+    assert got["failed"] == failed.sum() and got["healthy"] == len(neg) == 4
+    assert got["roc_auc"] == roc_auc(pos, neg)
+    # A results file from an engine that wrote "ok" next to a NaN score: not counted.
+    legacy = df.copy()
+    legacy["status"] = "ok"
+    again = summarize(legacy, study, model, isolation_table(model))
+    assert again["failed"] == got["failed"] and again["roc_auc"] == got["roc_auc"]
+
+
+def _cal(score, r_max=None, x_max=None, e_in=None, **kw):
+    n = len(score)
+    r_max = np.full((3, n), 1e-3) if r_max is None else r_max
+    x_max = np.ones((3, n)) if x_max is None else x_max
+    e_in = np.ones(n) if e_in is None else e_in
+    return calibrate_thresholds(np.asarray(score, float), r_max, x_max, e_in, **kw)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+@pytest.mark.parametrize("where", ["score", "r_max", "x_max", "e_in"])
+def test_calibration_refuses_non_finite_healthy_results(where, bad):
+    args = {"score": np.ones(8)}
+    if where != "score":
+        args[where] = np.ones((3, 8)) if where != "e_in" else np.ones(8)
+    v = args[where]
+    v[..., 2] = bad
+    with pytest.raises(JfdiInputError) as e:
+        _cal(**args, source="my.toml")
+    msg = str(e.value)
+    assert "\n" not in msg and msg.startswith("my.toml: calibration: 1 of 8 healthy runs")
+
+
+def test_calibration_refuses_an_overflowing_threshold():
+    r_max = np.full((3, 8), 1.5e308)  # finite, but the margin 1.5 × it is not
+    with pytest.raises(JfdiInputError, match="isolation threshold of state 0 overflows"):
+        _cal(np.ones(8), r_max=r_max, source="s")
+    with pytest.raises(JfdiInputError, match="detection threshold overflows"):
+        _cal(np.ones(8), e_in=np.full(8, 1e308), energy_floor=1e10)
+    got = _cal(np.ones(8))
+    assert math.isfinite(got.detection) and all(map(math.isfinite, got.isolation))
+
+
+# -- bit-identical for any chunk size and device count -----------------------------------------
+
+CHUNKS = (0, 1, 2, 7, 64, 96)
+
+
+def _study(dtype: str, chunk: int):
+    """The paper study, small: 96 scenarios over 1 s (faults inside it)."""
+    return jfdi.load_study("paper_dc_motor").replace(
+        scenarios=96,
+        t_end=1.0,
+        onset=(0.2, 0.7),
+        drift_duration=(0.05, 0.3),
+        window=0.1,
+        calibration=32,
+        examples=(),
+        dtype=dtype,
+        chunk=chunk,
+    )
+
+
+def _run_all(dtype: str, chunks, out: Path) -> None:
+    for c in chunks:
+        jfdi.run_study(_study(dtype, c), out / f"{dtype}-{c}", progress=False, log=lambda *a: None)
+
+
+def _frame_bytes(path: Path) -> dict:
+    df = pd.read_parquet(path / "scenarios.parquet")
+    out = {}
+    for c in df.columns:
+        v = df[c].to_numpy()
+        if v.dtype == object and len(v) and isinstance(v[0], np.ndarray):
+            v = np.stack(v)
+        out[c] = v.tobytes() if v.dtype.kind in "fiub" else tuple(v)
+    return out
+
+
+def _in_subprocess(devices: int, dtype: str, chunks, out: Path) -> None:
+    code = (
+        "import os, sys, jfdi\n"
+        f"os.environ['XLA_FLAGS'] = jfdi.cpu_flags(devices={devices})\n"
+        "import jax\n"
+        "jax.config.update('jax_enable_x64', True)\n"
+        f"assert len(jax.devices()) == {devices}\n"
+        "sys.path.insert(0, sys.argv[1])\n"
+        "from test_reliability_numbers import _run_all\n"
+        f"_run_all({dtype!r}, {tuple(chunks)!r}, __import__('pathlib').Path(sys.argv[2]))\n"
+    )
+    env = {**os.environ, "JAX_PLATFORMS": "cpu", "PYTHONPATH": str(ROOT)}
+    env.pop("XLA_FLAGS", None)
+    p = subprocess.run(
+        [sys.executable, "-c", code, str(Path(__file__).parent), str(out)],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=ROOT,
+        timeout=900,
+    )
+    assert p.returncode == 0, p.stderr[-3000:]
+
+
+@pytest.mark.parametrize("dtype", ["float64", "float32"])
+def test_results_are_bit_identical_for_any_chunk_size_and_device_count(dtype, tmp_path):
+    """The study at chunk = 0, 1, 2, 7, 64, 96 in this process (one XLA device) and with 2 and
+    3 devices: every column of scenarios.parquet byte for byte, and the same thresholds."""
+    _run_all(dtype, CHUNKS, tmp_path)
+    sub = CHUNKS if dtype == "float64" else (0, 1, 7)
+    for devices in (2, 3):
+        _in_subprocess(devices, dtype, sub, tmp_path / f"d{devices}")
+    runs = [tmp_path / f"{dtype}-{c}" for c in CHUNKS]
+    runs += [tmp_path / f"d{d}" / f"{dtype}-{c}" for d in (2, 3) for c in sub]
+    ref = _frame_bytes(runs[0])
+    ref_toml = (runs[0] / "study.toml").read_text()
+    assert len(pd.read_parquet(runs[0] / "scenarios.parquet")) == 96
+    for run in runs[1:]:
+        got = _frame_bytes(run)
+        assert got.keys() == ref.keys()
+        differs = [c for c in ref if got[c] != ref[c]]
+        assert not differs, f"{run.relative_to(tmp_path)}: {differs}"
+        # The resolved study differs only in its chunk line.
+        strip = lambda t: [x for x in t.splitlines() if not x.startswith("chunk")]  # noqa: E731
+        assert strip((run / "study.toml").read_text()) == strip(ref_toml), run
