@@ -286,3 +286,109 @@ def test_results_are_bit_identical_for_any_chunk_size_and_device_count(dtype, tm
         # The resolved study differs only in its chunk line.
         strip = lambda t: [x for x in t.splitlines() if not x.startswith("chunk")]  # noqa: E731
         assert strip((run / "study.toml").read_text()) == strip(ref_toml), run
+
+
+# -- model-side: extreme values in the isolation table, a zero modulus that divides -------------
+
+# Values that used to make ∂f/∂J underflow to 0 at every random state ("structural and
+# autodiff signatures disagree for ['J']").
+EXTREME = {"Ra": 1.0, "La": 1.0, "k": 1e150, "J": 1e150, "b": 1e-20, "Re": 1.0, "Le": 1e-20}
+
+
+def _dc_motor_with(values: dict, path: Path) -> Path:
+    import tomllib
+
+    import tomli_w
+
+    data = tomllib.loads((ROOT / "jfdi" / "models" / "dc_motor.toml").read_text())
+    for name, v in values.items():
+        data["elements"][name]["value"] = v
+    path.write_text(tomli_w.dumps(data))
+    return path
+
+
+@pytest.mark.parametrize(
+    "values",
+    [
+        EXTREME,
+        {
+            "Ra": 1e-150,
+            "La": 1e100,
+            "k": 1e150,
+            "J": 1e-100,
+            "b": 1e-100,
+            "Re": 1e-150,
+            "Le": 1e150,
+        },
+        {"Ra": 1e20, "La": 1e-100, "k": 1e20, "J": 1e-100, "b": 1e-20, "Re": 1e-100, "Le": 1e150},
+    ],
+)
+def test_isolation_table_of_extreme_values_is_the_structure(values, tmp_path):
+    model = jfdi.load_model(_dc_motor_with(values, tmp_path / "m.toml"))
+    nominal = isolation_table(jfdi.load_model("dc_motor"))
+    table = isolation_table(model)
+    assert table.signatures == table.numeric == nominal.signatures
+    assert table.classes == nominal.classes
+
+
+def test_the_autodiff_cross_check_still_catches_a_wrong_structure(monkeypatch):
+    model = jfdi.load_model("dc_motor")
+    right = model.structural_signatures()
+    wrong = {**right, "b": right["b"] | {"phi_e"}}
+    monkeypatch.setattr(type(model), "structural_signatures", lambda self: wrong)
+    with pytest.raises(RuntimeError, match=r"disagree for \['b'\]"):
+        isolation_table(model)
+    missing = {**right, "J": right["J"] - {"phi_a"}}
+    monkeypatch.setattr(type(model), "structural_signatures", lambda self: missing)
+    with pytest.raises(RuntimeError, match=r"disagree for \['J'\]"):
+        isolation_table(model)
+
+
+def _tf_divides(initial: float, modulated: bool = True) -> jfdi.BondGraph:
+    """Flow source on a 0-junction with a capacitor (state q) → TF → 1-junction with I and R:
+    the 0-junction's effort drives the TF, whose modulus then divides (e₂ = e₁ / m)."""
+    bg = jfdi.BondGraph("tf_divides")
+    bg.add("Sf", "Sf", 1.0)
+    bg.add("j0", "0")
+    bg.add("C0", "C", 1.0, state="q", initial=initial)
+    bg.add("T", "TF", 2.0, **({"modulated_by": "q"} if modulated else {}))
+    bg.add("j1", "1")
+    bg.add("I1", "I", 1.0)
+    bg.add("R1", "R", 1.0)
+    for a, b in [("Sf", "j0"), ("j0", "C0"), ("j0", "T"), ("T", "j1"), ("j1", "I1"), ("j1", "R1")]:
+        bg.bond(a, b)
+    return bg
+
+
+def test_a_dividing_modulus_whose_state_starts_at_zero_is_refused():
+    with pytest.raises(jfdi.ModelError) as e:
+        _tf_divides(0.0).to_model()
+    msg = str(e.value)
+    assert "\n" not in msg
+    assert msg.startswith("<bond graph 'tf_divides'>: element 'T': its modulus T·q divides")
+    assert "state 'q' starts at 0" in msg
+    for ok in (_tf_divides(0.5), _tf_divides(0.0, modulated=False)):
+        model = ok.to_model()
+        assert any(op.kind == "div" for op in model.program.ops)
+        xdot = model.vector_field(model.x0, model.inputs(jnp.asarray(0.0)))
+        assert np.isfinite(np.asarray(xdot)).all()
+
+
+def test_a_dividing_modulus_in_a_model_file_names_the_file(tmp_path):
+    from helpers import bond_graph_data, to_toml
+
+    path = tmp_path / "tf.toml"
+    data = bond_graph_data(_tf_divides(0.5))
+    data["elements"]["C0"]["initial"] = 0.0
+    path.write_text(to_toml(data))
+    with pytest.raises(jfdi.ModelError, match=rf"^{path}: element 'T': .*'q' starts at 0"):
+        jfdi.load_model(path)
+
+
+def test_a_multiplying_modulus_may_start_at_zero():
+    """The DC motor's GY is modulated by the field flux phi_e, which starts at 0: it
+    multiplies, and the model builds and runs."""
+    model = jfdi.load_model("dc_motor")
+    assert float(model.x0[model.state_names.index("phi_e")]) == 0.0
+    gy = [op for op in model.program.ops if op.element == "k"]
+    assert gy and all(op.kind == "mul" for op in gy)

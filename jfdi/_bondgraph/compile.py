@@ -13,7 +13,7 @@ from .elements import SOURCES, STORAGES, Signal
 
 if TYPE_CHECKING:
     from .graph import BondGraph
-from .._errors import CausalityError
+from .._errors import CausalityError, ModelError
 from .._model.ph import AbstractPortHamiltonian, Params
 from .._model.sources import Sources
 from .causality import CausalProgram, assign_causality, build_program
@@ -76,7 +76,7 @@ class BondGraphModel(AbstractPortHamiltonian):
         def arr(field):
             return jnp.asarray([getattr(s, field) for s in sig], dtype=float).reshape(len(sig))
 
-        return cls(
+        model = cls(
             name=bg.name,
             description=bg.description,
             state_names=tuple(e.state for e in storages),
@@ -97,6 +97,24 @@ class BondGraphModel(AbstractPortHamiltonian):
             declared_parameters=tuple(params),
             graph=bg,
         )
+        model.check_initial_state()
+        return model
+
+    def check_initial_state(self) -> None:
+        """Refuse a model whose vector field divides by zero at its initial state: a TF or GY
+        modulated by a state that starts at 0, where the assigned causality makes the
+        modulus a divisor (``e₂ = e₁ / m``, ``f₂ = e₁ / r``). Every simulation would fail at
+        its first step ("non-finite state"). A modulus that multiplies may be zero (the DC
+        motor's GY, modulated by a field flux that starts at 0); a zero value is refused
+        when the element is added."""
+        for op in self.program.ops:
+            if op.kind == "div" and op.mod_state is not None and float(self.x0[op.mod_state]) == 0:
+                state = self.state_names[op.mod_state]
+                raise ModelError(
+                    f"{self.graph.source}: element {op.element!r}: its modulus "
+                    f"{op.param}·{state} divides in this causality and state {state!r} starts "
+                    f"at 0 (division by zero at t = 0); give {state!r} a nonzero initial value"
+                )
 
     # -- the port-Hamiltonian functions ---------------------------------------------------
 

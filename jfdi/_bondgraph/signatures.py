@@ -100,21 +100,34 @@ class IsolationTable:
 def numeric_signatures(
     model: AbstractPortHamiltonian, n_samples: int = 5, seed: int = 0
 ) -> dict[str, frozenset[str]]:
-    """Sparsity of ∂f/∂θ by ``jax.jacfwd`` at random states, inputs and parameter values
-    (so that no sample sits on an accidental zero)."""
+    """Sparsity of ∂f/∂θ by ``jax.jacfwd`` at random states and inputs, at random parameter
+    values around the model's (so that no sample sits on an accidental zero) and at random
+    parameter values of order one.
+
+    A dependence is structural: it does not depend on the values. The order-one samples see
+    it where the model's own values are extreme (a product of 1e150 and 1e-150 values in ∂f/∂θ
+    underflows to 0 or overflows at some sample); the samples around the model's values
+    still see every dependence they saw before (an entry is "touched" where it is nonzero,
+    infinite included; a NaN, e.g. 0·∞ after an overflow, says nothing and is skipped)."""
     rng = np.random.default_rng(seed)
     n, m = model.n_states, model.n_inputs
     names = model.parameter_names
+    dtype = model.x0.dtype
     jac_fn = jax.jit(jax.jacfwd(lambda p, x, u: model.vector_field(x, u, p)))
     touched = {p: np.zeros(n, bool) for p in names}
-    for _ in range(n_samples):
-        x = jnp.asarray(rng.standard_normal(n), model.x0.dtype)
-        u = jnp.asarray(rng.standard_normal(m), model.x0.dtype)
-        scale = np.exp(rng.uniform(-0.5, 0.5, len(names)))
-        p0 = {k: model.params[k] * scale[j] for j, k in enumerate(names)}
-        jac = jac_fn(p0, x, u)
-        for p in names:
-            touched[p] |= np.asarray(jac[p] != 0)
+    for around_model in (True, False):
+        for _ in range(n_samples):
+            x = jnp.asarray(rng.standard_normal(n), dtype)
+            u = jnp.asarray(rng.standard_normal(m), dtype)
+            scale = np.exp(rng.uniform(-0.5, 0.5, len(names)))
+            if around_model:
+                p0 = {k: model.params[k] * scale[j] for j, k in enumerate(names)}
+            else:
+                p0 = {k: jnp.asarray(scale[j], model.params[k].dtype) for j, k in enumerate(names)}
+            jac = jac_fn(p0, x, u)
+            for p in names:
+                d = np.asarray(jac[p])
+                touched[p] |= (d != 0) & ~np.isnan(d)
     return {
         p: frozenset(s for s, t in zip(model.state_names, touched[p], strict=True) if t)
         for p in names
