@@ -106,6 +106,13 @@ def compile_or_reject(bg):
         # The message names an element of the graph.
         assert any(repr(n) in str(e) for n in bg.elements), str(e)
         return None
+    except jfdi.ModelError as e:
+        # A TF/GY modulus that divides, modulated by a state starting at 0 (storages start
+        # at 0 here): refused at build time, naming the element and the state.
+        note(f"rejected: {e}")
+        assert "starts at 0" in str(e), str(e)
+        assert any(repr(n) in str(e) for n in bg.elements), str(e)
+        return None
 
 
 @given(bg=bond_graphs(), seed=st.integers(0, 2**32 - 1))

@@ -30,9 +30,12 @@ def test_layout_covers_every_count(devices, max_lanes):
         assert lay.devices == devices
         assert lay.size >= n, n
         assert max_lanes is None and lay.passes == 1 or lay.lanes <= max_lanes, n
-        # Minimal: one lane less per pass would not hold the device's share.
+        # Minimal: one pass less would not hold the device's share (passes have a fixed
+        # width when max_lanes is given; one pass of the share otherwise).
         per_device = -(-n // devices)
-        assert lay.passes * lay.lanes >= per_device > lay.passes * (lay.lanes - 1), n
+        assert lay.passes * lay.lanes >= per_device > (lay.passes - 1) * lay.lanes, n
+        if max_lanes is not None:
+            assert lay.lanes == max_lanes, n
         if max_lanes is not None:
             assert lay.passes == -(-per_device // max_lanes), n
         # A padded chunk keeps its layout: the kernel derives it from the padded size.
@@ -129,10 +132,10 @@ def run_counting(study, out, scenarios=None):
 
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
-    """The fast study at 600 scenarios in one chunk (three passes of 200 on one device)."""
+    """The fast study at 600 scenarios in one chunk (passes of CPU_LANES on one device)."""
     tmp = tmp_path_factory.mktemp("ref")
     df, traces = run_counting(fast_study(tmp / "fast.toml", 600), tmp / "out")
-    assert traces == [(600,)]
+    assert traces == [(lane_layout(600).size,)]  # one compile, at the padded layout
     return df
 
 

@@ -10,9 +10,8 @@ once per study, for any scenario count, chunk size and device count.
 
 Why a fixed lane count on CPU: XLA compiles the time loop for the lane count it is given,
 and lanes outside the vectorised body of that program (the remainder of a count that is not
-a multiple of the vector block, or a one-lane pass) round differently (measured before this
-layout: 57 of 96 three-tank scenarios differed at 40 lanes against 96, by up to 2e-12
-relative; 4 of 96 paper-study scenarios at one lane). With every
+a multiple of the vector block, or a one-lane pass) round differently (measured:
+benchmarks/README.md). With every
 pass at L lanes, every scenario of every study runs in the same compiled pass, whatever the
 chunk size and device count: the results are bit-identical across them on one machine.
 """

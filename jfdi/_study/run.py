@@ -24,6 +24,7 @@ from .._io import (
     remove_stale_temporaries,
     writable_folder,
 )
+from .._simulate.status import STATUS
 from .executors import StudyChunks, make_executor
 from .generate import generate_scenarios
 from .kernel import CALIBRATION_OFFSET, make_runner
@@ -40,17 +41,23 @@ def calibrate(study: Study, model, size: int) -> tuple[float, list[float]]:
     n = max(study.calibration, 1)
     healthy = generate_scenarios(study.replace(healthy_fraction=1.0, seed=study.seed + 1), model, n)
     runner = make_runner(study, model, 1.0, size)
-    scores, rmax, xmax, ein = [], [], [], []
+    scores, rmax, xmax, ein, status = [], [], [], [], []
     for lo in range(0, n, size):
         s = runner.run(healthy, lo, min(lo + size, n), index_offset=CALIBRATION_OFFSET)
         ok = s.status == 0
+        status.append(s.status)
         scores.append(s.score[ok])
         rmax.append(s.r_max[:, ok])
         xmax.append(s.x_max[:, ok])
         ein.append(s.energy_in[ok])
     scores = np.concatenate(scores)
     if scores.size == 0:
-        raise JfdiInputError(f"{study.source}: every calibration scenario failed; check dt")
+        codes, counts = np.unique(np.concatenate(status), return_counts=True)
+        why = STATUS[int(codes[np.argmax(counts)])]
+        raise JfdiInputError(
+            f"{study.source}: every calibration scenario failed (mostly: {why}); check dt, "
+            "max_step, the noise and the model's values"
+        )
     cal = calibrate_thresholds(
         scores,
         np.concatenate(rmax, axis=1),
@@ -59,6 +66,7 @@ def calibrate(study: Study, model, size: int) -> tuple[float, list[float]]:
         target_false_alarm=study.target_false_alarm,
         isolation_quantile=study.isolation_quantile,
         isolation_margin=study.isolation_margin,
+        source=study.source,
     )
     thr = cal.detection if study.threshold == "auto" else study.threshold
     iso = cal.isolation if study.isolation_thresholds == "auto" else study.isolation_thresholds
