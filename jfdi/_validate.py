@@ -20,9 +20,11 @@ Bounds (documented in the README's formats):
   inputs stay finite in float64 (σ = 10³⁰⁰ would turn every score into NaN);
 - positive physical parameters (I, C, R, the TF/GY modulus): ``|v| ≥ MIN_ABS`` (10⁻¹⁵⁰) too,
   so that 1/θ stays finite;
+- a float32 study: every number of the study and its model within ``MAX_ABS_FLOAT32`` (10¹⁸),
+  parameters and the time step at least ``MIN_ABS_FLOAT32`` (10⁻¹⁸);
 - counts (scenarios, calibration, grid, chunk) and the work per scenario are bounded so that
   a typo cannot allocate terabytes or hang (``MAX_SCENARIOS``, ``MAX_CALIBRATION``,
-  ``MAX_GRID``, ``MAX_PLANT_STEPS``).
+  ``MAX_GRID``, ``MAX_CHUNK``, ``MAX_PLANT_STEPS``).
 
 Names: elements that carry a parameter, a port or a state (everything but junctions), states,
 faulted parameters and source overrides follow one rule, :data:`NAME_RULE`; a class label
@@ -50,10 +52,15 @@ RESERVED_STATE_PREFIXES = ("r_", "x_H_", "x_true_", "u_", "y_")
 
 MAX_ABS = 1e150
 MIN_ABS = 1e-150
+# The same for a float32 study (float32 overflows at 3.4e38: squares of 1e18 stay finite).
+MAX_ABS_FLOAT32 = 1e18
+MIN_ABS_FLOAT32 = 1e-18
 MAX_SEED = 2**62
 MAX_SCENARIOS = 10_000_000
 MAX_CALIBRATION = 1_000_000
 MAX_GRID = 1_000
+# Lanes per chunk: every lane of a chunk is allocated (and padded to), whatever the study's size.
+MAX_CHUNK = 65_536
 # Plant steps per scenario (samples × RK4 substeps): 10⁸ is minutes per scenario already.
 MAX_PLANT_STEPS = 100_000_000
 
@@ -255,7 +262,7 @@ def fault_spec(v: Any) -> tuple[str, float, float, float | None]:
         try:
             x = float(s)
         except ValueError:
-            raise Invalid(f"{label} must be a number (got {s.strip()!r})") from None
+            raise Invalid(f"VALUE, T0 and T1 must be numbers ({label} got {s.strip()!r})") from None
         try:
             out.append(number(x))
         except Invalid as e:

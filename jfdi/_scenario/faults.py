@@ -12,12 +12,12 @@ from __future__ import annotations
 import dataclasses
 import enum
 import math
-import re
 
 import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int, UInt32
 
+from .. import _validate as V
 from .._errors import JfdiInputError
 
 
@@ -97,20 +97,22 @@ class FaultSpec:
 
     @classmethod
     def parse(cls, spec: str) -> FaultSpec:
-        """``PARAM=VALUE@T0`` (abrupt) or ``PARAM=VALUE@T0:T1`` (drift)."""
-        m = re.fullmatch(r"\s*([A-Za-z_][\w.]*)\s*=\s*([^@]+)@([^:]+)(?::(.+))?\s*", spec)
-        if not m:
-            raise JfdiInputError(f"fault {spec!r}: expected PARAM=VALUE@T0 or PARAM=VALUE@T0:T1")
+        """``PARAM=VALUE@T0`` (abrupt) or ``PARAM=VALUE@T0:T1`` (drift), by the validation
+        layer's rule (:func:`jfdi._validate.fault_spec`: PARAM follows the names rule, the
+        numbers are finite and bounded), the rule of ``--fault`` and of study examples."""
         try:
-            nums = [float(v) for v in m.group(2, 3) if v is not None]
-            t1 = float(m.group(4)) if m.group(4) is not None else None
-        except ValueError:
-            raise JfdiInputError(f"fault {spec!r}: VALUE, T0 and T1 must be numbers") from None
-        return cls(m.group(1), nums[0], nums[1], t1)
+            param, value, t0, t1 = V.fault_spec(spec)
+        except V.Invalid as e:
+            raise JfdiInputError(f"fault {spec!r}: {e}") from None
+        return cls(param, value, t0, t1)
 
 
 def check_faults(model, faults, t_end: float, where: str = "fault") -> None:
-    """Validate fault specs against a model and horizon (raises JfdiInputError)."""
+    """Validate fault specs against a model and horizon (raises JfdiInputError): a known
+    parameter; finite, bounded numbers; a faulty value that keeps the sign of the nominal
+    value and is not zero or tiny (an I, C or R stays positive, a TF/GY modulus never goes
+    through zero: the model-file rule for the same values); the onset in [0, t_end]; a drift
+    ending after it starts."""
     for f in faults:
         label = f"{where} {f}"
         if f.param not in model.params:
@@ -119,10 +121,26 @@ def check_faults(model, faults, t_end: float, where: str = "fault") -> None:
                 f"{model.name!r} has {', '.join(model.parameter_names)})"
             )
         for name, v in (("value", f.value), ("t0", f.t0), ("t1", f.t1)):
-            if v is not None and not math.isfinite(v):
-                raise JfdiInputError(f"{label}: {name} must be finite")
+            if v is None:
+                continue
+            if V._is_bool(v) or not isinstance(v, int | float) or not math.isfinite(v):
+                raise JfdiInputError(f"{label}: {name} must be finite (got {v!r})")
+            if abs(v) > V.MAX_ABS:
+                raise JfdiInputError(
+                    f"{label}: {name} must be at most {V.MAX_ABS:g} in magnitude (got {v!r})"
+                )
+        nominal = float(model.params[f.param])
         if f.value <= 0 and _positive(model, f.param):
             raise JfdiInputError(f"{label}: {f.param} must stay positive (got {f.value})")
+        if f.value == 0 or (f.value > 0) != (nominal > 0):
+            raise JfdiInputError(
+                f"{label}: {f.param} must keep the sign of its nominal value {nominal:g} and "
+                f"not be zero (got {f.value})"
+            )
+        if abs(f.value) < V.MIN_ABS:
+            raise JfdiInputError(
+                f"{label}: {f.param} must be at least {V.MIN_ABS:g} in magnitude (got {f.value})"
+            )
         if not 0 <= f.t0 <= t_end:
             raise JfdiInputError(f"{label}: onset {f.t0} outside [0, {t_end}]")
         if f.t1 is not None and not f.t1 > f.t0:

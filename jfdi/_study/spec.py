@@ -159,7 +159,7 @@ _CHECKS = {
     "seed": lambda v: V.integer(v, low=0, high=V.MAX_SEED),
     "healthy_fraction": lambda v: V.number(v, low=0, high=1),
     "dtype": lambda v: V.choice(v, DTYPES),
-    "chunk": lambda v: V.integer(v, low=0, high=V.MAX_SCENARIOS),
+    "chunk": lambda v: V.integer(v, low=0, high=V.MAX_CHUNK),
     "examples": _examples,
     "parameters": _optional(_auto_or(V.names, "a list of parameter names", auto="all")),
     "kinds": lambda v: V.choices(v, KINDS),
@@ -253,13 +253,17 @@ class Study:
         top = V.Where(self.source)
         if self.dt > self.t_end:
             raise top.error("dt", f"must not exceed t_end = {self.t_end} (got {self.dt})")
-        samples = round(self.t_end / self.dt)
+        # As floats: t_end / dt may overflow (10¹⁵⁰ / 10⁻³⁰⁰), which is refused, not rounded.
+        samples = max(
+            1.0, float(round(self.t_end / self.dt)) if self.t_end / self.dt < 1e300 else math.inf
+        )
         max_step = self.max_step if self.max_step is not None else min(self.dt, 1e-3)
-        substeps = max(1, math.ceil(self.dt / max_step - 1e-9))
+        ratio = self.dt / max_step
+        substeps = max(1.0, float(math.ceil(ratio - 1e-9)) if ratio < 1e300 else math.inf)
         if samples * substeps > V.MAX_PLANT_STEPS:
             raise top.error(
                 "max_step" if substeps > 1 else "dt",
-                f"{samples} samples × {substeps} plant steps per sample = "
+                f"{samples:.3g} samples × {substeps:.3g} plant steps per sample = "
                 f"{samples * substeps:.3g} steps per scenario; at most {V.MAX_PLANT_STEPS:.0e}",
             )
         det = V.Where(self.source, "[detector]")
@@ -276,6 +280,43 @@ class Study:
             raise V.Where(self.source, "[faults]").error(
                 "onset", f"must lie in [0, t_end = {self.t_end}] (got {list(self.onset)})"
             )
+        if self.dtype == "float32":
+            self._check_float32()
+
+    def _check_float32(self) -> None:
+        """A float32 study: every number within float32's safe range (``MAX_ABS_FLOAT32``;
+        the time step at least ``MIN_ABS_FLOAT32``), as float64's ``MAX_ABS`` bounds a
+        float64 study (a σ of 10³⁰ is finite in float64 and NaN in every float32 score)."""
+        lim, tiny = V.MAX_ABS_FLOAT32, V.MIN_ABS_FLOAT32
+        mag = self.magnitude
+        values = {
+            "t_end": [self.t_end],
+            "dt": [self.dt],
+            "max_step": [self.max_step],
+            "magnitude": list(mag) if isinstance(mag, tuple) else [mag["low"], mag["high"]],
+            "onset": list(self.onset or ()),
+            "drift_duration": list(self.drift_duration or ()),
+            "noise": list(self.noise),
+            "threshold": [self.threshold if not isinstance(self.threshold, str) else None],
+            "window": [self.window],
+            "isolation_thresholds": (
+                list(self.isolation_thresholds)
+                if isinstance(self.isolation_thresholds, tuple)
+                else []
+            ),
+            "sources": [v for _, v in self.sources],
+        }
+        for field, xs in values.items():
+            for x in xs:
+                if x is None:
+                    continue
+                small = field in ("dt", "max_step") and abs(x) < tiny
+                if abs(x) > lim or small:
+                    where, key = _where(self.source, field)
+                    bound = f"at least {tiny:g}" if small else f"at most {lim:g}"
+                    raise where.error(
+                        key, f"must be {bound} in magnitude with dtype = 'float32' (got {x!r})"
+                    )
 
     # -- reading ---------------------------------------------------------------------------
 
@@ -452,8 +493,11 @@ def validate_against_model(study: Study, model) -> None:
     onset = study.onset or (0.2 * study.t_end, 0.6 * study.t_end)
     if onset[0] < 0 or onset[1] > study.t_end:
         raise JfdiInputError(f"{src}: faults.onset {list(onset)} outside [0, {study.t_end}]")
+    from .._scenario.faults import FaultSpec, check_faults
     from .._simulate.config import SimConfig
-    from .._simulate.single import FaultSpec, check_faults
+
+    if study.dtype == "float32":
+        _model_float32(study, model)
 
     try:
         SimConfig.make(study.t_end, study.dt, max_step=study.max_step)
@@ -472,3 +516,30 @@ def validate_against_model(study: Study, model) -> None:
             f"{src}: detector.isolation_thresholds needs one value per state "
             f"({', '.join(model.state_names)})"
         )
+
+
+def _model_float32(study: Study, model) -> None:
+    """A float32 study's model: parameters, initial states and source values within float32's
+    safe range (parameters at least ``MIN_ABS_FLOAT32`` in magnitude too: they divide)."""
+    lim, tiny = V.MAX_ABS_FLOAT32, V.MIN_ABS_FLOAT32
+    src = f"{study.source}: dtype = 'float32': model {model.name!r}"
+    for p in model.parameter_names:
+        v = abs(float(model.params[p]))
+        if not tiny <= v <= lim:
+            raise JfdiInputError(
+                f"{src}: parameter {p!r} = {float(model.params[p])!r} is outside "
+                f"[{tiny:g}, {lim:g}] in magnitude; use dtype = 'float64'"
+            )
+    graph = getattr(model, "graph", None)
+    for e in graph.elements.values() if graph is not None else ():
+        sig = e.signal
+        nums = {"initial": e.initial}
+        if sig is not None:
+            nums.update(value=sig.value, before=sig.before, amplitude=sig.amplitude)
+            nums.update(frequency=sig.frequency, at=sig.at)
+        for key, v in nums.items():
+            if abs(v) > lim:
+                raise JfdiInputError(
+                    f"{src}: element {e.name!r}: {key} = {v!r} is above {lim:g} in "
+                    f"magnitude; use dtype = 'float64'"
+                )
