@@ -29,12 +29,15 @@ class ScenarioTable:
         return self.param.size
 
 
-def generate_scenarios(study: Study, model, n: int | None = None) -> ScenarioTable:
-    """Draw the study's scenarios (deterministic in ``study.seed``; scenario i is the same
-    whatever chunking runs it)."""
+def generate_scenarios(
+    study: Study, model, n: int | None = None, *, seed: int | None = None
+) -> ScenarioTable:
+    """Draw the study's scenarios (deterministic in ``study.seed``, or in ``seed`` where
+    given: the calibration's own draws use ``study.seed + 1``, which need not be a valid study
+    seed; scenario i is the same whatever chunking runs it)."""
     names = model.parameter_names
     n = study.scenarios if n is None else n
-    rng = np.random.default_rng([study.seed, 0x57D])
+    rng = np.random.default_rng([study.seed if seed is None else seed, 0x57D])
     allowed = list(study.parameters) if study.parameters else list(names)
     T = study.t_end
     onset = study.onset or (0.2 * T, 0.6 * T)

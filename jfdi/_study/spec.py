@@ -304,15 +304,18 @@ class Study:
                 if isinstance(self.isolation_thresholds, tuple)
                 else []
             ),
-            "sources": [v for _, v in self.sources],
         }
+        values.update({("sources", k): [v] for k, v in self.sources})
         for field, xs in values.items():
             for x in xs:
                 if x is None:
                     continue
                 small = field in ("dt", "max_step") and abs(x) < tiny
                 if abs(x) > lim or small:
-                    where, key = _where(self.source, field)
+                    if isinstance(field, tuple):  # a source: [sources] NAME
+                        where, key = _where(self.source, "sources")[0], field[1]
+                    else:
+                        where, key = _where(self.source, field)
                     bound = f"at least {tiny:g}" if small else f"at most {lim:g}"
                     raise where.error(
                         key, f"must be {bound} in magnitude with dtype = 'float32' (got {x!r})"
