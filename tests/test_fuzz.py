@@ -122,7 +122,7 @@ def study_dicts(draw, model: dict, model_ref: str) -> dict:
     t_end, dt = 0.05, 0.005
     params = parameters_of(model)
     d: dict = {
-        "name": draw(st.text("abcxyz_-", min_size=1, max_size=8)),
+        "name": draw(st.text(min_size=1, max_size=8)),
         "model": model_ref,
         "t_end": t_end,
         "dt": dt,
