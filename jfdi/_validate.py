@@ -21,7 +21,8 @@ Bounds (documented in the README's formats):
 - positive physical parameters (I, C, R, the TF/GY modulus): ``|v| ≥ MIN_ABS`` (10⁻¹⁵⁰) too,
   so that 1/θ stays finite;
 - a float32 study: every number of the study and its model within ``MAX_ABS_FLOAT32`` (10¹⁸),
-  parameters and the time step at least ``MIN_ABS_FLOAT32`` (10⁻¹⁸);
+  parameters and the time step at least ``MIN_ABS_FLOAT32`` (10⁻¹⁸), thresholds (energies,
+  only compared) up to float32's largest;
 - counts (scenarios, calibration, grid, chunk) and the work per scenario are bounded so that
   a typo cannot allocate terabytes or hang (``MAX_SCENARIOS``, ``MAX_CALIBRATION``,
   ``MAX_GRID``, ``MAX_CHUNK``, ``MAX_PLANT_STEPS``).
@@ -55,6 +56,7 @@ MIN_ABS = 1e-150
 # The same for a float32 study (float32 overflows at 3.4e38: squares of 1e18 stay finite).
 MAX_ABS_FLOAT32 = 1e18
 MIN_ABS_FLOAT32 = 1e-18
+FLOAT32_MAX = 3.4028234663852886e38
 MAX_SEED = 2**62
 MAX_SCENARIOS = 10_000_000
 MAX_CALIBRATION = 1_000_000

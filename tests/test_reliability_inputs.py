@@ -202,3 +202,19 @@ def test_simulate_bad_fault(fault, words, capsys, tmp_path):
     line = refused(capsys, tmp_path, [*SIMULATE, "--fault", fault, "--out", tmp_path / "x.csv"])
     for w in words:
         assert w in line, line
+
+
+def test_float32_calibrated_threshold_above_the_signal_bound(tmp_path, capsys):
+    """Found by the fuzz test: σ = 10¹² in a float32 study calibrates a threshold of ~10²⁴ J
+    (an energy, a square of the signals): the resolved study keeps it (the run finishes)."""
+    import json
+
+    path = tmp_path / "s.toml"
+    change = {"t_end": 0.05, "dt": 0.005, "max_step": 0.005, "dtype": "float32"}
+    change |= {"noise": {"sigma": [1e12]}, "detector": {"calibration": 2}}
+    path.write_text(tomli_w.dumps(study(change)), "utf-8")
+    code = main(["run", str(path), "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert code == 0, err
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert 1e18 < summary["threshold"] < 3.4e38

@@ -285,8 +285,9 @@ class Study:
 
     def _check_float32(self) -> None:
         """A float32 study: every number within float32's safe range (``MAX_ABS_FLOAT32``;
-        the time step at least ``MIN_ABS_FLOAT32``), as float64's ``MAX_ABS`` bounds a
-        float64 study (a σ of 10³⁰ is finite in float64 and NaN in every float32 score)."""
+        the time step at least ``MIN_ABS_FLOAT32``; thresholds, energies, up to float32's
+        largest), as float64's ``MAX_ABS`` bounds a float64 study (a σ of 10³⁰ is finite in
+        float64 and NaN in every float32 score)."""
         lim, tiny = V.MAX_ABS_FLOAT32, V.MIN_ABS_FLOAT32
         mag = self.magnitude
         values = {
@@ -311,12 +312,15 @@ class Study:
                 if x is None:
                     continue
                 small = field in ("dt", "max_step") and abs(x) < tiny
-                if abs(x) > lim or small:
+                # Thresholds are energies (squares of the signals) and are only compared: a
+                # calibrated one may exceed the signals' bound, up to float32's largest.
+                high = V.FLOAT32_MAX if field in ("threshold", "isolation_thresholds") else lim
+                if abs(x) > high or small:
                     if isinstance(field, tuple):  # a source: [sources] NAME
                         where, key = _where(self.source, "sources")[0], field[1]
                     else:
                         where, key = _where(self.source, field)
-                    bound = f"at least {tiny:g}" if small else f"at most {lim:g}"
+                    bound = f"at least {tiny:g}" if small else f"at most {high:.3g}"
                     raise where.error(
                         key, f"must be {bound} in magnitude with dtype = 'float32' (got {x!r})"
                     )
