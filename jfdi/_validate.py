@@ -120,6 +120,17 @@ def positive(v: Any) -> float:
     return number(v, low=0, low_open=True)
 
 
+def threshold(v: Any) -> float:
+    """A finite number > 0 without the ``MAX_ABS`` bound: thresholds are energies (or
+    residuals) that scale as squares of the signals and are only compared, never
+    multiplied."""
+    if _is_bool(v) or not isinstance(v, _numbers.Real) or not math.isfinite(float(v)):
+        raise Invalid(f"must be a finite number {_got(v)}")
+    if float(v) <= 0:
+        raise Invalid(f"must be positive {_got(v)}")
+    return float(v)
+
+
 def integer(v: Any, *, low: int | None = None, high: int | None = None) -> int:
     """A whole number given as an integer (``1.0`` is refused: a float is not a count; a
     boolean is not a number), in ``[low, high]``."""
@@ -211,6 +222,11 @@ def numbers(
         return number(x, **kw)
 
     return _items(v, one, length=length, nonempty=nonempty, unique=unique, what="numbers")
+
+
+def thresholds(v: Any) -> tuple[float, ...]:
+    """A list of :func:`threshold`, as a tuple of floats."""
+    return _items(v, threshold, length=None, nonempty=True, unique=False, what="numbers")
 
 
 def choices(v: Any, allowed: Iterable[str], *, unique: bool = True) -> tuple[str, ...]:

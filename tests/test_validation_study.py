@@ -136,7 +136,7 @@ def test_unknown_keys(change, where):
         ({"faults": {"magnitude": {"low": 0.1, "high": 1e300}}}, "[faults] magnitude:"),
         ({"sources": {"Va": 1e300}}, "[sources] Va:"),
         ({"detector": {"window": 1e300}}, "[detector] window:"),
-        ({"detector": {"threshold": 1e300}}, "[detector] threshold:"),
+        ({"detector": {"threshold": float("inf")}}, "[detector] threshold:"),
         ({"t_end": 1e300}, "t_end:"),
         ({"scenarios": 10**12}, "scenarios:"),
         ({"detector": {"calibration": 10**12}}, "[detector] calibration:"),
@@ -147,6 +147,16 @@ def test_unknown_keys(change, where):
 )
 def test_absurd_sizes_are_refused_up_front(change, where):
     assert where in study_error(change)
+
+
+def test_thresholds_are_energies_without_the_signal_bound():
+    """A threshold is an energy (a square of the signals) that is only compared: a
+    calibrated one may exceed the 1e150 bound of the signals, and a given one too."""
+    import jfdi
+
+    s = jfdi.load_study("paper_dc_motor")
+    assert s.replace(threshold=1e300).threshold == 1e300
+    assert s.replace(isolation_thresholds=(1e300, 1.0, 2.0)).isolation_thresholds[0] == 1e300
 
 
 @pytest.mark.parametrize(

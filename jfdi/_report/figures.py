@@ -40,7 +40,7 @@ def plot_scenario(run, path=None, title: str | None = None):
     axes[0].axhline(run.threshold, color="k", lw=0.6, ls=":")
     axes[0].axhline(-run.threshold, color="k", lw=0.6, ls=":")
     axes[0].set_ylabel("R_d (J)")
-    axes[0].set_title(title or "a) detection residual R_d")
+    axes[0].set_title(title or "a) detection residual R_d", parse_math=False)
     for f in run.faults:
         for ax in axes:
             ax.axvline(f.t0, color="0.6", lw=0.8, ls="--")
@@ -52,7 +52,11 @@ def plot_scenario(run, path=None, title: str | None = None):
         ax.set_title(f"{chr(ord('b') + i)}) {s}", fontsize=9)
     axes[-1].set_xlabel("t (s)")
     label = run.isolated_label() or "no alarm"
-    fig.suptitle(f"{run.model.name}: alarm at {run.alarm:.4g} s, isolated {{{label}}}", fontsize=10)
+    fig.suptitle(
+        f"{run.model.name}: alarm at {run.alarm:.4g} s, isolated {{{label}}}",
+        fontsize=10,
+        parse_math=False,  # names are the user's text, not mathtext
+    )
     if path is None:
         return fig
     _save(fig, path)
@@ -80,7 +84,7 @@ def plot_table(table, path=None):
         cellLoc="left",
     )
     t.scale(1, 1.4)
-    ax.set_title(f"Isolation table: {table.model}")
+    ax.set_title(f"Isolation table: {table.model}", parse_math=False)
     if path is None:
         return fig
     _save(fig, path)
@@ -114,7 +118,7 @@ def study_figures(folder, df, summary, study, model) -> list[Path]:
     ax.plot([0, 1], [0, 1], color="0.7", lw=0.8, ls=":")
     ax.set_xlabel("false-alarm rate")
     ax.set_ylabel("detection rate")
-    ax.set_title(f"{study.name}: ROC of max|R_d|")
+    ax.set_title(f"{study.name}: ROC of max|R_d|", parse_math=False)
     ax.legend(loc="lower right", fontsize=8)
     _save(fig, folder / "roc.png")
     written.append(folder / "roc.png")

@@ -39,7 +39,8 @@ def calibrate(study: Study, model, size: int) -> tuple[float, list[float]]:
     on ``study.calibration`` healthy scenarios with their own seeds and the study's noise and
     uncertainty; failed runs are left out."""
     n = max(study.calibration, 1)
-    healthy = generate_scenarios(study.replace(healthy_fraction=1.0, seed=study.seed + 1), model, n)
+    # Their own seed (the study's + 1, past the seed bound for the largest seed: not a field).
+    healthy = generate_scenarios(study.replace(healthy_fraction=1.0), model, n, seed=study.seed + 1)
     runner = make_runner(study, model, 1.0, size)
     scores, rmax, xmax, ein, status = [], [], [], [], []
     for lo in range(0, n, size):

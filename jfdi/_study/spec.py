@@ -169,14 +169,12 @@ _CHECKS = {
     "noise": _noise,
     "uncertainty": lambda v: V.number(v, low=0, high=1, high_open=True),
     "uncertainty_distribution": lambda v: V.choice(v, DISTRIBUTIONS),
-    "threshold": _auto_or(V.positive, "a positive number"),
+    "threshold": _auto_or(V.threshold, "a positive number"),
     "target_false_alarm": lambda v: V.number(v, low=0, high=1, low_open=True, high_open=True),
     "window": _optional(lambda v: V.number(v, low=0)),
     "form": lambda v: V.choice(v, FORMS),
     "bias_correction": V.boolean,
-    "isolation_thresholds": _auto_or(
-        lambda v: V.numbers(v, low=0, low_open=True), "a list of positive numbers, one per state"
-    ),
+    "isolation_thresholds": _auto_or(V.thresholds, "a list of positive numbers, one per state"),
     "isolation_quantile": lambda v: V.number(v, low=0, high=1),
     "isolation_margin": V.positive,
     "calibration": lambda v: V.integer(v, low=1, high=V.MAX_CALIBRATION),
