@@ -11,23 +11,14 @@ import tomllib
 
 import pytest
 import tomli_w
+from helpers import motorette
 
 import jfdi
 
 
 def motor(**elements):
-    data = {
-        "name": "m",
-        "bonds": [["V", "s"], ["s", "R1"], ["s", "L1"]],
-        "elements": {
-            "V": {"type": "Se", "value": 1.0},
-            "s": {"type": "1"},
-            "R1": {"type": "R", "value": 2.0},
-            "L1": {"type": "I", "value": 0.5, "state": "p"},
-        },
-    }
-    data["elements"].update(elements)
-    return data
+    """The small valid model of the bad-model cases, named ``m``, with ``elements`` changed."""
+    return {**motorette(**elements), "name": "m"}
 
 
 def renamed(old: str, new: str) -> dict:
