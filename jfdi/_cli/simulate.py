@@ -10,7 +10,8 @@ from .._io import writable_folder
 
 def simulate_command(args) -> int:
     from .._bondgraph.library import load_model
-    from .._simulate.single import FaultSpec, run_single
+    from .._scenario.faults import FaultSpec, check_faults
+    from .._simulate.single import run_single
 
     # Each flag's type and range are checked by argparse (jfdi._validate); here what needs
     # several flags, the output path, and the model.
@@ -33,7 +34,7 @@ def simulate_command(args) -> int:
         raise JfdiInputError(f"--out {out}: folder {out.parent} does not exist")
     model = load_model(args.model)
     faults = [FaultSpec.parse(s) for s in args.fault]
-    _check_signs(model, faults)
+    check_faults(model, faults, args.t_end, where="--fault")  # named as the flag
     run = run_single(
         model,
         faults,
@@ -62,17 +63,3 @@ def simulate_command(args) -> int:
     else:
         print("no alarm")
     return 0
-
-
-def _check_signs(model, faults) -> None:
-    """A faulted parameter keeps its nominal value's sign and is not zero (as in studies: a
-    TF/GY modulus through zero divides by zero; an I, C or R must stay positive)."""
-    for f in faults:
-        if f.param not in model.params:
-            return  # run_single names the unknown parameter
-        nominal = float(model.params[f.param])
-        if f.value == 0 or (f.value > 0) != (nominal > 0):
-            raise JfdiInputError(
-                f"--fault {f.param}={f.value}@{f.t0}: {f.param} must keep the sign of its "
-                f"nominal value {nominal:g} and not be zero (got {f.value})"
-            )
