@@ -23,7 +23,7 @@ from .._errors import JfdiInputError
 from .._model.ph import AbstractPortHamiltonian
 from .._scenario.faults import FaultSpec, check_faults, make_faults
 from .._scenario.scenario import make_scenario, stack_scenarios
-from .config import Detector, SimConfig, default_max_step, default_window
+from .config import FORMS, Detector, SimConfig, default_max_step, default_window
 from .loop import simulate
 from .status import STATUS
 
@@ -170,8 +170,8 @@ def run_single(
     )
     faults = list(faults)
     check_faults(model, faults, t_end)
-    if form not in ("measured", "parallel"):
-        raise JfdiInputError(f"isolation form must be 'measured' or 'parallel' (got {form!r})")
+    if form not in FORMS:
+        raise JfdiInputError(f"isolation form must be one of {', '.join(FORMS)} (got {form!r})")
     if window is None:
         window = default_window(t_end)
     if not (math.isfinite(window) and window >= 0):
