@@ -291,6 +291,16 @@ def fault_spec(v: Any) -> tuple[str, float, float, float | None]:
 # -- where a value comes from ---------------------------------------------------------------------
 
 
+def window(w: float, dt: float, t_end: float, *, dt_name: str = "dt", t_end_name: str = "t_end"):
+    """The isolation residuals' restart window (s): 0 (never restart) or in [dt, t_end]; a
+    window shorter than one sample would silently mean "never". Returns it."""
+    if 0 < w < dt:
+        raise Invalid(f"must be 0 (no restart) or at least {dt_name} = {dt} {_got(w)}")
+    if w > t_end:
+        raise Invalid(f"must be at most {t_end_name} = {t_end}, or 0 for no restart {_got(w)}")
+    return w
+
+
 class Where:
     """A place values come from: ``source`` (a file, ``<study>``, ``<bond graph 'x'>``) and a
     ``section`` (``"[detector]"``, ``"element 'R1':"``, or ``""`` for the top level). Turns a

@@ -87,3 +87,16 @@ def test_detector_accepts_good_settings():
     for form in ("measured", "parallel"):
         for q in ("auto", "corrected", "trapezoid"):
             assert detector(form=form, quadrature=q, window=10).form == form
+
+
+def test_run_single_refuses_a_window_shorter_than_a_sample():
+    """A restart window under one sample would silently mean "never restart" (issue 12): the
+    Python entry point refuses it like the study file and the CLI."""
+    import pytest
+
+    import jfdi
+
+    model = jfdi.load_model("dc_motor")
+    for window in (0.5e-3, 2.0):
+        with pytest.raises(jfdi.JfdiInputError, match="window"):
+            jfdi.run_single(model, (), t_end=1.0, dt=1e-3, window=window)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from .. import _validate as V
 from .._errors import JfdiInputError
 from .._io import writable_folder
 
@@ -17,15 +18,11 @@ def simulate_command(args) -> int:
     # several flags, the output path, and the model.
     if args.dt > args.t_end:
         raise JfdiInputError(f"--dt {args.dt} must not exceed --t-end {args.t_end}")
-    if args.window is not None and 0 < args.window < args.dt:
-        raise JfdiInputError(
-            f"--window must be 0 (no restart) or at least --dt {args.dt} (got {args.window})"
-        )
-    if args.window is not None and args.window > args.t_end:
-        raise JfdiInputError(
-            f"--window must be at most --t-end {args.t_end}, or 0 for no restart "
-            f"(got {args.window})"
-        )
+    if args.window is not None:
+        try:
+            V.window(args.window, args.dt, args.t_end, dt_name="--dt", t_end_name="--t-end")
+        except V.Invalid as e:
+            raise JfdiInputError(f"--window: {e}") from None
     out = Path(args.out)
     if out.is_dir():
         raise JfdiInputError(f"--out {out}: is a folder; give a file name")

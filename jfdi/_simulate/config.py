@@ -1,5 +1,5 @@
-"""Settings of a simulation: the time grid and plant integrator, and the detector; and the
-defaults that single runs and studies share."""
+"""Settings of a simulation: the time grid and plant integrator, and the detector (their
+shared defaults: ``defaults.py``)."""
 
 from __future__ import annotations
 
@@ -10,20 +10,6 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from .._errors import JfdiInputError
-
-# The plant's default step bound: one sample, at most 1 ms.
-DEFAULT_MAX_STEP_S = 1e-3
-
-
-def default_max_step(dt: float) -> float:
-    """The plant's step bound when none is given: ``min(dt, 1 ms)``."""
-    return min(dt, DEFAULT_MAX_STEP_S)
-
-
-def default_window(t_end: float) -> float:
-    """The isolation residuals' restart window when none is given: a tenth of the horizon."""
-    return t_end / 10
-
 
 PLANTS = ("rk4", "diffrax")
 FORMS = ("measured", "parallel")

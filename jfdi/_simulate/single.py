@@ -11,6 +11,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .. import _validate as V
 from .._bondgraph.signatures import IsolationTable, isolation_table
 from .._detect.calibration import (
     ISOLATION_MARGIN,
@@ -23,7 +24,8 @@ from .._errors import JfdiInputError
 from .._model.ph import AbstractPortHamiltonian
 from .._scenario.faults import FaultSpec, check_faults, make_faults
 from .._scenario.scenario import make_scenario, stack_scenarios
-from .config import FORMS, Detector, SimConfig, default_max_step, default_window
+from .config import FORMS, Detector, SimConfig
+from .defaults import default_max_step, default_window
 from .loop import simulate
 from .status import STATUS
 
@@ -176,6 +178,10 @@ def run_single(
         window = default_window(t_end)
     if not (math.isfinite(window) and window >= 0):
         raise JfdiInputError(f"window must be >= 0 (got {window})")
+    try:
+        V.window(window, dt, t_end)
+    except V.Invalid as e:
+        raise JfdiInputError(f"window: {e}") from None
     scenario = make_scenario(model, faults, noise=noise, seed=seed)
     calibrate = threshold is None or iso_thresholds is None
     lanes = [scenario]

@@ -29,7 +29,8 @@ import numpy as np
 from .._detect.grid import grid_factors
 from .._scenario.faults import Faults, Scenario
 from .._scenario.noise import scenario_keys
-from .._simulate.config import Detector, SimConfig, default_max_step, default_window
+from .._simulate.config import Detector, SimConfig
+from .._simulate.defaults import default_max_step, default_window
 from .._simulate.loop import simulate
 from .generate import ScenarioTable
 from .spec import Study

@@ -16,6 +16,7 @@ from .. import _validate as V
 from .._errors import JfdiInputError
 from .._io import to_toml
 from .._resources import builtin_names, looks_like_path, read_builtin
+from .._simulate.defaults import default_max_step
 
 __all__ = ["Study", "apply_sources", "builtin_studies", "load_study", "to_toml"]
 
@@ -255,7 +256,7 @@ class Study:
         samples = max(
             1.0, float(round(self.t_end / self.dt)) if self.t_end / self.dt < 1e300 else math.inf
         )
-        max_step = self.max_step if self.max_step is not None else min(self.dt, 1e-3)
+        max_step = self.max_step if self.max_step is not None else default_max_step(self.dt)
         ratio = self.dt / max_step
         substeps = max(1.0, float(math.ceil(ratio - 1e-9)) if ratio < 1e300 else math.inf)
         if samples * substeps > V.MAX_PLANT_STEPS:
@@ -265,15 +266,11 @@ class Study:
                 f"{samples * substeps:.3g} steps per scenario; at most {V.MAX_PLANT_STEPS:.0e}",
             )
         det = V.Where(self.source, "[detector]")
-        w = self.window
-        if w is not None and 0 < w < self.dt:
-            raise det.error(
-                "window", f"must be 0 (no restart) or at least dt = {self.dt} (got {w})"
-            )
-        if w is not None and w > self.t_end:
-            raise det.error(
-                "window", f"must be at most t_end = {self.t_end}, or 0 for no restart (got {w})"
-            )
+        if self.window is not None:
+            try:
+                V.window(self.window, self.dt, self.t_end)
+            except V.Invalid as e:
+                raise det.error("window", str(e)) from None
         if self.onset is not None and self.onset[1] > self.t_end:
             raise V.Where(self.source, "[faults]").error(
                 "onset", f"must lie in [0, t_end = {self.t_end}] (got {list(self.onset)})"
@@ -492,12 +489,11 @@ def validate_against_model(study: Study, model) -> None:
             f"{src}: uncertainty.relative {study.uncertainty} lets parameters "
             f"reach zero ({study.uncertainty_distribution} draws)"
         )
-    for p in study.parameters or names:
-        if (1 + lo) * (1 - spread) <= 0:
-            raise JfdiInputError(f"{src}: faults.magnitude {lo} makes parameter {p!r} non-positive")
-    onset = study.onset or (0.2 * study.t_end, 0.6 * study.t_end)
-    if onset[0] < 0 or onset[1] > study.t_end:
-        raise JfdiInputError(f"{src}: faults.onset {list(onset)} outside [0, {study.t_end}]")
+    if (1 + lo) * (1 - spread) <= 0:
+        faulted = ", ".join(study.parameters or names)
+        raise JfdiInputError(
+            f"{src}: faults.magnitude {lo} makes the faulted parameters non-positive ({faulted})"
+        )
     from .._scenario.faults import FaultSpec, check_faults
     from .._simulate.config import SimConfig
 
@@ -505,7 +501,7 @@ def validate_against_model(study: Study, model) -> None:
         _model_float32(study, model)
 
     try:
-        SimConfig.make(study.t_end, study.dt, max_step=study.max_step)
+        SimConfig.make(study.t_end, study.dt, max_step=study.max_step or default_max_step(study.dt))
     except JfdiInputError as e:
         raise JfdiInputError(f"{src}: {e}") from None
     for spec in study.examples:
