@@ -55,6 +55,8 @@ def bond_graph_data(bg) -> dict:
             spec["state"] = e.state
         if e.modulated_by is not None:
             spec["modulated_by"] = e.modulated_by
+        if e.initial:
+            spec["initial"] = e.initial
         elements[e.name] = spec
     return {
         "name": bg.name,

@@ -56,7 +56,10 @@ def bond_graphs(draw):
         kinds = [first, *draw(st.lists(st.sampled_from("RRRIC"), max_size=2))]
         for k, kind in enumerate(kinds):
             name = f"{kind}{i}_{k}"
-            elements.append((name, kind, draw(POSITIVE), {}))
+            # Storages start at 0 or 1: a modulus that divides, modulated by a state starting
+            # at 0, is refused at build time; one starting at 1 compiles and is checked.
+            keys = {"initial": draw(st.sampled_from([0.0, 1.0]))} if kind in "IC" else {}
+            elements.append((name, kind, draw(POSITIVE), keys))
             bonds.append((j, name))
             if kind in "IC":
                 storages.append(name)
@@ -97,7 +100,8 @@ CAUSALITY_PROBLEMS = ("derivative causality", "algebraic loop", "feedthrough", "
 
 
 def compile_or_reject(bg):
-    """``bg.to_model()``, or None when it raises the causality error (any other error fails)."""
+    """``bg.to_model()``, or None when it raises a causality error or refuses a dividing modulus
+    whose state starts at 0 (any other error fails)."""
     try:
         return bg.to_model()
     except jfdi.CausalityError as e:
@@ -134,7 +138,7 @@ def test_random_bond_graphs(bg, seed):
 
 def test_random_bond_graphs_mostly_compile():
     """The generator is useful: a good share of its graphs compile (and the rest give a
-    CausalityError, never another error)."""
+    CausalityError or the zero-modulus refusal, never another error)."""
     outcomes = []
 
     @settings(max_examples=150, database=None, phases=[Phase.generate], derandomize=True)

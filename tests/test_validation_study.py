@@ -326,6 +326,8 @@ def test_one_bad_field_is_one_line_error(d, kind, data):
     numeric += [
         ("", k) for k, v in d.items() if isinstance(v, int | float) and not isinstance(v, bool)
     ]
+    if kind == "huge":  # a threshold is an energy, without the signals' bound (see below)
+        numeric = [sk for sk in numeric if sk != ("detector", "threshold")]
     section, key = data.draw(st.sampled_from(sorted(numeric)))
     bad = {"nan": math.nan, "inf": math.inf, "bool": True, "str": "1", "huge": 1e300}[kind]
     table = d[section] if section else d
