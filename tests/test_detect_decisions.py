@@ -108,8 +108,7 @@ def test_store_judges_isolation_by_class_index(model, table, isolator):
         rd_final = np.zeros(n)
         crossings = np.zeros((0, n))
 
-    study = jfdi.Study(name="s", model="dc_motor", t_end=1.0, dt=0.01)
-    df = chunk_frame(study, model, isolator, table_s, 0, n, S, 1.0, np.ones(model.n_states))
+    df = chunk_frame(model, isolator, table_s, 0, n, S, np.ones(model.n_states))
     assert list(df["isolation_correct"]) == [True, False, False, False, False]
     assert list(df["isolation_exact"]) == list(df["isolation_correct"])
     lab_b, lab_ra = class_label(table.classes[c_b]), class_label(table.classes[c_ra])

@@ -155,7 +155,7 @@ def test_summary_counts_no_nan_score(tmp_path):
     thr, iso = 1e-3, np.full(3, 1e-3)
     s = kernel.make_runner(study, model, thr, n).run(table, 0, n)
     isolator = Isolator.of(isolation_table(model), names)
-    df = chunk_frame(study, model, isolator, table, 0, n, s, thr, iso)
+    df = chunk_frame(model, isolator, table, 0, n, s, iso)
     failed = df["status"] != "ok"
     assert (failed == (noise > 1)).all()
     assert (df.loc[failed, "status"] == "non-finite energy residual").all()

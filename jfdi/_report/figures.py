@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from .._io import atomic_write_bytes
+from .summary import Columns
 
 
 def _plt():
@@ -97,16 +98,16 @@ def study_figures(folder, df, summary, study, model) -> list[Path]:
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     written = []
-    ok = (df["status"] == "ok").to_numpy()
-    faulty = (df["fault"] != "none").to_numpy()
-    score = df["score"].to_numpy(float)
-    noise = df["noise"].to_numpy(float)
+    # The summary's notion of a finished scenario, so the figures agree with summary.json.
+    c = Columns.of(df)
+    ok, faulty, score, noise = c.ok, c.faulty, c.score, c.noise
     from .._stats.metrics import roc_auc, roc_curve
 
     # ROC, overall and per noise level.
     fig, ax = plt.subplots(figsize=(5, 5))
     fpr, tpr, _ = roc_curve(score[ok & faulty], score[ok & ~faulty])
-    ax.plot(fpr, tpr, color="k", lw=2, label=f"all (AUC {summary['roc_auc'] or np.nan:.3f})")
+    auc = np.nan if summary["roc_auc"] is None else summary["roc_auc"]  # 0.0 is an AUC
+    ax.plot(fpr, tpr, color="k", lw=2, label=f"all (AUC {auc:.3f})")
     levels = sorted(set(noise[ok]))
     if len(levels) > 1:
         for v in levels:

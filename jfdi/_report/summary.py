@@ -17,7 +17,7 @@ ROC_POINTS = 400  # the summary's ROC is thinned to about this many points (the 
 
 
 @dataclasses.dataclass
-class _Columns:
+class Columns:
     """The columns every section reads, as numpy arrays (``ok``: the scenario finished with a
     finite score; the engine marks a non-finite one failed, and a row that says "ok" with a
     NaN score, e.g. from an older engine, is not counted as finished either)."""
@@ -30,7 +30,7 @@ class _Columns:
     noise: np.ndarray
 
     @classmethod
-    def of(cls, df) -> _Columns:
+    def of(cls, df) -> Columns:
         score = df["score"].to_numpy(float)
         return cls(
             df,
@@ -75,7 +75,7 @@ def _magnitude_bins(mag: np.ndarray, n: int = 6) -> tuple[np.ndarray, list[str]]
     return np.where(a > 0, idx, -1), [f"{edges[i]:.3g}–{edges[i + 1]:.3g}" for i in range(n)]
 
 
-def _detection(c: _Columns, study, model) -> dict:
+def _detection(c: Columns, study, model) -> dict:
     """Counts, the ROC of max|R_d| and the rates at the study threshold."""
     ok, faulty, score, det = c.ok, c.faulty, c.score, c.det
     pos, neg = score[ok & faulty], c.neg
@@ -105,7 +105,7 @@ def _detection(c: _Columns, study, model) -> dict:
     return s
 
 
-def _isolation(c: _Columns, model, table) -> dict:
+def _isolation(c: Columns, model, table) -> dict:
     """Isolation accuracy and exact-class rate over detected faulty scenarios (the logic only
     runs after an alarm), and the confusion matrices by class and by parameter."""
     df, ok, faulty, det = c.df, c.ok, c.faulty, c.det
@@ -134,7 +134,7 @@ def _isolation(c: _Columns, model, table) -> dict:
     return s
 
 
-def _delays(c: _Columns) -> dict:
+def _delays(c: Columns) -> dict:
     """Detection delays of detected faulty scenarios; an alarm before the onset is a false
     alarm inside a faulty run: counted, not a delay."""
     d = c.df["delay"].to_numpy(float)[c.ok & c.faulty & c.det]
@@ -150,7 +150,7 @@ def _delays(c: _Columns) -> dict:
     return {"early_alarms": early, "delay": delay}
 
 
-def _breakdowns(c: _Columns, mb: np.ndarray, mlabels: list[str]) -> dict:
+def _breakdowns(c: Columns, mb: np.ndarray, mlabels: list[str]) -> dict:
     """AUC and detection rate by fault, kind, noise level (with the false-alarm rate) and
     |magnitude| bin."""
     ok, faulty, score, det, noise, neg = c.ok, c.faulty, c.score, c.det, c.noise, c.neg
@@ -187,7 +187,7 @@ def _breakdowns(c: _Columns, mb: np.ndarray, mlabels: list[str]) -> dict:
     return s
 
 
-def _sensitivity(c: _Columns, model, mb: np.ndarray, mlabels: list[str]) -> dict:
+def _sensitivity(c: Columns, model, mb: np.ndarray, mlabels: list[str]) -> dict:
     """Detection probability over |magnitude| bin × noise level, and the smallest |magnitude|
     bin detected in ≥ 90 % of (at least 5) cases per parameter."""
     ok, faulty, det, noise = c.ok, c.faulty, c.det, c.noise
@@ -214,7 +214,7 @@ def _sensitivity(c: _Columns, model, mb: np.ndarray, mlabels: list[str]) -> dict
     }
 
 
-def _sweep(c: _Columns, study, grid_t: np.ndarray) -> dict:
+def _sweep(c: Columns, study, grid_t: np.ndarray) -> dict:
     """Rates and median delay at each grid threshold, from the stored first-crossing times
     (no re-simulation), and the threshold that meets the target false-alarm rate."""
     ok, faulty = c.ok, c.faulty
@@ -246,7 +246,7 @@ def summarize(df, study, model, table, grid=None) -> dict:
     - ``grid``: the alarm-grid crossing times as a (scenario, grid) array (default: from
       ``df["alarm_grid"]``).
     """
-    c = _Columns.of(df)
+    c = Columns.of(df)
     if grid is not None:
         grid_t = np.asarray(grid)
     else:

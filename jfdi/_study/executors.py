@@ -88,9 +88,7 @@ class LocalExecutor:
             summary = Runner.fetch(launched, hi - lo)
             store(
                 c,
-                chunk_parquet(
-                    w.study, w.model, self.isolator, w.table, lo, hi, summary, w.threshold, w.iso
-                ),
+                chunk_parquet(w.model, self.isolator, w.table, lo, hi, summary, w.iso),
             )
             prog.chunk_done(c, hi - lo)
 
@@ -187,9 +185,7 @@ def _chunk_task(study, graph, table, lo, hi, size, threshold, iso):
     model, runner, isolator = _CACHE[key]
     n = hi - lo
     summary = runner.run(table, 0, n, index_offset=lo)
-    return chunk_parquet(
-        study, model, isolator, table, 0, n, summary, threshold, np.asarray(iso), first=lo
-    )
+    return chunk_parquet(model, isolator, table, 0, n, summary, np.asarray(iso), first=lo)
 
 
 class DaskExecutor:
@@ -231,7 +227,7 @@ class DaskExecutor:
             futures[f] = (c, lo, hi)
         prog = ChunkProgress(
             sum(hi - lo for _, lo, hi in todo),
-            None,
+            w.n_chunks,
             self.progress,
             self.log,
             suffix=lambda: f"{len(client.scheduler_info()['workers'])} workers",

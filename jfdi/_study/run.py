@@ -28,7 +28,7 @@ from .._simulate.status import STATUS
 from .executors import StudyChunks, make_executor
 from .generate import generate_scenarios
 from .kernel import CALIBRATION_OFFSET, make_runner
-from .spec import Study, apply_sources, load_study, to_toml, validate_against_model
+from .spec import Study, apply_sources, load_study, validate_against_model
 from .store import ChunkError, chunk_files, chunk_name, model_digest, verify_chunk
 
 __all__ = ["Lock", "check_folder", "prepare", "simulate_study", "spec_identity"]
@@ -250,7 +250,7 @@ def simulate_study(study, model, out, spec, size, progress, client, log, new=Non
     thr = resolved["threshold"]
     iso = np.asarray(resolved["isolation_thresholds"])
     res_study = study.replace(threshold=thr, isolation_thresholds=tuple(iso.tolist()), chunk=size)
-    new.write(out / "study.toml", to_toml(res_study.to_dict()))
+    new.write(out / "study.toml", res_study.to_toml())
     table = generate_scenarios(study, model)
     n = len(table)
     chunks = [(c, c * size, min((c + 1) * size, n)) for c in range(math.ceil(n / size))]

@@ -19,18 +19,15 @@ from .._detect.isolation import Isolator
 from .._scenario.faults import DRIFT, PROFILE_LABELS
 from .._simulate.status import STATUS
 from .generate import ScenarioTable
-from .spec import Study
 
 
 def chunk_frame(
-    study: Study,
     model,
     isolator: Isolator,
     table: ScenarioTable,
     lo: int,
     hi: int,
     summary,
-    threshold: float,
     iso: np.ndarray,
 ):
     """Per-scenario rows of one chunk (see the README for the columns)."""
@@ -88,13 +85,11 @@ def chunk_frame(
     return df
 
 
-def chunk_parquet(
-    study: Study, model, isolator: Isolator, table, lo, hi, summary, thr, iso, first=None
-):
+def chunk_parquet(model, isolator: Isolator, table, lo, hi, summary, iso, first=None):
     """A chunk's rows (:func:`chunk_frame`) as parquet bytes with their checksum; ``first``:
     the index of the chunk's first scenario where ``table`` holds only the chunk (default:
     ``lo``)."""
-    df = chunk_frame(study, model, isolator, table, lo, hi, summary, thr, iso)
+    df = chunk_frame(model, isolator, table, lo, hi, summary, iso)
     first = lo if first is None else first
     if first != lo:
         df["scenario"] = np.arange(first, first + hi - lo, dtype=np.int64)
