@@ -9,7 +9,8 @@ SOURCES = ("Se", "Sf")
 STORAGES = ("I", "C")
 TWO_PORTS = ("TF", "GY")
 JUNCTIONS = ("0", "1")
-ELEMENT_TYPES = (*SOURCES, *STORAGES, "R", *TWO_PORTS, *JUNCTIONS)
+DETECTORS = ("De", "Df")
+ELEMENT_TYPES = (*SOURCES, *STORAGES, "R", *TWO_PORTS, *JUNCTIONS, *DETECTORS)
 SIGNALS = ("constant", "step", "sine")
 
 KEYS = {
@@ -23,6 +24,7 @@ KEYS["Sf"] = KEYS["Se"]
 KEYS["C"] = KEYS["I"]
 KEYS["GY"] = KEYS["TF"]
 KEYS["1"] = KEYS["0"]
+KEYS["De"] = KEYS["Df"] = {"type", "noise", "derivative"}
 TOP_KEYS = {"name", "description", "bonds", "elements"}
 
 
@@ -52,6 +54,8 @@ class Element:
     initial: float = 0.0
     modulated_by: str | None = None
     signal: Signal | None = None
+    noise: float = 1.0
+    derivative: bool = False
 
 
 @dataclasses.dataclass(frozen=True)
