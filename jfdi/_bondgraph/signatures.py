@@ -21,6 +21,11 @@ class IsolationTable:
     (structurally). ``numeric`` is the same from the sparsity of ∂f/∂θ (autodiff at random
     states); ``literal`` is the paper's topological rule (Sec. III-D step 4), for comparison.
     ``classes`` groups parameters with identical signatures: they cannot be told apart.
+
+    With detectors: ``sensors`` (their names), ``arrs`` (ARR name → its parameters),
+    ``arr_text`` (each relation in words), ``arr_unavailable`` (detector → why it has no
+    junction ARR) and ``arr_classes`` (parameters with equal ARR signatures; those in no ARR
+    form one group). ``energy``: the parameters R_d responds to (not TF/GY moduli).
     """
 
     model: str
@@ -30,6 +35,12 @@ class IsolationTable:
     numeric: dict[str, frozenset[str]]
     literal: dict[str, frozenset[str]] | None
     classes: tuple[frozenset[str], ...]
+    sensors: tuple[str, ...] = ()
+    arrs: dict[str, frozenset[str]] = dataclasses.field(default_factory=dict)
+    arr_text: dict[str, str] = dataclasses.field(default_factory=dict)
+    arr_unavailable: dict[str, str] = dataclasses.field(default_factory=dict)
+    arr_classes: tuple[frozenset[str], ...] = ()
+    energy: frozenset[str] = frozenset()
 
     def class_of(self, pattern) -> frozenset[str] | None:
         """The isolability class whose signature equals the set of states ``pattern``, or
@@ -63,13 +74,32 @@ class IsolationTable:
         }
 
     def to_json(self) -> dict:
-        return {
+        out = {
             "model": self.model,
             "states": sorted(self.states),
             "parameters": sorted(self.parameters),
             "signatures": {p: sorted(self.signatures[p]) for p in sorted(self.parameters)},
             "classes": sorted(sorted(c) for c in self.classes),
         }
+        if self.sensors:
+            out["sensors"] = sorted(self.sensors)
+            out["arrs"] = {a: sorted(ps) for a, ps in self.arrs.items()}
+            out["arr_unavailable"] = dict(sorted(self.arr_unavailable.items()))
+            out["arr_classes"] = sorted(sorted(c) for c in self.arr_classes)
+        return out
+
+    def _format_arrs(self) -> list[str]:
+        lines = ["", f"Detectors: {', '.join(self.sensors)}", "", "Analytical redundancy relations:"]
+        w = max(len(a) for a in self.arrs) + 3 if self.arrs else 0
+        for a, ps in self.arrs.items():
+            lines.append(f"  {a:<{w}}{{{', '.join(sorted(ps))}}}")
+            lines.append(f"  {'':<{w}}{self.arr_text[a]}")
+        for d, why in sorted(self.arr_unavailable.items()):
+            lines.append(f"  {d}: no ARR: {why}")
+        lines += ["", "ARR isolability classes:"]
+        lines += ["  {" + ", ".join(c) + "}" for c in sorted(sorted(c) for c in self.arr_classes)]
+        lines += ["", "R_d responds to: {" + ", ".join(sorted(self.energy)) + "}"]
+        return lines
 
     def format(self) -> str:
         w = max(len("Fault on"), *(len(p) for p in self.parameters)) + 3
@@ -94,6 +124,8 @@ class IsolationTable:
                         f"  {p}: rule gives {{{', '.join(sorted(rule))}}}, "
                         f"structure gives {{{', '.join(sorted(actual))}}}"
                     )
+        if self.sensors:
+            lines += self._format_arrs()
         return "\n".join(lines)
 
 
@@ -214,7 +246,7 @@ def isolation_table(
     for p in model.parameter_names:
         groups.setdefault(signatures[p], set()).add(p)
     classes = tuple(sorted((frozenset(g) for g in groups.values()), key=lambda c: sorted(c)))
-    return IsolationTable(
+    table = IsolationTable(
         model.name,
         tuple(model.state_names),
         model.parameter_names,
@@ -222,4 +254,31 @@ def isolation_table(
         numeric,
         literal,
         classes,
+    )
+    if isinstance(graph, BondGraph) and graph.detectors:
+        table = _with_arrs(table, graph, n_samples, seed)
+    return table
+
+
+def _with_arrs(table: IsolationTable, graph: BondGraph, n_samples: int, seed: int):
+    """``table`` with the ARRs of ``graph``'s detectors, their signatures checked by autodiff
+    (they must agree; a mismatch raises ``RuntimeError``)."""
+    from .arrs import derive_arrs, energy_signature, numeric_arr_signatures
+
+    arrset = derive_arrs(graph)
+    structural = arrset.signatures()
+    numeric = numeric_arr_signatures(graph, n_samples, seed)
+    if numeric != structural:
+        bad = sorted(a for a in structural if numeric.get(a) != structural[a])
+        raise RuntimeError(
+            f"model {table.model!r}: symbolic and autodiff ARR signatures disagree for {bad}"
+        )
+    return dataclasses.replace(
+        table,
+        sensors=tuple(graph.detectors),
+        arrs=structural,
+        arr_text={a.name: a.text for a in arrset.arrs},
+        arr_unavailable=dict(arrset.unavailable),
+        arr_classes=arrset.classes,
+        energy=energy_signature(graph),
     )

@@ -1,0 +1,608 @@
+"""Analytical redundancy relations (ARRs) of a bond graph with detectors.
+
+Each MSO set of the structural model (``structure.py``) is realised as one ARR: one of its
+equations (the residual equation: a junction's sum where it has one) is evaluated with every
+unknown of the others solved for, in sequence, from the detectors' readings, the sources and
+the nominal parameters. A storage's state is either *derived* (solved algebraically, its rate
+the time derivative of that solution: derivative causality) or *integrated* (its rate solved,
+the state integrated from the model's initial value: integral causality, the way an
+unmeasured field flux follows from its own circuit); the realisation with the fewest
+integrated states that works is used (mixed causality).
+
+The residual is then written for the time loop: r = g + Σ c_q·dq/dt over the known signals q.
+A derivative whose coefficient depends on its own signal only integrates exactly,
+∫ c(q)·dq/dt dt = ΔC(q), so the windowed residual ∫_{t_s}^t r dτ = ∫ g dτ + ΔΦ needs no
+differentiation of noisy readings (the state residuals' integral form). A derivative that
+does not integrate away is a *smoothed* derivative of the reading (a first-order filter,
+see ``jfdi._residuals.arr``); an input's derivative is the source's own.
+
+For each detector the ARR of its junction is the realisation of the smallest MSO that holds
+the detector and its junction's sum, with that sum as the residual equation; further ARRs
+(named after the detectors they combine) are added while they improve isolability, until the
+set isolates what the set of every MSO does.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import itertools
+from typing import TYPE_CHECKING
+
+import sympy as sp
+
+from .structure import Equation, StructuralModel, mso_sets, overdetermined, structural_model
+
+if TYPE_CHECKING:
+    from .graph import BondGraph
+
+
+def D(q: sp.Symbol) -> sp.Symbol:
+    """The symbol of a known signal's time derivative."""
+    return sp.Symbol(f"D_{q.name}")
+
+
+def smoothed(q: sp.Symbol) -> sp.Symbol:
+    """The symbol of a reading's smoothed derivative."""
+    return sp.Symbol(f"S_{q.name}")
+
+
+@dataclasses.dataclass(frozen=True)
+class ARR:
+    """One analytical redundancy relation, realised.
+
+    The windowed residual is ∫_{t_s}^t ``integrand`` dτ + ``potential``(t) − ``potential``(t_s),
+    with each ``states`` entry ``(symbol, rate, shift, meaning)`` an integrated variable
+    s = w + shift, w' = rate, from its initial value over the whole horizon. ``text`` is the relation in words; ``parameters`` the nominal
+    parameters it depends on; ``structural`` the parameters of its MSO's equations."""
+
+    name: str
+    equations: tuple[str, ...]
+    residual_equation: str
+    text: str
+    parameters: frozenset[str]
+    structural: frozenset[str]
+    integrand: sp.Expr
+    potential: sp.Expr
+    states: tuple[tuple[sp.Symbol, sp.Expr, sp.Expr, tuple], ...]
+    smoothed: tuple[str, ...]  # readings whose smoothed derivative it uses
+    input_rates: tuple[str, ...]  # sources whose derivative it uses
+
+    @property
+    def detectors(self) -> tuple[str, ...]:
+        return tuple(sorted(s for s in self.equations if s in self._sensor_names))
+
+    _sensor_names: frozenset = dataclasses.field(default=frozenset(), repr=False)
+
+
+@dataclasses.dataclass(frozen=True)
+class ArrSet:
+    """The ARRs of a model: ``arrs`` (junction ARRs in detector order, then the others),
+    ``unavailable`` {detector: reason}, ``classes`` (parameters with equal ARR signatures),
+    and the structural model they come from."""
+
+    arrs: tuple[ARR, ...]
+    unavailable: dict[str, str]
+    classes: tuple[frozenset[str], ...]
+    parameters: tuple[str, ...]
+    model: StructuralModel
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(a.name for a in self.arrs)
+
+    def signatures(self) -> dict[str, frozenset[str]]:
+        """{ARR name: parameters}."""
+        return {a.name: a.parameters for a in self.arrs}
+
+
+# -- realisation ------------------------------------------------------------------------
+
+
+def _solve_one(x, v):
+    """The unique solution of ``x = 0`` for ``v`` (linear in v: fast), or ``None``."""
+    a = sp.diff(x, v)
+    if not a.has(v):
+        return None if a == 0 else -x.subs(v, 0) / a
+    res = sp.solve(x, v)
+    return res[0] if len(res) == 1 else None
+
+
+def _solve_block(exprs: list, unknowns: list):
+    """A block of equations solved jointly: by linear algebra where it is linear in the
+    unknowns (the bond graph's relations given the states), else by ``sympy.solve``."""
+    try:
+        A, b = sp.linear_eq_to_matrix([sp.expand(x) for x in exprs], unknowns)
+    except (sp.PolynomialError, ValueError):
+        A = None
+    if A is not None:
+        try:
+            return dict(zip(unknowns, A.LUsolve(b), strict=True))
+        except (ValueError, ZeroDivisionError):
+            return None
+    res = sp.solve(exprs, unknowns, dict=True)
+    if len(res) != 1 or set(res[0]) != set(unknowns):
+        return None
+    return res[0]
+
+
+def _causal_order(eqs: list, unknowns: set):
+    """A causal order of the just-determined system ``eqs`` (Equation list) in
+    ``unknowns``: blocks ``[(equations, variables)]`` in solving order (Tarjan's strongly
+    connected components of the matched dependency graph); ``None`` without a complete
+    matching."""
+    from .structure import _matching
+
+    inc = {i: e.unknowns & unknowns for i, e in enumerate(eqs)}
+    var_of, eq_of = _matching(list(inc), inc)
+    if len(var_of) != len(eqs) or len(eq_of) != len(unknowns):
+        return None
+    deps = {i: [eq_of[v] for v in inc[i] if v != var_of[i]] for i in inc}
+    index, low, on, stack, blocks = {}, {}, set(), [], []
+
+    def strong(i):
+        index[i] = low[i] = len(index)
+        stack.append(i)
+        on.add(i)
+        for j in deps[i]:
+            if j not in index:
+                strong(j)
+                low[i] = min(low[i], low[j])
+            elif j in on:
+                low[i] = min(low[i], index[j])
+        if low[i] == index[i]:
+            block = []
+            while True:
+                j = stack.pop()
+                on.discard(j)
+                block.append(j)
+                if j == i:
+                    break
+            blocks.append(block)
+
+    for i in sorted(inc):
+        if i not in index:
+            strong(i)
+    return [([eqs[i] for i in blk], [var_of[i] for i in blk]) for blk in blocks], deps, var_of
+
+
+def _solve_sequence(eqs: list, unknowns: set, held: set, derived: set):
+    """Solve the just-determined ``eqs`` for ``unknowns`` in causal order. ``None`` when
+    structurally singular, not unique, or a ``derived`` state's solution would need a
+    ``held`` rate (its derivative would need a derivative of that rate)."""
+    order = _causal_order(eqs, unknowns)
+    if order is None:
+        return None
+    blocks, deps, var_of = order
+    # Which equations each one depends on, transitively: a derived state must not sit
+    # downstream of an equation holding a derived rate.
+    pos = {id(e): i for i, e in enumerate(eqs)}
+    for x in derived:
+        start = [i for i, v in var_of.items() if v == x]
+        seen, todo = set(start), list(start)
+        while todo:
+            for j in deps[todo.pop()]:
+                if j not in seen:
+                    seen.add(j)
+                    todo.append(j)
+        if any(eqs[i].expr.free_symbols & held for i in seen):
+            return None
+    del pos
+    sol: dict = {}
+    for beqs, bvars in blocks:
+        exprs = [e.expr.subs(sol) for e in beqs]
+        if len(bvars) == 1:
+            val = _solve_one(exprs[0], bvars[0])
+            if val is None:
+                return None
+            sol[bvars[0]] = val
+        else:
+            block = _solve_block(exprs, bvars)
+            if block is None:
+                return None
+            sol |= block
+    return sol
+
+
+def _total_derivative(F, known: list, rates: dict):
+    """d/dt F of known signals (their D symbols) and integrated variables (their rates)."""
+    out = sum(sp.diff(F, q) * D(q) for q in known if F.has(q))
+    out += sum(sp.diff(F, s) * h for s, h in rates.items() if F.has(s))
+    return sp.expand(out)
+
+
+def _realize_with(sm: StructuralModel, mso, r_idx, integrate: set):
+    """One causality choice: the pairs in ``integrate`` integrated, the others derived.
+    Returns (residual expr, {integrated symbol: rate}) or None."""
+    eqs = [sm.equations[i] for i in sorted(mso) if i != r_idx]
+    pairs = [e.pair for e in eqs if e.kind == "differential"]
+    alg = [e for e in eqs if e.kind != "differential"]
+    unknowns = set().union(*(sm.equations[i].unknowns for i in mso))
+    integrated = {x for x, _ in pairs if x in integrate}
+    derived = [(x, dx) for x, dx in pairs if x not in integrate]
+    held = {dx for _, dx in derived}
+    solve_for = unknowns - integrated - held
+    if len(alg) != len(solve_for):
+        return None
+    sol = _solve_sequence(alg, solve_for, held, {x for x, _ in derived})
+    if sol is None:
+        return None
+    known = [*sm.readings.values(), *sm.inputs.values()]
+    rates = {x: sol[dx] for x, dx in pairs if x in integrate}
+    # Derived rates: d/dt of the solved state; a solution that itself needs another derived
+    # rate is substituted until none is left (a chain of derivatives).
+    dsub = {}
+    for x, dx in derived:
+        # A solution that needs a derived rate would need its derivative: not supported.
+        if x not in sol or sol[x].free_symbols & held:
+            return None
+        dsub[dx] = _total_derivative(sol[x], known, rates)
+    rates = {s: sp.expand(h.subs(dsub)) for s, h in rates.items()}
+    residual = sm.equations[r_idx].expr.subs(sol).subs(dsub)
+    if any(s.name.startswith("D_D_") for s in residual.free_symbols):
+        return None
+    return residual, rates
+
+
+def _split(sm: StructuralModel, expr, params):
+    """``expr = a + Σ c_q·dq/dt`` → (a with the non-integrable terms, Ψ = Σ ∫c_q dq,
+    smoothed readings, input rates); ``(None, …)`` when a derivative enters nonlinearly."""
+    signals = [*sm.readings.values(), *sm.inputs.values()]
+    dsyms = [D(q) for q in signals if expr.has(D(q))]
+    if not dsyms:
+        return expr, sp.Integer(0), [], []
+    poly = sp.Poly(expr, *dsyms)
+    if poly.total_degree() > 1:
+        return None, None, [], []
+    a, shift, smooth, urate = poly.coeff_monomial(1), sp.Integer(0), [], []
+    for q in signals:
+        if not expr.has(D(q)):
+            continue
+        c = poly.coeff_monomial(D(q))
+        if c.free_symbols <= {q} | params:
+            shift += sp.integrate(c, q)
+        elif q in sm.inputs.values():
+            a += c * D(q)
+            urate.append(q.name[2:])
+        else:
+            a += c * smoothed(q)
+            smooth.append(q.name)
+    return sp.cancel(a), sp.cancel(shift), smooth, urate
+
+
+def _integral_form(sm: StructuralModel, residual, rates):
+    """(integrand, potential, smoothed readings, input rates, text expr) of a residual."""
+    signals = [*sm.readings.values(), *sm.inputs.values()]
+    params = set(sm.params.values())
+    num, den = sp.fraction(sp.together(residual))
+    movable = set(signals) | {D(q) for q in signals} | set(rates)
+    # Signal denominators are multiplied out (a residual must not divide by a reading that
+    # can be zero); parameter ones stay, so a junction ARR keeps its junction's units.
+    pden, _ = den.as_independent(*movable, as_Mul=True)
+    num = sp.expand(num)
+    r = num / pden
+    dsyms = [D(q) for q in signals if num.has(D(q))]
+    integrand, potential = sp.cancel(num / pden), sp.Integer(0)
+    used_smooth, used_rate = [], []
+    if dsyms:
+        poly = sp.Poly(num, *dsyms)
+        if poly.total_degree() > 1:
+            return None
+        integrand = sp.cancel(poly.coeff_monomial(1) / pden)
+        for q in signals:
+            if not num.has(D(q)):
+                continue
+            c = sp.cancel(poly.coeff_monomial(D(q)) / pden)
+            if c.free_symbols <= {q} | params:
+                potential += sp.integrate(c, q)
+            elif q in sm.inputs.values():
+                integrand += c * D(q)
+                used_rate.append(q.name[2:])
+            else:
+                integrand += c * smoothed(q)
+                used_smooth.append(q.name)
+    # An integrated variable driven by a derivative: s = w + Ψ(q) with Ψ the integral of
+    # the derivative terms, w' the rest (the same integral form as the residual's).
+    split = {}
+    for v, h in rates.items():
+        a, shift, smooth, urate = _split(sm, sp.expand(h), params)
+        if a is None:
+            return None
+        split[v] = (a, shift)
+        used_smooth += [n for n in smooth if n not in used_smooth]
+        used_rate += [n for n in urate if n not in used_rate]
+    return integrand, sp.cancel(potential), used_smooth, used_rate, r, split
+
+
+def _candidates(sm: StructuralModel, mso):
+    """Residual equations to try, junction sums first."""
+    order = {"junction": 0, "element": 1, "sensor": 2}
+    idx = [i for i in mso if sm.equations[i].kind != "differential"]
+    return sorted(idx, key=lambda i: (order[sm.equations[i].kind], sm.equations[i].name))
+
+
+def realize(sm: StructuralModel, mso, r_idx: int):
+    """The ARR of MSO ``mso`` with residual equation ``r_idx``, fewest integrated states
+    first; ``None`` when no causality realises it."""
+    pairs = [sm.equations[i].pair for i in sorted(mso) if sm.equations[i].kind == "differential"]
+    states = [x for x, _ in pairs]
+    for n in range(len(states) + 1):
+        for integrate in itertools.combinations(states, n):
+            got = _realize_with(sm, mso, r_idx, set(integrate))
+            if got is None:
+                continue
+            form = _integral_form(sm, *got)
+            if form is not None:
+                return got, form
+    return None
+
+
+# -- the ARR set ------------------------------------------------------------------------
+
+
+def _text(sm: StructuralModel, where: str, expr) -> str:
+    names = {D(q): sp.Symbol(f"d{q.name[2:] if q.name.startswith('u_') else q.name}/dt")
+             for q in [*sm.readings.values(), *sm.inputs.values()]}
+    names |= {u: sp.Symbol(n) for n, u in sm.inputs.items()}
+    s = sp.sstr(sp.factor_terms(expr.subs(names)))
+    return f"{where}: {s.replace('**', '^').replace('*', '·')} = 0"
+
+
+def _make(sm, name, mso, r_idx, realised) -> ARR:
+    (residual, rates), (integrand, potential, smooth, urates, r, split) = realised
+    params = set(sm.params.values())
+    used = set()
+    for ex in (integrand, potential, *(x for pair in split.values() for x in pair)):
+        used |= ex.free_symbols & params
+    eq = [sm.equations[i] for i in sorted(mso)]
+    states = tuple(
+        (s, *split[s], sm.meaning.get(s, ("?",))) for s in sorted(rates, key=str)
+    )
+    return ARR(
+        name=name,
+        equations=tuple(e.name for e in eq),
+        residual_equation=sm.equations[r_idx].name,
+        text=_text(sm, sm.equations[r_idx].name, r),
+        parameters=frozenset(p.name for p in used),
+        structural=frozenset().union(*(e.params for e in eq)),
+        integrand=integrand,
+        potential=potential,
+        states=states,
+        smoothed=tuple(smooth),
+        input_rates=tuple(urates),
+        _sensor_names=frozenset(sm.readings),
+    )
+
+
+def _cost(arr: ARR):
+    return (len(arr.smoothed), len(arr.states), len(arr.equations), arr.name)
+
+
+def _isolable(signatures, params) -> set:
+    """(i, j) pairs with i isolable from j (j may be None: i detectable)."""
+    out = set()
+    for s in signatures:
+        for i in s:
+            out.add((i, None))
+            out |= {(i, j) for j in params if j not in s}
+    return out
+
+
+def _describe(sm: StructuralModel, bg: BondGraph, sym) -> str:
+    m = sm.meaning.get(sym)
+    if m is None:
+        return str(sym)
+    if m[0] in ("x", "dx"):
+        return f"state {m[1]!r}" if m[0] == "x" else f"the rate of state {m[1]!r}"
+    name = sym.name
+    if name.startswith(("f_", "e_")):
+        what = "flow" if name[0] == "f" else "effort"
+        return f"the {what} of junction {name[2:]!r}"
+    power = [b for b in bg.bonds if not ({b.source, b.target} & set(bg.detectors))]
+    b = power[m[1]]
+    return f"the {'effort' if m[0] == 'e' else 'flow'} on bond [{b.source!r}, {b.target!r}]"
+
+
+def _unavailable(sm: StructuralModel, bg: BondGraph, detector: str) -> str:
+    junction, _ = bg.detector_site(detector)
+    j = sm.index(junction)
+    inc = {i: e.unknowns for i, e in enumerate(sm.equations)}
+    rest = frozenset(i for i in inc if i != j)
+    determined = set().union(*(inc[i] for i in overdetermined(rest, inc))) if rest else set()
+    # Unknowns the other relations leave free (not in their just- or overdetermined part).
+    from .structure import _matching
+
+    var_of, eq_of = _matching(rest, inc)
+    free_vars = [v for v in sorted(inc[j], key=str) if v not in eq_of and v not in determined]
+    missing = free_vars[0] if free_vars else sorted(inc[j], key=str)[0]
+    return (
+        f"its junction relation needs {_describe(sm, bg, missing)}, which is not measured and "
+        f"which no other relation determines from the detectors"
+    )
+
+
+def derive_arrs(bg: BondGraph) -> ArrSet:
+    """The ARR set of ``bg`` (see the module docstring)."""
+    return _derive(bg)
+
+
+@functools.lru_cache(maxsize=32)
+def _derive(bg: BondGraph) -> ArrSet:
+    sm = structural_model(bg)
+    msos = mso_sets(sm)
+    names = sorted(p for p, e in bg.elements.items() if e.value is not None)
+    arrs: list[ARR] = []
+    unavailable: dict[str, str] = {}
+    sites = {d: bg.detector_site(d)[0] for d in bg.detectors}
+    for d, junction in sites.items():
+        sidx, jidx = sm.index(d), sm.index(junction)
+        # The junction ARR propagates through the graph: it eliminates nothing through
+        # another detector's junction sum (that sum is the other detector's own ARR). Only
+        # where no such MSO exists is that allowed.
+        others = {sm.index(j) for j in sites.values() if j != junction}
+        holding = [m for m in msos if sidx in m and jidx in m]
+        best = None
+        for group in ([m for m in holding if not m & others], holding):
+            for mso in group:
+                got = realize(sm, mso, jidx)
+                if got is not None:
+                    arr = _make(sm, d, mso, jidx, got)
+                    if best is None or _cost(arr) < _cost(best):
+                        best = arr
+            if best is not None:
+                break
+        if best is None:
+            unavailable[d] = _unavailable(sm, bg, d)
+        else:
+            arrs.append(best)
+    pool: list[ARR] = []
+    for mso in msos:
+        for r_idx in _candidates(sm, mso):
+            got = realize(sm, mso, r_idx)
+            if got is not None:
+                dets = sorted(sm.equations[i].name for i in mso if sm.equations[i].kind == "sensor")
+                pool.append(_make(sm, "+".join(dets), mso, r_idx, got))
+                break
+    target = _isolable([a.parameters for a in [*arrs, *pool]], names)
+    have = _isolable([a.parameters for a in arrs], names)
+    used_names = {a.name for a in arrs}
+    while have != target:
+        gain = [(len(_isolable([c.parameters], names) - have), c) for c in pool]
+        best_gain = max(g for g, _ in gain)
+        if best_gain == 0:
+            break
+        pick = min((c for g, c in gain if g == best_gain), key=_cost)
+        name, k = pick.name, 2
+        while name in used_names:
+            name, k = f"{pick.name}#{k}", k + 1
+        used_names.add(name)
+        arrs.append(dataclasses.replace(pick, name=name))
+        have |= _isolable([pick.parameters], names)
+    groups: dict[frozenset[str], set[str]] = {}
+    for p in names:
+        sig = frozenset(a.name for a in arrs if p in a.parameters)
+        groups.setdefault(sig, set()).add(p)
+    classes = tuple(sorted((frozenset(g) for g in groups.values()), key=sorted))
+    return ArrSet(tuple(arrs), unavailable, classes, tuple(names), sm)
+
+
+def energy_signature(bg: BondGraph) -> frozenset[str]:
+    """The parameters whose change breaks the power balance R_d (Eq. 11): every storage and
+    resistor; TF and GY moduli conserve power."""
+    return frozenset(
+        n for n, e in bg.elements.items() if e.value is not None and e.type not in ("TF", "GY")
+    )
+
+
+
+
+
+# -- compiled: JAX functions of the lanes ------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class CompiledARR:
+    """One ARR's expressions as JAX functions of an environment dict of lanes (reading
+    names, ``u_SOURCE``, ``D_u_SOURCE``, ``S_DETECTOR``, integrated-variable names and
+    parameter names). ``init`` gives each integrated variable's meaning (to find its
+    initial value on the model)."""
+
+    name: str
+    integrand: object
+    potential: object
+    rates: tuple
+    shifts: tuple
+    variables: tuple[str, ...]
+    init: tuple[tuple, ...]
+    smoothed: tuple[str, ...]
+
+    def __hash__(self):
+        return hash(self.name)
+
+
+def _fn(expr):
+    names = sorted(s.name for s in expr.free_symbols)
+    f = sp.lambdify([sp.Symbol(n) for n in names], expr, modules="jax")
+
+    def call(env, f=f, names=tuple(names), const=float(expr) if not names else None):
+        if const is not None:
+            return const
+        return f(*(env[n] for n in names))
+
+    return call
+
+
+@functools.lru_cache(maxsize=32)
+def compiled_arrs(bg: BondGraph) -> tuple[CompiledARR, ...]:
+    """The ARRs of ``bg`` as JAX functions (cached per graph, so jitted code is reused)."""
+    out = []
+    for a in derive_arrs(bg).arrs:
+        out.append(
+            CompiledARR(
+                a.name,
+                _fn(a.integrand),
+                _fn(a.potential),
+                tuple(_fn(h) for _, h, _, _ in a.states),
+                tuple(_fn(c) for _, _, c, _ in a.states),
+                tuple(s.name for s, _, _, _ in a.states),
+                tuple(m for _, _, _, m in a.states),
+                a.smoothed,
+            )
+        )
+    return tuple(out)
+
+
+
+def numeric_arr_signatures(bg: BondGraph, n_samples: int = 5, seed: int = 0) -> dict:
+    """Each compiled ARR's parameters by ``jax.jacfwd`` at random operating points: the
+    parameters its integrand and potential depend on, and those of the integrated variables
+    they read (through their rates and shifts, transitively). Nonzero (infinite included) at
+    some sample means "depends"; NaN says nothing."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    arrs = compiled_arrs(bg)
+    names = sorted(p for p, e in bg.elements.items() if e.value is not None)
+    values = {p: float(bg.elements[p].value) for p in names}
+    sm = derive_arrs(bg).model
+    signals = [*sm.readings, *(f"u_{n}" for n in sm.inputs), *(f"D_u_{n}" for n in sm.inputs)]
+    signals += [f"S_{n}" for n in sm.readings]
+    rng = np.random.default_rng(seed)
+    out = {}
+    for a in arrs:
+        touched: dict[str, set] = {}
+        for around in (True, False):
+            for _ in range(n_samples):
+                env = {s: jnp.asarray(rng.standard_normal()) for s in [*signals, *a.variables]}
+                scale = np.exp(rng.uniform(-0.5, 0.5, len(names)))
+                p0 = {
+                    p: jnp.asarray((values[p] if around else 1.0) * scale[j])
+                    for j, p in enumerate(names)
+                }
+                parts = {"g": a.integrand, "phi": a.potential}
+                parts |= {f"rate:{v}": h for v, h in zip(a.variables, a.rates, strict=True)}
+                parts |= {f"shift:{v}": c for v, c in zip(a.variables, a.shifts, strict=True)}
+                for key, fn in parts.items():
+                    jac = jax.jacfwd(lambda p, fn=fn: jnp.asarray(fn(env | p), float))(p0)
+                    for p in names:
+                        d = np.asarray(jac[p])
+                        if np.any((d != 0) & ~np.isnan(d)):
+                            touched.setdefault(key, set()).add(p)
+        deps = touched.get("g", set()) | touched.get("phi", set())
+        for v in a.variables:  # a variable read anywhere brings its own parameters
+            deps |= touched.get(f"rate:{v}", set()) | touched.get(f"shift:{v}", set())
+        out[a.name] = frozenset(deps)
+    return out
+
+
+__all__ = [
+    "ARR",
+    "ArrSet",
+    "CompiledARR",
+    "compiled_arrs",
+    "derive_arrs",
+    "energy_signature",
+    "numeric_arr_signatures",
+    "realize",
+]

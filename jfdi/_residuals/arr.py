@@ -1,0 +1,143 @@
+"""The ARR residuals: the model's analytical redundancy relations (``jfdi._bondgraph.arrs``)
+evaluated on the detectors' readings, in integral form over a restart window:
+
+r(t) = ∫_{t_s}^t g dτ + Φ(t) − Φ(t_s),
+
+g the relation's integrand (trapezoid with its end correction, the one quadrature of every
+family) and Φ the exactly integrated derivative terms (c·dq/dt = dC(q)/dt), restarted every
+``window`` samples like the state residuals. Variables an ARR integrates (an unmeasured state
+from its own relation) run over the whole horizon from the nominal model's initial value, by
+Heun's rule on the samples (second order, the readings linear between samples). A derivative
+that does not integrate away is the reading's smoothed derivative (y − y_f)/τ, y_f the reading
+through a first-order filter of time constant τ (its delay is τ).
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+from .protocol import AbstractResidual, Sample
+from .quadrature import Quadrature
+
+
+class ArrState(eqx.Module):
+    """The ARR family's loop state (lists: one lane per ARR unless said otherwise)."""
+
+    total: list  # ∫ g since the last restart (trapezoid)
+    field: tuple  # a Quadrature of each g
+    start: list  # Φ at the last restart
+    variables: list  # per ARR: its integrated variables' lanes
+    rates: list  # per ARR: their rates at the state's sample
+    filtered: dict  # per smoothed reading: the filter's output
+    residual: list  # r at the state's sample (with the end correction)
+
+
+class ArrResidual(AbstractResidual):
+    """The ARR family (see the module docstring).
+
+    - ``arrs``: the compiled ARRs (static); ``detectors``/``inputs``: channel names in the
+      order of ``sample.readings`` / ``sample.u``.
+    - ``nominal``: the nominal parameters; ``initial``: per ARR, its integrated variables'
+      initial values; ``tau``: the smoothing time constant (s).
+    """
+
+    arrs: tuple = eqx.field(static=True)
+    detectors: tuple[str, ...] = eqx.field(static=True)
+    inputs: tuple[str, ...] = eqx.field(static=True)
+    nominal: dict
+    initial: list
+    dt: Float[Array, ""]
+    tau: Float[Array, ""]
+    batch: tuple = eqx.field(static=True)
+    window: int = eqx.field(static=True)
+    corrected: bool = eqx.field(static=True)
+
+    def _env(self, sample: Sample, filtered: dict) -> dict:
+        env = dict(self.nominal)
+        env |= dict(zip(self.detectors, sample.readings, strict=True))
+        env |= {f"u_{n}": u for n, u in zip(self.inputs, sample.u, strict=True)}
+        env |= {f"D_u_{n}": u for n, u in zip(self.inputs, sample.u_dot, strict=True)}
+        env |= {f"S_{n}": (env[n] - y) / self.tau for n, y in filtered.items()}
+        return env
+
+    def _lane(self, v):
+        return jnp.broadcast_to(jnp.asarray(v, self.dt.dtype), self.batch)
+
+    def _with(self, a, env, values) -> dict:
+        """``env`` with ARR ``a``'s integrated variables s = w + Ψ from its carried w."""
+        return env | {
+            n: w + self._lane(shift(env))
+            for n, w, shift in zip(a.variables, values, a.shifts, strict=True)
+        }
+
+    def _rates(self, a, env, values):
+        env = self._with(a, env, values)
+        return [self._lane(h(env)) for h in a.rates]
+
+    def init(self, sample0: Sample) -> ArrState:
+        smooth = sorted({n for a in self.arrs for n in a.smoothed})
+        filtered = {n: sample0.readings[self.detectors.index(n)] for n in smooth}
+        env = self._env(sample0, filtered)
+        zl = [jnp.zeros(self.batch, self.dt.dtype)] * len(self.arrs)
+        values = [
+            [self._lane(v) - self._lane(shift(env)) for v, shift in zip(init, a.shifts, strict=True)]
+            for a, init in zip(self.arrs, self.initial, strict=True)
+        ]
+        rates = [self._rates(a, env, v) for a, v in zip(self.arrs, values, strict=True)]
+        g = [
+            self._lane(a.integrand(self._with(a, env, v)))
+            for a, v in zip(self.arrs, values, strict=True)
+        ]
+        field = tuple(Quadrature.start(gi, self.corrected) for gi in g)
+        start = [self._lane(a.potential(env)) for a in self.arrs]
+        return ArrState(zl, field, start, values, rates, filtered, zl)
+
+    def step(self, state: ArrState, sample: Sample, k) -> ArrState:
+        dt = self.dt
+        a_f = jnp.exp(-dt / self.tau)
+        filtered = {
+            n: a_f * y + (1 - a_f) * sample.readings[self.detectors.index(n)]
+            for n, y in state.filtered.items()
+        }
+        env = self._env(sample, filtered)
+        at1 = (k == 1).astype(dt.dtype)
+        at2 = (k == 2).astype(dt.dtype)
+        if self.window:
+            restart = (k % self.window == 0).astype(dt.dtype)
+            first2 = at2 * (k < self.window).astype(dt.dtype)
+        else:
+            restart, first2 = None, at2
+        total, field, start, variables, rates, r = [], [], [], [], [], []
+        for i, a in enumerate(self.arrs):
+            # Heun: predict with the last rate, correct with the rate at the prediction.
+            v0, h0 = state.variables[i], state.rates[i]
+            pred = [v + dt * h for v, h in zip(v0, h0, strict=True)]
+            h1 = self._rates(a, env, pred)
+            v1 = [v + dt / 2 * (p + q) for v, p, q in zip(v0, h0, h1, strict=True)]
+            variables.append(v1)
+            rates.append(self._rates(a, env, v1))
+            g = self._lane(a.integrand(self._with(a, env, v1)))
+            phi = self._lane(a.potential(env))
+            q = state.field[i]
+            ti = state.total[i] + q.increment(g, dt)
+            ri = ti + phi - state.start[i]
+            q, correction = q.advance(g, dt, at1, first2, restart)
+            if correction is not None:
+                ri = ri - correction
+            if restart is not None:
+                ti = ti * (1 - restart)
+                start.append(restart * phi + (1 - restart) * state.start[i])
+            else:
+                start.append(state.start[i])
+            total.append(ti)
+            field.append(q)
+            r.append(ri)
+        return ArrState(total, tuple(field), start, variables, rates, filtered, r)
+
+    def value(self, state: ArrState) -> list:
+        return state.residual
+
+    def record(self, state: ArrState, sample: Sample) -> dict:
+        return {"arr": state.residual}
