@@ -9,8 +9,7 @@ SOURCES = ("Se", "Sf")
 STORAGES = ("I", "C")
 TWO_PORTS = ("TF", "GY")
 JUNCTIONS = ("0", "1")
-DETECTORS = ("De", "Df")
-ELEMENT_TYPES = (*SOURCES, *STORAGES, "R", *TWO_PORTS, *JUNCTIONS, *DETECTORS)
+ELEMENT_TYPES = (*SOURCES, *STORAGES, "R", *TWO_PORTS, *JUNCTIONS)
 SIGNALS = ("constant", "step", "sine")
 
 KEYS = {
@@ -24,7 +23,6 @@ KEYS["Sf"] = KEYS["Se"]
 KEYS["C"] = KEYS["I"]
 KEYS["GY"] = KEYS["TF"]
 KEYS["1"] = KEYS["0"]
-KEYS["De"] = KEYS["Df"] = {"type", "noise", "derivative"}
 TOP_KEYS = {"name", "description", "bonds", "elements"}
 
 
@@ -54,8 +52,6 @@ class Element:
     initial: float = 0.0
     modulated_by: str | None = None
     signal: Signal | None = None
-    noise: float = 1.0
-    derivative: bool = False
 
 
 @dataclasses.dataclass(frozen=True)

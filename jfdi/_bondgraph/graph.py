@@ -174,12 +174,7 @@ class BondGraph:
             modulated_by = spec.get("modulated_by")
             if modulated_by is not None:
                 where.check("modulated_by", modulated_by, V.name)
-        extra = {}
-        if etype in ("De", "Df"):
-            extra = {"noise": spec.get("noise", 1.0), "derivative": spec.get("derivative", False)}
-        self.elements[name] = Element(
-            name, etype, value, state, initial, modulated_by, signal, **extra
-        )
+        self.elements[name] = Element(name, etype, value, state, initial, modulated_by, signal)
 
     # -- file format -----------------------------------------------------------------------
 
@@ -222,15 +217,6 @@ class BondGraph:
         return cls.from_dict(data, source=str(path))
 
     # -- validation ------------------------------------------------------------------------
-
-    @property
-    def detectors(self):
-        return {n: e for n, e in sorted(self.elements.items()) if e.type in ("De", "Df")}
-
-    def detector_site(self, name):
-        (b,) = self.bonds_of(name)
-        j = b.source if b.target == name else b.target
-        return j, "flow" if self.elements[name].type == "Df" else "effort"
 
     def bonds_of(self, name: str) -> list[Bond]:
         return [b for b in self.bonds if name in (b.source, b.target)]
