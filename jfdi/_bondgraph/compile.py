@@ -16,7 +16,7 @@ if TYPE_CHECKING:
 from .._errors import CausalityError, ModelError
 from .._model.ph import AbstractPortHamiltonian, Params
 from .._model.sources import Sources
-from .causality import CausalProgram, assign_causality, build_program
+from .causality import CausalProgram, _e, _f, assign_causality, build_program
 
 
 class BondGraphModel(AbstractPortHamiltonian):
@@ -25,6 +25,12 @@ class BondGraphModel(AbstractPortHamiltonian):
     Linear storage elements (H = Σ xᵢ²/(2θᵢ)), linear resistors, (modulated) TF and GY. The
     vector field is the bond graph's causal program evaluated elementwise, i.e. only the
     nonzero terms of (J − R)∇H + G u; ``structure`` gives the matrices themselves.
+
+    Detectors (De, Df) take no power: the dynamics are the power graph's (the graph without
+    them, :meth:`BondGraph.power_graph`); ``graph`` is the whole graph. A detector reads its
+    junction's common effort (De on a 0-junction) or flow (Df on a 1-junction), one variable
+    of the causal program (:meth:`detector_lanes`); a state whose co-energy a detector reads
+    directly can be reconstructed from the reading (:meth:`reconstruct_lanes`).
     """
 
     name: str = eqx.field(static=True)
@@ -37,12 +43,21 @@ class BondGraphModel(AbstractPortHamiltonian):
     program: CausalProgram = eqx.field(static=True)
     energy_params: tuple[str, ...] = eqx.field(static=True)  # storage element of each state
     declared_parameters: tuple[str, ...] = eqx.field(static=True)  # as in the file
-    graph: BondGraph = eqx.field(static=True)
+    graph: BondGraph = eqx.field(static=True)  # the whole graph, detectors included
+    # The detectors, by name (sorted): the measured channels of a sensed model.
+    detector_names: tuple[str, ...] = eqx.field(static=True, default=())
+    detector_noise: tuple[float, ...] = eqx.field(static=True, default=())  # σ factors
+    detector_vars: tuple[int, ...] = eqx.field(static=True, default=())  # program variables
+    detector_derivative: tuple[bool, ...] = eqx.field(static=True, default=())
+    # Per state: the detector whose reading is its co-energy (None: none reads it).
+    state_detectors: tuple[int | None, ...] = eqx.field(static=True, default=())
 
     @classmethod
     def from_bond_graph(cls, bg: BondGraph) -> BondGraphModel:
-        """Validate ``bg``, assign causality and compile it."""
+        """Validate ``bg``, assign causality and compile it (its power graph: detectors
+        change no dynamics)."""
         bg.validate()
+        full, bg = bg, bg.power_graph()
         storages = [e for e in bg.elements.values() if e.type in STORAGES]
         sources = [e for e in bg.elements.values() if e.type in SOURCES]
         state_index = {e.state: i for i, e in enumerate(storages)}
@@ -95,7 +110,8 @@ class BondGraphModel(AbstractPortHamiltonian):
             program=program,
             energy_params=tuple(e.name for e in storages),
             declared_parameters=tuple(params),
-            graph=bg,
+            graph=full,
+            **_detectors(full, bg, storages),
         )
         model.check_initial_state()
         return model
@@ -115,6 +131,78 @@ class BondGraphModel(AbstractPortHamiltonian):
                     f"{op.param}·{state} divides in this causality and state {state!r} starts "
                     f"at 0 (division by zero at t = 0); give {state!r} a nonzero initial value"
                 )
+
+    # -- detectors ------------------------------------------------------------------------
+
+    @property
+    def reconstructable(self) -> tuple[bool, ...]:
+        """Per state: whether a (non-derivative) detector reads its co-energy, so that the
+        state follows from the reading through its constitutive law (φ = L·i, q = C·e)."""
+        if not self.state_detectors:
+            return (False,) * self.n_states
+        return tuple(d is not None for d in self.state_detectors)
+
+    def detector_variable(self, name: str) -> int:
+        """The causal-program variable detector ``name`` reads (its junction's common effort
+        or flow)."""
+        return self.detector_vars[self.detector_names.index(name)]
+
+    def detector_lanes(self, xs, us, params: Params | None = None, us_dot=None) -> list:
+        """Every detector's reading (lanes, in :attr:`detector_names` order) at the states
+        ``xs`` and inputs ``us`` (lanes; ``None``: zero) with parameters ``params``: its
+        junction's common flow (Df) or effort (De) from the causal program; a ``derivative``
+        detector its rate of change along the vector field, ∂v/∂x·ẋ + ∂v/∂u·u̇ (``us_dot``:
+        the inputs' time derivative, lanes; ``None``: zero)."""
+        p = self._p(params)
+        xs = list(xs)
+        us = [jnp.zeros_like(xs[0])] * self.n_inputs if us is None else list(us)
+
+        def read(xs, us):
+            zs = jax.grad(lambda v: jnp.sum(self.hamiltonian_lanes(v, p)))(xs)
+            env = self.program.evaluate(xs, zs, us, p)
+            return [env[v] for v in self.detector_vars]
+
+        if not any(self.detector_derivative):
+            out = read(xs, us)
+        else:
+            xdot = self.evaluate_lanes(xs, us, p)[0]
+            udot = [jnp.zeros_like(u) for u in us] if us_dot is None else list(us_dot)
+
+            def like(vs, primals):  # tangents of the primals' shapes and dtypes
+                return [
+                    jnp.broadcast_to(v, jnp.shape(a)).astype(jnp.result_type(a))
+                    for v, a in zip(vs, primals, strict=True)
+                ]
+
+            shape = jnp.broadcast_shapes(*(jnp.shape(v) for v in (*xs, *xdot)))
+            xs = [jnp.broadcast_to(x, shape) for x in xs]
+            values, rates = jax.jvp(read, (xs, us), (like(xdot, xs), like(udot, us)))
+            out = [
+                r if d else v
+                for v, r, d in zip(values, rates, self.detector_derivative, strict=True)
+            ]
+        shape = jnp.broadcast_shapes(*(jnp.shape(v) for v in (*xs, *out)))
+        return [jnp.broadcast_to(v, shape) for v in out]
+
+    def reconstruct_lanes(self, readings, params: Params | None = None) -> list:
+        """Per state: x = θ·reading (θ its storage element's parameter from ``params``) where
+        :attr:`reconstructable`, else ``None``; ``readings`` in :attr:`detector_names`
+        order."""
+        p = self._p(params)
+        return [
+            None if d is None else p[self.energy_params[j]] * readings[d]
+            for j, d in enumerate(self.state_detectors or (None,) * self.n_states)
+        ]
+
+    def input_rates(self, t) -> list:
+        """The inputs' time derivatives at ``t`` (lanes), by ``jax.jvp`` of the sources."""
+        if not self.n_inputs:
+            return []
+        t = jnp.asarray(t)
+        if not jnp.issubdtype(t.dtype, jnp.floating):
+            t = t.astype(self.x0.dtype)
+        _, du = jax.jvp(lambda s: self.inputs(s), (t,), (jnp.ones_like(t),))
+        return list(du)
 
     # -- the port-Hamiltonian functions ---------------------------------------------------
 
@@ -210,3 +298,38 @@ class BondGraphModel(AbstractPortHamiltonian):
                 for name in involved:
                     sig[name].add(self.state_names[i])
         return {k: frozenset(v) for k, v in sig.items()}
+
+
+def _detectors(full: BondGraph, power: BondGraph, storages) -> dict:
+    """The detector fields of a model: names (sorted), noise factors, the program variable
+    each reads (its junction's common flow or effort, on the power graph's bonds) and which
+    detector determines each state (a Df on the 1-junction of an I, a De on the 0-junction
+    of a C)."""
+    detectors = full.detectors
+    if not detectors:
+        return {}
+    names = tuple(detectors)
+    variables = []
+    for name in names:
+        junction, kind = full.detector_site(name)
+        b = power.bonds_of(junction)[0]  # a junction's common variable: any of its bonds
+        variables.append(_f(b.index) if kind == "flow" else _e(b.index))
+    by_site: dict[tuple[str, str], int] = {}
+    for i, name in enumerate(names):
+        if not detectors[name].derivative:
+            by_site.setdefault(full.detector_site(name), i)
+    state_detectors = []
+    for e in storages:
+        (b,) = power.bonds_of(e.name)
+        home = b.target if b.source == e.name else b.source
+        kind = "flow" if e.type == "I" else "effort"
+        wanted = "1" if e.type == "I" else "0"
+        hit = by_site.get((home, kind)) if power.elements[home].type == wanted else None
+        state_detectors.append(hit)
+    return dict(
+        detector_names=names,
+        detector_noise=tuple(float(detectors[n].noise) for n in names),
+        detector_vars=tuple(variables),
+        detector_derivative=tuple(bool(detectors[n].derivative) for n in names),
+        state_detectors=tuple(state_detectors),
+    )

@@ -9,7 +9,8 @@ SOURCES = ("Se", "Sf")
 STORAGES = ("I", "C")
 TWO_PORTS = ("TF", "GY")
 JUNCTIONS = ("0", "1")
-ELEMENT_TYPES = (*SOURCES, *STORAGES, "R", *TWO_PORTS, *JUNCTIONS)
+DETECTORS = ("De", "Df")  # effort / flow detectors: measure a junction's common variable
+ELEMENT_TYPES = (*SOURCES, *STORAGES, "R", *TWO_PORTS, *JUNCTIONS, *DETECTORS)
 SIGNALS = ("constant", "step", "sine")
 
 KEYS = {
@@ -18,11 +19,13 @@ KEYS = {
     "R": {"type", "value"},
     "TF": {"type", "value", "modulated_by"},
     "0": {"type"},
+    "De": {"type", "noise", "derivative"},
 }
 KEYS["Sf"] = KEYS["Se"]
 KEYS["C"] = KEYS["I"]
 KEYS["GY"] = KEYS["TF"]
 KEYS["1"] = KEYS["0"]
+KEYS["Df"] = KEYS["De"]
 TOP_KEYS = {"name", "description", "bonds", "elements"}
 
 
@@ -43,7 +46,9 @@ class Signal:
 @dataclasses.dataclass(frozen=True)
 class Element:
     """One bond graph element. ``value`` is the parameter (I, C, R, TF, GY) or, for sources,
-    held in ``signal``."""
+    held in ``signal``. Detectors (De, Df) carry ``noise``, their channel's noise σ relative
+    to the study's level, and ``derivative``: whether they read the variable's rate of
+    change."""
 
     name: str
     type: str
@@ -52,6 +57,8 @@ class Element:
     initial: float = 0.0
     modulated_by: str | None = None
     signal: Signal | None = None
+    noise: float = 1.0
+    derivative: bool = False
 
 
 @dataclasses.dataclass(frozen=True)

@@ -14,6 +14,7 @@ from typing import Any
 from .. import _validate as V
 from .._errors import ModelError
 from .elements import (
+    DETECTORS,
     ELEMENT_TYPES,
     JUNCTIONS,
     KEYS,
@@ -32,6 +33,15 @@ def _required(where: V.Where, spec: dict, key: str, check, **kw):
     if key not in spec:
         raise where.error(None, f"missing {key!r}")
     return where.check(key, spec[key], check, **kw)
+
+
+def _detector_name(name: str) -> str:
+    """A detector's name: a name that is none of the other columns ``jfdi simulate`` writes
+    (the rule of state names)."""
+    try:
+        return V.state_name(name)
+    except V.Invalid as e:
+        raise V.Invalid(str(e).replace("state name", "detector name")) from None
 
 
 def _is_state_name(name: str) -> bool:
@@ -115,7 +125,8 @@ class BondGraph:
     def add(self, name: str, type: str, value: float | None = None, **keys: Any) -> BondGraph:
         """Add an element. Keys are those of the model file (``state``, ``initial``,
         ``modulated_by``, ``signal``, ``before``, ``at``, ``amplitude``, ``frequency``,
-        ``phase``). Returns the graph, so calls chain."""
+        ``phase``; detectors: ``noise``, ``derivative``). Returns the graph, so calls
+        chain."""
         spec = dict(keys, type=type)
         if value is not None:
             spec["value"] = value
@@ -142,7 +153,9 @@ class BondGraph:
         etype = spec["type"]
         if not isinstance(etype, str) or etype not in ELEMENT_TYPES:
             raise where.error(None, f"unknown type {etype!r} (one of {', '.join(ELEMENT_TYPES)})")
-        if etype not in JUNCTIONS:  # junction names name no parameter, port or column
+        if etype in DETECTORS:  # a detector's name is a column of jfdi simulate
+            where.check("name", name, _detector_name)
+        elif etype not in JUNCTIONS:  # junction names name no parameter, port or column
             where.check("name", name, V.name)
         unknown = sorted(set(spec) - KEYS[etype])
         if unknown:
@@ -152,8 +165,11 @@ class BondGraph:
                 f"(allowed: {', '.join(sorted(KEYS[etype]))})",
             )
         value = state = modulated_by = signal = None
-        initial = 0.0
-        if etype in SOURCES:
+        initial, noise, derivative = 0.0, 1.0, False
+        if etype in DETECTORS:
+            noise = where.check("noise", spec.get("noise", 1.0), V.number, low=0)
+            derivative = where.check("derivative", spec.get("derivative", False), V.boolean)
+        elif etype in SOURCES:
             signal = _signal(where, spec)
         elif etype in (*STORAGES, "R"):
             value = _required(where, spec, "value", V.number, low=0, low_open=True, tiny=True)
@@ -174,7 +190,9 @@ class BondGraph:
             modulated_by = spec.get("modulated_by")
             if modulated_by is not None:
                 where.check("modulated_by", modulated_by, V.name)
-        self.elements[name] = Element(name, etype, value, state, initial, modulated_by, signal)
+        self.elements[name] = Element(
+            name, etype, value, state, initial, modulated_by, signal, noise, derivative
+        )
 
     # -- file format -----------------------------------------------------------------------
 
@@ -221,9 +239,37 @@ class BondGraph:
     def bonds_of(self, name: str) -> list[Bond]:
         return [b for b in self.bonds if name in (b.source, b.target)]
 
+    # -- detectors -------------------------------------------------------------------------
+
+    @property
+    def detectors(self) -> dict[str, Element]:
+        """The detector elements (De, Df), by name (sorted): the measured channels."""
+        return {
+            n: self.elements[n] for n in sorted(self.elements) if self.elements[n].type in DETECTORS
+        }
+
+    def detector_site(self, name: str) -> tuple[str, str]:
+        """``(junction, "flow" | "effort")``: what detector ``name`` measures (the graph is
+        validated)."""
+        e = self.elements[name]
+        (b,) = self.bonds_of(name)
+        junction = b.target if b.source == name else b.source
+        return junction, "flow" if e.type == "Df" else "effort"
+
+    def power_graph(self) -> BondGraph:
+        """The graph without its detectors and their bonds (bonds renumbered in their order):
+        what carries power, whose causality and dynamics the model is. A detector takes no
+        power, so a graph without detectors is its own power graph (an equal copy)."""
+        pg = BondGraph(self.name, self.description, source=self.source)
+        pg.elements = {n: e for n, e in self.elements.items() if e.type not in DETECTORS}
+        kept = [b for b in self.bonds if b.source in pg.elements and b.target in pg.elements]
+        pg.bonds = [Bond(i, b.source, b.target) for i, b in enumerate(kept)]
+        return pg
+
     def validate(self) -> None:
-        """Check structure: bonds name elements, bond counts and directions, unique state
-        names, modulating states exist, one connected graph. Raises ModelError."""
+        """Check structure: bonds name elements, bond counts and directions (junctions count
+        power bonds only), detectors on junctions of their kind, unique state names,
+        modulating states exist, one connected graph. Raises ModelError."""
         if not self.elements:
             raise ModelError(f"{self.source}: the bond graph has no elements")
         for b in self.bonds:
@@ -243,9 +289,17 @@ class BondGraph:
                         f"state name {e.state!r} already used by {states[e.state]!r}",
                     )
                 states[e.state] = e.name
+        # Detectors first: one bonded to an element would otherwise read as that element's
+        # extra bond.
+        for e in self.detectors.values():
+            self._check_detector(e, self.bonds_of(e.name))
         for e in self.elements.values():
             what = f"element {e.name!r}"
             bonds = self.bonds_of(e.name)
+            if e.type in DETECTORS:
+                continue
+            if e.type in JUNCTIONS:  # detectors' bonds carry no power: they do not count
+                bonds = [b for b in bonds if self._power_bond(b)]
             ins = [b for b in bonds if b.target == e.name]
             outs = [b for b in bonds if b.source == e.name]
             if e.type in SOURCES and (len(bonds) != 1 or len(outs) != 1):
@@ -267,8 +321,11 @@ class BondGraph:
                     f"(has {len(ins)} in, {len(outs)} out)",
                 )
             if e.type in JUNCTIONS and len(bonds) < 2:
+                sensed = len(self.bonds_of(e.name)) > len(bonds)
                 raise self._err(
-                    what, f"a {e.type}-junction needs at least two bonds (has {len(bonds)})"
+                    what,
+                    f"a {e.type}-junction needs at least two bonds (has {len(bonds)}"
+                    f"{' not counting detectors' if sensed else ''})",
                 )
             if e.modulated_by is not None and e.modulated_by not in states:
                 raise self._err(what, f"'modulated_by' names no state {e.modulated_by!r}")
@@ -298,6 +355,34 @@ class BondGraph:
             )
         if not any(e.type in STORAGES for e in self.elements.values()):
             raise ModelError(f"{self.source}: the bond graph has no storage (I or C) element")
+
+    def _power_bond(self, b: Bond) -> bool:
+        return all(self.elements[n].type not in DETECTORS for n in (b.source, b.target))
+
+    def _check_detector(self, e: Element, bonds: list[Bond]) -> None:
+        """A De on a 0-junction, a Df on a 1-junction, by exactly one bond (either way)."""
+        where = V.Where(self.source, f"element {e.name!r}:", ModelError)
+        kind, junction = ("flow", "1") if e.type == "Df" else ("effort", "0")
+        if len(bonds) != 1:
+            raise where.error(
+                "bonds",
+                f"a {e.type} ({kind} detector) needs exactly one bond, to a {junction}-junction "
+                f"(has {len(bonds)})",
+            )
+        (b,) = bonds
+        other = b.target if b.source == e.name else b.source
+        otype = self.elements[other].type
+        if otype != junction:
+            what = f"a {otype}-junction" if otype in JUNCTIONS else f"an element of type {otype}"
+            hint = {
+                "Df": " (a De measures a 0-junction's effort)",
+                "De": " (a Df measures a 1-junction's flow)",
+            }
+            raise where.error(
+                "type",
+                f"a {e.type} measures the common {kind} of a {junction}-junction; it is bonded "
+                f"to {other!r}, {what}" + (hint[e.type] if otype in JUNCTIONS else ""),
+            )
 
     def to_model(self):
         """Validate, assign causality and compile to a :class:`BondGraphModel`."""
