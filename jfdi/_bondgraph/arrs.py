@@ -31,7 +31,7 @@ from typing import TYPE_CHECKING
 
 import sympy as sp
 
-from .structure import Equation, StructuralModel, mso_sets, overdetermined, structural_model
+from .structure import StructuralModel, mso_sets, overdetermined, structural_model
 
 if TYPE_CHECKING:
     from .graph import BondGraph
@@ -53,7 +53,8 @@ class ARR:
 
     The windowed residual is ∫_{t_s}^t ``integrand`` dτ + ``potential``(t) − ``potential``(t_s),
     with each ``states`` entry ``(symbol, rate, shift, meaning)`` an integrated variable
-    s = w + shift, w' = rate, from its initial value over the whole horizon. ``text`` is the relation in words; ``parameters`` the nominal
+    s = w + shift, w' = rate, from its initial value over the whole horizon.
+    ``text`` is the relation in words; ``parameters`` the nominal
     parameters it depends on; ``structural`` the parameters of its MSO's equations."""
 
     name: str
@@ -341,8 +342,10 @@ def realize(sm: StructuralModel, mso, r_idx: int):
 
 
 def _text(sm: StructuralModel, where: str, expr) -> str:
-    names = {D(q): sp.Symbol(f"d{q.name[2:] if q.name.startswith('u_') else q.name}/dt")
-             for q in [*sm.readings.values(), *sm.inputs.values()]}
+    names = {
+        D(q): sp.Symbol(f"d{q.name[2:] if q.name.startswith('u_') else q.name}/dt")
+        for q in [*sm.readings.values(), *sm.inputs.values()]
+    }
     names |= {u: sp.Symbol(n) for n, u in sm.inputs.items()}
     s = sp.sstr(sp.factor_terms(expr.subs(names)))
     return f"{where}: {s.replace('**', '^').replace('*', '·')} = 0"
@@ -355,9 +358,7 @@ def _make(sm, name, mso, r_idx, realised) -> ARR:
     for ex in (integrand, potential, *(x for pair in split.values() for x in pair)):
         used |= ex.free_symbols & params
     eq = [sm.equations[i] for i in sorted(mso)]
-    states = tuple(
-        (s, *split[s], sm.meaning.get(s, ("?",))) for s in sorted(rates, key=str)
-    )
+    states = tuple((s, *split[s], sm.meaning.get(s, ("?",))) for s in sorted(rates, key=str))
     return ARR(
         name=name,
         equations=tuple(e.name for e in eq),
@@ -494,9 +495,6 @@ def energy_signature(bg: BondGraph) -> frozenset[str]:
     )
 
 
-
-
-
 # -- compiled: JAX functions of the lanes ------------------------------------------------
 
 
@@ -552,7 +550,6 @@ def compiled_arrs(bg: BondGraph) -> tuple[CompiledARR, ...]:
     return tuple(out)
 
 
-
 def numeric_arr_signatures(bg: BondGraph, n_samples: int = 5, seed: int = 0) -> dict:
     """Each compiled ARR's parameters by ``jax.jacfwd`` at random operating points: the
     parameters its integrand and potential depend on, and those of the integrated variables
@@ -584,7 +581,7 @@ def numeric_arr_signatures(bg: BondGraph, n_samples: int = 5, seed: int = 0) -> 
                 parts |= {f"rate:{v}": h for v, h in zip(a.variables, a.rates, strict=True)}
                 parts |= {f"shift:{v}": c for v, c in zip(a.variables, a.shifts, strict=True)}
                 for key, fn in parts.items():
-                    jac = jax.jacfwd(lambda p, fn=fn: jnp.asarray(fn(env | p), float))(p0)
+                    jac = jax.jacfwd(lambda p, fn=fn, env=env: jnp.asarray(fn(env | p), float))(p0)
                     for p in names:
                         d = np.asarray(jac[p])
                         if np.any((d != 0) & ~np.isnan(d)):

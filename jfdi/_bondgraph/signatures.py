@@ -89,7 +89,12 @@ class IsolationTable:
         return out
 
     def _format_arrs(self) -> list[str]:
-        lines = ["", f"Detectors: {', '.join(self.sensors)}", "", "Analytical redundancy relations:"]
+        lines = [
+            "",
+            f"Detectors: {', '.join(self.sensors)}",
+            "",
+            "Analytical redundancy relations:",
+        ]
         w = max(len(a) for a in self.arrs) + 3 if self.arrs else 0
         for a, ps in self.arrs.items():
             lines.append(f"  {a:<{w}}{{{', '.join(sorted(ps))}}}")

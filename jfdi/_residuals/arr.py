@@ -82,7 +82,10 @@ class ArrResidual(AbstractResidual):
         env = self._env(sample0, filtered)
         zl = [jnp.zeros(self.batch, self.dt.dtype)] * len(self.arrs)
         values = [
-            [self._lane(v) - self._lane(shift(env)) for v, shift in zip(init, a.shifts, strict=True)]
+            [
+                self._lane(v) - self._lane(shift(env))
+                for v, shift in zip(init, a.shifts, strict=True)
+            ]
             for a, init in zip(self.arrs, self.initial, strict=True)
         ]
         rates = [self._rates(a, env, v) for a, v in zip(self.arrs, values, strict=True)]
