@@ -46,6 +46,11 @@ def simulate_command(args) -> int:
     run.to_csv(out)
     print(f"model {model.name}: {len(run.trajectory['t'])} samples written to {out}")
     print(f"status: {run.status}")
+    if run.sensed:
+        print(f"measured: the detectors {', '.join(model.detector_names)}")
+    if not run.families:
+        print(run.unavailable())
+        return 0
     print(
         f"detection threshold: {run.threshold:.6g} J; max |R_d| = "
         f"{abs(run.trajectory['R_d']).max():.6g} J"

@@ -8,6 +8,7 @@ output per loop, so reductions of values computed in the same iteration each rec
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 import equinox as eqx
@@ -29,7 +30,7 @@ class MonitorState(eqx.Module):
     crossings: Float[Array, " grid *batch"]  # the same for each grid threshold
     next_threshold: Float[Array, " *batch"]  # lowest grid threshold not yet crossed
     r_max: list  # max |r_i|
-    x_max: list  # max |x_meas,i|
+    x_max: list  # max |x_meas,i| (a sensed model without measured states: its readings')
     finite: Bool[Array, " *batch"]  # the plant states stayed finite
 
 
@@ -39,11 +40,14 @@ class Monitor(eqx.Module):
     threshold: Float[Array, ""]
     grid: Float[Array, " grid"]
 
-    def init(self, x_meas0: list, batch, dtype) -> MonitorState:
+    def init(self, x_meas0: list, batch, dtype, residuals: int | None = None) -> MonitorState:
         """The reductions before any sample is reduced (sample 0 is reduced at iteration 1).
 
-        - ``x_meas0``: the measured states at sample 0 (lanes).
+        - ``x_meas0``: the measured states at sample 0 (lanes), or the measured channels
+          whose maxima to keep.
         - ``batch``, ``dtype``: the lanes' shape and dtype.
+        - ``residuals``: how many state residuals there are (default one per entry of
+          ``x_meas0``; 0 without the state residual family).
         """
         grid = self.grid
         zeros = jnp.zeros(batch, dtype)
@@ -52,7 +56,7 @@ class Monitor(eqx.Module):
             alarm=jnp.full(batch, jnp.nan, dtype),
             crossings=jnp.full((grid.shape[0], *batch), jnp.nan, dtype),
             next_threshold=jnp.broadcast_to(jnp.min(grid), batch) if grid.shape[0] else zeros,
-            r_max=[zeros] * len(x_meas0),
+            r_max=[zeros] * (len(x_meas0) if residuals is None else residuals),
             x_max=[jnp.abs(v) for v in x_meas0],
             finite=jnp.ones(batch, bool),
         )
@@ -67,9 +71,18 @@ class Monitor(eqx.Module):
     def step(self, state: MonitorState, t, rd, r: list, x_meas: list) -> MonitorState:
         """``state`` with one sample reduced.
 
-        - ``t``: the sample's time; ``rd``: its R_d; ``r``, ``x_meas``: its residuals and
-          measured states (lanes).
+        - ``t``: the sample's time; ``rd``: its R_d (``None`` without the energy family:
+          score, alarm and crossings stay as they are); ``r``, ``x_meas``: its residuals
+          and measured states (lanes; as given to :meth:`init`).
         """
+        if rd is None:
+            return dataclasses.replace(
+                state,
+                r_max=[jnp.maximum(u, jnp.abs(v)) for u, v in zip(state.r_max, r, strict=True)],
+                x_max=[
+                    jnp.maximum(u, jnp.abs(v)) for u, v in zip(state.x_max, x_meas, strict=True)
+                ],
+            )
         a = jnp.abs(rd)
         alarm = jnp.where(jnp.isnan(state.alarm) & (a > self.threshold), t, state.alarm)
         cross, next_thr = state.crossings, state.next_threshold

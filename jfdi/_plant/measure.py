@@ -1,5 +1,6 @@
-"""The measurement step: the plant's states and port outputs at a sample, with Gaussian noise
-from the counter-based generator (drawn one sample ahead and carried packed by the loop)."""
+"""The measurement step: the plant's states and port outputs at a sample (or, for a sensed
+model, its detectors' readings), with Gaussian noise from the counter-based generator (drawn
+one sample ahead and carried packed by the loop)."""
 
 from __future__ import annotations
 
@@ -11,17 +12,34 @@ from .dynamics import Dynamics
 
 
 class Sensors(eqx.Module):
-    """Measured states x + σ_x·n and outputs y(x, θ(t)) + σ_y·n, and the inputs u(t)."""
+    """What is measured at a sample, and the inputs u(t).
 
-    dynamics: Dynamics  # the plant's: its parameters give the outputs
+    - Without detectors: the states x + σ_x·n and the outputs y(x, θ(t)) + σ_y·n.
+    - With detectors (a sensed model): the readings r(x, u, θ(t)) + σ_d·n, one per detector,
+      each of the plant's true variable; the states they determine rebuilt with the nominal
+      parameters (x = θ_nom·r, ``BondGraphModel.reconstruct_lanes``) and, when they
+      determine every state, the nominal model's outputs there. Otherwise there are no
+      measured states (empty lists): only the readings.
+    """
+
+    dynamics: Dynamics  # the plant's: its parameters give the outputs (and the readings)
     sigma_x: list  # per-state σ (lanes)
     sigma_y: list  # per-output σ (lanes)
     key: UInt32[Array, " 2 *batch"]
     dt: Float[Array, ""]
     noise: bool = eqx.field(static=True)
+    sigma_d: list = eqx.field(default_factory=list)  # per-detector σ (lanes): sensed models
+    nominal: dict | None = None  # the detector's parameters: sensed models' rebuilt states
+
+    @property
+    def sensed(self) -> bool:
+        """Whether the measured channels are the model's detectors."""
+        return bool(getattr(self.dynamics.model, "detector_names", ()))
 
     @property
     def channels(self) -> int:
+        if self.sensed:
+            return len(self.sigma_d)
         return len(self.sigma_x) + len(self.sigma_y)
 
     def normals(self, k) -> list:
@@ -39,13 +57,37 @@ class Sensors(eqx.Module):
         - ``k``: the sample index (int32 scalar); the time is k·dt.
         - ``z``: the sample's packed normals (:meth:`normals`).
         """
+        return self.observe(x, k, z)[:3]
+
+    def observe(self, x: list, k, z: list):
+        """``(x_meas, y_meas, u, readings, u_dot)`` at sample ``k`` (lists of lanes; the
+        readings and the inputs' time derivatives ``u_dot`` are empty without detectors).
+        Arguments as :meth:`measure`."""
         dyn = self.dynamics
         t = k * self.dt
         theta = dyn.params(t)
+        if self.sensed:
+            return self._sensed(x, t, theta, z)
         y = dyn.model.evaluate_lanes(x, None, theta)[1]
         if self.noise:
             n = len(self.sigma_x)
             z = unpack_normals(z, self.channels, dyn.dtype)
             x = [xi + si * zi for xi, si, zi in zip(x, self.sigma_x, z[:n], strict=True)]
             y = [yi + si * zi for yi, si, zi in zip(y, self.sigma_y, z[n:], strict=True)]
-        return x, y, dyn.inputs(t)
+        return x, y, dyn.inputs(t), [], []
+
+    def _sensed(self, x: list, t, theta, z: list):
+        dyn = self.dynamics
+        model = dyn.model
+        u = dyn.inputs(t)
+        u_dot = [v.astype(dyn.dtype) for v in model.input_rates(t)]
+        rates = u_dot if any(model.detector_derivative) else None
+        r = model.detector_lanes(x, u, theta, rates)
+        if self.noise:
+            z = unpack_normals(z, self.channels, dyn.dtype)
+            r = [ri + si * zi for ri, si, zi in zip(r, self.sigma_d, z, strict=True)]
+        rebuilt = model.reconstruct_lanes(r, self.nominal)
+        if any(v is None for v in rebuilt):
+            return [], [], u, r, u_dot
+        y = model.evaluate_lanes(rebuilt, None, self.nominal)[1]
+        return rebuilt, y, u, r, u_dot

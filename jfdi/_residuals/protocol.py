@@ -10,7 +10,10 @@ States are equinox Modules with named fields, in the lane layout (one batch-shap
 state, batch trailing), so a family is elementwise over the lanes and any number of families
 run in one fused loop. A :class:`Sample` is what every family reads: the measurements and the
 nominal model evaluated on them once per sample, and the previous sample's measured states
-(the loop carries them once, for every family and the monitor).
+(the loop carries them once, for every family and the monitor). A sensed model's sample
+also holds the detectors' readings and the inputs' time derivatives; its measured states
+are those rebuilt from the readings, and there are none (empty lists) when the detectors
+do not determine every state.
 """
 
 from __future__ import annotations
@@ -33,21 +36,40 @@ class Sample(eqx.Module):
     y_meas: list  # measured port outputs
     u: list  # inputs
     xdot: list  # nominal vector field at (x_meas, u)
-    p_diss: Float[Array, " *batch"]  # nominal dissipated power at x_meas
+    p_diss: Float[Array, " *batch"]  # nominal dissipated power at x_meas (NaN: no x_meas)
+    readings: list = eqx.field(default_factory=list)  # the detectors' (sensed models)
+    u_dot: list = eqx.field(default_factory=list)  # du/dt (sensed models; else empty)
 
 
 def nominal_sample(
-    model: AbstractPortHamiltonian, nominal: dict, t, x_meas, y_meas, u, x_prev=None
+    model: AbstractPortHamiltonian,
+    nominal: dict,
+    t,
+    x_meas,
+    y_meas,
+    u,
+    x_prev=None,
+    *,
+    readings=(),
+    u_dot=(),
 ) -> Sample:
     """The :class:`Sample` of measurements at time ``t``, the nominal model evaluated once.
 
     - ``model``, ``nominal``: the detector's model and its parameters.
-    - ``t``: the sample's time; ``x_meas``, ``y_meas``, ``u``: the measurements (lanes).
+    - ``t``: the sample's time; ``x_meas``, ``y_meas``, ``u``: the measurements (lanes);
+      ``x_meas`` empty when the sensors do not determine the states (no ``xdot`` then, and
+      ``p_diss`` NaN).
     - ``x_prev``: the previous sample's measured states (default ``x_meas``: sample 0).
+    - ``readings``, ``u_dot``: a sensed model's detector readings and the inputs' time
+      derivatives (lanes).
     """
-    xdot, _, pd = model.evaluate_lanes(x_meas, u, nominal)
-    p = sum(pd.values()) if pd else jnp.zeros_like(x_meas[0])
-    return Sample(t, x_meas, x_meas if x_prev is None else x_prev, y_meas, u, xdot, p)
+    if x_meas:
+        xdot, _, pd = model.evaluate_lanes(x_meas, u, nominal)
+        p = sum(pd.values()) if pd else jnp.zeros_like(x_meas[0])
+    else:
+        xdot, p = [], jnp.full_like(jnp.asarray(t), jnp.nan)
+    x_prev = x_meas if x_prev is None else x_prev
+    return Sample(t, x_meas, x_prev, y_meas, u, xdot, p, list(readings), list(u_dot))
 
 
 class AbstractResidual(eqx.Module):

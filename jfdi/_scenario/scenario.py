@@ -10,7 +10,27 @@ from .._errors import JfdiInputError
 from .faults import Scenario, make_faults
 from .noise import scenario_keys
 
-__all__ = ["Scenario", "make_scenario", "stack_scenarios"]
+__all__ = ["Scenario", "channel_sigma", "make_scenario", "stack_scenarios"]
+
+
+def channel_sigma(model, noise):
+    """σ per measured channel (rows; trailing batch axes kept) from ``noise``: for a model
+    without detectors a scalar level for every channel or one σ per channel (states, then
+    port outputs); for a sensed model a scalar level times each detector's ``noise``
+    factor, or one σ per detector (in ``detector_names`` order, factors not applied)."""
+    names = getattr(model, "detector_names", ())
+    if not names:
+        nch = model.n_states + model.n_inputs
+        return jnp.broadcast_to(jnp.asarray(noise, float), (nch,))
+    level = jnp.asarray(noise, float)
+    if level.ndim == 0:
+        return level * jnp.asarray(model.detector_noise, float)
+    if level.shape[0] != len(names):
+        raise JfdiInputError(
+            f"noise: a scalar level or one σ per detector ({', '.join(names)}); got "
+            f"{level.shape[0]} values"
+        )
+    return level
 
 
 def make_scenario(
@@ -26,12 +46,12 @@ def make_scenario(
 
     - ``faults``: :class:`FaultSpec` list (absolute values).
     - ``noise``: σ for every measured channel (scalar) or per channel (states, then port
-      outputs).
+      outputs); for a sensed model, a level times each detector's ``noise`` factor
+      (scalar) or one σ per detector (see :func:`channel_sigma`).
     - ``seed``, ``index``: the noise key (see ``scenario_keys``).
     - ``plant_params``: the plant's own values (default: the model's).
     """
-    nch = model.n_states + model.n_inputs
-    sigma = jnp.broadcast_to(jnp.asarray(noise, float), (nch,))
+    sigma = channel_sigma(model, noise)
     if not bool(jnp.all(jnp.isfinite(sigma))) or bool(jnp.any(sigma < 0)):
         raise JfdiInputError(f"noise σ must be finite and >= 0 (got {noise!r})")
     params = dict(model.params)

@@ -9,6 +9,11 @@ whole chunk of scenarios as one elementwise program (what the study engine does)
 (``jfdi._plant``), the sensors, the residual families (``jfdi._residuals``) and the monitor
 (``jfdi._detect.monitor``) — and runs one ``lax.scan`` whose body calls, in order, the
 integrator's step, the measurement, each family's step and the monitor, on a typed loop state.
+
+A sensed model (one with detectors) measures its detectors' readings. When they determine
+every state (``states_measured``), the families run on the states rebuilt from them, as on
+measured states; otherwise there is no energy or state residual family (``None`` parts, NaN
+reductions) and the loop carries the readings alone.
 """
 
 from __future__ import annotations
@@ -35,7 +40,21 @@ from .config import Detector, SimConfig
 from .status import Status
 
 # What a trajectory can keep, each with a leading time axis (``save=True``: all of them).
-TRAJECTORY = ("t", "x", "x_meas", "u", "y_meas", "R_d", "r", "x_H")
+TRAJECTORY = ("t", "x", "x_meas", "u", "y_meas", "R_d", "r", "x_H", "readings")
+
+
+def states_measured(model) -> bool:
+    """Whether the measurements determine every state: always for a model without
+    detectors; for a sensed model, when each state is rebuilt from a reading."""
+    return not getattr(model, "detector_names", ()) or all(model.reconstructable)
+
+
+def undetermined_states(model) -> tuple[str, ...]:
+    """The states a sensed model's detectors do not determine (``()`` without detectors)."""
+    if not getattr(model, "detector_names", ()):
+        return ()
+    pairs = zip(model.state_names, model.reconstructable, strict=True)
+    return tuple(s for s, ok in pairs if not ok)
 
 
 class Summary(eqx.Module):
@@ -49,6 +68,9 @@ class Summary(eqx.Module):
     x_max: Float[Array, " state *batch"]  # max_t |x_meas,i(t)|
     energy_in: Float[Array, " *batch"]  # ∫ |yᵀu| dt
     rd_final: Float[Array, " *batch"]
+    # A family that does not run (a sensed model whose detectors do not determine every
+    # state) leaves its reductions NaN: score, alarm, crossings, energy_in and rd_final
+    # (energy), r_max (state residuals), x_max (measured states).
 
 
 class LoopState(eqx.Module):
@@ -57,9 +79,10 @@ class LoopState(eqx.Module):
     plant: object  # the integrator's state
     noise: list  # the next sample's normals, packed: drawn one step ahead (see _iteration)
     x_meas: list  # measured states: the next sample's x_prev, and reduced one iteration later
-    energy: EnergyState
-    isolation: MeasuredState | ParallelState  # the state residuals'
+    energy: EnergyState | None  # None: no energy family
+    isolation: MeasuredState | ParallelState | None  # the state residuals' (None: none)
     monitor: MonitorState
+    readings: list  # the detectors' readings (sensed models; else empty)
 
 
 class Pipeline(eqx.Module):
@@ -67,18 +90,40 @@ class Pipeline(eqx.Module):
 
     plant: AbstractPlant
     sensors: Sensors
-    energy: EnergyResidual
-    isolation: AbstractResidual
+    energy: EnergyResidual | None  # None: the measurements do not determine the states
+    isolation: AbstractResidual | None  # the same
     monitor: Monitor
     model: AbstractPortHamiltonian
     nominal: dict
     dt: Float[Array, ""]
     batch: tuple = eqx.field(static=True)
 
-    def sample(self, k, x_meas, y_meas, u, x_prev=None) -> Sample:
+    @property
+    def states(self) -> bool:
+        """Whether there are measured states (else the monitor keeps the readings')."""
+        return self.energy is not None
+
+    def sample(self, k, x_meas, y_meas, u, x_prev=None, readings=(), u_dot=()) -> Sample:
         """Sample ``k``'s measurements with the nominal model evaluated on them."""
         t = k * self.dt
-        return nominal_sample(self.model, self.nominal, t, x_meas, y_meas, u, x_prev)
+        return nominal_sample(
+            self.model,
+            self.nominal,
+            t,
+            x_meas,
+            y_meas,
+            u,
+            x_prev,
+            readings=readings,
+            u_dot=u_dot,
+        )
+
+    def values(self, c: LoopState):
+        """What the monitor reduces of the carried state: (R_d or None, the state
+        residuals, the measured channels: states, or a sensed model's readings)."""
+        rd = None if self.energy is None else self.energy.value(c.energy)
+        r = [] if self.isolation is None else self.isolation.value(c.isolation)
+        return rd, r, (c.x_meas if self.states else c.readings)
 
 
 def _pipeline(model, scenario: Scenario, config: SimConfig, detector: Detector):
@@ -93,6 +138,8 @@ def _pipeline(model, scenario: Scenario, config: SimConfig, detector: Detector):
         (faults.value.astype(dtype), faults.t0.astype(dtype), faults.t1.astype(dtype)),
     )
     n, m = model.n_states, model.n_inputs
+    sensed = bool(getattr(model, "detector_names", ()))
+    families = states_measured(model)
     dt = jnp.asarray(config.dt, dtype)
     batch = jnp.broadcast_shapes(
         scenario.sigma.shape[1:], faults.param.shape[1:], *(v.shape for v in plant.values())
@@ -100,8 +147,16 @@ def _pipeline(model, scenario: Scenario, config: SimConfig, detector: Detector):
     # Lane form: one array of batch shape per state / channel, so the compiled loop is the
     # few elementwise terms of the model, with no stacking or slicing per step.
     x0 = [jnp.broadcast_to(v, batch) for v in model.x0.astype(dtype)]
-    sigma = jnp.broadcast_to(scenario.sigma.astype(dtype), (n + m, *batch))
-    sig_x, sig_y = list(sigma[:n]), list(sigma[n:])
+    # σ per measured channel: states then outputs, or a sensed model's detectors.
+    channels = len(model.detector_names) if sensed else n + m
+    sigma = jnp.broadcast_to(scenario.sigma.astype(dtype), (channels, *batch))
+    if sensed:
+        sig_d, sig_y = list(sigma), []
+        # A rebuilt state's σ is θ·σ of its reading (for the noise bias).
+        detectors = model.state_detectors if families else ()
+        sig_x = [nominal[model.energy_params[i]] * sig_d[d] for i, d in enumerate(detectors)]
+    else:
+        sig_x, sig_y = list(sigma[:n]), list(sigma[n:])
     key = jnp.broadcast_to(scenario.key, (2, *batch))
     events = event_instants(model, faults, batch, dtype)
     dynamics = Dynamics(model, faults.profile(plant, model.parameter_names).at, dtype)
@@ -116,11 +171,17 @@ def _pipeline(model, scenario: Scenario, config: SimConfig, detector: Detector):
     corrected = detector.quadrature == "corrected" or (
         detector.quadrature == "auto" and dtype != jnp.float32
     )
+    if sensed:
+        sensors = Sensors(dynamics, [], [], key, dt, config.noise, sig_d, nominal)
+    else:
+        sensors = Sensors(dynamics, sig_x, sig_y, key, dt, config.noise)
     bias = None
-    if detector.bias_correction:
+    if detector.bias_correction and families:
         bias_w = noise_bias_weights(model).astype(dtype)
         bias = sum(bias_w[i] * sig_x[i] ** 2 for i in range(n))
-    if detector.form == "measured":
+    if not families:
+        isolation = None
+    elif detector.form == "measured":
         isolation = MeasuredResidual(dt, batch, detector.window, corrected)
     else:
         isolation = ParallelResidual(Dynamics(model, constant(nominal), dtype), dt, batch)
@@ -129,8 +190,8 @@ def _pipeline(model, scenario: Scenario, config: SimConfig, detector: Detector):
     )
     parts = Pipeline(
         integrator,
-        Sensors(dynamics, sig_x, sig_y, key, dt, config.noise),
-        EnergyResidual(model, nominal, dt, bias, batch, corrected),
+        sensors,
+        EnergyResidual(model, nominal, dt, bias, batch, corrected) if families else None,
         isolation,
         monitor,
         model,
@@ -153,9 +214,12 @@ def _record(parts: Pipeline, names: tuple, x: list, sample: Sample, state: LoopS
         "x_meas": sample.x_meas,
         "u": [jnp.broadcast_to(v, parts.batch) for v in sample.u],
         "y_meas": sample.y_meas,
+        "readings": sample.readings,
     }
-    out |= parts.energy.record(state.energy, sample)
-    out |= parts.isolation.record(state.isolation, sample)
+    if parts.energy is not None:
+        out |= parts.energy.record(state.energy, sample)
+    if parts.isolation is not None:
+        out |= parts.isolation.record(state.isolation, sample)
     batch, dtype = parts.batch, parts.dt.dtype
     return {
         k: _stack(v, batch, dtype) if isinstance(v, list) else v
@@ -169,22 +233,16 @@ def _iteration(parts: Pipeline, names: tuple, c: LoopState, k, per_step):
     plant_state = parts.plant.step(c.plant, k, per_step)
     x = parts.plant.states(plant_state)
     monitor = parts.monitor.check_plant(c.monitor, x)
-    x_meas, y_meas, u = parts.sensors.measure(x, k, c.noise)
+    x_meas, y_meas, u, readings, u_dot = parts.sensors.observe(x, k, c.noise)
     # Sample k + 1's normals, carried as loop state: computed once; drawn where they are
     # used, XLA fuses (recomputes) the integer hash into each of their consumers.
     noise = parts.sensors.normals(k + 1)
     # Sample k − 1 (k = 1: sample 0) reduced from the carried values (see _detect.monitor).
-    monitor = parts.monitor.step(
-        monitor,
-        (k - 1) * parts.dt,
-        parts.energy.value(c.energy),
-        parts.isolation.value(c.isolation),
-        c.x_meas,
-    )
-    sample = parts.sample(k, x_meas, y_meas, u, c.x_meas)
-    energy = parts.energy.step(c.energy, sample, k)
-    isolation = parts.isolation.step(c.isolation, sample, k)
-    state = LoopState(plant_state, noise, x_meas, energy, isolation, monitor)
+    monitor = parts.monitor.step(monitor, (k - 1) * parts.dt, *parts.values(c))
+    sample = parts.sample(k, x_meas, y_meas, u, c.x_meas, readings, u_dot)
+    energy = None if parts.energy is None else parts.energy.step(c.energy, sample, k)
+    isolation = None if parts.isolation is None else parts.isolation.step(c.isolation, sample, k)
+    state = LoopState(plant_state, noise, x_meas, energy, isolation, monitor, readings)
     return state, (_record(parts, names, x, sample, state) if names else None)
 
 
@@ -202,13 +260,15 @@ def _status(parts: Pipeline, c: LoopState, ok):
     infinity stays infinite, so the maxima (and R_d's last value) are finite exactly when
     every sample was. The most upstream failure is the one reported."""
     mon, batch = c.monitor, parts.batch
-    energy = jnp.isfinite(mon.score) & jnp.isfinite(c.energy.residual)
-    checks = (  # lowest priority first
-        (Status.NONFINITE_RESIDUAL, _finite_all(mon.r_max, batch)),
-        (Status.NONFINITE_ENERGY, energy & jnp.isfinite(c.energy.energy_in)),
-        (Status.NONFINITE_MEASUREMENT, _finite_all(mon.x_max, batch)),
+    # Lowest priority first; a family that does not run has nothing to check.
+    energy = None if c.energy is None else jnp.isfinite(mon.score) & jnp.isfinite(c.energy.residual)
+    checks = [(Status.NONFINITE_RESIDUAL, _finite_all(mon.r_max, batch))]
+    if energy is not None:
+        checks.append((Status.NONFINITE_ENERGY, energy & jnp.isfinite(c.energy.energy_in)))
+    checks += [
+        (Status.NONFINITE_MEASUREMENT, _finite_all(mon.x_max, batch)),  # or the readings'
         (Status.NONFINITE, mon.finite),
-    )
+    ]
     status = jnp.full(batch, Status.OK, jnp.int32)
     finite = jnp.ones(batch, bool)
     for code, good in checks:
@@ -229,6 +289,22 @@ def _summary(parts: Pipeline, c: LoopState, ok) -> Summary:
         return jnp.where(finite, v, jnp.nan)
 
     batch, dtype = parts.batch, parts.dt.dtype
+    if c.energy is None:  # no energy family, no state residuals, no measured states
+        n = parts.model.n_states
+
+        def nan(*shape):
+            return jnp.full((*shape, *batch), jnp.nan, dtype)
+
+        return Summary(
+            status=status,
+            score=nan(),
+            alarm=nan(),
+            crossings=nan(*mon.crossings.shape[:1]),
+            r_max=nan(n),
+            x_max=nan(n),
+            energy_in=nan(),
+            rd_final=nan(),
+        )
     return Summary(
         status=status,
         score=mask(mon.score),
@@ -269,31 +345,30 @@ def simulate(
     **Returns:** ``(summary, trajectory)``: a :class:`Summary` and, when something is
     recorded, a dict of arrays with a leading time axis (``t``, ``x`` (plant), ``x_meas``,
     ``u``, ``y_meas``, ``R_d``, ``r`` (isolation residuals), ``x_H`` (nominal computed
-    states)); else ``None``.
+    states), ``readings`` (a sensed model's detectors; no rows without detectors)); else
+    ``None``. Without the energy and state residual families (a sensed model whose
+    detectors do not determine every state) there is no ``R_d``, ``r`` nor ``x_H``, and
+    ``x_meas`` and ``y_meas`` have no rows.
     """
     names = _names(save, record)
     parts, x0 = _pipeline(model, scenario, config, detector)
     plant0, per_step, ok = parts.plant.init(x0)
     k0 = jnp.asarray(0, jnp.int32)
-    xm0, ym0, u0 = parts.sensors.measure(x0, k0, parts.sensors.normals(k0))
-    sample0 = parts.sample(k0, xm0, ym0, u0)
-    c0 = LoopState(
-        plant0,
-        parts.sensors.normals(jnp.asarray(1, jnp.int32)),
-        xm0,
-        parts.energy.init(sample0),
-        parts.isolation.init(sample0),
-        parts.monitor.init(xm0, parts.batch, parts.dt.dtype),
-    )
+    xm0, ym0, u0, rd0, ud0 = parts.sensors.observe(x0, k0, parts.sensors.normals(k0))
+    sample0 = parts.sample(k0, xm0, ym0, u0, None, rd0, ud0)
+    noise1 = parts.sensors.normals(jnp.asarray(1, jnp.int32))
+    energy0 = None if parts.energy is None else parts.energy.init(sample0)
+    isolation0 = None if parts.isolation is None else parts.isolation.init(sample0)
+    if parts.states:
+        monitor0 = parts.monitor.init(xm0, parts.batch, parts.dt.dtype)
+    else:  # the readings' maxima (their finiteness), no state residuals
+        monitor0 = parts.monitor.init(rd0, parts.batch, parts.dt.dtype, residuals=0)
+    c0 = LoopState(plant0, noise1, xm0, energy0, isolation0, monitor0, rd0)
     ks = jnp.arange(1, config.n_steps + 1, dtype=jnp.int32)
     c, recs = jax.lax.scan(lambda c, inp: _iteration(parts, names, c, *inp), c0, (ks, per_step))
     last = c.monitor  # the last sample is reduced after the loop
     last = parts.monitor.step(
-        last,
-        jnp.asarray(config.n_steps, jnp.int32) * parts.dt,
-        parts.energy.value(c.energy),
-        parts.isolation.value(c.isolation),
-        c.x_meas,
+        last, jnp.asarray(config.n_steps, jnp.int32) * parts.dt, *parts.values(c)
     )
     summary = _summary(parts, eqx.tree_at(lambda s: s.monitor, c, last), ok)
     if not names:

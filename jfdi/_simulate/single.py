@@ -26,7 +26,7 @@ from .._scenario.faults import FaultSpec, check_faults, make_faults
 from .._scenario.scenario import make_scenario, stack_scenarios
 from .config import FORMS, Detector, SimConfig
 from .defaults import default_max_step, default_window
-from .loop import simulate
+from .loop import simulate, states_measured, undetermined_states
 from .status import STATUS
 
 # Re-exported: the fault specs and scenario builders live in jfdi._scenario.
@@ -71,6 +71,28 @@ class SingleRun:
     def detected(self) -> bool:
         return not math.isnan(self.alarm)
 
+    @property
+    def sensed(self) -> bool:
+        """Whether the model's measured channels are its detectors."""
+        return bool(getattr(self.model, "detector_names", ()))
+
+    @property
+    def families(self) -> bool:
+        """Whether R_d and the state residuals ran (the measurements determine the states)."""
+        return states_measured(self.model)
+
+    def unavailable(self) -> str:
+        """Why R_d and the state residuals did not run (``""`` when they did)."""
+        missing = undetermined_states(self.model)
+        if not missing:
+            return ""
+        names = ", ".join(self.model.detector_names)
+        states = f"state{'s' if len(missing) > 1 else ''} {', '.join(missing)}"
+        return (
+            f"the energy residual R_d and the state residuals are unavailable: the detectors "
+            f"({names}) do not determine the {states}"
+        )
+
     def isolated_label(self) -> str:
         if not self.detected:
             return ""
@@ -78,9 +100,24 @@ class SingleRun:
 
     def columns(self) -> dict[str, np.ndarray]:
         """CSV columns: t, states, R_d, r_<state>, then the nominal computed states x_H_<state>,
-        the measured inputs u_<source> and outputs y_<source>."""
+        the measured inputs u_<source> and outputs y_<source>. For a sensed model: t, each
+        detector's (noisy) reading, u_<source>, then, when they ran, R_d and r_<state>, and
+        the plant's states x_true_<state>."""
         tr = self.trajectory
         cols = {"t": tr["t"]}
+        if self.sensed:
+            for i, d in enumerate(self.model.detector_names):
+                cols[d] = tr["readings"][:, i]
+            for k, s in enumerate(self.model.input_names):
+                cols[f"u_{s}"] = tr["u"][:, k]
+            if "R_d" in tr:
+                cols["R_d"] = tr["R_d"]
+            if "r" in tr:
+                for i, s in enumerate(self.model.state_names):
+                    cols[f"r_{s}"] = tr["r"][:, i]
+            for i, s in enumerate(self.model.state_names):
+                cols[f"x_true_{s}"] = tr["x"][:, i]
+            return cols
         for i, s in enumerate(self.model.state_names):
             cols[s] = tr["x_meas"][:, i]
         cols["R_d"] = tr["R_d"]
@@ -159,7 +196,9 @@ def run_single(
       calibration rule's settings (``jfdi._detect.calibration``, the rule studies use).
 
     The scenario and its healthy replicates run as one batch (one compile): once to calibrate
-    the missing thresholds, then with them, so that the alarm is the kernel's.
+    the missing thresholds, then with them, so that the alarm is the kernel's. A sensed model
+    whose detectors do not determine every state has no R_d nor state residuals: the scenario
+    runs alone, for its readings (threshold, alarm and isolation NaN / none).
 
     **Returns:** a :class:`SingleRun`.
     """
@@ -183,6 +222,12 @@ def run_single(
     except V.Invalid as e:
         raise JfdiInputError(f"window: {e}") from None
     scenario = make_scenario(model, faults, noise=noise, seed=seed)
+    if not states_measured(model):
+        # No R_d nor state residuals to calibrate or to alarm on: the readings alone.
+        detector = Detector(jnp.asarray(np.inf), jnp.zeros((0,)), window=0, form=form)
+        summary, traj = _run_batch(model, stack_scenarios([scenario]), config, detector)
+        nan = np.full(model.n_states, np.nan)
+        return _single_run(model, faults, summary, traj, math.nan, nan)
     calibrate = threshold is None or iso_thresholds is None
     lanes = [scenario]
     if calibrate:
