@@ -32,6 +32,7 @@ class ArrState(eqx.Module):
     rates: list  # per ARR: their rates at the state's sample
     filtered: dict  # per smoothed reading: the filter's output
     residual: list  # r at the state's sample (with the end correction)
+    peak: list  # max |r| over the samples so far
 
 
 class ArrResidual(AbstractResidual):
@@ -95,7 +96,7 @@ class ArrResidual(AbstractResidual):
         ]
         field = tuple(Quadrature.start(gi, self.corrected) for gi in g)
         start = [self._lane(a.potential(env)) for a in self.arrs]
-        return ArrState(zl, field, start, values, rates, filtered, zl)
+        return ArrState(zl, field, start, values, rates, filtered, zl, zl)
 
     def step(self, state: ArrState, sample: Sample, k) -> ArrState:
         dt = self.dt
@@ -137,10 +138,58 @@ class ArrResidual(AbstractResidual):
             total.append(ti)
             field.append(q)
             r.append(ri)
-        return ArrState(total, tuple(field), start, variables, rates, filtered, r)
+        peak = [jnp.maximum(p, jnp.abs(ri)) for p, ri in zip(state.peak, r, strict=True)]
+        return ArrState(total, tuple(field), start, variables, rates, filtered, r, peak)
 
     def value(self, state: ArrState) -> list:
         return state.residual
 
     def record(self, state: ArrState, sample: Sample) -> dict:
         return {"arr": state.residual}
+
+
+SMOOTHING_SAMPLES = 10  # τ of a smoothed derivative, in samples (its delay)
+
+
+def arr_family(model, nominal: dict, dt, batch: tuple, window: int, corrected: bool):
+    """The ARR family of a sensed bond graph ``model`` (``None`` without ARRs).
+
+    - ``nominal``: the nominal parameters (arrays of the loop's dtype); ``dt``: the sample
+      period (array); ``batch``: the lanes' shape.
+    - ``window``: restart period in samples (0: never); ``corrected``: the trapezoid's end
+      correction.
+    """
+    from .._bondgraph.arrs import compiled_arrs
+
+    graph = getattr(model, "graph", None)
+    if not getattr(model, "detector_names", ()) or graph is None:
+        return None
+    arrs = compiled_arrs(graph)
+    if not arrs:
+        return None
+    dtype = dt.dtype
+    x0 = [jnp.asarray(v, dtype) for v in model.x0]
+    u0 = [jnp.asarray(v, dtype) for v in model.inputs(jnp.asarray(0.0, dtype))]
+    env = model.program.evaluate(
+        x0, [x / nominal[p] for x, p in zip(x0, model.energy_params, strict=True)], u0, nominal
+    )
+
+    def initial(meaning):
+        if meaning[0] == "x":
+            return x0[model.state_names.index(meaning[1])]
+        if meaning[0] in ("e", "f"):
+            return env[2 * meaning[1] + (meaning[0] == "f")]
+        raise ValueError(f"no initial value for an integrated {meaning!r}")
+
+    return ArrResidual(
+        arrs,
+        tuple(model.detector_names),
+        tuple(model.input_names),
+        nominal,
+        [[initial(m) for m in a.init] for a in arrs],
+        dt,
+        SMOOTHING_SAMPLES * dt,
+        batch,
+        window,
+        corrected,
+    )

@@ -32,6 +32,7 @@ from .._plant.events import event_instants
 from .._plant.integrator import AbstractPlant
 from .._plant.measure import Sensors
 from .._plant.rk4 import RK4Plant
+from .._residuals.arr import ArrResidual, ArrState, arr_family
 from .._residuals.energy import EnergyResidual, EnergyState, noise_bias_weights
 from .._residuals.protocol import AbstractResidual, Sample, nominal_sample
 from .._residuals.state import MeasuredResidual, MeasuredState, ParallelResidual, ParallelState
@@ -40,7 +41,7 @@ from .config import Detector, SimConfig
 from .status import Status
 
 # What a trajectory can keep, each with a leading time axis (``save=True``: all of them).
-TRAJECTORY = ("t", "x", "x_meas", "u", "y_meas", "R_d", "r", "x_H", "readings")
+TRAJECTORY = ("t", "x", "x_meas", "u", "y_meas", "R_d", "r", "x_H", "readings", "arr")
 
 
 def states_measured(model) -> bool:
@@ -68,6 +69,7 @@ class Summary(eqx.Module):
     x_max: Float[Array, " state *batch"]  # max_t |x_meas,i(t)|
     energy_in: Float[Array, " *batch"]  # ∫ |yᵀu| dt
     rd_final: Float[Array, " *batch"]
+    arr_max: Float[Array, " arr *batch"]  # max_t |ARR residual| (sensed models; else no rows)
     # A family that does not run (a sensed model whose detectors do not determine every
     # state) leaves its reductions NaN: score, alarm, crossings, energy_in and rd_final
     # (energy), r_max (state residuals), x_max (measured states).
@@ -83,6 +85,7 @@ class LoopState(eqx.Module):
     isolation: MeasuredState | ParallelState | None  # the state residuals' (None: none)
     monitor: MonitorState
     readings: list  # the detectors' readings (sensed models; else empty)
+    arr: ArrState | None  # the ARR family's (None: no ARRs)
 
 
 class Pipeline(eqx.Module):
@@ -92,6 +95,7 @@ class Pipeline(eqx.Module):
     sensors: Sensors
     energy: EnergyResidual | None  # None: the measurements do not determine the states
     isolation: AbstractResidual | None  # the same
+    arr: ArrResidual | None  # the ARRs of a sensed model's detectors (None: none)
     monitor: Monitor
     model: AbstractPortHamiltonian
     nominal: dict
@@ -193,6 +197,7 @@ def _pipeline(model, scenario: Scenario, config: SimConfig, detector: Detector):
         sensors,
         EnergyResidual(model, nominal, dt, bias, batch, corrected) if families else None,
         isolation,
+        arr_family(model, nominal, dt, batch, detector.window, corrected) if sensed else None,
         monitor,
         model,
         nominal,
@@ -220,6 +225,8 @@ def _record(parts: Pipeline, names: tuple, x: list, sample: Sample, state: LoopS
         out |= parts.energy.record(state.energy, sample)
     if parts.isolation is not None:
         out |= parts.isolation.record(state.isolation, sample)
+    if parts.arr is not None:
+        out |= parts.arr.record(state.arr, sample)
     batch, dtype = parts.batch, parts.dt.dtype
     return {
         k: _stack(v, batch, dtype) if isinstance(v, list) else v
@@ -242,7 +249,8 @@ def _iteration(parts: Pipeline, names: tuple, c: LoopState, k, per_step):
     sample = parts.sample(k, x_meas, y_meas, u, c.x_meas, readings, u_dot)
     energy = None if parts.energy is None else parts.energy.step(c.energy, sample, k)
     isolation = None if parts.isolation is None else parts.isolation.step(c.isolation, sample, k)
-    state = LoopState(plant_state, noise, x_meas, energy, isolation, monitor, readings)
+    arr = None if parts.arr is None else parts.arr.step(c.arr, sample, k)
+    state = LoopState(plant_state, noise, x_meas, energy, isolation, monitor, readings, arr)
     return state, (_record(parts, names, x, sample, state) if names else None)
 
 
@@ -262,7 +270,8 @@ def _status(parts: Pipeline, c: LoopState, ok):
     mon, batch = c.monitor, parts.batch
     # Lowest priority first; a family that does not run has nothing to check.
     energy = None if c.energy is None else jnp.isfinite(mon.score) & jnp.isfinite(c.energy.residual)
-    checks = [(Status.NONFINITE_RESIDUAL, _finite_all(mon.r_max, batch))]
+    arr_peak = [] if c.arr is None else c.arr.peak
+    checks = [(Status.NONFINITE_RESIDUAL, _finite_all([*mon.r_max, *arr_peak], batch))]
     if energy is not None:
         checks.append((Status.NONFINITE_ENERGY, energy & jnp.isfinite(c.energy.energy_in)))
     checks += [
@@ -289,6 +298,7 @@ def _summary(parts: Pipeline, c: LoopState, ok) -> Summary:
         return jnp.where(finite, v, jnp.nan)
 
     batch, dtype = parts.batch, parts.dt.dtype
+    arr_max = _stack([] if c.arr is None else c.arr.peak, batch, dtype)
     if c.energy is None:  # no energy family, no state residuals, no measured states
         n = parts.model.n_states
 
@@ -304,6 +314,7 @@ def _summary(parts: Pipeline, c: LoopState, ok) -> Summary:
             x_max=nan(n),
             energy_in=nan(),
             rd_final=nan(),
+            arr_max=mask(arr_max),
         )
     return Summary(
         status=status,
@@ -314,6 +325,7 @@ def _summary(parts: Pipeline, c: LoopState, ok) -> Summary:
         x_max=mask(_stack(mon.x_max, batch, dtype)),
         energy_in=mask(c.energy.energy_in),
         rd_final=mask(c.energy.residual),
+        arr_max=mask(arr_max),
     )
 
 
@@ -363,7 +375,8 @@ def simulate(
         monitor0 = parts.monitor.init(xm0, parts.batch, parts.dt.dtype)
     else:  # the readings' maxima (their finiteness), no state residuals
         monitor0 = parts.monitor.init(rd0, parts.batch, parts.dt.dtype, residuals=0)
-    c0 = LoopState(plant0, noise1, xm0, energy0, isolation0, monitor0, rd0)
+    arr0 = None if parts.arr is None else parts.arr.init(sample0)
+    c0 = LoopState(plant0, noise1, xm0, energy0, isolation0, monitor0, rd0, arr0)
     ks = jnp.arange(1, config.n_steps + 1, dtype=jnp.int32)
     c, recs = jax.lax.scan(lambda c, inp: _iteration(parts, names, c, *inp), c0, (ks, per_step))
     last = c.monitor  # the last sample is reduced after the loop

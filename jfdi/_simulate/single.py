@@ -101,8 +101,8 @@ class SingleRun:
     def columns(self) -> dict[str, np.ndarray]:
         """CSV columns: t, states, R_d, r_<state>, then the nominal computed states x_H_<state>,
         the measured inputs u_<source> and outputs y_<source>. For a sensed model: t, each
-        detector's (noisy) reading, u_<source>, then, when they ran, R_d and r_<state>, and
-        the plant's states x_true_<state>."""
+        detector's (noisy) reading, u_<source>, then, when they ran, R_d and r_<state>, the
+        ARR residuals arr_<ARR>, and the plant's states x_true_<state>."""
         tr = self.trajectory
         cols = {"t": tr["t"]}
         if self.sensed:
@@ -115,6 +115,11 @@ class SingleRun:
             if "r" in tr:
                 for i, s in enumerate(self.model.state_names):
                     cols[f"r_{s}"] = tr["r"][:, i]
+            if "arr" in tr:
+                from .._bondgraph.arrs import derive_arrs
+
+                for i, a in enumerate(derive_arrs(self.model.graph).names):
+                    cols[f"arr_{a}"] = tr["arr"][:, i]
             for i, s in enumerate(self.model.state_names):
                 cols[f"x_true_{s}"] = tr["x"][:, i]
             return cols
