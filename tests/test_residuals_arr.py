@@ -84,3 +84,32 @@ def test_simulate_writes_arr_columns(tmp_path):
     names = derive_arrs(jfdi.load_model("three_tank_sensed").graph).names
     assert head[:3] == ["t", "h1", "h3"]
     assert [c for c in head if c.startswith("arr_")] == [f"arr_{a}" for a in names]
+
+
+def test_smoothed_derivative_is_the_first_order_filtered_one():
+    # An ARR whose integrand is a smoothed derivative S_y: ∫ S_y dt is the filter's output
+    # y_f(t) − y(0), i.e. y delayed by τ for a slowly varying y.
+    import equinox as eqx
+    import jax.numpy as jnp
+
+    from jfdi._bondgraph.arrs import CompiledARR
+    from jfdi._residuals.arr import ArrResidual
+
+    class S(eqx.Module):
+        t: object
+        readings: list
+        u: list
+        u_dot: list
+
+    arr = CompiledARR("s", lambda env: env["S_y"], lambda env: 0.0, (), (), (), (), ("y",))
+    dt, tau = 1e-3, 1e-2
+    fam = ArrResidual((arr,), ("y",), (), {}, [[]], jnp.asarray(dt), jnp.asarray(tau), (), 0, False)
+    t = np.arange(0, 2, dt)
+    y = np.sin(t)
+    state = fam.init(S(jnp.asarray(0.0), [jnp.asarray(y[0])], [], []))
+    r = [0.0]
+    for k in range(1, len(t)):
+        state = fam.step(state, S(jnp.asarray(t[k]), [jnp.asarray(y[k])], [], []), jnp.asarray(k))
+        r.append(float(fam.value(state)[0]))
+    late = t > 0.2
+    np.testing.assert_allclose(np.array(r)[late], np.sin(t[late] - tau), atol=1e-4)

@@ -323,19 +323,24 @@ def _candidates(sm: StructuralModel, mso):
 
 
 def realize(sm: StructuralModel, mso, r_idx: int):
-    """The ARR of MSO ``mso`` with residual equation ``r_idx``, fewest integrated states
-    first; ``None`` when no causality realises it."""
+    """The ARR of MSO ``mso`` with residual equation ``r_idx``: of the causalities that
+    realise it, one with the fewest smoothed derivatives, then the fewest integrated
+    states; ``None`` when none does."""
     pairs = [sm.equations[i].pair for i in sorted(mso) if sm.equations[i].kind == "differential"]
     states = [x for x, _ in pairs]
+    best, best_cost = None, None
     for n in range(len(states) + 1):
         for integrate in itertools.combinations(states, n):
             got = _realize_with(sm, mso, r_idx, set(integrate))
-            if got is None:
+            form = None if got is None else _integral_form(sm, *got)
+            if form is None:
                 continue
-            form = _integral_form(sm, *got)
-            if form is not None:
-                return got, form
-    return None
+            cost = (len(form[2]), n)
+            if best_cost is None or cost < best_cost:
+                best, best_cost = (got, form), cost
+        if best_cost is not None and best_cost[0] == 0:
+            break  # nothing smoothed: more integrated states cannot do better
+    return best
 
 
 # -- the ARR set ------------------------------------------------------------------------

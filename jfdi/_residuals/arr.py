@@ -8,8 +8,9 @@ family) and Φ the exactly integrated derivative terms (c·dq/dt = dC(q)/dt), re
 ``window`` samples like the state residuals. Variables an ARR integrates (an unmeasured state
 from its own relation) run over the whole horizon from the nominal model's initial value, by
 Heun's rule on the samples (second order, the readings linear between samples). A derivative
-that does not integrate away is the reading's smoothed derivative (y − y_f)/τ, y_f the reading
-through a first-order filter of time constant τ (its delay is τ).
+that does not integrate away is the reading's smoothed derivative (y − y_f)/τ_d, y_f the
+reading through a first-order filter of time constant τ (discretised exactly) and τ_d its lag
+on a ramp (τ − dt/2 to first order): exact on ramps, delayed by about τ.
 """
 
 from __future__ import annotations
@@ -60,7 +61,10 @@ class ArrResidual(AbstractResidual):
         env |= dict(zip(self.detectors, sample.readings, strict=True))
         env |= {f"u_{n}": u for n, u in zip(self.inputs, sample.u, strict=True)}
         env |= {f"D_u_{n}": u for n, u in zip(self.inputs, sample.u_dot, strict=True)}
-        env |= {f"S_{n}": (env[n] - y) / self.tau for n, y in filtered.items()}
+        # The discrete filter's lag: y − y_f = c·τ_d exactly on a ramp of slope c.
+        a = jnp.exp(-self.dt / self.tau)
+        lag = self.dt * a / (1 - a)
+        env |= {f"S_{n}": (env[n] - y) / lag for n, y in filtered.items()}
         return env
 
     def _lane(self, v):
