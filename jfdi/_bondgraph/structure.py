@@ -200,14 +200,15 @@ def structural_model(bg: BondGraph) -> StructuralModel:
                 )
             var = derivative_of[var]
         add(n, "sensor", n, readings[n] - var)
-    # Each merged symbol stands for what its representative stood for, or any member did.
-    final: dict = {}
+    return StructuralModel(tuple(eqs), inputs, readings, params, states, _merged(meaning, s))
+
+
+def _merged(meaning: dict, find) -> dict:
+    """Each merged symbol stands for what its representative stood for, or any member did."""
+    out = {k: v for k, v in meaning.items() if find(k) == k}
     for k, v in meaning.items():
-        if s(k) == k:
-            final[k] = v
-    for k, v in meaning.items():
-        final.setdefault(s(k), v)
-    return StructuralModel(tuple(eqs), inputs, readings, params, states, final)
+        out.setdefault(find(k), v)
+    return out
 
 
 # -- MSO sets ---------------------------------------------------------------------------
