@@ -63,7 +63,7 @@ def _loop_state(score=0.0, rd=0.0, e_in=1.0, r=0.0, x=1.0, plant=True):
         score=a(score), r_max=[a(0.0), a(r)], x_max=[a(x), a(1.0)], finite=jnp.asarray([plant])
     )
     energy = types.SimpleNamespace(residual=a(rd), energy_in=a(e_in))
-    return types.SimpleNamespace(monitor=monitor, energy=energy)
+    return types.SimpleNamespace(monitor=monitor, energy=energy, arr=None)
 
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf])

@@ -121,8 +121,12 @@ def _chunk_kernel(model, arrays, config, detector):
         arrays["onset"],
         arrays["t1"],
     )
-    nch = model.n_states + model.n_inputs
-    sigma = jnp.broadcast_to(arrays["noise"].astype(dtype), (nch, arrays["noise"].shape[0]))
+    level = arrays["noise"].astype(dtype)
+    if getattr(model, "detector_names", ()):  # a sensed model: σ per detector, its factor
+        sigma = jnp.asarray(model.detector_noise, dtype)[:, None] * level[None, :]
+    else:
+        nch = model.n_states + model.n_inputs
+        sigma = jnp.broadcast_to(level, (nch, level.shape[0]))
     scenario = Scenario(plant, faults, sigma, arrays["key"])
     summary, _ = simulate(model, scenario, config, detector)
     return summary
