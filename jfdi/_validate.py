@@ -288,6 +288,33 @@ def fault_spec(v: Any) -> tuple[str, float, float, float | None]:
     return param, out[0], out[1], out[2]
 
 
+# -- residual statistics ---------------------------------------------------------------------
+
+STATISTICS = ("max", "mean", "cusum")
+DEFAULT_DRIFT = 0.5
+
+
+def statistic_settings(where: Where, table: dict, dt: float, t_end: float) -> dict:
+    """The statistic keys of a ``[detector.FAMILY]`` table (``where`` names file and section;
+    its other keys are the caller's): ``statistic``, one of :data:`STATISTICS` (default
+    ``"max"``); ``window`` (s), the moving mean's, required by ``"mean"``: > 0, at least one
+    sample ``dt`` and at most ``t_end``; ``drift``, CUSUM's allowance per sample in units of
+    the healthy spread, ≥ 0 (default :data:`DEFAULT_DRIFT`). Returns ``{"statistic",
+    "window", "drift"}`` (``window`` ``None`` where not given)."""
+    stat = where.check("statistic", table.get("statistic", "max"), choice, STATISTICS)
+    window = table.get("window")
+    if window is not None:
+        window = where.check("window", window, positive)
+        if window < dt * (1 - 1e-9):
+            raise where.error("window", f"must be at least one sample, dt = {dt} {_got(window)}")
+        if window > t_end:
+            raise where.error("window", f"must be at most t_end = {t_end} {_got(window)}")
+    elif stat == "mean":
+        raise where.error(None, "missing 'window' (the moving mean's, in seconds)")
+    drift = where.check("drift", table.get("drift", DEFAULT_DRIFT), number, low=0)
+    return {"statistic": stat, "window": window, "drift": drift}
+
+
 # -- where a value comes from ---------------------------------------------------------------------
 
 
