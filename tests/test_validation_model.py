@@ -76,7 +76,7 @@ def test_element_name_that_is_a_reserved_state():
         ("L1", {"type": "I", "value": 0.5, "state": "p", "initial": True}, ["initial"]),
         ("V", {"type": "Se", "value": 1e300}, ["value"]),
         ("V", {"type": "Se", "value": True}, ["value"]),
-        ("V", {"type": "Se", "value": 1.0, "signal": "square"}, ["one of constant"]),
+        ("V", {"type": "Se", "value": 1.0, "signal": "triangle"}, ["one of constant"]),
         ("V", {"type": "Se", "value": 1.0, "signal": "sine", "amplitude": 1.0}, ["frequency"]),
         ("V", {"type": "Se", "value": 1.0, "signal": "step", "at": -1.0}, ["at"]),
         ("R1", {"type": "R", "value": 1.0, "colour": "red"}, ["unknown key 'colour'"]),

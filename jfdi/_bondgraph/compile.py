@@ -15,7 +15,7 @@ if TYPE_CHECKING:
     from .graph import BondGraph
 from .._errors import CausalityError, ModelError
 from .._model.ph import AbstractPortHamiltonian, Params
-from .._model.sources import Sources
+from .._model.sources import Sources, SquareWave
 from .causality import CausalProgram, assign_causality, build_program
 
 
@@ -91,6 +91,11 @@ class BondGraphModel(AbstractPortHamiltonian):
                 arr("amplitude"),
                 arr("frequency"),
                 arr("phase"),
+                tuple(
+                    SquareWave.of(s.frequency, s.phase, s.duty, n)
+                    for s, n in zip(sig, names, strict=True)
+                    if s.kind == "square"
+                ),
             ),
             program=program,
             energy_params=tuple(e.name for e in storages),
@@ -132,6 +137,12 @@ class BondGraphModel(AbstractPortHamiltonian):
 
     def input_jump_times(self) -> list:
         return self.sources.jump_times()
+
+    def input_square_waves(self) -> tuple:
+        return self.sources.square
+
+    def process_noise_factors(self) -> tuple[float, ...]:
+        return tuple(self.graph.elements[e].process_noise for e in self.energy_params)
 
     def evaluate(
         self,

@@ -10,11 +10,11 @@ STORAGES = ("I", "C")
 TWO_PORTS = ("TF", "GY")
 JUNCTIONS = ("0", "1")
 ELEMENT_TYPES = (*SOURCES, *STORAGES, "R", *TWO_PORTS, *JUNCTIONS)
-SIGNALS = ("constant", "step", "sine")
+SIGNALS = ("constant", "step", "sine", "square")
 
 KEYS = {
-    "Se": {"type", "value", "signal", "before", "at", "amplitude", "frequency", "phase"},
-    "I": {"type", "value", "state", "initial"},
+    "Se": {"type", "value", "signal", "before", "at", "amplitude", "frequency", "phase", "duty"},
+    "I": {"type", "value", "state", "initial", "process_noise"},
     "R": {"type", "value"},
     "TF": {"type", "value", "modulated_by"},
     "0": {"type"},
@@ -29,7 +29,8 @@ TOP_KEYS = {"name", "description", "bonds", "elements"}
 @dataclasses.dataclass(frozen=True)
 class Signal:
     """A source's signal: ``constant`` (``value``), ``step`` (``before`` until ``at``, then
-    ``value``) or ``sine`` (``value + amplitude·sin(2π·frequency·t + phase)``)."""
+    ``value``), ``sine`` (``value + amplitude·sin(2π·frequency·t + phase)``) or ``square``
+    (``value ± amplitude``: + while frac(frequency·t + phase/2π) < ``duty``)."""
 
     kind: str = "constant"
     value: float = 0.0
@@ -38,6 +39,7 @@ class Signal:
     amplitude: float = 0.0
     frequency: float = 0.0
     phase: float = 0.0
+    duty: float = 0.5
 
 
 @dataclasses.dataclass(frozen=True)
@@ -52,6 +54,7 @@ class Element:
     initial: float = 0.0
     modulated_by: str | None = None
     signal: Signal | None = None
+    process_noise: float = 1.0  # I, C: the factor on its state's process-noise σ (0: none)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -54,7 +54,9 @@ _SIGNAL_KEYS = {
     "constant": {"value"},
     "step": {"value", "before", "at"},
     "sine": {"value", "amplitude", "frequency", "phase"},
+    "square": {"value", "amplitude", "frequency", "phase", "duty"},
 }
+_SIGNAL_RANGES = {"at": {"low": 0}, "frequency": {"low": 0}, "duty": {"low": 0, "high": 1}}
 
 
 def _signal(where: V.Where, spec: dict) -> Signal:
@@ -63,14 +65,17 @@ def _signal(where: V.Where, spec: dict) -> Signal:
     extra = sorted(set(spec) - _SIGNAL_KEYS[kind] - {"type", "signal"})
     if extra:
         raise where.error(None, f"key {extra[0]!r} does not apply to a {kind} signal")
-    needed = _SIGNAL_KEYS[kind] - {"before", "phase"}
+    needed = _SIGNAL_KEYS[kind] - {"before", "phase", "duty"}
     values = {}
-    for key in ("value", "before", "at", "amplitude", "frequency", "phase"):
-        kw = {"low": 0} if key in ("at", "frequency") else {}
+    for key in ("value", "before", "at", "amplitude", "frequency", "phase", "duty"):
+        kw = dict(_SIGNAL_RANGES.get(key, {}))
+        if kind == "square" and key in ("frequency", "duty"):
+            kw["low_open"] = kw["high_open"] = True  # frequency > 0, duty in (0, 1)
         if key in needed:
             values[key] = _required(where, spec, key, V.number, **kw)
         else:
-            values[key] = where.check(key, spec.get(key, 0.0), V.number, **kw)
+            default = 0.5 if key == "duty" else 0.0
+            values[key] = where.check(key, spec.get(key, default), V.number, **kw)
     return Signal(kind=kind, **values)
 
 
@@ -153,6 +158,7 @@ class BondGraph:
             )
         value = state = modulated_by = signal = None
         initial = 0.0
+        process_noise = 1.0
         if etype in SOURCES:
             signal = _signal(where, spec)
         elif etype in (*STORAGES, "R"):
@@ -166,6 +172,9 @@ class BondGraph:
                     )
                 state = where.check("state", spec.get("state", name), V.state_name)
                 initial = where.check("initial", spec.get("initial", 0.0), V.number)
+                process_noise = where.check(
+                    "process_noise", spec.get("process_noise", 1.0), V.number, low=0
+                )
         elif etype in TWO_PORTS:
             value = _required(where, spec, "value", V.number)
             if value == 0:
@@ -174,7 +183,9 @@ class BondGraph:
             modulated_by = spec.get("modulated_by")
             if modulated_by is not None:
                 where.check("modulated_by", modulated_by, V.name)
-        self.elements[name] = Element(name, etype, value, state, initial, modulated_by, signal)
+        self.elements[name] = Element(
+            name, etype, value, state, initial, modulated_by, signal, process_noise=process_noise
+        )
 
     # -- file format -----------------------------------------------------------------------
 

@@ -74,6 +74,15 @@ class AbstractPortHamiltonian(eqx.Module):
         """Instants where u jumps; the plant integration steps onto them."""
         return []
 
+    def input_square_waves(self) -> tuple:
+        r"""The timing of the square-wave inputs (static ``SquareWave``\ s): their many jumps,
+        the same in every lane, are split on in closed form."""
+        return ()
+
+    def process_noise_factors(self) -> tuple[float, ...]:
+        """Per state, the factor on the process-noise σ (0: the state gets none)."""
+        return (1.0,) * self.n_states
+
     def evaluate(self, x, u, params=None):
         """(ẋ, y, {name: dissipated power}) in one call; ``u=None`` means zero inputs."""
         if u is None:

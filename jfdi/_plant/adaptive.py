@@ -1,5 +1,6 @@
-"""The adaptive plant integrator: diffrax Tsit5 with the event instants as jump times, solved
-before the loop and fed to it sample by sample (one scenario; vmap for more)."""
+"""The adaptive plant integrator: diffrax Tsit5 with the event instants as jump times (square
+waves' jumps listed over the horizon), solved before the loop and fed to it sample by sample
+(one scenario; vmap for more). No process noise (``SimConfig`` refuses it)."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import equinox as eqx
 import jax.numpy as jnp
 
 from .dynamics import Dynamics
+from .events import square_waves
 from .integrator import AbstractPlant
 
 
@@ -36,7 +38,11 @@ class DiffraxPlant(AbstractPlant):
         if x0[0].ndim != 0:
             raise ValueError("the diffrax plant integrator takes one scenario; vmap it for batches")
         dyn = self.dynamics
-        events = jnp.stack(self.events) if self.events else None
+        jumps = list(self.events)
+        jumps += [
+            jnp.asarray(w.times(self.t_end), dyn.dtype) for w in square_waves(dyn.model, self.dt)
+        ]
+        events = jnp.concatenate([jnp.reshape(e, -1) for e in jumps]) if jumps else None
         ts = jnp.arange(1, self.n_steps + 1, dtype=dyn.dtype) * self.dt
         term = diffrax.ODETerm(lambda t, x, args: tuple(dyn.field(list(x), dyn.env(t, t))))
         pid = diffrax.PIDController(rtol=self.rtol, atol=self.atol)

@@ -1,11 +1,18 @@
 """Instants where the plant's right-hand side jumps or kinks (fault onsets, drift ends, source
-jumps), and the per-step flags that let the time loop branch on one scalar."""
+jumps), and the per-step flags that let the time loop branch on one scalar.
+
+Two representations: per-lane instants (a few batch-shaped arrays: fault instants, step
+sources), and square waves, whose jumps are many (two per period, over the whole horizon)
+but the same in every lane: they are never listed for the RK4 plant; each interval finds its
+own in closed form (:meth:`~jfdi._model.sources.SquareWave.next_edges`), at most one rise and
+one fall per wave when a period is at least a sample interval (:func:`square_waves`)."""
 
 from __future__ import annotations
 
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float
 
+from .._errors import JfdiInputError
 from .._model.ph import AbstractPortHamiltonian
 from .._scenario.faults import DRIFT, Faults
 
@@ -56,3 +63,37 @@ def sorted_lanes(vs: list) -> list:
         for i in range(p % 2, len(vs) - 1, 2):
             vs[i], vs[i + 1] = jnp.minimum(vs[i], vs[i + 1]), jnp.maximum(vs[i], vs[i + 1])
     return vs
+
+
+def square_waves(model: AbstractPortHamiltonian, dt: float) -> tuple:
+    """The model's square waves; a one-line error for one with more than one period per
+    sample interval ``dt`` (the sampled detector cannot see it, and each interval splits on
+    at most one rise and one fall of each wave)."""
+    waves = model.input_square_waves()
+    for w in waves:
+        if w.frequency * dt > 1:
+            raise JfdiInputError(
+                f"source {w.source!r}: a square wave of {w.frequency:g} Hz has more than one "
+                f"period per sample (dt = {dt:g} s); lower its frequency or dt"
+            )
+    return waves
+
+
+def square_points(waves: tuple, a, b) -> list:
+    """The jumps of ``waves`` in (a, b) (scalars), sorted, as 2 per wave clipped to [a, b]
+    (a jump outside lands on an end: a zero-length step)."""
+    pts = []
+    for w in waves:
+        pts += [jnp.clip(e, a, b) for e in w.next_edges(a)]
+    return sorted_lanes(pts)
+
+
+def square_steps(waves: tuple, dt, grid) -> Bool[Array, " step"]:
+    """Which sample intervals (k − 1)·dt … k·dt, k = 1..N, hold a jump of ``waves``, by the
+    test the loop's :func:`square_points` makes (the interval start computed as it is)."""
+    t = (jnp.arange(1, grid.n_steps + 1, dtype=jnp.int32) - 1) * dt
+    flags = jnp.zeros(grid.n_steps, bool)
+    for w in waves:
+        for e in w.next_edges(t):
+            flags = flags | (e < t + dt)
+    return flags

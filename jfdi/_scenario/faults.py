@@ -282,10 +282,12 @@ class Scenario(eqx.Module):
     ``plant_params``: the plant's own parameter values before any fault (the model's values,
     or drawn around them for model uncertainty; the detector always uses the model's);
     ``faults``; ``sigma``: noise σ per measured channel (states, then port outputs);
-    ``key``: the scenario's noise key (see ``scenario_keys``).
+    ``key``: the scenario's noise key (see ``scenario_keys``); ``process``: the process-noise
+    level σ (per √s, in state units; read where ``SimConfig.process`` is on; ``None``: 0).
     """
 
     plant_params: dict[str, Float[Array, " *batch"]]
     faults: Faults
     sigma: Float[Array, " channel *batch"]
     key: UInt32[Array, " 2 *batch"]
+    process: Float[Array, " *batch"] | None = None

@@ -77,13 +77,14 @@ def _keys(s0, s1, idx):
     return jnp.stack([a, b])
 
 
-def normal_lanes(key, step, n: int, dtype) -> list:
+def normal_lanes(key, step, n: int, dtype, stream: int = 0) -> list:
     """``n`` standard normals (a list of batch-shaped arrays) for sample ``step`` of each
-    lane's key ``(2, *batch)``."""
+    lane's key ``(2, *batch)``; the counter pairs (step, stream + j) for j < ⌈n/2⌉ (another
+    ``stream``: independent normals)."""
     step = jnp.asarray(step, jnp.uint32)
     out = []
     for j in range((n + 1) // 2):
-        b0, b1 = threefry2x32(key[0], key[1], step, np.uint32(j))
+        b0, b1 = threefry2x32(key[0], key[1], step, np.uint32(stream + j))
         scale = 2.0**-32
         u1 = (b0.astype(dtype) + 0.5) * scale
         u2 = (b1.astype(dtype) + 0.5) * scale

@@ -6,6 +6,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from .. import _validate as V
 from .._errors import JfdiInputError
 from .faults import Scenario, make_faults
 from .noise import scenario_keys
@@ -21,6 +22,7 @@ def make_scenario(
     seed: int = 0,
     index: int = 0,
     plant_params: dict | None = None,
+    process: float = 0.0,
 ) -> Scenario:
     """One scenario.
 
@@ -29,15 +31,22 @@ def make_scenario(
       outputs).
     - ``seed``, ``index``: the noise key (see ``scenario_keys``).
     - ``plant_params``: the plant's own values (default: the model's).
+    - ``process``: the process-noise σ (per √s; run with ``SimConfig(process=True)``).
     """
     nch = model.n_states + model.n_inputs
     sigma = jnp.broadcast_to(jnp.asarray(noise, float), (nch,))
     if not bool(jnp.all(jnp.isfinite(sigma))) or bool(jnp.any(sigma < 0)):
         raise JfdiInputError(f"noise σ must be finite and >= 0 (got {noise!r})")
+    try:
+        process = V.number(process, low=0)
+    except V.Invalid as e:
+        raise JfdiInputError(f"process noise σ {e}") from None
     params = dict(model.params)
     if plant_params:
         params.update({k: jnp.asarray(v, float) for k, v in plant_params.items()})
-    return Scenario(params, make_faults(model, faults), sigma, scenario_keys(seed, index))
+    key = scenario_keys(seed, index)
+    faults = make_faults(model, faults)
+    return Scenario(params, faults, sigma, key, jnp.asarray(process))
 
 
 def stack_scenarios(scenarios) -> Scenario:

@@ -60,6 +60,8 @@ class SimConfig(eqx.Module):
       (adaptive Tsit5 with the fault instants as jump times; the plant is solved first and
       then sampled).
     - ``noise``: whether noise is generated at all (σ = 0 everywhere → ``False``).
+    - ``process``: whether the plant gets process noise (the scenarios' ``process`` σ; off
+      by default, and then the compiled loop has none of it); the RK4 plant only.
     - ``dtype``: ``"float64"`` or ``"float32"``.
     - ``rtol``, ``atol``: the adaptive plant's tolerances.
     """
@@ -72,6 +74,7 @@ class SimConfig(eqx.Module):
     dtype: str = eqx.field(static=True, default="float64")
     rtol: float = eqx.field(static=True, default=1e-10)
     atol: float = eqx.field(static=True, default=1e-12)
+    process: bool = eqx.field(static=True, default=False)
 
     def __check_init__(self):
         _number("SimConfig", "t_end", self.t_end, positive=True)
@@ -82,6 +85,11 @@ class SimConfig(eqx.Module):
         _choice("SimConfig", "dtype", self.dtype, DTYPES)
         _number("SimConfig", "rtol", self.rtol, positive=True)
         _number("SimConfig", "atol", self.atol, positive=True)
+        _flag("SimConfig", "process", self.process)
+        if self.process and self.plant != "rk4":
+            raise JfdiInputError(
+                f"SimConfig.process: the {self.plant} plant has no process noise (use plant 'rk4')"
+            )
 
     @property
     def n_steps(self) -> int:

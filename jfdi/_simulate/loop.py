@@ -113,6 +113,9 @@ def _pipeline(model, scenario: Scenario, config: SimConfig, detector: Detector):
         integrator = DiffraxPlant(
             dynamics, events, config.dt, config.t_end, config.n_steps, config.rtol, config.atol
         )
+    if config.process:  # static: without it the loop has no process noise at all
+        process = 0.0 if scenario.process is None else scenario.process
+        integrator = integrator.with_process_noise(process, key)
     corrected = detector.quadrature == "corrected" or (
         detector.quadrature == "auto" and dtype != jnp.float32
     )
