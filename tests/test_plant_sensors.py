@@ -181,6 +181,7 @@ def test_simulate_columns_and_printout(tmp_path, capsys):
         "u_Ve",
         "R_d",
         *(f"r_{s}" for s in states),
+        *(f"arr_{a}" for a in ("ia", "ie", "w", "ia+w", "ia+ie+w")),
         *(f"x_true_{s}" for s in states),
     ]
     out2 = tmp_path / "t.csv"
@@ -190,4 +191,6 @@ def test_simulate_columns_and_printout(tmp_path, capsys):
     assert "unavailable" in printed and "do not determine the state V2" in printed
     assert "alarm" not in printed
     header = out2.read_text().splitlines()[0].split(",")
-    assert header == ["t", "h1", "h3", "u_Q", "x_true_V1", "x_true_V2", "x_true_V3"]
+    arrs = [c for c in header if c.startswith("arr_")]
+    assert header == ["t", "h1", "h3", "u_Q", *arrs, "x_true_V1", "x_true_V2", "x_true_V3"]
+    assert len(arrs) == 5
