@@ -198,6 +198,20 @@ def structural_model(bg: BondGraph) -> StructuralModel:
                         (var, dv),
                     )
                 )
+                # The storage whose co-energy the detector reads, differentiated: its rate
+                # is θ times the reading (an accelerometer on a mass reads ṗ/m), so the
+                # junction ARR can use the reading without integrating it.
+                for b in bonds_of[junction]:
+                    st = bg.elements[b.target if b.source == junction else b.source]
+                    if st.type == ("I" if bg.elements[junction].type == "1" else "C"):
+                        x, dx = states[st.state]
+                        add(
+                            f"d/dt {st.name}",
+                            "element",
+                            st.name,
+                            s(dx) - params[st.name] * dv,
+                            [st.name],
+                        )
             var = derivative_of[var]
         add(n, "sensor", n, readings[n] - var)
     return StructuralModel(tuple(eqs), inputs, readings, params, states, _merged(meaning, s))
