@@ -463,12 +463,20 @@ def _derive(bg: BondGraph) -> ArrSet:
             arrs.append(best)
     pool: list[ARR] = []
     for mso in msos:
+        # Of its residual equations, the realisation that smooths and integrates least and
+        # reads the fewest parameters: an integrated variable whose rate a parameter scales
+        # would make the residual that parameter times a parameter-free relation, in which
+        # a fault of it cancels (an accelerometer against an encoder: a − dw/dt = 0).
+        dets = sorted(sm.equations[i].name for i in mso if sm.equations[i].kind == "sensor")
+        options = []
         for r_idx in _candidates(sm, mso):
             got = realize(sm, mso, r_idx)
             if got is not None:
-                dets = sorted(sm.equations[i].name for i in mso if sm.equations[i].kind == "sensor")
-                pool.append(_make(sm, "+".join(dets), mso, r_idx, got))
-                break
+                options.append(_make(sm, "+".join(dets), mso, r_idx, got))
+                if _cost(options[-1])[:2] == (0, 0):
+                    break  # nothing smoothed or integrated: the relation itself
+        if options:
+            pool.append(min(options, key=lambda a: (*_cost(a)[:2], len(a.parameters))))
     target = _isolable([a.parameters for a in [*arrs, *pool]], names)
     have = _isolable([a.parameters for a in arrs], names)
     used_names = {a.name for a in arrs}
@@ -566,29 +574,34 @@ def numeric_arr_signatures(bg: BondGraph, n_samples: int = 5, seed: int = 0) -> 
 
     arrs = compiled_arrs(bg)
     names = sorted(p for p, e in bg.elements.items() if e.value is not None)
-    values = {p: float(bg.elements[p].value) for p in names}
+    values_of = {p: float(bg.elements[p].value) for p in names}
     sm = derive_arrs(bg).model
     signals = [*sm.readings, *(f"u_{n}" for n in sm.inputs), *(f"D_u_{n}" for n in sm.inputs)]
     signals += [f"S_{n}" for n in sm.readings]
     rng = np.random.default_rng(seed)
     out = {}
     for a in arrs:
+        parts = {"g": a.integrand, "phi": a.potential}
+        parts |= {f"rate:{v}": h for v, h in zip(a.variables, a.rates, strict=True)}
+        parts |= {f"shift:{v}": c for v, c in zip(a.variables, a.shifts, strict=True)}
+
+        def values(p, env, parts=parts):
+            return {k: jnp.asarray(fn(env | p), float) for k, fn in parts.items()}
+
+        jac_fn = jax.jit(jax.jacfwd(values))  # one trace per ARR, every sample reuses it
         touched: dict[str, set] = {}
         for around in (True, False):
             for _ in range(n_samples):
                 env = {s: jnp.asarray(rng.standard_normal()) for s in [*signals, *a.variables]}
                 scale = np.exp(rng.uniform(-0.5, 0.5, len(names)))
                 p0 = {
-                    p: jnp.asarray((values[p] if around else 1.0) * scale[j])
+                    p: jnp.asarray((values_of[p] if around else 1.0) * scale[j])
                     for j, p in enumerate(names)
                 }
-                parts = {"g": a.integrand, "phi": a.potential}
-                parts |= {f"rate:{v}": h for v, h in zip(a.variables, a.rates, strict=True)}
-                parts |= {f"shift:{v}": c for v, c in zip(a.variables, a.shifts, strict=True)}
-                for key, fn in parts.items():
-                    jac = jax.jacfwd(lambda p, fn=fn, env=env: jnp.asarray(fn(env | p), float))(p0)
+                jac = jac_fn(p0, env)
+                for key in parts:
                     for p in names:
-                        d = np.asarray(jac[p])
+                        d = np.asarray(jac[key][p])
                         if np.any((d != 0) & ~np.isnan(d)):
                             touched.setdefault(key, set()).add(p)
         deps = touched.get("g", set()) | touched.get("phi", set())
