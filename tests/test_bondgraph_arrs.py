@@ -140,3 +140,15 @@ def test_mso_sets_equal_brute_force(data):
     assert got == _brute_msos(inc)
     assert all(redundancy(m, inc) == 1 for m in got)
     assert np.all([overdetermined(m, inc) == m for m in got])
+
+
+def test_accelerometer_reading_is_used_directly():
+    s = arrs("friction_rig")
+    by = {a.name: a for a in s.arrs}
+    a = by["a"]  # the derivative detector's junction ARR: τ − J·a − b·w, nothing integrated
+    assert a.parameters == {"J", "friction"} and a.states == () and a.smoothed == ()
+    assert str(a.potential) == "0" and "a" in {str(x) for x in a.integrand.free_symbols}
+    assert by["w"].parameters == {"J", "friction"}
+    # Both see both parameters: one class (the sensor-consistency relation a − dw/dt = 0
+    # reads no parameter and adds nothing to isolation).
+    assert sorted(map(sorted, s.classes)) == [["J", "friction"]]

@@ -280,7 +280,10 @@ def _integral_form(sm: StructuralModel, residual, rates):
     # Signal denominators are multiplied out (a residual must not divide by a reading that
     # can be zero); parameter ones stay, so a junction ARR keeps its junction's units.
     pden, _ = den.as_independent(*movable, as_Mul=True)
-    num = sp.expand(num)
+    # A parameter factor common to every term scales the relation without making it
+    # sensitive to that parameter's fault (J·(dw/dt − a) = 0 is a − dw/dt = 0): drop it.
+    content, rest = sp.factor_terms(num).as_independent(*movable, as_Mul=True)
+    num = sp.expand(rest if content.free_symbols else num)
     r = num / pden
     dsyms = [D(q) for q in signals if num.has(D(q))]
     integrand, potential = sp.cancel(num / pden), sp.Integer(0)
