@@ -176,6 +176,16 @@ def structural_model(bg: BondGraph) -> StructuralModel:
             summed = e if el.type == "1" else f
             total = sum((summed[b.index] if b.target == n else -summed[b.index]) for b in bs)
             add(n, "junction", n, sp.expand(total))
+    ctx = (bonds_of, e, f, m, meaning, readings, params, states)
+    _sensor_equations(bg, ctx, s, eqs, add)
+    return StructuralModel(tuple(eqs), inputs, readings, params, states, _merged(meaning, s))
+
+
+def _sensor_equations(bg: BondGraph, ctx, s, eqs: list, add) -> None:
+    """Each detector's equation (reading = its junction's common variable, or that
+    variable's rate with a differential constraint and the differentiated relation of the
+    storage whose co-energy it is)."""
+    bonds_of, e, f, m, meaning, readings, params, states = ctx
     derivative_of: dict = {}
     for n, el in bg.detectors.items():
         junction, _ = bg.detector_site(n)
@@ -214,7 +224,6 @@ def structural_model(bg: BondGraph) -> StructuralModel:
                         )
             var = derivative_of[var]
         add(n, "sensor", n, readings[n] - var)
-    return StructuralModel(tuple(eqs), inputs, readings, params, states, _merged(meaning, s))
 
 
 def _merged(meaning: dict, find) -> dict:
