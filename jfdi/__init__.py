@@ -25,6 +25,10 @@ _EXPORTS = {
     "isolation_table": "._bondgraph.signatures",
     "numeric_signatures": "._bondgraph.signatures",
     "literal_signatures": "._bondgraph.signatures",
+    "ARR": "._bondgraph.arrs",
+    "ArrSet": "._bondgraph.arrs",
+    "derive_arrs": "._bondgraph.arrs",
+    "energy_signature": "._bondgraph.arrs",
     "builtin_models": "._bondgraph.library",
     "load_model": "._bondgraph.library",
     "load_bond_graph": "._bondgraph.library",
@@ -73,6 +77,12 @@ _EXPORTS = {
 __all__ = sorted(_EXPORTS)
 
 if TYPE_CHECKING:
+    from ._bondgraph.arrs import (
+        ARR as ARR,
+        ArrSet as ArrSet,
+        derive_arrs as derive_arrs,
+        energy_signature as energy_signature,
+    )
     from ._bondgraph.compile import BondGraphModel as BondGraphModel
     from ._bondgraph.graph import BondGraph as BondGraph, Element as Element, Signal as Signal
     from ._bondgraph.library import (

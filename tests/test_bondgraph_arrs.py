@@ -152,3 +152,30 @@ def test_accelerometer_reading_is_used_directly():
     # Both see both parameters: one class (the sensor-consistency relation a − dw/dt = 0
     # reads no parameter and adds nothing to isolation).
     assert sorted(map(sorted, s.classes)) == [["J", "friction"]]
+
+
+def test_a_detector_without_a_junction_arr_names_what_is_missing():
+    # A current source fixes the loop's flow: the detector reads a known signal (one
+    # parameter-free relation, i = I0), and the junction's effort sum needs the source's
+    # effort, which nothing determines.
+    bg = jfdi.BondGraph("loop")
+    bg.add("I0", "Sf", 1.0).add("s", "1").add("R1", "R", 2.0).add("C1", "C", 0.5, state="q")
+    bg.add("i", "Df").bond("I0", "s").bond("s", "R1").bond("s", "C1").bond("s", "i")
+    s = derive_arrs(bg)
+    assert set(s.unavailable) == {"i"}
+    assert "the effort on bond ['I0', 's']" in s.unavailable["i"]
+    assert [a.parameters for a in s.arrs] == [] or all(not a.parameters for a in s.arrs)
+
+
+def test_a_redundant_relation_that_cannot_be_realised_says_so(monkeypatch):
+    import jfdi._bondgraph.arrs as A
+
+    graph = jfdi.BondGraph.from_file(MODELS / "dc_motor_no_ie.toml")
+    monkeypatch.setattr(A, "realize", lambda *a: None)
+    A._derive.cache_clear()
+    try:
+        s = A.derive_arrs(graph)
+    finally:
+        A._derive.cache_clear()
+    assert s.arrs == () and set(s.unavailable) == {"ia", "w"}
+    assert "derivative that cannot be formed" in s.unavailable["ia"]

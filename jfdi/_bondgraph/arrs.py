@@ -27,14 +27,11 @@ from __future__ import annotations
 import dataclasses
 import functools
 import itertools
-from typing import TYPE_CHECKING
 
 import sympy as sp
 
-from .structure import StructuralModel, mso_sets, overdetermined, structural_model
-
-if TYPE_CHECKING:
-    from .graph import BondGraph
+from .graph import BondGraph
+from .structure import StructuralModel, mso_sets, structural_model
 
 
 def D(q: sp.Symbol) -> sp.Symbol:
@@ -412,27 +409,47 @@ def _describe(sm: StructuralModel, bg: BondGraph, sym) -> str:
     return f"the {'effort' if m[0] == 'e' else 'flow'} on bond [{b.source!r}, {b.target!r}]"
 
 
-def _unavailable(sm: StructuralModel, bg: BondGraph, detector: str) -> str:
-    junction, _ = bg.detector_site(detector)
-    j = sm.index(junction)
-    inc = {i: e.unknowns for i, e in enumerate(sm.equations)}
-    rest = frozenset(i for i in inc if i != j)
-    determined = set().union(*(inc[i] for i in overdetermined(rest, inc))) if rest else set()
-    # Unknowns the other relations leave free (not in their just- or overdetermined part).
+def _unavailable(sm: StructuralModel, bg: BondGraph, detector: str, msos) -> str:
+    """Why ``detector`` has no junction ARR: a variable its junction relation needs that no
+    other relation determines (the Dulmage–Mendelsohn underdetermined part of the others),
+    or, where the relation is structurally redundant, the derivative it cannot form."""
     from .structure import _matching
 
-    var_of, eq_of = _matching(rest, inc)
-    free_vars = [v for v in sorted(inc[j], key=str) if v not in eq_of and v not in determined]
-    missing = free_vars[0] if free_vars else sorted(inc[j], key=str)[0]
-    return (
-        f"its junction relation needs {_describe(sm, bg, missing)}, which is not measured and "
-        f"which no other relation determines from the detectors"
-    )
+    junction, _ = bg.detector_site(detector)
+    j, d = sm.index(junction), sm.index(detector)
+    if any(j in m and d in m for m in msos):
+        return (
+            "its junction relation is redundant, but every realisation needs a derivative "
+            "that cannot be formed from the readings (a second derivative, or one inside a "
+            "product)"
+        )
+    inc = {i: e.unknowns for i, e in enumerate(sm.equations) if i != j}
+    var_of, eq_of = _matching(list(inc), inc)
+    free = {v for q in inc for v in inc[q] if v not in eq_of}
+    todo = list(free)
+    while todo:  # variables reachable from a free one by alternating paths stay free
+        v = todo.pop()
+        for q, vs in inc.items():
+            if v in vs and q in var_of and var_of[q] not in free:
+                free.add(var_of[q])
+                todo.append(var_of[q])
+    missing = sorted((v for v in sm.equations[j].unknowns if v in free or v not in eq_of), key=str)
+    what = _describe(sm, bg, missing[0]) if missing else "a variable"
+    return f"its junction relation needs {what}, which no detector or other relation determines"
 
 
-def derive_arrs(bg: BondGraph) -> ArrSet:
-    """The ARR set of ``bg`` (see the module docstring)."""
-    return _derive(bg)
+def derive_arrs(model) -> ArrSet:
+    """The ARR set of a bond graph with detectors (see the module docstring).
+
+    - ``model``: a :class:`BondGraph`, a compiled bond graph model (its ``graph``), a built-in
+      model name or a model file path.
+    """
+    from .library import load_bond_graph
+
+    if not isinstance(model, BondGraph):
+        graph = getattr(model, "graph", None)
+        model = graph if isinstance(graph, BondGraph) else load_bond_graph(model)
+    return _derive(model)
 
 
 @functools.lru_cache(maxsize=32)
@@ -461,7 +478,7 @@ def _derive(bg: BondGraph) -> ArrSet:
             if best is not None:
                 break
         if best is None:
-            unavailable[d] = _unavailable(sm, bg, d)
+            unavailable[d] = _unavailable(sm, bg, d, msos)
         else:
             arrs.append(best)
     pool: list[ARR] = []
