@@ -68,6 +68,12 @@ _EXPORTS = {
     "confusion": "._stats.metrics",
     "cpu_flags": "._xla",
     "use_cpu_flags": "._xla",
+    # Recorded data (jfdi detect): detection, isolation, identification.
+    "Detection": "._detection",
+    "detect": "._detection",
+    "identify": "._detection",
+    "Estimate": "._identify.recorded",
+    "plot_detection": "._report.detection",
 }
 
 __all__ = sorted(_EXPORTS)
@@ -86,13 +92,16 @@ if TYPE_CHECKING:
         literal_signatures as literal_signatures,
         numeric_signatures as numeric_signatures,
     )
+    from ._detection import Detection as Detection, detect as detect, identify as identify
     from ._errors import (
         CausalityError as CausalityError,
         JfdiInputError as JfdiInputError,
         ModelError as ModelError,
     )
+    from ._identify.recorded import Estimate as Estimate
     from ._model.ph import AbstractPortHamiltonian as AbstractPortHamiltonian
     from ._model.sources import Sources as Sources
+    from ._report.detection import plot_detection as plot_detection
     from ._report.figures import (
         plot_scenario as plot_scenario,
         plot_table as plot_table,

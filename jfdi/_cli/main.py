@@ -53,6 +53,13 @@ def _cmd_run(args) -> int:
     return run_command(args)
 
 
+def _cmd_detect(args) -> int:
+    _use_all_cores()
+    from .detect import detect_command
+
+    return detect_command(args)
+
+
 def _cmd_report(args) -> int:
     from .study import report_command
 
@@ -148,10 +155,60 @@ def _parser() -> argparse.ArgumentParser:
     )
     r.set_defaults(func=_cmd_run)
 
+    _detect_parser(sub)
+
     rep = sub.add_parser("report", help="rebuild a study's summary and figures from its results")
     rep.add_argument("dir", metavar="DIR")
     rep.set_defaults(func=_cmd_report)
     return p
+
+
+def _detect_parser(sub) -> None:
+    from .detect import threshold_arg
+
+    d = sub.add_parser(
+        "detect", help="detect, isolate and identify a fault in recorded measurements"
+    )
+    d.add_argument("model", metavar="MODEL", help="model file (.toml) or built-in model name")
+    d.add_argument("data", metavar="DATA", help="CSV or Parquet: t and the measured channels")
+    d.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    d.add_argument(
+        "--study",
+        default=None,
+        metavar="STUDY",
+        help="take thresholds and detector settings "
+        "from a study (file or built-in name; calibrated as jfdi run does)",
+    )
+    d.add_argument(
+        "--threshold",
+        action="append",
+        default=[],
+        type=threshold_arg,
+        metavar="FAMILY=J",
+        help="energy=J (on |R_d|) or state=J[,J...] (isolation residuals); repeatable",
+    )
+    d.add_argument(
+        "--window",
+        type=V.arg(V.number, low=0),
+        default=None,
+        metavar="S",
+        help="restart window of the isolation residuals in s (default: T/10)",
+    )
+    d.add_argument(
+        "--fit-window",
+        type=V.arg(V.positive),
+        default=None,
+        metavar="S",
+        help="identification: fit up to S s after the alarm (default: to the end)",
+    )
+    d.add_argument(
+        "--onset-window",
+        type=V.arg(V.positive),
+        default=None,
+        metavar="S",
+        help="identification: search the onset up to S s before the alarm (default: T/10)",
+    )
+    d.set_defaults(func=_cmd_detect)
 
 
 def _fault(s: str) -> str:

@@ -1,0 +1,7 @@
+"""``python -m jfdi``: the command line."""
+
+import sys
+
+from ._cli.main import main
+
+sys.exit(main())

@@ -1,0 +1,67 @@
+"""``jfdi detect``."""
+
+from __future__ import annotations
+
+from .._errors import JfdiInputError
+
+
+def threshold_arg(s: str) -> tuple[str, tuple[float, ...]]:
+    """``FAMILY=J`` or ``FAMILY=J1,J2,...`` → (family, numbers); checked by argparse."""
+    import argparse
+
+    family, sep, rest = s.partition("=")
+    if not sep or not family.strip() or not rest.strip():
+        raise argparse.ArgumentTypeError(f"expected FAMILY=J, e.g. energy=0.01 (got {s!r})")
+    vals = []
+    for part in rest.split(","):
+        try:
+            v = float(part)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{family.strip()}: not a number ({part!r})") from None
+        vals.append(v)
+    return family.strip(), tuple(vals)
+
+
+def detect_command(args) -> int:
+    from .._detection import FAMILIES, check_out, detect
+
+    given = {}
+    for family, vals in args.threshold:
+        if family not in FAMILIES:
+            raise JfdiInputError(
+                f"--threshold: unknown family {family!r} (families: {', '.join(FAMILIES)})"
+            )
+        if family in given:
+            raise JfdiInputError(f"--threshold {family}: given twice")
+        given[family] = vals[0] if family == "energy" and len(vals) == 1 else vals
+    check_out(args.out)
+    det = detect(
+        args.model,
+        args.data,
+        out=args.out,
+        study=args.study,
+        thresholds=given,
+        window=args.window,
+        fit_window=args.fit_window,
+        onset_window=args.onset_window,
+    )
+    e = det.families["energy"]
+    print(f"model {det.model}: {len(det.residuals)} samples of {det.source}")
+    print(f"thresholds: {det.calibration['description']}")
+    print(f"detection threshold: {e['threshold']:.6g} J; max |R_d| = {e['score']:.6g} J")
+    if not det.detected:
+        print("no alarm")
+    else:
+        print(f"alarm at t = {det.alarm:.6g} s")
+        print("residual pattern: {" + ", ".join(det.pattern) + "}")
+        print(f"isolated class: {{{det.isolated}}}")
+        for name, est in det.estimate.items():
+            ci = "" if est.ci95 is None else f" (95 % [{est.ci95[0]:.6g}, {est.ci95[1]:.6g}])"
+            print(
+                f"estimate {name} = {est.value:.6g}{ci} from t = {est.onset:.6g} s "
+                f"(± {est.onset_resolution:g} s), cost {est.cost:.6g}"
+            )
+    if det.ignored_columns:
+        print("ignored columns: " + ", ".join(det.ignored_columns))
+    print(f"written: {args.out}/detection.json, residuals.parquet, figures/detection.png")
+    return 0

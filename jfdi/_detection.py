@@ -1,0 +1,505 @@
+"""Detection, isolation and identification on recorded data, end to end (``jfdi detect``,
+:func:`detect`, :func:`identify`): read and check the record, obtain the thresholds (given, a
+study's, or calibrated on healthy simulations at the record's estimated noise), replay the
+residual families over it, isolate, identify the isolated class's parameters, and write
+``residuals.parquet``, ``detection.json`` and ``figures/detection.png``.
+
+It sits above the study stage (whose calibration a ``--study`` uses) and the report stage (the
+figure), like :mod:`jfdi._run`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ._errors import JfdiInputError
+from ._io import atomic_write_bytes, atomic_write_text, writable_folder
+
+FAMILIES = ("energy", "state")
+REPLICATES = 16  # healthy calibration runs with noise (jfdi simulate's number)
+
+
+@dataclasses.dataclass
+class Detection:
+    """What :func:`detect` found (the content of ``detection.json``, plus the residuals).
+
+    - ``detected``, ``alarm`` (s, the data's time, ``None`` without an alarm), ``isolated``
+      (class label as in a study's ``isolated`` column, ``"unknown"``, or ``None`` without an
+      alarm), ``pattern`` (the states whose isolation residual crossed its threshold).
+    - ``families``: per family (``energy``: R_d; ``state``: the isolation residuals), its
+      ``alarm``, ``score`` and ``threshold``.
+    - ``estimate``: identified candidates (:class:`~jfdi._identify.recorded.Estimate`),
+      ordered by cost; ``identification``: how (window, onsets searched) or why not.
+    - ``calibration``: how the thresholds were obtained; ``noise``: σ̂ per channel.
+    - ``inputs``: per source, ``"recorded"`` or ``"model"``; ``ignored_columns``.
+    - ``residuals``: DataFrame of t, R_d, r_<state>, x_H_<state>, score (running max|R_d|),
+      r_max_<state> (running max|r_i|); ``measured``: t and the measured states.
+    """
+
+    model: str
+    source: str
+    detected: bool
+    alarm: float | None
+    isolated: str | None
+    pattern: tuple[str, ...]
+    families: dict
+    estimate: dict
+    identification: dict
+    calibration: dict
+    noise: dict
+    inputs: dict
+    ignored_columns: tuple[str, ...]
+    settings: dict
+    residuals: object = dataclasses.field(repr=False)
+    measured: dict = dataclasses.field(repr=False)
+    fitted: dict | None = dataclasses.field(default=None, repr=False)
+
+    def to_json(self) -> dict:
+        """The ``detection.json`` object (NaN as ``null``)."""
+        d = {
+            "model": self.model,
+            "data": self.source,
+            "detected": self.detected,
+            "alarm": self.alarm,
+            "isolated": self.isolated,
+            "pattern": list(self.pattern),
+            "families": self.families,
+            "estimate": {k: e.to_json() for k, e in self.estimate.items()},
+            "estimates": [{"parameter": k, **e.to_json()} for k, e in self.estimate.items()],
+            "identification": self.identification,
+            "calibration": self.calibration,
+            "noise": self.noise,
+            "inputs": self.inputs,
+            "ignored_columns": list(self.ignored_columns),
+            "settings": self.settings,
+        }
+        return _finite(d)
+
+
+def _finite(v):
+    if isinstance(v, dict):
+        return {k: _finite(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_finite(x) for x in v]
+    if isinstance(v, float | np.floating):
+        return float(v) if math.isfinite(v) else None
+    if isinstance(v, np.integer):
+        return int(v)
+    if isinstance(v, np.bool_):
+        return bool(v)
+    return v
+
+
+def parse_thresholds(model, given) -> dict:
+    """``{family: value}`` (``energy``: J; ``state``: one number or one per state) checked
+    into ``{"energy": float, "state": tuple per state}`` (missing families absent)."""
+    out = {}
+    for family, v in dict(given or {}).items():
+        if family not in FAMILIES:
+            raise JfdiInputError(
+                f"--threshold: unknown family {family!r} (families: {', '.join(FAMILIES)})"
+            )
+        vals = list(v) if isinstance(v, list | tuple | np.ndarray) else [v]
+        if family == "state" and len(vals) == 1:
+            vals = vals * model.n_states
+        want = 1 if family == "energy" else model.n_states
+        if len(vals) != want:
+            raise JfdiInputError(
+                f"--threshold {family}: needs one number or {want} (one per state "
+                f"{', '.join(model.state_names)}), got {len(vals)}"
+            )
+        for x in vals:
+            if isinstance(x, bool) or not isinstance(x, int | float | np.floating | np.integer):
+                raise JfdiInputError(f"--threshold {family}: must be a number (got {x!r})")
+            if not (math.isfinite(x) and x > 0):
+                raise JfdiInputError(f"--threshold {family}: must be a positive number (got {x})")
+        out[family] = float(vals[0]) if family == "energy" else tuple(float(x) for x in vals)
+    return out
+
+
+def _study_thresholds(study, model, rec):
+    """A study's resolved thresholds (``jfdi run``'s calibration where they are "auto") and
+    its detector settings, checked against the model and the record."""
+    from ._study.kernel import chunk_size
+    from ._study.run import calibrate, prepare
+
+    study, smodel = prepare(study)
+    src = study.source
+    if smodel.name != model.name or tuple(smodel.state_names) != tuple(model.state_names):
+        raise JfdiInputError(
+            f"--study {src}: its model {smodel.name!r} is not the model {model.name!r}"
+        )
+    if abs(study.dt - rec.dt) > 1e-9 * rec.dt:
+        raise JfdiInputError(
+            f"--study {src}: its dt = {study.dt} is not the data's sampling period {rec.dt:.9g}"
+        )
+    if isinstance(study.threshold, str) or isinstance(study.isolation_thresholds, str):
+        thr, iso = calibrate(study, smodel, chunk_size(study, smodel))
+        how = (
+            f"study {study.name!r}: calibrated as jfdi run does ({study.calibration} healthy runs)"
+        )
+    else:
+        thr, iso = float(study.threshold), [float(v) for v in study.isolation_thresholds]
+        how = f"study {study.name!r}: its thresholds"
+    if abs(study.t_end - rec.horizon) > 1e-9 * rec.horizon:
+        how += f" (its horizon {study.t_end:g} s, the data's {rec.horizon:.6g} s)"
+    settings = {"window": study.window, "form": study.form, "bias": study.bias_correction}
+    return thr, tuple(iso), how, settings
+
+
+def _calibrated(model, rec, sigma, window, form, bias):
+    """Thresholds by the single-run rule: ``jfdi simulate``'s healthy replicates (16 with the
+    record's estimated noise, 1 when it is noise-free; seeds 1, index i) of the record's
+    horizon, inputs and initial state, one batch without trajectories, then
+    :func:`~jfdi._detect.calibration.calibrate_thresholds`."""
+    import jax.numpy as jnp
+
+    from ._detect.calibration import calibrate_thresholds
+    from ._scenario.scenario import stack_scenarios
+    from ._simulate.config import Detector, SimConfig
+    from ._simulate.defaults import default_max_step
+    from ._simulate.single import _healthy_replicates, _simulate_jit
+
+    noisy = bool(np.any(sigma > 0))
+    n = REPLICATES if noisy else 1
+    config = SimConfig.make(rec.horizon, rec.dt, max_step=default_max_step(rec.dt), noise=noisy)
+    batch = stack_scenarios(_healthy_replicates(model, sigma, 0, n, 1))
+    detector = Detector(
+        jnp.asarray(np.inf),
+        jnp.zeros((0,)),
+        window=int(round(window / rec.dt)),
+        form=form,
+        bias_correction=bias,
+    )
+    healthy, _ = _simulate_jit(model, batch, config, detector)
+    ok = np.asarray(healthy.status) == 0
+    if not ok.any():
+        raise JfdiInputError(f"{rec.source}: every healthy calibration run failed; check dt")
+    cal = calibrate_thresholds(
+        np.asarray(healthy.score)[ok],
+        np.asarray(healthy.r_max)[:, ok],
+        np.asarray(healthy.x_max)[:, ok],
+        np.asarray(healthy.energy_in)[ok],
+    )
+    how = (
+        f"calibrated on {n} healthy simulation(s) of the record's horizon, inputs and initial "
+        "state at the noise estimated from its first samples (jfdi simulate's rule)"
+    )
+    return cal.detection, cal.isolation, how
+
+
+def _thresholds(model, rec, sigma, study, given, window, form, bias):
+    """(detection threshold, isolation thresholds, calibration dict, settings)."""
+    given = parse_thresholds(model, given)
+    settings = {"window": window, "form": form, "bias": bias}
+    how = []
+    thr = iso = None
+    if study is not None:
+        thr, iso, text, s = _study_thresholds(study, model, rec)
+        settings = {k: (settings[k] if settings[k] is not None else s[k]) for k in settings}
+        how.append(text)
+    settings["form"] = settings["form"] or "measured"
+    settings["bias"] = bool(settings["bias"])
+    from ._simulate.defaults import default_window
+
+    if settings["window"] is None:
+        settings["window"] = default_window(rec.horizon)
+    thr = given.get("energy", thr)
+    iso = given.get("state", iso)
+    if given:
+        how.append("given: " + ", ".join(sorted(given)))
+    if thr is None or iso is None:
+        c_thr, c_iso, text = _calibrated(
+            model, rec, sigma, settings["window"], settings["form"], settings["bias"]
+        )
+        thr, iso = c_thr if thr is None else thr, c_iso if iso is None else iso
+        how.append(text)
+    if study is None and not given:
+        method = "calibrated"
+    elif len(given) == 2:
+        method = "given"
+    else:
+        method = "study" if study is not None else "given+calibrated"
+    calibration = {
+        "method": method,
+        "description": "; ".join(how),
+        "energy": thr,
+        "state": dict(zip(model.state_names, iso, strict=True)),
+    }
+    return thr, iso, calibration, settings
+
+
+def _initial_state(rec, sigma) -> np.ndarray:
+    """The record's first state: the first sample when noise-free, else a local quadratic
+    fit over the first 21 samples (what healthy calibration runs start from)."""
+    n = rec.states.shape[0]
+    if not np.any(sigma[:n] > 0):
+        return rec.states[:, 0].copy()
+    m = min(21, rec.n_samples)
+    t = np.arange(m) * rec.dt
+    deg = min(2, m - 1)
+    return np.array([np.polyval(np.polyfit(t, x[:m], deg), 0.0) for x in rec.states])
+
+
+def _sample_inputs(play, rec) -> np.ndarray:
+    """(source, sample): the recorded column where there is one, else the model's signal."""
+    import jax
+    import jax.numpy as jnp
+
+    m = len(play.input_names)
+    if not m:
+        return np.zeros((0, rec.n_samples))
+    ts = jnp.arange(rec.n_samples) * rec.dt
+    own = np.asarray(jax.vmap(play.inputs)(ts)).reshape(rec.n_samples, m).T
+    return np.stack([rec.inputs.get(s, own[k]) for k, s in enumerate(play.input_names)])
+
+
+def _model(model):
+    if isinstance(model, str | Path):
+        from ._bondgraph.library import load_model
+
+        return load_model(str(model))
+    return model
+
+
+def _residual_frame(model, rec, traj):
+    import pandas as pd
+
+    cols = {"t": rec.t, "R_d": traj["R_d"]}
+    for i, s in enumerate(model.state_names):
+        cols[f"r_{s}"] = traj["r"][:, i]
+    for i, s in enumerate(model.state_names):
+        cols[f"x_H_{s}"] = traj["x_H"][:, i]
+    cols["score"] = traj["score"]
+    for i, s in enumerate(model.state_names):
+        cols[f"r_max_{s}"] = traj["r_max"][:, i]
+    return pd.DataFrame(cols)
+
+
+def _stamp(rec, t_rel: float) -> float | None:
+    """The record's time stamp of the sample at ``t_rel`` s after its first (NaN: None)."""
+    if not math.isfinite(t_rel):
+        return None
+    return float(rec.t[int(round(t_rel / rec.dt))])
+
+
+def _families(model, rec, summary, traj, thr, iso):
+    names = model.state_names
+    over = np.any(np.abs(traj["r"]) > np.asarray(iso)[None, :], axis=1) if names else None
+    state_alarm = None
+    if over is not None and over.any():
+        state_alarm = float(rec.t[int(np.argmax(over))])
+    return {
+        "energy": {
+            "alarm": _stamp(rec, float(summary.alarm)),
+            "score": float(summary.score),
+            "threshold": float(thr),
+        },
+        "state": {
+            "alarm": state_alarm,
+            "score": {s: float(v) for s, v in zip(names, summary.r_max, strict=True)},
+            "threshold": {s: float(v) for s, v in zip(names, iso, strict=True)},
+        },
+    }
+
+
+def _identification(model, rec, cls_set, alarm, sigma, onset_window, fit_window):
+    """(estimates by cost, the identification dict, the best fit's channels or None)."""
+    from ._identify.recorded import fitted_channels, identify_recording
+
+    if alarm is None:
+        return {}, {"skipped": "no alarm"}, None
+    if cls_set is None:
+        return {}, {"skipped": "the isolated class is unknown"}, None
+    cands = sorted(cls_set)
+    est = identify_recording(
+        model,
+        rec,
+        cands,
+        alarm=alarm,
+        onset_window=onset_window,
+        fit_window=fit_window,
+        sigma=sigma,
+    )
+    info = {
+        "candidates": cands,
+        "method": "abrupt fault; Levenberg-Marquardt on the value and the window's initial "
+        "state through the RK4 plant; onset profiled on the samples (coarse to fine)",
+        "window": list(est[0].window),
+        "onset_range": list(est[0].onset_range),
+        "onset_window": onset_window,
+        "fit_window": fit_window,
+    }
+    return {e.parameter: e for e in est}, info, fitted_channels(model, rec, est[0], sigma)
+
+
+def detect(
+    model,
+    data,
+    *,
+    out=None,
+    study=None,
+    thresholds: dict | None = None,
+    window: float | None = None,
+    form: str | None = None,
+    bias_correction: bool | None = None,
+    fit_window: float | None = None,
+    onset_window: float | None = None,
+    identify: bool = True,
+) -> Detection:
+    """Detect, isolate and identify a fault in recorded measurements.
+
+    **Arguments:**
+
+    - ``model``: a model or a built-in name / model file; ``data``: a DataFrame or a CSV or
+      Parquet path (columns: see ``jfdi._replay.recording``).
+    - ``out``: a folder to write ``residuals.parquet``, ``detection.json`` and
+      ``figures/detection.png`` into (nothing is written when any check fails).
+    - ``study``: a study (file, name or :class:`Study`) whose resolved thresholds and
+      detector settings to use; ``thresholds``: ``{"energy": J, "state": J or one per
+      state}``, overriding; without either, calibrated on healthy simulations at the noise
+      estimated from the record's first 10 %.
+    - ``window``, ``form``, ``bias_correction``: the isolation residuals' restart window (s,
+      default T/10), form and the noise-bias correction (default: the study's, else
+      ``"measured"``, off).
+    - ``fit_window``, ``onset_window``, ``identify``: identification (see
+      ``jfdi._identify.recorded``).
+
+    **Returns:** a :class:`Detection`.
+    """
+    import jax.numpy as jnp
+
+    from . import _validate as V
+    from ._bondgraph.signatures import isolation_table
+    from ._detect.isolation import Isolator, class_label
+    from ._replay.inputs import RecordedInputs
+    from ._replay.loop import replay
+    from ._replay.noise import ESTIMATOR, lead_sigma
+    from ._replay.recording import channel_names, read_recording
+    from ._simulate.config import Detector
+
+    model = _model(model)
+    if out is not None:
+        check_out(out)
+    rec = read_recording(model, data)
+    if window is not None:
+        try:
+            V.window(window, rec.dt, rec.horizon)
+        except V.Invalid as e:
+            raise JfdiInputError(f"window: {e}") from None
+    sigma = lead_sigma(rec.channels)
+    play = RecordedInputs.of(model, rec, x0=_initial_state(rec, sigma))
+    thr, iso, calibration, settings = _thresholds(
+        play, rec, sigma, study, thresholds, window, form, bias_correction
+    )
+    detector = Detector(
+        jnp.asarray(thr, float),
+        jnp.zeros((0,)),
+        window=int(round(settings["window"] / rec.dt)),
+        form=settings["form"],
+        bias_correction=settings["bias"],
+    )
+    summary, traj = replay(
+        play, rec.states, rec.outputs, _sample_inputs(play, rec), rec.dt, detector, sigma
+    )
+    alarm = _stamp(rec, float(summary.alarm))
+    isolator = Isolator.of(isolation_table(model), model.parameter_names)
+    cls = int(isolator.classify(np.asarray(summary.r_max)[:, None], np.asarray(iso))[0])
+    hits = zip(model.state_names, summary.r_max, iso, strict=True)
+    pattern = tuple(s for s, r, v in hits if r > v)
+    cls_set = isolator.class_set(cls) if alarm is not None else None
+    isolated = None if alarm is None else ("unknown" if cls_set is None else class_label(cls_set))
+    estimate, ident, fitted = ({}, {"skipped": "not asked"}, None)
+    if identify:
+        estimate, ident, fitted = _identification(
+            model, rec, cls_set, alarm, sigma, onset_window, fit_window
+        )
+    settings |= {"fit_window": fit_window, "onset_window": onset_window}
+    det = Detection(
+        model=model.name,
+        source=rec.source,
+        detected=alarm is not None,
+        alarm=alarm,
+        isolated=isolated,
+        pattern=pattern,
+        families=_families(model, rec, summary, traj, thr, iso),
+        estimate=estimate,
+        identification=ident,
+        calibration=calibration,
+        noise={
+            "estimator": ESTIMATOR,
+            "sigma": dict(zip(channel_names(model), map(float, sigma), strict=True)),
+        },
+        inputs=play.input_sources(),
+        ignored_columns=rec.ignored,
+        settings=settings,
+        residuals=_residual_frame(model, rec, traj),
+        measured={"t": rec.t, **{s: rec.states[i] for i, s in enumerate(model.state_names)}},
+        fitted=fitted,
+    )
+    if out is not None:
+        write_outputs(det, out)
+    return det
+
+
+def identify(
+    model,
+    data,
+    candidates,
+    *,
+    alarm: float | None = None,
+    onset_window: float | None = None,
+    fit_window: float | None = None,
+    grid: int | None = None,
+    max_steps: int | None = None,
+):
+    """Identify an abrupt fault of each candidate parameter in recorded data.
+
+    - ``model``: a model or a built-in name / model file; ``data``: a DataFrame or a path.
+    - ``candidates``: parameter names (or one name).
+    - ``alarm``: the alarm time (s); onsets are searched in ``onset_window`` before it and the
+      fit runs ``fit_window`` past it (default: to the end). Without an alarm the whole record
+      is searched.
+    - ``grid``, ``max_steps``: onsets fitted side by side per profile level (16) and
+      Levenberg–Marquardt steps per fit (16).
+
+    **Returns:** a list of :class:`~jfdi._identify.recorded.Estimate`, best (lowest cost) first.
+    """
+    from ._identify.recorded import identify_recording
+    from ._replay.recording import read_recording
+
+    model = _model(model)
+    rec = read_recording(model, data)
+    cands = [candidates] if isinstance(candidates, str) else list(candidates)
+    kw = {k: v for k, v in (("grid", grid), ("max_steps", max_steps)) if v is not None}
+    return identify_recording(
+        model, rec, cands, alarm=alarm, onset_window=onset_window, fit_window=fit_window, **kw
+    )
+
+
+def check_out(out) -> None:
+    """Refuse an output folder that cannot be written (before anything is computed)."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise JfdiInputError(f"--out {out}: exists and is not a folder")
+    writable_folder(out, "--out")
+
+
+def write_outputs(det: Detection, out) -> None:
+    """The three files, each built in memory first and then written atomically."""
+    from ._report.detection import detection_png
+
+    out = Path(out)
+    buf = io.BytesIO()
+    det.residuals.to_parquet(buf, index=False)
+    text = json.dumps(det.to_json(), indent=2, allow_nan=False) + "\n"
+    png = detection_png(det)
+    atomic_write_bytes(out / "residuals.parquet", buf.getvalue())
+    atomic_write_text(out / "detection.json", text)
+    atomic_write_bytes(out / "figures" / "detection.png", png)

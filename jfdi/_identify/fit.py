@@ -1,0 +1,290 @@
+"""Fault identification: the faulty value and the onset of a candidate parameter fitted to the
+measurements of a window, through the simulation's own plant.
+
+**Model of the data.** An abrupt fault: the candidate θ steps from its nominal value to the
+fitted value at the onset τ, on the sample grid. The window's plant is
+:class:`~jfdi._plant.rk4.RK4Plant` (fixed-step RK4 with the simulation's substeps) on
+:class:`~jfdi._plant.dynamics.Dynamics` with the fault's
+:class:`~jfdi._scenario.faults.FaultProfile`, and the predicted channels come from
+:class:`~jfdi._plant.measure.Sensors` (states, then port outputs y): pure JAX, so the
+residuals are differentiable in the value and the initial state. An onset on a sample needs no
+step split: a step ending on τ sees the value before, the next one the value after (the RK4
+side rule), exactly as a simulated onset there.
+
+**Fit.** Unknowns y = (θ/θ_nom, x(t_s)/scale): the value and the window's initial state (so the
+fit needs no model of what happened before the window). Residuals (prediction − measurement)
+× weight per channel, weight = 1/σ̂ (σ̂ floored at 10⁻⁶ × the channel's RMS for noise-free
+data), so the cost Σ r² is in units of the noise. ``optimistix.least_squares`` with
+``LevenbergMarquardt`` for a fixed budget of steps (its Cauchy test on every residual rarely
+fires at the rounding floor, where each further step is rejected), then one Gauss–Newton step
+from the final Jacobian (kept if it lowers the cost), which also tells whether the fit
+converged.
+
+**Onset.** The cost is not smooth in τ: it is profiled on the samples of [lo, hi] — a grid of
+``grid`` onsets fitted side by side (vmapped; each candidate parameter too), then a grid over
+the best one's neighbours, down to single samples (resolution dt). Each level starts from the
+previous level's best fit.
+
+**Interval.** cov = (JᵀJ)⁻¹·σ̂², σ̂² = cost/(n − p) (n residuals, p unknowns); ci95 = value ±
+1.96·sd.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+from jaxtyping import Array, Float, Int
+
+from .._model.ph import AbstractPortHamiltonian
+from .._plant.dynamics import Dynamics
+from .._plant.measure import Sensors
+from .._plant.rk4 import RK4Plant
+from .._scenario.faults import ABRUPT, Faults
+
+MAX_STEPS = 16  # Levenberg–Marquardt steps per fit
+GRID = 16  # onsets fitted side by side per level
+RTOL = ATOL = 1e-6
+RESIDUAL_SLACK = 1e3  # the residuals' stopping tolerance, relative to the unknowns'
+WEIGHT_FLOOR = 1e-6  # σ̂ floor, relative to the channel's RMS (noise-free data)
+Z95 = 1.959963984540054
+
+
+class Window(eqx.Module):
+    """One fit window: the measured channels at its samples and what predicts them.
+
+    - ``model``: the nominal model with its sources in window time (t = 0 at the window's
+      first sample), e.g. :meth:`~jfdi._replay.inputs.RecordedInputs.shifted`.
+    - ``meas``: (channel, sample) states then port outputs; ``weight``: (channel,) 1/σ̂;
+      ``mask``: (sample,) 1 for samples that count, 0 for padding.
+    - ``scale``: (state,) the initial state's unit in the unknowns.
+    - ``dt``: the sample period; ``substeps``: RK4 steps per sample.
+    """
+
+    model: AbstractPortHamiltonian
+    meas: Float[Array, "channel sample"]
+    weight: Float[Array, " channel"]
+    mask: Float[Array, " sample"]
+    scale: Float[Array, " state"]
+    dt: float = eqx.field(static=True)
+    substeps: int = eqx.field(static=True, default=1)
+
+    @property
+    def n_samples(self) -> int:
+        return self.meas.shape[-1]
+
+    def nominal_of(self, index) -> Float[Array, ""]:
+        """The nominal value of parameter ``index`` (model order)."""
+        names = self.model.parameter_names
+        return jnp.stack([jnp.asarray(self.model.params[k], float) for k in names])[index]
+
+
+def predict(w: Window, index: Int[Array, ""], value, onset, x0) -> Float[Array, "channel sample"]:
+    """The channels the plant gives with parameter ``index`` stepping to ``value`` at
+    ``onset`` (window time, s) from the initial state ``x0`` (state,)."""
+    model = w.model
+    dtype = jnp.result_type(float)
+    nominal = {k: jnp.asarray(v, dtype) for k, v in model.params.items()}
+    one = jnp.ones((1,), bool)
+    faults = Faults(
+        param=jnp.reshape(index, (1,)),
+        kind=jnp.full((1,), ABRUPT),
+        value=jnp.reshape(value, (1,)).astype(dtype),
+        t0=jnp.reshape(onset, (1,)).astype(dtype),
+        t1=jnp.reshape(onset, (1,)).astype(dtype),
+        active=one,
+    )
+    dyn = Dynamics(model, faults.profile(nominal, model.parameter_names).at, dtype)
+    n_steps = w.n_samples - 1
+    dt = jnp.asarray(w.dt, dtype)
+    events = [jnp.asarray(e, dtype) for e in model.input_jump_times()]
+    plant = RK4Plant(dyn, events, dt, (), w.substeps, n_steps, n_steps * w.dt)
+    zeros = [jnp.zeros((), dtype)]
+    sensors = Sensors(
+        dyn, zeros * model.n_states, zeros * model.n_inputs, jnp.zeros((2,), jnp.uint32), dt, False
+    )
+    state, flags, _ = plant.init([x0[i] for i in range(model.n_states)])
+    xm, ym, _ = sensors.measure(plant.states(state), jnp.asarray(0, jnp.int32), [])
+
+    def body(s, inp):
+        k, flag = inp
+        s = plant.step(s, k, flag)
+        xk, yk, _ = sensors.measure(plant.states(s), k, [])
+        return s, jnp.stack(xk + yk)
+
+    ks = jnp.arange(1, n_steps + 1, dtype=jnp.int32)
+    _, rest = jax.lax.scan(body, state, (ks, flags))
+    return jnp.concatenate([jnp.stack(xm + ym)[None], rest]).T
+
+
+def _residuals(y, args) -> Float[Array, " n"]:
+    w, index, onset = args
+    value = y[0] * w.nominal_of(index)
+    pred = predict(w, index, value, onset, y[1:] * w.scale)
+    r = jnp.where(w.mask[None, :] > 0, (pred - w.meas) * w.weight[:, None], 0.0)
+    return r.reshape(-1)
+
+
+@jax.custom_jvp
+def residuals(y, args) -> Float[Array, " n"]:
+    """The weighted residual vector of unknowns ``y`` (θ/θ_nom, x₀/scale); ``args`` =
+    (window, parameter index, onset).
+
+    Its derivative is the forward-mode Jacobian, materialised (p columns in one pass through
+    the plant): the solver's linearisation then costs one batched simulation, not a stored
+    primal pass and a separate tangent pass per column."""
+    return _residuals(y, args)
+
+
+@residuals.defjvp
+def _residuals_jvp(primals, tangents):
+    y, args = primals
+    dy, _ = tangents
+    jac, r = jax.jacfwd(lambda v: (_residuals(v, args),) * 2, has_aux=True)(y)
+    return r, jac @ dy
+
+
+def cost(y, w: Window, index, onset) -> Float[Array, ""]:
+    """Σ r² of :func:`residuals` (differentiable: the fit's objective)."""
+    return jnp.sum(residuals(y, (w, index, onset)) ** 2)
+
+
+def start(w: Window) -> Float[Array, " p"]:
+    """Unknowns at the nominal value and the window's first measured state."""
+    n = w.model.n_states
+    return jnp.concatenate([jnp.ones((1,)), w.meas[:n, 0] / w.scale])
+
+
+def _step_norm(p: int):
+    """The solver's norm: the max norm on the unknowns (p entries) and the RMS on the
+    residuals, the latter over ``RESIDUAL_SLACK`` × the tolerance: a fit stops when an
+    accepted step moves the unknowns by less than RTOL (relative) + ATOL and the residuals
+    by about 10⁻³ noise units (RMS). optimistix's own test asks every residual to move by
+    less than 10⁻⁶, which at the rounding floor only the step budget ends (each further
+    step is rejected)."""
+
+    def norm(x):
+        if jnp.size(x) == p:
+            return optx.max_norm(x)
+        return optx.rms_norm(x) / RESIDUAL_SLACK
+
+    return norm
+
+
+def _fit(w: Window, index, onset, y0, max_steps: int):
+    solver = optx.LevenbergMarquardt(rtol=RTOL, atol=ATOL, norm=_step_norm(y0.shape[0]))
+    sol = optx.least_squares(
+        residuals, solver, y0, args=(w, index, onset), max_steps=max_steps, throw=False
+    )
+    y = jnp.where(jnp.all(jnp.isfinite(sol.value)), sol.value, y0)
+    return y, cost(y, w, index, onset), sol.stats["num_steps"]
+
+
+@eqx.filter_jit
+def fit_lanes(w: Window, index, onset, y0, max_steps: int = MAX_STEPS):
+    """Fits side by side: ``index``, ``onset`` (lane,), ``y0`` (lane, p) → (y, cost, steps)."""
+    return jax.vmap(lambda i, o, y: _fit(w, i, o, y, max_steps))(index, onset, y0)
+
+
+@eqx.filter_jit
+def finish(w: Window, index, onset, y):
+    """A Gauss–Newton step from ``y`` (kept if it lowers the cost) and the Gauss–Newton
+    covariance there: (y, cost, covariance of the unknowns, whether the step was below
+    1 % of each unknown's sd or 10⁻⁸ relative: converged)."""
+    args = (w, index, onset)
+    r = residuals(y, args)
+    jac = jax.jacfwd(residuals)(y, args)
+    jtj = jac.T @ jac
+    step = -jnp.linalg.solve(jtj, jac.T @ r)
+    y2 = y + step
+    c1, c2 = jnp.sum(r**2), cost(y2, *args)
+    better = jnp.isfinite(c2) & (c2 < c1)
+    y_out, c_out = jnp.where(better, y2, y), jnp.where(better, c2, c1)
+    n = jnp.sum(w.mask) * w.meas.shape[0]
+    p = y.shape[0]
+    s2 = c_out / jnp.maximum(n - p, 1)
+    cov = jnp.linalg.inv(jtj) * s2
+    sd = jnp.sqrt(jnp.abs(jnp.diag(cov)))
+    small = jnp.abs(step) <= 1e-2 * sd + 1e-8 * (1 + jnp.abs(y))
+    return y_out, c_out, cov, jnp.all(small)
+
+
+def _grid(lo: int, hi: int, g: int) -> np.ndarray:
+    """``g`` sample indices spread over [lo, hi] (all of them when they fit), padded by
+    repeating the last."""
+    if hi - lo + 1 <= g:
+        pts = np.arange(lo, hi + 1)
+    else:
+        pts = np.unique(np.round(np.linspace(lo, hi, g)).astype(int))
+    return np.concatenate([pts, np.full(g - pts.size, pts[-1])]).astype(int)
+
+
+@dataclasses.dataclass(frozen=True)
+class Profile:
+    """The best fit of one candidate: parameter ``index``, onset sample ``onset`` (window),
+    unknowns ``y``, ``cost``, covariance ``cov``, whether the final step was small
+    (``converged``), and the onsets tried."""
+
+    index: int
+    onset: int
+    y: np.ndarray
+    cost: float
+    cov: np.ndarray
+    converged: bool
+    tried: int
+
+
+def profile(
+    w: Window, indices, lo: int, hi: int, *, grid: int = GRID, max_steps: int = MAX_STEPS
+) -> list[Profile]:
+    """Each candidate's best onset on the samples lo..hi (window indices) and its fit."""
+    indices = [int(i) for i in indices]
+    c = len(indices)
+    ranges = [(lo, hi)] * c
+    y_best = np.tile(np.asarray(start(w)), (c, 1))
+    best_j = [lo] * c
+    tried = [set() for _ in range(c)]
+    done = [False] * c
+    while not all(done):
+        pts = np.stack([_grid(a, b, grid) for a, b in ranges])  # (cand, grid)
+        idx = np.repeat(indices, grid)
+        ys, costs, _ = fit_lanes(
+            w,
+            jnp.asarray(idx),
+            jnp.asarray(pts.reshape(-1) * w.dt),
+            jnp.asarray(np.repeat(y_best, grid, axis=0)),
+            max_steps,
+        )
+        ys, costs = np.asarray(ys).reshape(c, grid, -1), np.asarray(costs).reshape(c, grid)
+        costs = np.where(np.isfinite(costs), costs, np.inf)
+        for k in range(c):
+            a, b = ranges[k]
+            tried[k].update(pts[k].tolist())
+            j = int(np.argmin(costs[k]))
+            best_j[k], y_best[k] = int(pts[k, j]), ys[k, j]
+            if b - a + 1 <= grid:
+                done[k] = True
+                continue
+            step = math.ceil((b - a) / (grid - 1))
+            ranges[k] = (max(lo, best_j[k] - step), min(hi, best_j[k] + step))
+    out = []
+    for k, index in enumerate(indices):
+        onset = jnp.asarray(best_j[k] * w.dt)
+        y, c_k, cov, small = finish(w, jnp.asarray(index), onset, jnp.asarray(y_best[k]))
+        out.append(
+            Profile(
+                index,
+                best_j[k],
+                np.asarray(y),
+                float(c_k),
+                np.asarray(cov),
+                bool(small),
+                len(tried[k]),
+            )
+        )
+    return sorted(out, key=lambda p: (not math.isfinite(p.cost), p.cost))

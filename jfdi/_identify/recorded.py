@@ -1,0 +1,218 @@
+"""Identification on a recording: the fit window around the alarm, the weights from the noise
+estimate, and each candidate's :class:`Estimate` (see :mod:`jfdi._identify.fit` for the
+method).
+
+**Windows.** Onsets are searched on the samples of [alarm − onset window, alarm] (default
+onset window: a tenth of the record, at least 20 samples; without an alarm, the whole record).
+The fit starts ``PAD`` samples before the earliest onset (so some healthy samples pin the
+initial state) and ends ``fit_window`` seconds after the alarm (default: the end of the
+record).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax.numpy as jnp
+import numpy as np
+
+from .._errors import JfdiInputError
+from .._replay.inputs import RecordedInputs
+from .._replay.noise import lead_sigma
+from .._replay.recording import Recording
+from .._simulate.defaults import default_max_step, default_window
+from . import fit as F
+
+PAD = 10  # samples before the earliest onset
+MIN_ONSET_SAMPLES = 20
+BUCKET = 128  # fit windows are padded to a multiple of this many samples
+
+
+@dataclasses.dataclass(frozen=True)
+class Estimate:
+    """One candidate's identified fault.
+
+    - ``parameter``, ``nominal``: the candidate and its nominal value.
+    - ``value``, ``sd``, ``ci95``: the fitted faulty value, its standard deviation and 95 %
+      interval (value ± 1.96·sd; ``None`` where the covariance is singular).
+    - ``onset`` (s, the data's time) and ``onset_resolution`` (s: one sample); ``onset_at_edge``:
+      the best onset is the earliest searched (the true one may lie before the search range).
+    - ``cost``: Σ r², the residuals in units of each channel's noise σ̂ (floored).
+    - ``converged``: the final Gauss–Newton step was negligible.
+    - ``window``, ``onset_range``: the fitted span and the onsets searched (s); ``samples``:
+      the fitted samples; ``initial_state``: the fitted state at the window's start.
+    """
+
+    parameter: str
+    nominal: float
+    value: float
+    sd: float
+    ci95: tuple[float, float] | None
+    onset: float
+    onset_resolution: float
+    onset_at_edge: bool
+    cost: float
+    converged: bool
+    window: tuple[float, float]
+    onset_range: tuple[float, float]
+    samples: int
+    initial_state: tuple[float, ...]
+
+    def to_json(self) -> dict:
+        def num(v):
+            return float(v) if v is not None and math.isfinite(v) else None
+
+        return {
+            "value": num(self.value),
+            "ci95": None if self.ci95 is None else [num(self.ci95[0]), num(self.ci95[1])],
+            "sd": num(self.sd),
+            "nominal": num(self.nominal),
+            "onset": num(self.onset),
+            "onset_resolution": num(self.onset_resolution),
+            "onset_at_edge": self.onset_at_edge,
+            "cost": num(self.cost),
+            "converged": self.converged,
+            "window": [num(self.window[0]), num(self.window[1])],
+            "onset_range": [num(self.onset_range[0]), num(self.onset_range[1])],
+            "samples": self.samples,
+        }
+
+
+def substeps(dt: float) -> int:
+    """RK4 steps per sample: the simulation's rule (step ≤ min(dt, 1 ms))."""
+    return max(1, math.ceil(dt / default_max_step(dt) - 1e-9))
+
+
+def weights(rec: Recording, sigma) -> np.ndarray:
+    """1/σ̂ per channel, σ̂ floored at ``WEIGHT_FLOOR`` × the channel's RMS."""
+    ch = rec.channels
+    rms = np.sqrt(np.mean(ch**2, axis=1))
+    rms = np.where(rms > 0, rms, 1.0)
+    return 1.0 / np.maximum(np.asarray(sigma, float), F.WEIGHT_FLOOR * rms)
+
+
+def spans(rec: Recording, alarm, onset_window, fit_window) -> tuple[int, int, int, int]:
+    """(window start, earliest onset, latest onset, window end) as sample indices."""
+    last = rec.n_samples - 1
+    for name, v in (("onset_window", onset_window), ("fit_window", fit_window)):
+        if v is not None and not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+            raise JfdiInputError(f"identification: {name} must be a positive number (got {v!r})")
+    if alarm is None:
+        lo, hi, end = 0, max(0, last - 1), last
+    else:
+        a = int(np.clip(round((float(alarm) - rec.t[0]) / rec.dt), 0, last))
+        w = default_window(rec.horizon) if onset_window is None else onset_window
+        lo, hi = max(0, a - max(MIN_ONSET_SAMPLES, round(w / rec.dt))), a
+        end = last if fit_window is None else min(last, a + max(1, round(fit_window / rec.dt)))
+    return max(0, lo - PAD), lo, hi, max(end, hi)
+
+
+def window_of(model, rec: Recording, start: int, end: int, sigma, x0=None) -> F.Window:
+    """The :class:`~jfdi._identify.fit.Window` of samples start..end of ``rec``."""
+    shifted = RecordedInputs.of(model, rec, x0).shifted(start * rec.dt)
+    meas = rec.channels[:, start : end + 1]
+    n = model.n_states
+    scale = np.max(np.abs(meas[:n]), axis=1) if n else np.zeros(0)
+    scale = np.where(scale > 0, scale, 1.0)
+    # Padded (mask 0) to a multiple of BUCKET samples: windows of nearly equal length share
+    # one compiled fit.
+    size = -(-meas.shape[1] // BUCKET) * BUCKET
+    mask = np.zeros(size)
+    mask[: meas.shape[1]] = 1.0
+    meas = np.pad(meas, ((0, 0), (0, size - meas.shape[1])))
+    return F.Window(
+        shifted,
+        jnp.asarray(meas),
+        jnp.asarray(weights(rec, sigma)),
+        jnp.asarray(mask),
+        jnp.asarray(scale),
+        float(rec.dt),
+        substeps(rec.dt),
+    )
+
+
+def identify_recording(
+    model,
+    rec: Recording,
+    candidates,
+    *,
+    alarm: float | None = None,
+    onset_window: float | None = None,
+    fit_window: float | None = None,
+    sigma=None,
+    grid: int = F.GRID,
+    max_steps: int = F.MAX_STEPS,
+) -> list[Estimate]:
+    """Fit each candidate parameter's abrupt fault to ``rec``; estimates ordered by cost.
+
+    - ``alarm``: the alarm time (s, the data's time); ``None``: search the whole record.
+    - ``onset_window``, ``fit_window``: see the module; ``sigma``: noise σ per channel
+      (default: :func:`~jfdi._replay.noise.lead_sigma` of the record).
+    - ``grid``, ``max_steps``: onsets per profile level, Levenberg–Marquardt steps per fit.
+    """
+    names = model.parameter_names
+    candidates = list(candidates)
+    for c in candidates:
+        if c not in names:
+            raise JfdiInputError(
+                f"identification: unknown parameter {c!r} (model {model.name!r} has "
+                f"{', '.join(names)})"
+            )
+    for name, v, low in (("grid", grid, 2), ("max_steps", max_steps, 1)):
+        if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < low:
+            raise JfdiInputError(f"identification: {name} must be a whole number >= {low}")
+    if not candidates:
+        return []
+    sigma = lead_sigma(rec.channels) if sigma is None else np.asarray(sigma, float)
+    start, lo, hi, end = spans(rec, alarm, onset_window, fit_window)
+    w = window_of(model, rec, start, end, sigma)
+    fits = F.profile(
+        w,
+        [names.index(c) for c in candidates],
+        lo - start,
+        hi - start,
+        grid=grid,
+        max_steps=max_steps,
+    )
+    t = rec.t
+    out = []
+    for p in fits:
+        name = names[p.index]
+        nominal = float(model.params[name])
+        sd = abs(nominal) * math.sqrt(p.cov[0, 0]) if np.isfinite(p.cov[0, 0]) else math.nan
+        value = float(p.y[0] * nominal)
+        ci = (value - F.Z95 * sd, value + F.Z95 * sd) if math.isfinite(sd) else None
+        x0 = tuple(float(v) for v in p.y[1:] * np.asarray(w.scale))
+        out.append(
+            Estimate(
+                name,
+                nominal,
+                value,
+                sd,
+                ci,
+                float(t[start + p.onset]),
+                float(rec.dt),
+                p.onset + start == lo and lo > 0,
+                p.cost,
+                p.converged,
+                (float(t[start]), float(t[end])),
+                (float(t[lo]), float(t[hi])),
+                end - start + 1,
+                x0,
+            )
+        )
+    return out
+
+
+def fitted_channels(model, rec: Recording, est: Estimate, sigma) -> dict:
+    """The channels ``est`` predicts over its window: ``{"t", "channels" (channel, sample),
+    "parameter"}``."""
+    start = int(round((est.window[0] - rec.t[0]) / rec.dt))
+    end = int(round((est.window[1] - rec.t[0]) / rec.dt))
+    w = window_of(model, rec, start, end, sigma)
+    onset = jnp.asarray(est.onset - est.window[0])
+    index = jnp.asarray(model.parameter_names.index(est.parameter))
+    pred = F.predict(w, index, jnp.asarray(est.value), onset, jnp.asarray(est.initial_state))
+    pred = np.asarray(pred)[:, : end - start + 1]
+    return {"t": rec.t[start : end + 1], "channels": pred, "parameter": est.parameter}

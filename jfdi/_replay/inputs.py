@@ -1,0 +1,155 @@
+"""A model whose sources play recorded inputs: the same port-Hamiltonian model (every function
+delegated, with this model's own ``params``), with ``inputs(t)`` from the recording and its
+time counted from a chosen sample, so a simulation (healthy calibration runs, the
+identification plant) can start anywhere in the record.
+
+A recorded input that equals the model's own signal at every sample (to 1e-9 relative) keeps
+the model's signal, steps switching exactly between samples; any other recorded input is
+linear between its samples (what a sampled record says between samples).
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from .._model.ph import AbstractPortHamiltonian, Params
+from .recording import Recording
+
+MATCH_TOLERANCE = 1e-9
+
+
+class RecordedInputs(AbstractPortHamiltonian):
+    """``base`` with recorded source signals; time t here is ``t_origin + offset + t`` in the
+    base model's (the recording's) time.
+
+    - ``values``: (input, sample) recorded inputs on the grid ``dt`` (rows of sources that keep
+      the model's signal are unused); ``recorded``: per source, whether its row is used.
+    - ``t_origin``: the recording's first sample time; ``offset``: where t = 0 is, from it.
+    """
+
+    name: str = eqx.field(static=True)
+    state_names: tuple[str, ...] = eqx.field(static=True)
+    input_names: tuple[str, ...] = eqx.field(static=True)
+    params: dict[str, Array]
+    x0: Array
+    base: AbstractPortHamiltonian
+    values: Float[Array, "input sample"]
+    recorded: tuple[bool, ...] = eqx.field(static=True)
+    dt: Float[Array, ""]
+    t_origin: Float[Array, ""]
+    offset: Float[Array, ""]
+
+    @classmethod
+    def of(cls, model: AbstractPortHamiltonian, rec: Recording, x0=None) -> RecordedInputs:
+        """``model`` playing ``rec``'s ``u_*`` columns from its first sample (t = 0 there);
+        ``x0`` (default: the model's) is the initial state simulations start from."""
+        t = jnp.asarray(rec.t)
+        own = np.asarray(jax.vmap(model.inputs)(t)).reshape(-1, model.n_inputs).T
+        rows, recorded = [], []
+        for k, s in enumerate(model.input_names):
+            u = rec.inputs.get(s)
+            if u is None:
+                rows.append(own[k])
+                recorded.append(False)
+                continue
+            scale = max(1.0, float(np.max(np.abs(own[k]))))
+            recorded.append(bool(np.max(np.abs(u - own[k])) > MATCH_TOLERANCE * scale))
+            rows.append(u)
+        values = np.stack(rows) if rows else np.zeros((0, rec.n_samples))
+        return cls(
+            name=model.name,
+            state_names=tuple(model.state_names),
+            input_names=tuple(model.input_names),
+            params=dict(model.params),
+            x0=jnp.asarray(model.x0 if x0 is None else x0, float),
+            base=model,
+            values=jnp.asarray(values, float),
+            recorded=tuple(recorded),
+            dt=jnp.asarray(rec.dt, float),
+            t_origin=jnp.asarray(rec.t[0], float),
+            offset=jnp.asarray(0.0),
+        )
+
+    def shifted(self, offset) -> RecordedInputs:
+        """The same model with t = 0 at ``offset`` seconds after the first sample."""
+        return eqx.tree_at(lambda m: m.offset, self, jnp.asarray(offset, self.offset.dtype))
+
+    def input_sources(self) -> dict[str, str]:
+        """Each source: ``"recorded"`` or ``"model"`` (its own signal plays)."""
+        pairs = zip(self.input_names, self.recorded, strict=True)
+        return {s: "recorded" if r else "model" for s, r in pairs}
+
+    # -- the sources ---------------------------------------------------------------------
+
+    def _interp(self, rel):
+        n = self.values.shape[1]
+        pos = jnp.clip(rel / self.dt, 0, n - 1)  # held, not extrapolated, past the ends
+        i = jnp.clip(jnp.floor(pos), 0, n - 2).astype(jnp.int32)
+        w = pos - i
+        v0, v1 = self.values[:, i], self.values[:, i + 1]
+        return v0 + w * (v1 - v0)
+
+    def inputs(self, t: Float[Array, ""], t_side=None) -> Float[Array, " input"]:
+        rel = self.offset + t
+        if not self.recorded or not any(self.recorded):
+            side = None if t_side is None else self.t_origin + self.offset + t_side
+            return self.base.inputs(self.t_origin + rel, side)
+        rec = self._interp(rel)
+        if all(self.recorded):
+            return rec
+        side = None if t_side is None else self.t_origin + self.offset + t_side
+        own = self.base.inputs(self.t_origin + rel, side)
+        rows = jnp.broadcast_arrays(*[rec[k] if r else own[k] for k, r in enumerate(self.recorded)])
+        return jnp.stack(rows)
+
+    def input_jump_times(self) -> list:
+        # The model's own jumps, in this model's time (an instant where a recorded source does
+        # not jump only splits a plant step: exact, a little slower).
+        return [j - self.t_origin - self.offset for j in self.base.input_jump_times()]
+
+    # -- everything else is the base model's, with this model's parameters ---------------
+
+    @property
+    def parameter_names(self) -> tuple[str, ...]:
+        return self.base.parameter_names
+
+    @property
+    def graph(self):
+        return getattr(self.base, "graph", None)
+
+    def hamiltonian(self, x, params: Params | None = None):
+        return self.base.hamiltonian(x, self._p(params))
+
+    def structure(self, x, params: Params | None = None):
+        return self.base.structure(x, self._p(params))
+
+    def evaluate(self, x, u, params=None):
+        return self.base.evaluate(x, u, self._p(params))
+
+    def evaluate_lanes(self, xs, us, params=None):
+        return self.base.evaluate_lanes(xs, us, self._p(params))
+
+    def hamiltonian_lanes(self, xs, params=None):
+        return self.base.hamiltonian_lanes(xs, self._p(params))
+
+    def grad_hamiltonian(self, x, params=None):
+        return self.base.grad_hamiltonian(x, self._p(params))
+
+    def vector_field(self, x, u, params=None):
+        return self.base.vector_field(x, u, self._p(params))
+
+    def output(self, x, params=None):
+        return self.base.output(x, self._p(params))
+
+    def dissipation(self, x, params=None):
+        return self.base.dissipation(x, self._p(params))
+
+    def dissipation_terms(self, x, params=None):
+        return self.base.dissipation_terms(x, self._p(params))
+
+    def structural_signatures(self):
+        return self.base.structural_signatures()

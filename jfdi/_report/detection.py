@@ -1,0 +1,91 @@
+"""The figure of a detection on recorded data, after the paper's Fig. 6: (a) R_d with its
+threshold and the alarm, (b) the isolation residuals over their thresholds, then each state
+measured against the nominal model's computed state (and the identified fault's fit)."""
+
+from __future__ import annotations
+
+import io
+
+from .figures import _plt
+
+
+def plot_detection(det, path=None):
+    """The figure of a :class:`~jfdi._detection.Detection`; a PNG at ``path`` if given, else
+    the figure is returned."""
+    plt = _plt()
+    res = det.residuals
+    t = res["t"].to_numpy()
+    names = [c[len("x_H_") :] for c in res.columns if c.startswith("x_H_")]
+    rows = len(names) + 2
+    fig, axes = plt.subplots(rows, 1, figsize=(7.5, 1.9 * rows), sharex=True)
+    thr = det.families["energy"]["threshold"]
+    ax = axes[0]
+    ax.plot(t, res["R_d"], color="C3", lw=1.0)
+    for s in (1, -1):
+        ax.axhline(s * thr, color="k", lw=0.6, ls=":")
+    ax.set_yscale("symlog", linthresh=thr)  # the threshold and a large R_d on one axis
+    ax.set_ylabel("R_d (J, symlog)")
+    title = f"a) detection residual R_d (threshold ±{thr:.3g} J)"
+    ax.set_title(title, fontsize=9, parse_math=False)
+    ax = axes[1]
+    iso = det.families["state"]["threshold"]
+    for i, s in enumerate(names):
+        ax.plot(t, res[f"r_{s}"] / iso[s], color=f"C{i}", lw=0.9, label=f"r_{s} / {iso[s]:.3g}")
+    for s in (1, -1):
+        ax.axhline(s, color="k", lw=0.6, ls=":")
+    ax.set_yscale("symlog", linthresh=1.0)
+    ax.set_ylabel("r_i / threshold_i (symlog)")
+    ax.legend(loc="best", fontsize=7)
+    ax.set_title("b) isolation residuals over their thresholds", fontsize=9)
+    fit = det.fitted
+    for i, (ax, s) in enumerate(zip(axes[2:], names, strict=True)):
+        ax.plot(det.measured["t"], det.measured[s], lw=1.0, label=f"{s} (measured)")
+        ax.plot(t, res[f"x_H_{s}"], ls="--", lw=1.0, label=f"{s} (nominal model, computed online)")
+        if fit is not None:
+            ax.plot(
+                fit["t"],
+                fit["channels"][i],
+                ls=":",
+                lw=1.4,
+                color="k",
+                label=f"{s} (fitted {fit['parameter']} fault)",
+            )
+        ax.set_ylabel(s)
+        ax.legend(loc="best", fontsize=7)
+        ax.set_title(f"{chr(ord('c') + i)}) {s}", fontsize=9, parse_math=False)
+    if det.alarm is not None:
+        for ax in axes:
+            ax.axvline(det.alarm, color="C3", lw=0.8, ls="--")
+    best = next(iter(det.estimate.values()), None)
+    if best is not None:
+        for ax in axes:
+            ax.axvline(best.onset, color="0.5", lw=0.8, ls="-.")
+    axes[-1].set_xlabel("t (s)")
+    fig.suptitle(_title(det, best), fontsize=10, parse_math=False)
+    if path is None:
+        return fig
+    from .figures import _save
+
+    _save(fig, path)
+    return None
+
+
+def _title(det, best) -> str:
+    if det.alarm is None:
+        return f"{det.model}: no alarm"
+    text = f"{det.model}: alarm at {det.alarm:.6g} s (dashed), isolated {{{det.isolated}}}"
+    if best is not None:
+        text += f"\nidentified {best.parameter} = {best.value:.6g}"
+        if best.ci95 is not None:
+            text += f" (95 %: {best.ci95[0]:.6g} to {best.ci95[1]:.6g})"
+        text += f" from {best.onset:.6g} s (dash-dot)"
+    return text
+
+
+def detection_png(det) -> bytes:
+    """The figure of :func:`plot_detection` as PNG bytes (written by the caller)."""
+    fig = plot_detection(det)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
+    _plt().close(fig)
+    return buf.getvalue()

@@ -1,0 +1,304 @@
+"""``jfdi detect`` and ``jfdi.detect`` / ``jfdi.identify`` on recorded data (jfdi._replay,
+jfdi._identify, jfdi._detection): the round trip from ``jfdi simulate``'s CSV, the
+identification of the paper's damper fault, the fit's gradient, the noise estimator, recorded
+inputs, and every bad-data case refused with one line and nothing written.
+
+References: the simulation's own alarm, isolated class and R_d column (the replay must be the
+same computation); the fault that generated the data (b: 0.5 → 1.0 at 3.5 s); central finite
+differences of the fit's cost; synthetic signals of known noise σ.
+"""
+
+from __future__ import annotations
+
+import json
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pandas as pd
+import pytest
+from helpers import run_cli
+
+import jfdi
+from jfdi._identify import fit as F
+from jfdi._identify.recorded import window_of
+from jfdi._replay.noise import difference_sigma, lead_sigma
+from jfdi._replay.recording import read_recording
+
+T_END, DT = 6.0, 1e-3
+FAULT = jfdi.FaultSpec("b", 1.0, 3.5)
+# Explicit thresholds (the round trip compares alarms, so both sides use the same ones).
+THRESHOLDS = {0.0: (1e-3, 1e-3), 1e-3: (0.1, 0.02)}
+
+
+@pytest.fixture(scope="module")
+def records(model, tmp_path_factory):
+    """Noise-free and σ = 1e-3 runs of the paper's damper fault, and their CSV files."""
+    d = tmp_path_factory.mktemp("records")
+    out = {}
+    for sigma, (thr, iso) in THRESHOLDS.items():
+        run = jfdi.run_single(
+            model,
+            [FAULT],
+            t_end=T_END,
+            dt=DT,
+            noise=sigma,
+            seed=3,
+            threshold=thr,
+            iso_thresholds=iso,
+        )
+        path = d / f"log-{sigma:g}.csv"
+        run.to_csv(path)
+        out[sigma] = (run, path)
+    return out
+
+
+@pytest.fixture(scope="module")
+def detections(model, records, tmp_path_factory):
+    """``jfdi.detect`` on both records with the simulation's thresholds, outputs written."""
+    out = {}
+    for sigma, (_run, path) in records.items():
+        thr, iso = THRESHOLDS[sigma]
+        folder = tmp_path_factory.mktemp(f"detect-{sigma:g}")
+        det = jfdi.detect(model, path, out=folder, thresholds={"energy": thr, "state": iso})
+        out[sigma] = (det, folder)
+    return out
+
+
+# -- the round trip ------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("sigma", list(THRESHOLDS))
+def test_round_trip_alarm_and_class(records, detections, sigma):
+    run, path = records[sigma]
+    det, _ = detections[sigma]
+    assert run.detected and det.detected
+    assert det.alarm == pytest.approx(run.alarm, abs=1e-12)
+    assert det.isolated == run.isolated_label() == "b"
+    assert det.calibration["method"] == "given"
+    # The same computation: the replayed residuals are the simulation's columns.
+    csv = pd.read_csv(path)
+    rd = det.residuals["R_d"].to_numpy()
+    assert np.max(np.abs(rd - csv["R_d"].to_numpy())) <= 1e-9 * np.max(np.abs(rd))
+    for s in ("phi_a", "p", "phi_e"):
+        r = det.residuals[f"r_{s}"].to_numpy()
+        assert np.max(np.abs(r - csv[f"r_{s}"].to_numpy())) <= 1e-12 + 1e-9 * np.max(np.abs(r))
+    assert det.ignored_columns == tuple(
+        sorted(c for c in csv.columns if c.startswith(("R_d", "r_", "x_H_", "x_true_")))
+    )
+
+
+def test_outputs_written(detections):
+    det, folder = detections[1e-3]
+    d = json.loads((folder / "detection.json").read_text())
+    for key in ("detected", "alarm", "isolated", "families", "estimate", "ignored_columns"):
+        assert key in d
+    assert d["ignored_columns"] == sorted(d["ignored_columns"]) == list(det.ignored_columns)
+    assert set(d["families"]) == {"energy", "state"}
+    for fam in d["families"].values():
+        assert {"alarm", "score", "threshold"} <= set(fam)
+    frame = pd.read_parquet(folder / "residuals.parquet")
+    assert {"t", "R_d", "r_p", "score", "r_max_p"} <= set(frame.columns)
+    assert np.all(np.diff(frame["score"]) >= 0)  # running max
+    assert frame["score"].iloc[-1] == pytest.approx(d["families"]["energy"]["score"])
+    assert (folder / "figures" / "detection.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_other_formats_same_result(model, records, detections, tmp_path):
+    """Parquet and a DataFrame give the CSV's alarm and residuals."""
+    run, path = records[1e-3]
+    frame = pd.read_csv(path)
+    frame.to_parquet(tmp_path / "log.parquet")
+    thr, iso = THRESHOLDS[1e-3]
+    ref = detections[1e-3][0]
+    for data in (tmp_path / "log.parquet", frame):
+        det = jfdi.detect(model, data, thresholds={"energy": thr, "state": iso}, identify=False)
+        assert det.alarm == ref.alarm and det.isolated == ref.isolated
+        np.testing.assert_array_equal(det.residuals["R_d"], ref.residuals["R_d"])
+
+
+# -- identification ------------------------------------------------------------------------------
+
+
+def test_identification_noise_free_is_exact(detections):
+    det, _ = detections[0.0]
+    est = det.estimate["b"]
+    assert list(det.estimate) == ["b"]
+    assert est.value == pytest.approx(1.0, rel=1e-8)  # the brief's bound is 1 %
+    assert abs(est.onset - 3.5) <= 2 * DT and est.onset_resolution == DT
+    assert est.converged and not est.onset_at_edge
+
+
+def test_identification_with_noise(detections):
+    det, _ = detections[1e-3]
+    est = det.estimate["b"]
+    assert est.value == pytest.approx(1.0, rel=0.05)
+    assert abs(est.onset - 3.5) <= 0.05
+    # The interval is value ± 1.96 sd, and the error is of the size sd says (not a 95 %
+    # check on one seed: this seed's error is 2.4 sd; over seeds 4–8 they are within 1 sd).
+    assert est.ci95[1] - est.ci95[0] == pytest.approx(2 * 1.959963984540054 * est.sd)
+    assert 0 < est.sd < 1e-3 and abs(est.value - 1.0) < 4 * est.sd
+    # σ̂² = cost/(n − p) ≈ 1: the residuals are in units of the estimated noise.
+    assert 0.7 < est.cost / (5 * est.samples) < 1.5
+
+
+def test_identify_api_orders_candidates_by_cost(model, records):
+    """The true parameter fits best; another one of the table (a wrong class) fits worse."""
+    _, path = records[1e-3]
+    # 2 candidates × 8 onsets: the detections' compiled fit (16 lanes, same window length).
+    est = jfdi.identify(model, path, ["Ra", "b"], alarm=3.502, grid=8)
+    assert [e.parameter for e in est] == ["b", "Ra"]
+    assert est[0].cost < est[1].cost
+    assert est[0].value == pytest.approx(1.0, rel=0.05)
+
+
+def test_fit_gradient_matches_finite_differences(model, records):
+    _, path = records[1e-3]
+    rec = read_recording(model, path)
+    w = window_of(model, rec, 3400, 3700, lead_sigma(rec.channels))
+    index, onset = jnp.asarray(model.parameter_names.index("b")), jnp.asarray(0.1)
+    y = F.start(w).at[0].set(1.7)
+    f = eqx.filter_jit(lambda y: F.cost(y, w, index, onset))
+    g = np.asarray(jax.grad(lambda y: F.cost(y, w, index, onset))(y))
+    for j in range(y.shape[0]):
+        h = 1e-6 * max(1.0, abs(float(y[j])))
+        fd = (f(y.at[j].add(h)) - f(y.at[j].add(-h))) / (2 * h)
+        assert g[j] == pytest.approx(float(fd), rel=1e-5)
+
+
+# -- the noise estimator -------------------------------------------------------------------------
+
+
+def test_noise_estimator_on_known_noise():
+    rng = np.random.default_rng(0)
+    t = np.arange(2000) * 1e-3
+    smooth = np.stack([5 * np.sin(2 * np.pi * t) + t, 8 * (1 - np.exp(-t / 0.5)), 0 * t + 3])
+    sigma = np.array([1e-3, 3e-3, 1e-2])
+    noisy = smooth + sigma[:, None] * rng.standard_normal(smooth.shape)
+    assert np.allclose(difference_sigma(noisy), sigma, rtol=0.1)
+    assert np.all(difference_sigma(smooth) == 0)  # noise-free: at the rounding level
+    spiky = noisy.copy()
+    spiky[:, ::400] += 1.0  # a few outliers (0.25 %) of 100–1000 σ
+    assert np.allclose(difference_sigma(spiky), sigma, rtol=0.15)
+
+
+def test_detect_without_thresholds_calibrates_at_the_estimated_noise(detections, records, model):
+    """No thresholds given: the record's noise is estimated (σ = 1e-3 on every channel) and
+    healthy simulations at it give thresholds that still detect the fault and isolate b."""
+    _, path = records[1e-3]
+    det = jfdi.detect(model, path, identify=False)
+    assert det.calibration["method"] == "calibrated"
+    assert np.allclose(list(det.noise["sigma"].values()), 1e-3, rtol=0.15)
+    assert det.detected and det.isolated == "b" and abs(det.alarm - 3.5) < 0.01
+    assert det.families["energy"]["threshold"] > 1e-3  # above the noise-free floor
+
+
+# -- recorded inputs -----------------------------------------------------------------------------
+
+
+def test_recorded_input_overrides_the_model_signal(model, tmp_path):
+    """A healthy plant driven at Va = 11 V: with its u_Va column the residuals stay quiet,
+    without it the model's 12 V makes the energy balance fail."""
+    plant = eqx.tree_at(lambda m: m.sources.value, model, model.sources.value.at[0].set(11.0))
+    run = jfdi.run_single(plant, [], t_end=T_END, dt=DT, threshold=1e-3, iso_thresholds=1e-3)
+    path = tmp_path / "va11.csv"
+    run.to_csv(path)
+    kw = {"thresholds": {"energy": 1e-3, "state": 1e-3}, "identify": False}
+    det = jfdi.detect(model, path, **kw)
+    assert det.inputs == {"Va": "recorded", "Ve": "model"}
+    assert not det.detected and det.isolated is None and det.estimate == {}
+    frame = pd.read_csv(path).drop(columns=["u_Va"])
+    assert jfdi.detect(model, frame, **kw).detected
+
+
+# -- bad data ------------------------------------------------------------------------------------
+
+
+def _bad(frame: pd.DataFrame, case: str) -> pd.DataFrame:
+    f = frame.astype(object)
+    if case == "missing_channel":
+        return f.drop(columns=["y_Ve"])
+    if case == "missing_t":
+        return f.drop(columns=["t"])
+    if case == "nan":
+        f.loc[40, "p"] = "nan"
+    elif case == "empty_cell":
+        f.loc[40, "p"] = ""
+    elif case == "non_numeric":
+        f.loc[40, "phi_a"] = "12V"
+    elif case == "non_uniform_t":
+        f.loc[40, "t"] = repr(float(f.loc[40, "t"]) + 0.3 * DT)
+    elif case == "non_increasing_t":
+        f.loc[40, "t"] = f.loc[38, "t"]
+    return f
+
+
+BAD = {
+    "missing_channel": "no column 'y_Ve'",
+    "missing_t": "no column 't'",
+    "nan": "column 'p', row 41 (line 42): missing value",
+    "empty_cell": "column 'p', row 41 (line 42): missing value",
+    "non_numeric": "column 'phi_a', row 41 (line 42): not a number ('12V')",
+    "non_uniform_t": "column 't', row 41 (line 42): not uniformly spaced",
+    "non_increasing_t": "column 't', row 41 (line 42): not strictly increasing",
+}
+
+
+@pytest.fixture(scope="module")
+def short_csv(records, tmp_path_factory):
+    _, path = records[0.0]
+    return pd.read_csv(path, dtype=str).iloc[:300]
+
+
+@pytest.mark.parametrize("case", list(BAD))
+def test_bad_data_one_line_nothing_written(case, short_csv, tmp_path, capsys):
+    from jfdi._cli import main
+
+    data = tmp_path / "bad.csv"
+    _bad(short_csv, case).to_csv(data, index=False)
+    out = tmp_path / "out"
+    assert main(["detect", "dc_motor", str(data), "--out", str(out)]) == 2
+    stdout, err = capsys.readouterr()
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("jfdi: error:"), err
+    assert BAD[case] in lines[0] and str(data) in lines[0]
+    assert stdout == "" and not out.exists()
+
+
+def test_bad_data_parquet_names_the_row(short_csv, tmp_path, model):
+    frame = short_csv.astype(float)
+    frame.loc[7, "phi_e"] = np.nan
+    frame.to_parquet(tmp_path / "bad.parquet")
+    with pytest.raises(jfdi.JfdiInputError, match=r"column 'phi_e', row 8: missing value"):
+        jfdi.detect(model, tmp_path / "bad.parquet")
+
+
+def test_bad_thresholds(model, short_csv, tmp_path, capsys):
+    from jfdi._cli import main
+
+    data = tmp_path / "ok.csv"
+    short_csv.to_csv(data, index=False)
+    for flag, msg in (
+        ("foo=1", "unknown family 'foo'"),
+        ("state=1,2", "needs one number or 3"),
+        ("energy=-1", "must be a positive number"),
+    ):
+        assert (
+            main(
+                ["detect", "dc_motor", str(data), "--out", str(tmp_path / "o"), "--threshold", flag]
+            )
+            == 2
+        )
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and msg in err[0], err
+    assert not (tmp_path / "o").exists()
+
+
+def test_cli_process_exit_2_without_traceback(short_csv, tmp_path):
+    data = tmp_path / "bad.csv"
+    _bad(short_csv, "non_numeric").to_csv(data, index=False)
+    p = run_cli("detect", "dc_motor", data, "--out", tmp_path / "out")
+    assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "out").exists()
