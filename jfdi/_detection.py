@@ -336,7 +336,7 @@ def _identification(model, rec, cls_set, alarm, sigma, onset_window, fit_window)
         "onset_window": onset_window,
         "fit_window": fit_window,
     }
-    return {e.parameter: e for e in est}, info, fitted_channels(model, rec, est[0], sigma)
+    return {e.parameter: e for e in est}, info, fitted_channels(rec, est[0])
 
 
 def detect(

@@ -156,14 +156,17 @@ def test_identify_api_orders_candidates_by_cost(model, records):
 def test_fit_gradient_matches_finite_differences(model, records):
     _, path = records[1e-3]
     rec = read_recording(model, path)
-    w = window_of(model, rec, 3400, 3700, lead_sigma(rec.channels))
-    index, onset = jnp.asarray(model.parameter_names.index("b")), jnp.asarray(0.1)
+    w = window_of(model, rec, 3450, 3560, lead_sigma(rec.channels))
+    index, onset = jnp.asarray(model.parameter_names.index("b")), jnp.asarray(0.05)
     y = F.start(w).at[0].set(1.7)
-    f = eqx.filter_jit(lambda y: F.cost(y, w, index, onset))
-    g = np.asarray(jax.grad(lambda y: F.cost(y, w, index, onset))(y))
+    # Reverse mode through the plant (and the residuals' custom forward-mode derivative);
+    # one compiled function gives the costs for the differences too.
+    vg = eqx.filter_jit(jax.value_and_grad(lambda y: F.cost(y, w, index, onset)))
+    g = np.asarray(vg(y)[1])
+    assert abs(g[0]) > 1.0  # far from the optimum: a gradient worth checking
     for j in range(y.shape[0]):
         h = 1e-6 * max(1.0, abs(float(y[j])))
-        fd = (f(y.at[j].add(h)) - f(y.at[j].add(-h))) / (2 * h)
+        fd = (vg(y.at[j].add(h))[0] - vg(y.at[j].add(-h))[0]) / (2 * h)
         assert g[j] == pytest.approx(float(fd), rel=1e-5)
 
 

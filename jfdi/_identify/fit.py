@@ -176,42 +176,53 @@ def _step_norm(p: int):
     return norm
 
 
-def _fit(w: Window, index, onset, y0, max_steps: int):
+class Fit(eqx.Module):
+    """One fit (or lanes of them, leading axis): the unknowns ``y``, ``cost``, their
+    Gauss–Newton covariance ``cov``, ``converged`` (the final Gauss–Newton step was below 1 %
+    of each unknown's sd, or 10⁻⁸ relative), the solver's ``steps`` and the predicted
+    channels ``pred`` (channel, sample)."""
+
+    y: Float[Array, "*lane p"]
+    cost: Float[Array, " *lane"]
+    cov: Float[Array, "*lane p p"]
+    converged: Array
+    steps: Array
+    pred: Float[Array, "*lane channel sample"]
+
+
+def polish(w: Window, index, onset, y):
+    """From ``y``: one Gauss–Newton step (kept if it lowers the cost), the covariance and
+    the prediction there, as a :class:`Fit` (``steps`` 0)."""
+    args = (w, index, onset)
+    jac, r = jax.jacfwd(lambda v: (residuals(v, args),) * 2, has_aux=True)(y)
+    jtj = jac.T @ jac
+    step = -jnp.linalg.solve(jtj, jac.T @ r)
+    c1, c2 = jnp.sum(r**2), cost(y + step, *args)
+    better = jnp.isfinite(c2) & (c2 < c1)
+    y_out, c_out = jnp.where(better, y + step, y), jnp.where(better, c2, c1)
+    n = jnp.sum(w.mask) * w.meas.shape[0]
+    cov = jnp.linalg.inv(jtj) * (c_out / jnp.maximum(n - y.shape[0], 1))
+    sd = jnp.sqrt(jnp.abs(jnp.diag(cov)))
+    converged = jnp.all(jnp.abs(step) <= 1e-2 * sd + 1e-8 * (1 + jnp.abs(y)))
+    pred = predict(w, index, y_out[0] * w.nominal_of(index), onset, y_out[1:] * w.scale)
+    return Fit(y_out, c_out, cov, converged, jnp.zeros((), jnp.int32), pred)
+
+
+def _fit(w: Window, index, onset, y0, max_steps: int) -> Fit:
     solver = optx.LevenbergMarquardt(rtol=RTOL, atol=ATOL, norm=_step_norm(y0.shape[0]))
     sol = optx.least_squares(
         residuals, solver, y0, args=(w, index, onset), max_steps=max_steps, throw=False
     )
     y = jnp.where(jnp.all(jnp.isfinite(sol.value)), sol.value, y0)
-    return y, cost(y, w, index, onset), sol.stats["num_steps"]
+    out = polish(w, index, onset, y)
+    return eqx.tree_at(lambda f: f.steps, out, sol.stats["num_steps"])
 
 
 @eqx.filter_jit
-def fit_lanes(w: Window, index, onset, y0, max_steps: int = MAX_STEPS):
-    """Fits side by side: ``index``, ``onset`` (lane,), ``y0`` (lane, p) → (y, cost, steps)."""
+def fit_lanes(w: Window, index, onset, y0, max_steps: int = MAX_STEPS) -> Fit:
+    """Fits side by side: ``index``, ``onset`` (lane,) and starts ``y0`` (lane, p), each
+    Levenberg–Marquardt for at most ``max_steps`` steps, then :func:`polish`."""
     return jax.vmap(lambda i, o, y: _fit(w, i, o, y, max_steps))(index, onset, y0)
-
-
-@eqx.filter_jit
-def finish(w: Window, index, onset, y):
-    """A Gauss–Newton step from ``y`` (kept if it lowers the cost) and the Gauss–Newton
-    covariance there: (y, cost, covariance of the unknowns, whether the step was below
-    1 % of each unknown's sd or 10⁻⁸ relative: converged)."""
-    args = (w, index, onset)
-    r = residuals(y, args)
-    jac = jax.jacfwd(residuals)(y, args)
-    jtj = jac.T @ jac
-    step = -jnp.linalg.solve(jtj, jac.T @ r)
-    y2 = y + step
-    c1, c2 = jnp.sum(r**2), cost(y2, *args)
-    better = jnp.isfinite(c2) & (c2 < c1)
-    y_out, c_out = jnp.where(better, y2, y), jnp.where(better, c2, c1)
-    n = jnp.sum(w.mask) * w.meas.shape[0]
-    p = y.shape[0]
-    s2 = c_out / jnp.maximum(n - p, 1)
-    cov = jnp.linalg.inv(jtj) * s2
-    sd = jnp.sqrt(jnp.abs(jnp.diag(cov)))
-    small = jnp.abs(step) <= 1e-2 * sd + 1e-8 * (1 + jnp.abs(y))
-    return y_out, c_out, cov, jnp.all(small)
 
 
 def _grid(lo: int, hi: int, g: int) -> np.ndarray:
@@ -227,64 +238,48 @@ def _grid(lo: int, hi: int, g: int) -> np.ndarray:
 @dataclasses.dataclass(frozen=True)
 class Profile:
     """The best fit of one candidate: parameter ``index``, onset sample ``onset`` (window),
-    unknowns ``y``, ``cost``, covariance ``cov``, whether the final step was small
-    (``converged``), and the onsets tried."""
+    its :class:`Fit` (numpy, one lane) and how many onsets were tried."""
 
     index: int
     onset: int
-    y: np.ndarray
-    cost: float
-    cov: np.ndarray
-    converged: bool
+    fit: Fit
     tried: int
 
 
 def profile(
     w: Window, indices, lo: int, hi: int, *, grid: int = GRID, max_steps: int = MAX_STEPS
 ) -> list[Profile]:
-    """Each candidate's best onset on the samples lo..hi (window indices) and its fit."""
+    """Each candidate's best onset on the samples lo..hi (window indices) and its fit,
+    best (lowest cost) first."""
     indices = [int(i) for i in indices]
     c = len(indices)
     ranges = [(lo, hi)] * c
     y_best = np.tile(np.asarray(start(w)), (c, 1))
-    best_j = [lo] * c
+    best: list = [None] * c
     tried = [set() for _ in range(c)]
     done = [False] * c
     while not all(done):
         pts = np.stack([_grid(a, b, grid) for a, b in ranges])  # (cand, grid)
-        idx = np.repeat(indices, grid)
-        ys, costs, _ = fit_lanes(
+        fits = fit_lanes(
             w,
-            jnp.asarray(idx),
+            jnp.asarray(np.repeat(indices, grid)),
             jnp.asarray(pts.reshape(-1) * w.dt),
             jnp.asarray(np.repeat(y_best, grid, axis=0)),
             max_steps,
         )
-        ys, costs = np.asarray(ys).reshape(c, grid, -1), np.asarray(costs).reshape(c, grid)
-        costs = np.where(np.isfinite(costs), costs, np.inf)
+        fits = jax.tree.map(lambda a: np.asarray(a).reshape(c, grid, *a.shape[1:]), fits)
+        costs = np.where(np.isfinite(fits.cost), fits.cost, np.inf)
         for k in range(c):
             a, b = ranges[k]
             tried[k].update(pts[k].tolist())
             j = int(np.argmin(costs[k]))
-            best_j[k], y_best[k] = int(pts[k, j]), ys[k, j]
+            if best[k] is None or costs[k, j] <= best[k][1].cost:
+                best[k] = (int(pts[k, j]), jax.tree.map(lambda v, k=k, j=j: v[k, j], fits))
+            y_best[k] = best[k][1].y
             if b - a + 1 <= grid:
                 done[k] = True
                 continue
             step = math.ceil((b - a) / (grid - 1))
-            ranges[k] = (max(lo, best_j[k] - step), min(hi, best_j[k] + step))
-    out = []
-    for k, index in enumerate(indices):
-        onset = jnp.asarray(best_j[k] * w.dt)
-        y, c_k, cov, small = finish(w, jnp.asarray(index), onset, jnp.asarray(y_best[k]))
-        out.append(
-            Profile(
-                index,
-                best_j[k],
-                np.asarray(y),
-                float(c_k),
-                np.asarray(cov),
-                bool(small),
-                len(tried[k]),
-            )
-        )
-    return sorted(out, key=lambda p: (not math.isfinite(p.cost), p.cost))
+            ranges[k] = (max(lo, best[k][0] - step), min(hi, best[k][0] + step))
+    out = [Profile(i, best[k][0], best[k][1], len(tried[k])) for k, i in enumerate(indices)]
+    return sorted(out, key=lambda p: (not math.isfinite(p.fit.cost), p.fit.cost))

@@ -41,7 +41,8 @@ class Estimate:
     - ``cost``: Σ r², the residuals in units of each channel's noise σ̂ (floored).
     - ``converged``: the final Gauss–Newton step was negligible.
     - ``window``, ``onset_range``: the fitted span and the onsets searched (s); ``samples``:
-      the fitted samples; ``initial_state``: the fitted state at the window's start.
+      the fitted samples; ``initial_state``: the fitted state at the window's start;
+      ``prediction``: the fitted model's channels over the window (channel, sample).
     """
 
     parameter: str
@@ -58,6 +59,7 @@ class Estimate:
     onset_range: tuple[float, float]
     samples: int
     initial_state: tuple[float, ...]
+    prediction: np.ndarray = dataclasses.field(repr=False, compare=False)
 
     def to_json(self) -> dict:
         def num(v):
@@ -180,10 +182,12 @@ def identify_recording(
     for p in fits:
         name = names[p.index]
         nominal = float(model.params[name])
-        sd = abs(nominal) * math.sqrt(p.cov[0, 0]) if np.isfinite(p.cov[0, 0]) else math.nan
-        value = float(p.y[0] * nominal)
+        var = float(p.fit.cov[0, 0])
+        sd = abs(nominal) * math.sqrt(var) if math.isfinite(var) and var >= 0 else math.nan
+        value = float(p.fit.y[0] * nominal)
         ci = (value - F.Z95 * sd, value + F.Z95 * sd) if math.isfinite(sd) else None
-        x0 = tuple(float(v) for v in p.y[1:] * np.asarray(w.scale))
+        x0 = tuple(float(v) for v in p.fit.y[1:] * np.asarray(w.scale))
+        pred = np.asarray(p.fit.pred)[:, : end - start + 1]
         out.append(
             Estimate(
                 name,
@@ -194,25 +198,21 @@ def identify_recording(
                 float(t[start + p.onset]),
                 float(rec.dt),
                 p.onset + start == lo and lo > 0,
-                p.cost,
-                p.converged,
+                float(p.fit.cost),
+                bool(p.fit.converged),
                 (float(t[start]), float(t[end])),
                 (float(t[lo]), float(t[hi])),
                 end - start + 1,
                 x0,
+                pred,
             )
         )
     return out
 
 
-def fitted_channels(model, rec: Recording, est: Estimate, sigma) -> dict:
+def fitted_channels(rec: Recording, est: Estimate) -> dict:
     """The channels ``est`` predicts over its window: ``{"t", "channels" (channel, sample),
     "parameter"}``."""
     start = int(round((est.window[0] - rec.t[0]) / rec.dt))
-    end = int(round((est.window[1] - rec.t[0]) / rec.dt))
-    w = window_of(model, rec, start, end, sigma)
-    onset = jnp.asarray(est.onset - est.window[0])
-    index = jnp.asarray(model.parameter_names.index(est.parameter))
-    pred = F.predict(w, index, jnp.asarray(est.value), onset, jnp.asarray(est.initial_state))
-    pred = np.asarray(pred)[:, : end - start + 1]
-    return {"t": rec.t[start : end + 1], "channels": pred, "parameter": est.parameter}
+    t = rec.t[start : start + est.samples]
+    return {"t": t, "channels": est.prediction, "parameter": est.parameter}
