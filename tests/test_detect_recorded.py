@@ -305,3 +305,41 @@ def test_cli_process_exit_2_without_traceback(short_csv, tmp_path):
     assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr
     assert len(p.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "out").exists()
+
+
+# -- thresholds from a study ---------------------------------------------------------------------
+
+STUDY = """\
+name = "detect_study"
+model = "dc_motor"
+t_end = 6.0
+dt = 0.001
+scenarios = 4
+[detector]
+threshold = 0.1
+isolation_thresholds = [0.02, 0.03, 0.04]
+window = 0.5
+"""
+
+
+def test_study_thresholds_and_settings(model, records, tmp_path):
+    _, path = records[1e-3]
+    (tmp_path / "s.toml").write_text(STUDY)
+    det = jfdi.detect(model, path, study=tmp_path / "s.toml", identify=False)
+    assert det.calibration["method"] == "study"
+    assert det.families["energy"]["threshold"] == 0.1
+    assert det.families["state"]["threshold"] == {"phi_a": 0.02, "p": 0.03, "phi_e": 0.04}
+    assert det.settings["window"] == 0.5 and det.isolated == "b"
+    # A given family overrides the study's.
+    det = jfdi.detect(
+        model, path, study=tmp_path / "s.toml", thresholds={"energy": 0.2}, identify=False
+    )
+    assert det.families["energy"]["threshold"] == 0.2
+    assert det.families["state"]["threshold"]["p"] == 0.03
+    (tmp_path / "dt.toml").write_text(STUDY.replace("dt = 0.001", "dt = 0.002"))
+    with pytest.raises(jfdi.JfdiInputError, match="dt = 0.002 is not the data's sampling"):
+        jfdi.detect(model, path, study=tmp_path / "dt.toml")
+    rlc = STUDY.replace('"dc_motor"', '"rlc"').replace("0.02, 0.03, 0.04", "0.02, 0.03")
+    (tmp_path / "m.toml").write_text(rlc)
+    with pytest.raises(jfdi.JfdiInputError, match="its model 'rlc' is not the model"):
+        jfdi.detect(model, path, study=tmp_path / "m.toml")
