@@ -201,18 +201,23 @@ def test_detect_without_thresholds_calibrates_at_the_estimated_noise(detections,
 
 
 def test_recorded_input_overrides_the_model_signal(model, tmp_path):
-    """A healthy plant driven at Va = 11 V: with its u_Va column the residuals stay quiet,
-    without it the model's 12 V makes the energy balance fail."""
+    """The damper fault on a plant driven at Va = 11 V (the model says 12 V): with its u_Va
+    column the residuals stay quiet until the fault, and the identification (which plays
+    the recorded input) is exact; without it the model's 12 V breaks the energy balance
+    from the start."""
     plant = eqx.tree_at(lambda m: m.sources.value, model, model.sources.value.at[0].set(11.0))
-    run = jfdi.run_single(plant, [], t_end=T_END, dt=DT, threshold=1e-3, iso_thresholds=1e-3)
+    run = jfdi.run_single(plant, [FAULT], t_end=T_END, dt=DT, threshold=1e-3, iso_thresholds=1e-3)
     path = tmp_path / "va11.csv"
     run.to_csv(path)
-    kw = {"thresholds": {"energy": 1e-3, "state": 1e-3}, "identify": False}
-    det = jfdi.detect(model, path, **kw)
+    given = {"energy": 1e-3, "state": 1e-3}
+    det = jfdi.detect(model, path, thresholds=given)
     assert det.inputs == {"Va": "recorded", "Ve": "model"}
-    assert not det.detected and det.isolated is None and det.estimate == {}
+    assert det.alarm == pytest.approx(run.alarm) and det.isolated == "b"
+    est = det.estimate["b"]
+    assert est.value == pytest.approx(1.0, rel=1e-8) and abs(est.onset - 3.5) <= DT
     frame = pd.read_csv(path).drop(columns=["u_Va"])
-    assert jfdi.detect(model, frame, **kw).detected
+    det = jfdi.detect(model, frame, thresholds=given, identify=False)
+    assert det.alarm < 0.1 and det.inputs == {"Va": "model", "Ve": "model"}
 
 
 # -- bad data ------------------------------------------------------------------------------------

@@ -6,7 +6,7 @@ method).
 onset window: a tenth of the record, at least 20 samples; without an alarm, the whole record).
 The fit starts ``PAD`` samples before the earliest onset (so some healthy samples pin the
 initial state) and ends ``fit_window`` seconds after the alarm (default: the end of the
-record).
+record, at most ``MAX_FIT_SAMPLES`` samples after the alarm).
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ from . import fit as F
 PAD = 10  # samples before the earliest onset
 MIN_ONSET_SAMPLES = 20
 BUCKET = 128  # fit windows are padded to a multiple of this many samples
+MAX_FIT_SAMPLES = 20_000  # the default fit window: to the end, at most this many samples
 
 
 @dataclasses.dataclass(frozen=True)
@@ -106,7 +107,8 @@ def spans(rec: Recording, alarm, onset_window, fit_window) -> tuple[int, int, in
         a = int(np.clip(round((float(alarm) - rec.t[0]) / rec.dt), 0, last))
         w = default_window(rec.horizon) if onset_window is None else onset_window
         lo, hi = max(0, a - max(MIN_ONSET_SAMPLES, round(w / rec.dt))), a
-        end = last if fit_window is None else min(last, a + max(1, round(fit_window / rec.dt)))
+        after = MAX_FIT_SAMPLES if fit_window is None else max(1, round(fit_window / rec.dt))
+        end = min(last, a + after)
     return max(0, lo - PAD), lo, hi, max(end, hi)
 
 
