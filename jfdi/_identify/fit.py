@@ -15,10 +15,11 @@ side rule), exactly as a simulated onset there.
 fit needs no model of what happened before the window). Residuals (prediction − measurement)
 × weight per channel, weight = 1/σ̂ (σ̂ floored at 10⁻⁶ × the channel's RMS for noise-free
 data), so the cost Σ r² is in units of the noise. ``optimistix.least_squares`` with
-``LevenbergMarquardt`` for a fixed budget of steps (its Cauchy test on every residual rarely
-fires at the rounding floor, where each further step is rejected), then one Gauss–Newton step
-from the final Jacobian (kept if it lowers the cost), which also tells whether the fit
-converged.
+``LevenbergMarquardt``, at most ``MAX_STEPS`` steps, stopping when an accepted step moves the
+unknowns by less than 10⁻⁶ (relative) and the residuals by about 10⁻³ noise units (see
+:func:`_step_norm`), then one Gauss–Newton step from the final Jacobian (kept if it lowers the
+cost), which also tells whether the fit converged. The residuals' derivative is their
+forward-mode Jacobian, materialised in one batched pass through the plant.
 
 **Onset.** The cost is not smooth in τ: it is profiled on the samples of [lo, hi] — a grid of
 ``grid`` onsets fitted side by side (vmapped; each candidate parameter too), then a grid over

@@ -113,7 +113,7 @@ def _read_csv(path: Path, source: str):
     import pandas as pd
 
     try:
-        with open(path, newline="", encoding="utf-8") as f:
+        with open(path, newline="", encoding="utf-8-sig") as f:
             header = next(csv.reader(f), None)
     except UnicodeDecodeError:
         raise JfdiInputError(f"{source}: not a text (CSV) file") from None
@@ -126,7 +126,9 @@ def _read_csv(path: Path, source: str):
     if dup:
         raise JfdiInputError(f"{source}: column {dup[0]!r} appears more than once")
     try:
-        frame = pd.read_csv(path, dtype=str, keep_default_na=False, na_filter=False)
+        frame = pd.read_csv(
+            path, dtype=str, keep_default_na=False, na_filter=False, encoding="utf-8-sig"
+        )
     except (ValueError, pd.errors.ParserError, OSError) as e:
         why = str(e).strip().splitlines()[-1] if str(e).strip() else type(e).__name__
         raise JfdiInputError(f"{source}: not a readable CSV file ({why})") from None
