@@ -140,7 +140,8 @@ def test_identification_with_noise(detections):
     assert est.ci95[1] - est.ci95[0] == pytest.approx(2 * 1.959963984540054 * est.sd)
     assert 0 < est.sd < 1e-3 and abs(est.value - 1.0) < 4 * est.sd
     # σ̂² = cost/(n − p) ≈ 1: the residuals are in units of the estimated noise.
-    assert 0.7 < est.cost / (5 * est.samples) < 1.5
+    assert 0.7 < est.reduced_cost < 1.5
+    assert est.reduced_cost == pytest.approx(est.cost / (5 * est.samples - 4))
 
 
 def test_identify_api_orders_candidates_by_cost(model, records):

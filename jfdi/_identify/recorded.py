@@ -39,7 +39,9 @@ class Estimate:
       interval (value ± 1.96·sd; ``None`` where the covariance is singular).
     - ``onset`` (s, the data's time) and ``onset_resolution`` (s: one sample); ``onset_at_edge``:
       the best onset is the earliest searched (the true one may lie before the search range).
-    - ``cost``: Σ r², the residuals in units of each channel's noise σ̂ (floored).
+    - ``cost``: Σ r², the residuals in units of each channel's noise σ̂ (floored);
+      ``reduced_cost``: cost / (n − p), ≈ 1 when an abrupt fault of this parameter explains
+      the record to its noise (≫ 1: another parameter, a drift, or an unmodelled effect).
     - ``converged``: the final Gauss–Newton step was negligible.
     - ``window``, ``onset_range``: the fitted span and the onsets searched (s); ``samples``:
       the fitted samples; ``initial_state``: the fitted state at the window's start;
@@ -55,6 +57,7 @@ class Estimate:
     onset_resolution: float
     onset_at_edge: bool
     cost: float
+    reduced_cost: float
     converged: bool
     window: tuple[float, float]
     onset_range: tuple[float, float]
@@ -75,6 +78,7 @@ class Estimate:
             "onset_resolution": num(self.onset_resolution),
             "onset_at_edge": self.onset_at_edge,
             "cost": num(self.cost),
+            "reduced_cost": num(self.reduced_cost),
             "converged": self.converged,
             "window": [num(self.window[0]), num(self.window[1])],
             "onset_range": [num(self.onset_range[0]), num(self.onset_range[1])],
@@ -201,6 +205,8 @@ def identify_recording(
                 float(rec.dt),
                 p.onset + start == lo and lo > 0,
                 float(p.fit.cost),
+                float(p.fit.cost)
+                / max(1, (end - start + 1) * rec.channels.shape[0] - p.fit.y.size),
                 bool(p.fit.converged),
                 (float(t[start]), float(t[end])),
                 (float(t[lo]), float(t[hi])),
