@@ -14,7 +14,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Float
+from jaxtyping import Array, Bool, Float
 
 from .._model.ph import AbstractPortHamiltonian, Params
 from .recording import Recording
@@ -38,7 +38,7 @@ class RecordedInputs(AbstractPortHamiltonian):
     x0: Array
     base: AbstractPortHamiltonian
     values: Float[Array, "input sample"]
-    recorded: tuple[bool, ...] = eqx.field(static=True)
+    recorded: Bool[Array, " input"]  # data, not static: any mix of sources, one compile
     dt: Float[Array, ""]
     t_origin: Float[Array, ""]
     offset: Float[Array, ""]
@@ -68,7 +68,7 @@ class RecordedInputs(AbstractPortHamiltonian):
             x0=jnp.asarray(model.x0 if x0 is None else x0, float),
             base=model,
             values=jnp.asarray(values, float),
-            recorded=tuple(recorded),
+            recorded=jnp.asarray(recorded, bool).reshape(len(recorded)),
             dt=jnp.asarray(rec.dt, float),
             t_origin=jnp.asarray(rec.t[0], float),
             offset=jnp.asarray(0.0),
@@ -80,7 +80,7 @@ class RecordedInputs(AbstractPortHamiltonian):
 
     def input_sources(self) -> dict[str, str]:
         """Each source: ``"recorded"`` or ``"model"`` (its own signal plays)."""
-        pairs = zip(self.input_names, self.recorded, strict=True)
+        pairs = zip(self.input_names, np.asarray(self.recorded), strict=True)
         return {s: "recorded" if r else "model" for s, r in pairs}
 
     # -- the sources ---------------------------------------------------------------------
@@ -95,16 +95,14 @@ class RecordedInputs(AbstractPortHamiltonian):
 
     def inputs(self, t: Float[Array, ""], t_side=None) -> Float[Array, " input"]:
         rel = self.offset + t
-        if not self.recorded or not any(self.recorded):
-            side = None if t_side is None else self.t_origin + self.offset + t_side
-            return self.base.inputs(self.t_origin + rel, side)
-        rec = self._interp(rel)
-        if all(self.recorded):
-            return rec
         side = None if t_side is None else self.t_origin + self.offset + t_side
         own = self.base.inputs(self.t_origin + rel, side)
-        rows = jnp.broadcast_arrays(*[rec[k] if r else own[k] for k, r in enumerate(self.recorded)])
-        return jnp.stack(rows)
+        if not self.input_names:
+            return own
+        rec = self._interp(rel)
+        own, rec = jnp.broadcast_arrays(own, rec)
+        mask = self.recorded.reshape(self.recorded.shape + (1,) * (rec.ndim - 1))
+        return jnp.where(mask, rec, own)
 
     def input_jump_times(self) -> list:
         # The model's own jumps, in this model's time (an instant where a recorded source does
