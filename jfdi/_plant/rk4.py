@@ -104,12 +104,12 @@ class RK4Plant(AbstractPlant):
 
         return jax.lax.fori_loop(0, self.substeps, sub, x)
 
-    def _chain(self, x, a, pts: list, b, k):
-        """From ``a`` through the sorted points ``pts`` to ``b``."""
+    def _chain(self, x, a, pts: list, k, t):
+        """From ``a`` through the sorted points ``pts`` to the interval's end t + dt."""
         for j in range(len(pts)):
             x = self._substepped(x, a, pts[j], k, j)
             a = pts[j]
-        return self._substepped(x, a, b, k, len(pts))
+        return self._substepped(x, a, t + self.dt, k, len(pts))
 
     def _interval(self, x, k, flags):
         dt = self.dt
@@ -121,7 +121,7 @@ class RK4Plant(AbstractPlant):
             return self._substepped(x, t, t + dt, k)
 
         def wave_split(x):
-            return self._chain(x, t, square_points(waves, t, t + dt), t + dt, k)
+            return self._chain(x, t, square_points(waves, t, t + dt), k, t)
 
         def base(x):
             # Square waves jump in every lane alike: their split is every lane's plain step.
@@ -142,7 +142,7 @@ class RK4Plant(AbstractPlant):
                 [jnp.clip(e, t, t + dt) for e in self.events]
                 + [jnp.broadcast_to(p, self.batch) for p in wave_pts]
             )
-            xs = self._chain(x, jnp.broadcast_to(t, self.batch), pts, t + dt, k)
+            xs = self._chain(x, jnp.broadcast_to(t, self.batch), pts, k, t)
             xp = base(x)
             return [jnp.where(lane_inside, u, v) for u, v in zip(xs, xp, strict=True)]
 
