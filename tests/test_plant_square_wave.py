@@ -28,27 +28,30 @@ def square(t, value=V0, amplitude=AMP, frequency=FREQ, phase=PHASE, duty=DUTY):
     return np.where(high, value + amplitude, value - amplitude)
 
 
-def mass(b=None, **signal):
-    """A mass m = 2 driven by a square-wave force (and a damper b)."""
+def mass(b=None, f0=None, **signal):
+    """A mass m = 2 driven by a square-wave force (and a damper b, a constant force f0)."""
     kw = dict(value=V0, amplitude=AMP, frequency=FREQ, phase=PHASE, duty=DUTY) | signal
     bg = jfdi.BondGraph("mass").add("F", "Se", signal="square", **kw).add("s", "1")
     bg.add("m", "I", value=2.0, state="p", initial=0.25).bond("F", "s").bond("s", "m")
     if b is not None:
         bg.add("b", "R", value=b).bond("s", "b")
+    if f0 is not None:
+        bg.add("F0", "Se", value=f0).bond("F0", "s")
     return bg.to_model()
 
 
 def exact(model, t_samples, fault=None):
-    """p at ``t_samples`` for ṗ = F(t) − k·p, k = b/m (k = 0 without a damper), F from
+    """p at ``t_samples`` for ṗ = F(t) + f0 − k·p, k = b/m (k = 0 without a damper), F from
     :func:`square`; ``fault`` = (new b, onset)."""
     m = float(model.params["m"])
     b = float(model.params.get("b", 0.0))
+    f0 = float(model.sources.value[1]) if model.n_inputs > 1 else 0.0
     edges = SquareWave.of(FREQ, PHASE, DUTY).times(T_END)
     cuts = [edges, t_samples] + ([[fault[1]]] if fault else [])
     ts = np.unique(np.concatenate([[0.0], *cuts]))
     p, out = float(model.x0[0]), {0.0: float(model.x0[0])}
     for a, c in zip(ts[:-1], ts[1:], strict=True):
-        f = square((a + c) / 2)
+        f = square((a + c) / 2) + f0
         k = (fault[0] if fault and (a + c) / 2 > fault[1] else b) / m
         h = c - a
         p = p + f * h if k == 0 else f / k + (p - f / k) * np.exp(-k * h)
@@ -98,21 +101,22 @@ def test_plant_is_exact_for_a_square_force(substeps):
     np.testing.assert_array_equal(traj["u"][:, 0], square(t))
 
 
-def test_square_wave_with_fault_instants_and_batch_mates():
+@pytest.mark.parametrize("substeps", [1, 2])
+def test_square_wave_with_fault_instants_and_batch_mates(substeps):
     # A damped mass, a square force and abrupt damper faults inside sample intervals: the
     # exact solution in every lane (the split merges the lane's instants with the jumps; a
     # jump smeared over a step would be off by ~ΔF·h/2 = 1e-2; RK4's own error on the
-    # exponential, (k·h)⁵/120 per step, stays below 1e-11), and a lane's result does not
+    # exponential, (k·h)⁵/120 per step, stays near 1e-10), and a lane's result does not
     # depend on its batch-mates.
-    model = mass(b=1.0)
-    config = jfdi.SimConfig.make(T_END, DT, max_step=DT / 2, noise=False)
+    model = mass(b=1.0, f0=-0.7)  # a constant source beside the square wave, too
+    config = jfdi.SimConfig.make(T_END, DT, substeps=substeps, noise=False)
     faults = [[], [jfdi.FaultSpec("b", 3.0, 0.52345)], [jfdi.FaultSpec("b", 0.2, 1.30071)]]
     scenarios = [jfdi.make_scenario(model, f, index=i) for i, f in enumerate(faults)]
     batch = run(model, jfdi.stack_scenarios(scenarios), config)["x"][:, 0]
     t = np.arange(config.n_steps + 1) * DT
     for i, f in enumerate(faults):
         want = exact(model, t, (f[0].value, f[0].t0) if f else None)
-        np.testing.assert_allclose(batch[:, i], want, rtol=0, atol=1e-10)
+        np.testing.assert_allclose(batch[:, i], want, rtol=0, atol=1e-9)
     alone = run(model, jfdi.stack_scenarios(scenarios[:1]), config)["x"][:, 0, 0]
     np.testing.assert_array_equal(batch[:, 0], alone)
 

@@ -84,7 +84,8 @@ class Sources(eqx.Module):
                 out.append(self.value[i] + self.amplitude[i] * jnp.sin(w * t + self.phase[i]))
         if not out:
             return jnp.zeros((0,), self.value.dtype)
-        return jnp.stack(out)
+        # Jumps follow t_side, the others t: per-lane sides with a shared t differ in shape.
+        return jnp.stack(jnp.broadcast_arrays(*out))
 
     def jump_times(self) -> list[Float[Array, ""]]:
         """Instants where a step source jumps; integration steps onto them (square waves'
