@@ -38,8 +38,9 @@ class RK4Plant(AbstractPlant):
     """RK4 over each sample interval in ``substeps`` equal steps; an interval holding an
     event instant of a lane is split there for that lane, so nothing is smeared across a
     step. State: the plant states (lanes). ``per_step``: one flag per interval, "some lane
-    may have an instant here" (:func:`~jfdi._plant.events.event_steps`), and with square
-    waves a second, "a wave jumps here" (:func:`~jfdi._plant.events.square_steps`).
+    may have an instant here" (:func:`~jfdi._plant.events.event_steps`); with square waves
+    a branch index, that flag × 2 + "a wave jumps here"
+    (:func:`~jfdi._plant.events.square_steps`).
 
     ``process``, ``key``: process noise (module docstring), per state σ·c_i (lanes; ``None``
     for a state without), or ``None`` (off: the default); see :meth:`with_process_noise`."""
@@ -70,8 +71,8 @@ class RK4Plant(AbstractPlant):
     def init(self, x0: list):
         events = jnp.stack(self.events) if self.events else None
         flags = event_steps(events, self.dt, self)
-        if self.waves:
-            flags = (flags, square_steps(self.waves, self.dt, self))
+        if self.waves:  # one branch index: + 1 a wave jumps, + 2 some lane has an instant
+            flags = square_steps(self.waves, self.dt, self) + 2 * flags.astype(jnp.int32)
         return list(x0), flags, None
 
     def step(self, state: list, k, per_step_k):
@@ -111,11 +112,10 @@ class RK4Plant(AbstractPlant):
             a = pts[j]
         return self._substepped(x, a, t + self.dt, k, len(pts))
 
-    def _interval(self, x, k, flags):
+    def _interval(self, x, k, flagged):
         dt = self.dt
         t = (k - 1) * dt
         waves = self.waves
-        flagged, jumps = flags if waves else (flags, None)
 
         def plain(x):
             return self._substepped(x, t, t + dt, k)
@@ -125,7 +125,7 @@ class RK4Plant(AbstractPlant):
 
         def base(x):
             # Square waves jump in every lane alike: their split is every lane's plain step.
-            return jax.lax.cond(jumps, wave_split, plain, x) if waves else plain(x)
+            return jax.lax.cond(flagged % 2 == 1, wave_split, plain, x) if waves else plain(x)
 
         if not self.events:
             return base(x)
@@ -147,4 +147,6 @@ class RK4Plant(AbstractPlant):
             return [jnp.where(lane_inside, u, v) for u, v in zip(xs, xp, strict=True)]
 
         # One precomputed flag per interval: the split runs only where some lane needs it.
+        if waves:  # one branch per step (a cond inside a cond costs every step)
+            return jax.lax.switch(flagged, (plain, wave_split, split, split), x)
         return jax.lax.cond(flagged, split, base, x)
