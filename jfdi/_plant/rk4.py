@@ -147,6 +147,6 @@ class RK4Plant(AbstractPlant):
             return [jnp.where(lane_inside, u, v) for u, v in zip(xs, xp, strict=True)]
 
         # One precomputed flag per interval: the split runs only where some lane needs it.
-        if waves:  # one branch per step (a cond inside a cond costs every step)
+        if waves:  # one branch per step (the nested cond stays in the rare lane split)
             return jax.lax.switch(flagged, (plain, wave_split, split, split), x)
         return jax.lax.cond(flagged, split, base, x)
