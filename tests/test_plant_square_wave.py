@@ -13,11 +13,12 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import no_alarm_detector
+from helpers import SMALL_STUDY, no_alarm_detector, to_toml
 
 import jfdi
 from jfdi._model.sources import SquareWave
 from jfdi._plant.events import square_steps
+from jfdi._study.run import prepare
 
 V0, AMP, FREQ, PHASE, DUTY = 0.5, 2.0, 3.7, 1.1, 0.3
 T_END, DT = 2.0, 0.01
@@ -85,20 +86,22 @@ def test_signal_matches_its_definition():
     assert float(model.inputs(e, e + 1e-9)[0]) == after
 
 
-@pytest.mark.parametrize("substeps", [1, 3])
-def test_plant_is_exact_for_a_square_force(substeps):
+@pytest.mark.parametrize("substeps, dtype", [(1, "float64"), (3, "float64"), (1, "float32")])
+def test_plant_is_exact_for_a_square_force(substeps, dtype):
     # ṗ = F(t): RK4 is exact on each constant piece, so with every jump split exactly the
-    # momentum is the closed form at every sample, also where jumps fall inside steps.
+    # momentum is the closed form at every sample, also where jumps fall inside steps (to
+    # rounding: float32 resolves the jumps to ~1e-7 s; a smeared jump is off by ~1e-2).
     model = mass()
-    config = jfdi.SimConfig.make(T_END, DT, substeps=substeps, noise=False)
+    config = jfdi.SimConfig.make(T_END, DT, substeps=substeps, noise=False, dtype=dtype)
     t = np.arange(config.n_steps + 1) * DT
     edges = SquareWave.of(FREQ, PHASE, DUTY).times(T_END)
     assert np.min(np.abs(edges[:, None] - t[None])) > 1e-4  # none on the sample grid
-    flags = np.asarray(square_steps(model.input_square_waves(), jnp.asarray(DT), config))
+    flags = np.asarray(square_steps(model.input_square_waves(), jnp.asarray(DT, dtype), config))
     assert set(np.nonzero(flags)[0]) == set(np.floor(edges / DT).astype(int))
     traj = run(model, jfdi.make_scenario(model), config)
-    np.testing.assert_allclose(traj["x"][:, 0], exact(model, t), rtol=0, atol=1e-12)
-    np.testing.assert_array_equal(traj["u"][:, 0], square(t))
+    atol = 1e-12 if dtype == "float64" else 1e-5
+    np.testing.assert_allclose(traj["x"][:, 0], exact(model, t), rtol=0, atol=atol)
+    np.testing.assert_array_equal(traj["u"][:, 0], square(t).astype(dtype))
 
 
 @pytest.mark.parametrize("substeps", [1, 2])
@@ -117,7 +120,8 @@ def test_square_wave_with_fault_instants_and_batch_mates(substeps):
     for i, f in enumerate(faults):
         want = exact(model, t, (f[0].value, f[0].t0) if f else None)
         np.testing.assert_allclose(batch[:, i], want, rtol=0, atol=1e-9)
-    alone = run(model, jfdi.stack_scenarios(scenarios[:1]), config)["x"][:, 0, 0]
+    # Lane 0 among healthy batch-mates only (no lane splits at all): the same bits.
+    alone = run(model, jfdi.stack_scenarios(scenarios[:1] * 3), config)["x"][:, 0, 0]
     np.testing.assert_array_equal(batch[:, 0], alone)
 
 
@@ -161,3 +165,23 @@ def test_duty_is_for_square_waves_only():
     assert mass(duty=0.5).sources.square[0].duty == 0.5
     bg = jfdi.BondGraph("m").add("F", "Se", signal="square", value=0, amplitude=1, frequency=1)
     assert bg.elements["F"].signal.duty == 0.5  # the default
+
+
+def test_study_refuses_a_square_wave_faster_than_its_samples(tmp_path):
+    data = {
+        "name": "fast",
+        "bonds": [["F", "s"], ["s", "m"]],
+        "elements": {
+            "F": dict(type="Se", signal="square", value=0, amplitude=1, frequency=150.0),
+            "s": {"type": "1"},
+            "m": {"type": "I", "value": 2.0},
+        },
+    }
+    (tmp_path / "fast.toml").write_text(to_toml(data))
+    model = str(tmp_path / "fast.toml")
+    study = jfdi.Study.from_dict(dict(SMALL_STUDY, model=model), source="s.toml")
+    with pytest.raises(jfdi.JfdiInputError) as e:
+        prepare(study)
+    msg = str(e.value)
+    assert msg.startswith("s.toml: model 'fast': source 'F': a square wave of 150 Hz")
+    assert "\n" not in msg

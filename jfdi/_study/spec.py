@@ -504,6 +504,12 @@ def validate_against_model(study: Study, model) -> None:
         SimConfig.make(study.t_end, study.dt, max_step=study.max_step or default_max_step(study.dt))
     except JfdiInputError as e:
         raise JfdiInputError(f"{src}: {e}") from None
+    from .._plant.events import square_waves
+
+    try:
+        square_waves(model, study.dt)
+    except JfdiInputError as e:
+        raise JfdiInputError(f"{src}: model {model.name!r}: {e}") from None
     for spec in study.examples:
         try:
             check_faults(model, [FaultSpec.parse(spec)], study.t_end)
@@ -534,7 +540,7 @@ def _model_float32(study: Study, model) -> None:
     graph = getattr(model, "graph", None)
     for e in graph.elements.values() if graph is not None else ():
         sig = e.signal
-        nums = {"initial": e.initial}
+        nums = {"initial": e.initial, "process_noise": e.process_noise}
         if sig is not None:
             nums.update(value=sig.value, before=sig.before, amplitude=sig.amplitude)
             nums.update(frequency=sig.frequency, at=sig.at)
