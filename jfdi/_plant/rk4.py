@@ -38,8 +38,9 @@ class RK4Plant(AbstractPlant):
     """RK4 over each sample interval in ``substeps`` equal steps; an interval holding an
     event instant of a lane is split there for that lane, so nothing is smeared across a
     step. State: the plant states (lanes). ``per_step``: one flag per interval, "some lane
-    may have an instant here" (:func:`~jfdi._plant.events.event_steps`), and with square
-    waves a second, "a wave jumps here" (:func:`~jfdi._plant.events.square_steps`).
+    may have an instant here" (:func:`~jfdi._plant.events.event_steps`); with square waves
+    a branch index, that flag × 2 + "a wave jumps here"
+    (:func:`~jfdi._plant.events.square_steps`).
 
     ``process``, ``key``: process noise (module docstring), per state σ·c_i (lanes; ``None``
     for a state without), or ``None`` (off: the default); see :meth:`with_process_noise`."""
@@ -70,8 +71,8 @@ class RK4Plant(AbstractPlant):
     def init(self, x0: list):
         events = jnp.stack(self.events) if self.events else None
         flags = event_steps(events, self.dt, self)
-        if self.waves:
-            flags = (flags, square_steps(self.waves, self.dt, self))
+        if self.waves:  # one branch index: + 1 a wave jumps, + 2 some lane has an instant
+            flags = square_steps(self.waves, self.dt, self) + 2 * flags.astype(jnp.int32)
         return list(x0), flags, None
 
     def step(self, state: list, k, per_step_k):
@@ -104,28 +105,27 @@ class RK4Plant(AbstractPlant):
 
         return jax.lax.fori_loop(0, self.substeps, sub, x)
 
-    def _chain(self, x, a, pts: list, b, k):
-        """From ``a`` through the sorted points ``pts`` to ``b``."""
+    def _chain(self, x, a, pts: list, k, t):
+        """From ``a`` through the sorted points ``pts`` to the interval's end t + dt."""
         for j in range(len(pts)):
             x = self._substepped(x, a, pts[j], k, j)
             a = pts[j]
-        return self._substepped(x, a, b, k, len(pts))
+        return self._substepped(x, a, t + self.dt, k, len(pts))
 
-    def _interval(self, x, k, flags):
+    def _interval(self, x, k, flagged):
         dt = self.dt
         t = (k - 1) * dt
         waves = self.waves
-        flagged, jumps = flags if waves else (flags, None)
 
         def plain(x):
             return self._substepped(x, t, t + dt, k)
 
         def wave_split(x):
-            return self._chain(x, t, square_points(waves, t, t + dt), t + dt, k)
+            return self._chain(x, t, square_points(waves, t, t + dt), k, t)
 
         def base(x):
             # Square waves jump in every lane alike: their split is every lane's plain step.
-            return jax.lax.cond(jumps, wave_split, plain, x) if waves else plain(x)
+            return jax.lax.cond(flagged % 2 == 1, wave_split, plain, x) if waves else plain(x)
 
         if not self.events:
             return base(x)
@@ -142,9 +142,11 @@ class RK4Plant(AbstractPlant):
                 [jnp.clip(e, t, t + dt) for e in self.events]
                 + [jnp.broadcast_to(p, self.batch) for p in wave_pts]
             )
-            xs = self._chain(x, jnp.broadcast_to(t, self.batch), pts, t + dt, k)
+            xs = self._chain(x, jnp.broadcast_to(t, self.batch), pts, k, t)
             xp = base(x)
             return [jnp.where(lane_inside, u, v) for u, v in zip(xs, xp, strict=True)]
 
         # One precomputed flag per interval: the split runs only where some lane needs it.
+        if waves:  # one branch per step (the nested cond stays in the rare lane split)
+            return jax.lax.switch(flagged, (plain, wave_split, split, split), x)
         return jax.lax.cond(flagged, split, base, x)
