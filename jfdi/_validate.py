@@ -288,6 +288,54 @@ def fault_spec(v: Any) -> tuple[str, float, float, float | None]:
     return param, out[0], out[1], out[2]
 
 
+# Sensor and actuator fault modes (the vocabulary's, jfdi._scenario.faults): which take a
+# value, which have a drift form.
+CHANNEL_MODES = ("bias", "gain", "stuck", "noise", "offset")
+CHANNEL_FAULT_FORMAT = "NAME:MODE=VALUE@T0, NAME:MODE=VALUE@T0:T1 or NAME:stuck@T0"
+_CHANNEL_FAULT = re.compile(
+    r"\s*([^=:@\s]*)\s*:\s*([A-Za-z_]*)\s*(?:=\s*([^@]+))?@([^:]+)(?::(.+))?\s*"
+)
+
+
+def any_fault_spec(v: Any) -> tuple[str, str, float, float, float | None]:
+    """A parametric spec (:func:`fault_spec`) or a sensor/actuator spec
+    ``NAME:MODE=VALUE@T0[:T1]`` / ``NAME:stuck@T0`` → (name, mode, value, t0, t1 or None),
+    mode ``"parameter"`` for the first form; ``stuck`` takes no value and has no drift form."""
+    if not (isinstance(v, str) and ":" in v.split("@", 1)[0]):
+        param, value, t0, t1 = fault_spec(v)
+        return param, "parameter", value, t0, t1
+    m = _CHANNEL_FAULT.fullmatch(v)
+    if not m:
+        raise Invalid(f"expected {CHANNEL_FAULT_FORMAT} {_got(v)}")
+    try:
+        nm = name(m.group(1))
+    except Invalid as e:
+        raise Invalid(f"NAME {e}") from None
+    mode = m.group(2)
+    if mode not in CHANNEL_MODES:
+        raise Invalid(f"unknown mode {mode!r} (modes: {', '.join(CHANNEL_MODES)})")
+    if mode == "stuck" and m.group(3) is not None:
+        raise Invalid("stuck takes no value (NAME:stuck@T0)")
+    if mode == "stuck" and m.group(5) is not None:
+        raise Invalid("stuck has no drift form (NAME:stuck@T0)")
+    if mode != "stuck" and m.group(3) is None:
+        raise Invalid(f"mode {mode} needs a value (NAME:{mode}=VALUE@T0[:T1])")
+    out = []
+    for label, s in zip(("VALUE", "T0", "T1"), m.group(3, 4, 5), strict=True):
+        if s is None:
+            out.append(None)
+            continue
+        try:
+            x = float(s)
+        except ValueError:
+            raise Invalid(f"VALUE, T0 and T1 must be numbers ({label} got {s.strip()!r})") from None
+        try:
+            out.append(number(x))
+        except Invalid as e:
+            raise Invalid(f"{label} {e}") from None
+    return nm, mode, 0.0 if out[0] is None else out[0], out[1], out[2]
+
+
 # -- residual statistics ---------------------------------------------------------------------
 
 STATISTICS = ("max", "mean", "cusum")

@@ -86,7 +86,9 @@ def _parser() -> argparse.ArgumentParser:
         default=[],
         type=V.arg(_fault, str),
         metavar="SPEC",
-        help="PARAM=VALUE@T0 (abrupt) or PARAM=VALUE@T0:T1 (drift); repeatable",
+        help="PARAM=VALUE@T0 (abrupt) or PARAM=VALUE@T0:T1 (drift); a sensor or actuator: "
+        "NAME:MODE=VALUE@T0[:T1] (modes bias, gain, noise / gain, offset) or NAME:stuck@T0; "
+        "repeatable",
     )
     s.add_argument(
         "--noise",
@@ -156,7 +158,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def _fault(s: str) -> str:
     """A ``--fault`` spec, checked by the study files' rule (names, finite numbers)."""
-    V.fault_spec(s)
+    V.any_fault_spec(s)
     return s
 
 

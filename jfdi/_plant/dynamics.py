@@ -20,11 +20,19 @@ class Dynamics(eqx.Module):
     model: AbstractPortHamiltonian
     params: Callable
     dtype: object = eqx.field(static=True)
+    actuator: object = None  # an ActuatorFaultPart (the plant's inputs), or None
 
-    def inputs(self, t, side=None) -> Lanes:
-        """The sources' values at ``t`` as lanes; jumps switch at ``side`` (default ``t``)."""
+    def commanded(self, t, side=None) -> Lanes:
+        """The sources' nominal values at ``t`` as lanes (what the detector reads); jumps
+        switch at ``side`` (default ``t``)."""
         u = self.model.inputs(t, side).astype(self.dtype)
         return [u[k] for k in range(self.model.n_inputs)]
+
+    def inputs(self, t, side=None) -> Lanes:
+        """The inputs the plant gets at ``t``: the commanded ones, through the actuator
+        faults where there are any."""
+        u = self.commanded(t, side)
+        return u if self.actuator is None else self.actuator.apply(u, t, side)
 
     def env(self, t, side) -> tuple[dict, Lanes]:
         """Parameters and inputs at ``t`` (evaluated once per RK stage time)."""

@@ -8,6 +8,7 @@ import equinox as eqx
 from jaxtyping import Array, Float, UInt32
 
 from .._scenario.noise import packed_normals, unpack_normals
+from .channel_faults import SensorFaultPart
 from .dynamics import Dynamics
 
 
@@ -30,6 +31,8 @@ class Sensors(eqx.Module):
     noise: bool = eqx.field(static=True)
     sigma_d: list = eqx.field(default_factory=list)  # per-detector σ (lanes): sensed models
     nominal: dict | None = None  # the detector's parameters: sensed models' rebuilt states
+    faults: SensorFaultPart | None = None  # sensor faults (None: none; the loop carries no
+    # held values)
 
     @property
     def sensed(self) -> bool:
@@ -63,6 +66,8 @@ class Sensors(eqx.Module):
         """``(x_meas, y_meas, u, readings, u_dot)`` at sample ``k`` (lists of lanes; the
         readings and the inputs' time derivatives ``u_dot`` are empty without detectors).
         Arguments as :meth:`measure`."""
+        if self.faults is not None:
+            return self.observe_faulty(x, k, z, None)[0]
         dyn = self.dynamics
         t = k * self.dt
         theta = dyn.params(t)
@@ -74,15 +79,16 @@ class Sensors(eqx.Module):
             z = unpack_normals(z, self.channels, dyn.dtype)
             x = [xi + si * zi for xi, si, zi in zip(x, self.sigma_x, z[:n], strict=True)]
             y = [yi + si * zi for yi, si, zi in zip(y, self.sigma_y, z[n:], strict=True)]
-        return x, y, dyn.inputs(t), [], []
+        return x, y, dyn.commanded(t), [], []
 
     def _sensed(self, x: list, t, theta, z: list):
         dyn = self.dynamics
         model = dyn.model
-        u = dyn.inputs(t)
+        u = dyn.commanded(t)
         u_dot = [v.astype(dyn.dtype) for v in model.input_rates(t)]
         rates = u_dot if any(model.detector_derivative) else None
-        r = model.detector_lanes(x, u, theta, rates)
+        # The detectors read the plant's true variables: its (possibly faulty) inputs.
+        r = model.detector_lanes(x, dyn.inputs(t) if dyn.actuator is not None else u, theta, rates)
         if self.noise:
             z = unpack_normals(z, self.channels, dyn.dtype)
             r = [ri + si * zi for ri, si, zi in zip(r, self.sigma_d, z, strict=True)]
@@ -91,3 +97,36 @@ class Sensors(eqx.Module):
             return [], [], u, r, u_dot
         y = model.evaluate_lanes(rebuilt, None, self.nominal)[1]
         return rebuilt, y, u, r, u_dot
+
+    def observe_faulty(self, x: list, k, z: list, held: list | None):
+        """:meth:`observe` with the sensor faults: ``((x_meas, y_meas, u, readings, u_dot),
+        held)``, ``held`` each channel's value at its stuck fault's onset (the loop carries
+        it; ``None`` at the first sample). The readings of the plant's true variables see
+        the plant's (faulty) inputs; ``u`` is the commanded one."""
+        dyn = self.dynamics
+        model = dyn.model
+        t = k * self.dt
+        theta = dyn.params(t)
+        u = dyn.commanded(t)
+        if self.sensed:
+            u_dot = [v.astype(dyn.dtype) for v in model.input_rates(t)]
+            rates = u_dot if any(model.detector_derivative) else None
+            true = model.detector_lanes(x, dyn.inputs(t), theta, rates)
+            sigma = self.sigma_d
+        else:
+            u_dot = []
+            true = list(x) + list(model.evaluate_lanes(x, None, theta)[1])
+            sigma = list(self.sigma_x) + list(self.sigma_y)
+        noise = None
+        if self.noise:
+            z = unpack_normals(z, self.channels, dyn.dtype)
+            noise = [si * zi for si, zi in zip(sigma, z, strict=True)]
+        r, held = self.faults.apply(true, noise, t, held)
+        if not self.sensed:
+            n = model.n_states
+            return (r[:n], r[n:], u, [], []), held
+        rebuilt = model.reconstruct_lanes(r, self.nominal)
+        if any(v is None for v in rebuilt):
+            return ([], [], u, r, u_dot), held
+        y = model.evaluate_lanes(rebuilt, None, self.nominal)[1]
+        return (rebuilt, y, u, r, u_dot), held

@@ -40,9 +40,36 @@ PROFILE_LABELS = tuple(p.label for p in Profile)  # indexed by code
 
 
 class TargetKind(enum.Enum):
-    """What a fault acts on. Parameters today; sensors and actuators are the next kinds."""
+    """What a fault acts on: a parameter, a sensor (a detector, or a measured channel of a
+    model without detectors) or an actuator (a source)."""
 
     PARAMETER = "parameter"
+    SENSOR = "sensor"
+    ACTUATOR = "actuator"
+
+
+class Mode(enum.IntEnum):
+    """How a fault changes its target: a parameter's value, or a sensor's / actuator's
+    signal (bias and offset add, gain multiplies by 1 + m, stuck freezes the signal at its
+    value at the onset, noise multiplies the sensor's σ by 1 + m)."""
+
+    PARAMETER = 0
+    BIAS = 1
+    GAIN = 2
+    STUCK = 3
+    NOISE = 4
+    OFFSET = 5
+
+    @property
+    def label(self) -> str:
+        return self.name.lower()
+
+
+MODES = {m.label: int(m) for m in Mode}
+MODE_LABELS = tuple(m.label for m in Mode)  # indexed by code
+SENSOR_MODES = ("bias", "gain", "stuck", "noise")
+ACTUATOR_MODES = ("gain", "offset", "stuck")
+TARGET_LABELS = ("parameter", "sensor", "actuator")  # indexed by the studies' target code
 
 
 @dataclasses.dataclass(frozen=True)
@@ -56,6 +83,16 @@ class Target:
     def parameter(cls, name: str) -> Target:
         return cls(TargetKind.PARAMETER, name)
 
+    @classmethod
+    def resolve(cls, model, name: str, mode: str = "parameter") -> Target:
+        """The target a spec names: a parameter for the parametric form, else a sensor
+        (:func:`sensor_names`) or an actuator (a source)."""
+        if mode == "parameter":
+            return cls.parameter(name)
+        if name in sensor_names(model):
+            return cls(TargetKind.SENSOR, name)
+        return cls(TargetKind.ACTUATOR, name)
+
     def index(self, model) -> int:
         """The target's index among the model's parameters (for a parameter target)."""
         return model.parameter_names.index(self.name)
@@ -67,19 +104,37 @@ def absolute_value(plant_value, magnitude):
     return plant_value * (1 + magnitude)
 
 
+def sensor_names(model) -> tuple[str, ...]:
+    """The sensors a fault can hit, in measured-channel order: a sensed model's detectors;
+    otherwise the measured states, then the port outputs ``y_SOURCE``."""
+    detectors = tuple(getattr(model, "detector_names", ()))
+    if detectors:
+        return detectors
+    return tuple(model.state_names) + tuple(f"y_{s}" for s in model.input_names)
+
+
 @dataclasses.dataclass(frozen=True)
 class FaultSpec:
-    """A parametric fault: ``param`` goes to ``value`` at ``t0`` (abrupt, ``t1 is None``) or
-    ramps linearly from its nominal value at ``t0`` to ``value`` at ``t1`` (drift)."""
+    """A fault. Parametric (``mode == "parameter"``): ``param`` goes to ``value`` at ``t0``
+    (abrupt, ``t1 is None``) or ramps linearly from its nominal value at ``t0`` to ``value``
+    at ``t1`` (drift). Sensor / actuator (``param`` names the sensor or source, ``mode`` one
+    of :data:`SENSOR_MODES` / :data:`ACTUATOR_MODES`): the mode's change of size ``value``
+    (absolute for bias and offset, relative for gain and noise; none for stuck) switches on
+    at ``t0`` or ramps in from zero between ``t0`` and ``t1``."""
 
     param: str
     value: float
     t0: float
     t1: float | None = None
+    mode: str = "parameter"
 
     @property
     def target(self) -> Target:
         return Target.parameter(self.param)
+
+    @property
+    def parametric(self) -> bool:
+        return self.mode == "parameter"
 
     @property
     def profile(self) -> Profile:
@@ -91,20 +146,24 @@ class FaultSpec:
         return self.profile.label
 
     def __str__(self) -> str:
-        return f"{self.param}={self.value}@{self.t0}" + (
-            f":{self.t1}" if self.t1 is not None else ""
-        )
+        end = f":{self.t1}" if self.t1 is not None else ""
+        if self.mode == "parameter":
+            return f"{self.param}={self.value}@{self.t0}{end}"
+        if self.mode == "stuck":
+            return f"{self.param}:stuck@{self.t0}"
+        return f"{self.param}:{self.mode}={self.value}@{self.t0}{end}"
 
     @classmethod
     def parse(cls, spec: str) -> FaultSpec:
-        """``PARAM=VALUE@T0`` (abrupt) or ``PARAM=VALUE@T0:T1`` (drift), by the validation
-        layer's rule (:func:`jfdi._validate.fault_spec`: PARAM follows the names rule, the
-        numbers are finite and bounded), the rule of ``--fault`` and of study examples."""
+        """``PARAM=VALUE@T0`` (abrupt) or ``PARAM=VALUE@T0:T1`` (drift); for a sensor or
+        actuator ``NAME:MODE=VALUE@T0[:T1]`` or ``NAME:stuck@T0``, by the validation layer's
+        rule (:func:`jfdi._validate.any_fault_spec`: names by the names rule, the numbers
+        finite and bounded), the rule of ``--fault`` and of study examples."""
         try:
-            param, value, t0, t1 = V.fault_spec(spec)
+            param, mode, value, t0, t1 = V.any_fault_spec(spec)
         except V.Invalid as e:
             raise JfdiInputError(f"fault {spec!r}: {e}") from None
-        return cls(param, value, t0, t1)
+        return cls(param, value, t0, t1, mode)
 
 
 def check_faults(model, faults, t_end: float, where: str = "fault") -> None:
@@ -115,6 +174,9 @@ def check_faults(model, faults, t_end: float, where: str = "fault") -> None:
     ending after it starts."""
     for f in faults:
         label = f"{where} {f}"
+        if not f.parametric:
+            _check_channel_fault(model, f, t_end, label)
+            continue
         if f.param not in model.params:
             raise JfdiInputError(
                 f"{label}: unknown parameter {f.param!r} (model "
@@ -147,6 +209,43 @@ def check_faults(model, faults, t_end: float, where: str = "fault") -> None:
             raise JfdiInputError(f"{label}: drift end t1 = {f.t1} must be after t0 = {f.t0}")
 
 
+def _check_channel_fault(model, f: FaultSpec, t_end: float, label: str) -> None:
+    """A sensor or actuator fault: a known sensor or source, a mode that fits it, finite
+    numbers, a gain or noise factor 1 + m not negative, the onset in [0, t_end]."""
+    sensors, sources = sensor_names(model), tuple(model.input_names)
+    if f.param in sensors:
+        kind, modes = "sensor", SENSOR_MODES
+    elif f.param in sources:
+        kind, modes = "actuator", ACTUATOR_MODES
+    else:
+        raise JfdiInputError(
+            f"{label}: unknown sensor or actuator {f.param!r} (model {model.name!r} has "
+            f"sensors {', '.join(sensors) or 'none'}; actuators {', '.join(sources) or 'none'})"
+        )
+    if f.mode not in modes:
+        raise JfdiInputError(
+            f"{label}: mode {f.mode!r} does not fit {kind} {f.param!r} ({kind}s take "
+            f"{', '.join(modes)})"
+        )
+    if f.mode == "stuck" and f.t1 is not None:
+        raise JfdiInputError(f"{label}: stuck has no drift form")
+    for name, v in (("value", f.value), ("t0", f.t0), ("t1", f.t1)):
+        if v is None:
+            continue
+        if V._is_bool(v) or not isinstance(v, int | float) or not math.isfinite(v):
+            raise JfdiInputError(f"{label}: {name} must be finite (got {v!r})")
+        if abs(v) > V.MAX_ABS:
+            raise JfdiInputError(
+                f"{label}: {name} must be at most {V.MAX_ABS:g} in magnitude (got {v!r})"
+            )
+    if f.mode in ("gain", "noise") and f.value < -1:
+        raise JfdiInputError(f"{label}: a {f.mode} change must be >= -1 (got {f.value})")
+    if not 0 <= f.t0 <= t_end:
+        raise JfdiInputError(f"{label}: onset {f.t0} outside [0, {t_end}]")
+    if f.t1 is not None and not f.t1 > f.t0:
+        raise JfdiInputError(f"{label}: drift end t1 = {f.t1} must be after t0 = {f.t0}")
+
+
 def _positive(model, name) -> bool:
     """Whether parameter ``name`` must stay positive (storage and resistor values)."""
     graph = getattr(model, "graph", None)
@@ -157,7 +256,7 @@ def _positive(model, name) -> bool:
 
 def make_faults(model, faults, n_slots: int | None = None) -> Faults:
     """Fault specs → fault arrays (padded with inactive slots to ``n_slots``)."""
-    faults = list(faults)
+    faults = [f for f in faults if f.parametric]
     n = max(1, len(faults)) if n_slots is None else n_slots
     pad = n - len(faults)
     idx = [f.target.index(model) for f in faults] + [0] * pad
@@ -276,6 +375,87 @@ class FaultProfile(eqx.Module):
         return out
 
 
+def make_channel_faults(model, faults, n_slots: int | None = None):
+    """The sensor and actuator faults among ``faults`` as ``(sensor, actuator)``
+    :class:`ChannelFaults` (``None`` for a kind with none, unless ``n_slots`` asks for that
+    many inactive slots of each: the shapes a healthy replicate shares with its scenario)."""
+    sensors = sensor_names(model)
+    out = []
+    for names in (sensors, tuple(model.input_names)):
+        fs = [f for f in faults if not f.parametric and f.param in names]
+        n = len(fs) if n_slots is None else max(n_slots, len(fs))
+        out.append(None if n == 0 else ChannelFaults.of(fs, names, n))
+    return tuple(out)
+
+
+class ChannelFaults(eqx.Module):
+    """Sensor or actuator faults, one per entry of the ``fault`` axis (trailing batch axes):
+    ``index`` the channel (a sensor in :func:`sensor_names` order, or a source), ``mode`` the
+    :class:`Mode` code, ``kind`` the :class:`Profile` code, ``value`` the mode's size (bias
+    and offset absolute; gain and noise relative; stuck none), ``t0``/``t1`` the onset and
+    drift end, ``active`` switching an entry off."""
+
+    index: Int[Array, " fault *batch"]
+    mode: Int[Array, " fault *batch"]
+    kind: Int[Array, " fault *batch"]
+    value: Float[Array, " fault *batch"]
+    t0: Float[Array, " fault *batch"]
+    t1: Float[Array, " fault *batch"]
+    active: Bool[Array, " fault *batch"]
+
+    @classmethod
+    def of(cls, faults, names: tuple[str, ...], n: int) -> ChannelFaults:
+        pad = n - len(faults)
+        return cls(
+            jnp.asarray([names.index(f.param) for f in faults] + [0] * pad),
+            jnp.asarray([MODES[f.mode] for f in faults] + [0] * pad),
+            jnp.asarray([int(f.profile) for f in faults] + [ABRUPT] * pad),
+            jnp.asarray([f.value for f in faults] + [0.0] * pad, float),
+            jnp.asarray([f.t0 for f in faults] + [0.0] * pad, float),
+            jnp.asarray([f.t0 if f.t1 is None else f.t1 for f in faults] + [0.0] * pad, float),
+            jnp.asarray([True] * len(faults) + [False] * pad),
+        )
+
+    @classmethod
+    def lanes(cls, index, mode, kind, value, onset, t1, active) -> ChannelFaults:
+        """One slot per lane from a study's arrays (lanes last; inactive lanes any index)."""
+        return cls(
+            jnp.maximum(index, 0)[None],
+            jnp.maximum(mode, 0)[None],
+            jnp.maximum(kind, 0)[None],
+            jnp.where(active, value, 0.0)[None],
+            jnp.nan_to_num(onset)[None],
+            jnp.nan_to_num(t1)[None],
+            active[None],
+        )
+
+    @property
+    def n(self) -> int:
+        return self.index.shape[0]
+
+    def astype(self, dtype) -> ChannelFaults:
+        return eqx.tree_at(
+            lambda f: (f.value, f.t0, f.t1),
+            self,
+            (self.value.astype(dtype), self.t0.astype(dtype), self.t1.astype(dtype)),
+        )
+
+    def switch(self, j: int, t, t_side=None):
+        """Slot ``j``'s switch s(t) as a number: abrupt, a step at t0 (taken at ``t_side``);
+        drift, the ramp (t − t0)/(t1 − t0) clipped to [0, 1]; 0 when inactive."""
+        ts = t if t_side is None else t_side
+        t0, t1 = self.t0[j], self.t1[j]
+        dtype = self.value.dtype
+        step = (ts >= t0).astype(dtype)
+        ramp = jnp.clip((t - t0) / jnp.where(t1 > t0, t1 - t0, 1.0), 0.0, 1.0)
+        s = jnp.where(self.kind[j] == ABRUPT, step, ramp)
+        return jnp.where(self.active[j], s, 0.0)
+
+    def hits(self, j: int, channel: int, mode: int):
+        """Whether slot ``j`` is an active ``mode`` fault of ``channel`` (lanes)."""
+        return self.active[j] & (self.index[j] == channel) & (self.mode[j] == mode)
+
+
 class Scenario(eqx.Module):
     """One scenario (or a batch, with trailing batch axes on every leaf).
 
@@ -291,3 +471,5 @@ class Scenario(eqx.Module):
     sigma: Float[Array, " channel *batch"]
     key: UInt32[Array, " 2 *batch"]
     process: Float[Array, " *batch"] | None = None
+    sensor: ChannelFaults | None = None  # sensor faults (None: none, today's kernel)
+    actuator: ChannelFaults | None = None  # actuator faults (None: none)

@@ -8,7 +8,7 @@ import jax.numpy as jnp
 
 from .. import _validate as V
 from .._errors import JfdiInputError
-from .faults import Scenario, make_faults
+from .faults import Scenario, make_channel_faults, make_faults
 from .noise import scenario_keys
 
 __all__ = ["Scenario", "channel_sigma", "make_scenario", "stack_scenarios"]
@@ -65,8 +65,11 @@ def make_scenario(
     if plant_params:
         params.update({k: jnp.asarray(v, float) for k, v in plant_params.items()})
     key = scenario_keys(seed, index)
-    faults = make_faults(model, faults)
-    return Scenario(params, faults, sigma, key, jnp.asarray(process))
+    faults = list(faults)
+    sensor, actuator = make_channel_faults(model, faults)
+    return Scenario(
+        params, make_faults(model, faults), sigma, key, jnp.asarray(process), sensor, actuator
+    )
 
 
 def stack_scenarios(scenarios) -> Scenario:

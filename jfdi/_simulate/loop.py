@@ -27,6 +27,7 @@ from .._detect.monitor import Monitor, MonitorState
 from .._errors import JfdiInputError
 from .._model.ph import AbstractPortHamiltonian
 from .._plant.adaptive import DiffraxPlant
+from .._plant.channel_faults import ActuatorFaultPart, SensorFaultPart
 from .._plant.dynamics import Dynamics, constant
 from .._plant.events import event_instants
 from .._plant.integrator import AbstractPlant
@@ -36,7 +37,7 @@ from .._residuals.arr import ArrResidual, ArrState, arr_family
 from .._residuals.energy import EnergyResidual, EnergyState, noise_bias_weights
 from .._residuals.protocol import AbstractResidual, Sample, nominal_sample
 from .._residuals.state import MeasuredResidual, MeasuredState, ParallelResidual, ParallelState
-from .._scenario.faults import Scenario
+from .._scenario.faults import DRIFT, ChannelFaults, Scenario
 from .config import Detector, SimConfig
 from .status import Status
 
@@ -86,6 +87,7 @@ class LoopState(eqx.Module):
     monitor: MonitorState
     readings: list  # the detectors' readings (sensed models; else empty)
     arr: ArrState | None  # the ARR family's (None: no ARRs)
+    held: list | None = None  # sensor faults: each channel's value at its stuck onset
 
 
 class Pipeline(eqx.Module):
@@ -163,7 +165,11 @@ def _pipeline(model, scenario: Scenario, config: SimConfig, detector: Detector):
         sig_x, sig_y = list(sigma[:n]), list(sigma[n:])
     key = jnp.broadcast_to(scenario.key, (2, *batch))
     events = event_instants(model, faults, batch, dtype)
-    dynamics = Dynamics(model, faults.profile(plant, model.parameter_names).at, dtype)
+    actuator = None
+    if scenario.actuator is not None:  # static: without it the plant's inputs are nominal
+        actuator, act_events = _actuator_part(model, scenario.actuator, batch, dtype)
+        events = events + act_events
+    dynamics = Dynamics(model, faults.profile(plant, model.parameter_names).at, dtype, actuator)
     if config.plant == "rk4":
         integrator = RK4Plant(
             dynamics, events, dt, batch, config.substeps, config.n_steps, config.t_end
@@ -178,10 +184,13 @@ def _pipeline(model, scenario: Scenario, config: SimConfig, detector: Detector):
     corrected = detector.quadrature == "corrected" or (
         detector.quadrature == "auto" and dtype != jnp.float32
     )
+    sensor = None
+    if scenario.sensor is not None:  # static: without it the loop carries no held values
+        sensor = SensorFaultPart(_lanes(scenario.sensor, batch, dtype), channels)
     if sensed:
-        sensors = Sensors(dynamics, [], [], key, dt, config.noise, sig_d, nominal)
+        sensors = Sensors(dynamics, [], [], key, dt, config.noise, sig_d, nominal, sensor)
     else:
-        sensors = Sensors(dynamics, sig_x, sig_y, key, dt, config.noise)
+        sensors = Sensors(dynamics, sig_x, sig_y, key, dt, config.noise, faults=sensor)
     bias = None
     if detector.bias_correction and families:
         bias_w = noise_bias_weights(model).astype(dtype)
@@ -208,6 +217,21 @@ def _pipeline(model, scenario: Scenario, config: SimConfig, detector: Detector):
         batch,
     )
     return parts, x0
+
+
+def _lanes(f: ChannelFaults, batch, dtype) -> ChannelFaults:
+    """Channel faults in the loop's dtype, broadcast to the batch."""
+    f = f.astype(dtype)
+    return jax.tree.map(lambda a: jnp.broadcast_to(a, (a.shape[0], *batch)), f)
+
+
+def _actuator_part(model, faults: ChannelFaults, batch, dtype):
+    """The actuator-fault part and its instants (onsets, drift ends: the plant splits its
+    steps there as at a parametric fault's)."""
+    f = _lanes(faults, batch, dtype)
+    ev = [jnp.where(f.active[j], f.t0[j], -1.0) for j in range(f.n)]
+    ev += [jnp.where(f.active[j] & (f.kind[j] == DRIFT), f.t1[j], -1.0) for j in range(f.n)]
+    return ActuatorFaultPart.of(f, model, dtype), [e.astype(dtype) for e in ev]
 
 
 def _stack(v: list, batch, dtype):
@@ -243,7 +267,12 @@ def _iteration(parts: Pipeline, names: tuple, c: LoopState, k, per_step):
     plant_state = parts.plant.step(c.plant, k, per_step)
     x = parts.plant.states(plant_state)
     monitor = parts.monitor.check_plant(c.monitor, x)
-    x_meas, y_meas, u, readings, u_dot = parts.sensors.observe(x, k, c.noise)
+    held = c.held
+    if parts.sensors.faults is None:
+        x_meas, y_meas, u, readings, u_dot = parts.sensors.observe(x, k, c.noise)
+    else:
+        obs, held = parts.sensors.observe_faulty(x, k, c.noise, c.held)
+        x_meas, y_meas, u, readings, u_dot = obs
     # Sample k + 1's normals, carried as loop state: computed once; drawn where they are
     # used, XLA fuses (recomputes) the integer hash into each of their consumers.
     noise = parts.sensors.normals(k + 1)
@@ -253,7 +282,7 @@ def _iteration(parts: Pipeline, names: tuple, c: LoopState, k, per_step):
     energy = None if parts.energy is None else parts.energy.step(c.energy, sample, k)
     isolation = None if parts.isolation is None else parts.isolation.step(c.isolation, sample, k)
     arr = None if parts.arr is None else parts.arr.step(c.arr, sample, k)
-    state = LoopState(plant_state, noise, x_meas, energy, isolation, monitor, readings, arr)
+    state = LoopState(plant_state, noise, x_meas, energy, isolation, monitor, readings, arr, held)
     return state, (_record(parts, names, x, sample, state) if names else None)
 
 
@@ -369,7 +398,12 @@ def simulate(
     parts, x0 = _pipeline(model, scenario, config, detector)
     plant0, per_step, ok = parts.plant.init(x0)
     k0 = jnp.asarray(0, jnp.int32)
-    xm0, ym0, u0, rd0, ud0 = parts.sensors.observe(x0, k0, parts.sensors.normals(k0))
+    held0 = None
+    if parts.sensors.faults is None:
+        xm0, ym0, u0, rd0, ud0 = parts.sensors.observe(x0, k0, parts.sensors.normals(k0))
+    else:
+        obs, held0 = parts.sensors.observe_faulty(x0, k0, parts.sensors.normals(k0), None)
+        xm0, ym0, u0, rd0, ud0 = obs
     sample0 = parts.sample(k0, xm0, ym0, u0, None, rd0, ud0)
     noise1 = parts.sensors.normals(jnp.asarray(1, jnp.int32))
     energy0 = None if parts.energy is None else parts.energy.init(sample0)
@@ -379,7 +413,7 @@ def simulate(
     else:  # the readings' maxima (their finiteness), no state residuals
         monitor0 = parts.monitor.init(rd0, parts.batch, parts.dt.dtype, residuals=0)
     arr0 = None if parts.arr is None else parts.arr.init(sample0)
-    c0 = LoopState(plant0, noise1, xm0, energy0, isolation0, monitor0, rd0, arr0)
+    c0 = LoopState(plant0, noise1, xm0, energy0, isolation0, monitor0, rd0, arr0, held0)
     ks = jnp.arange(1, config.n_steps + 1, dtype=jnp.int32)
     c, recs = jax.lax.scan(lambda c, inp: _iteration(parts, names, c, *inp), c0, (ks, per_step))
     last = c.monitor  # the last sample is reduced after the loop

@@ -149,13 +149,22 @@ class SingleRun:
         atomic_write_text(path, "\n".join(lines) + "\n")
 
 
-def _healthy_replicates(model, noise, seed: int, n: int, n_slots: int) -> list:
+def _healthy_replicates(model, noise, seed: int, n: int, like) -> list:
     """``n`` healthy scenarios with the same noise σ and other seeds (seed + 1, index i), with
-    ``n_slots`` inactive fault slots (the shapes of the scenario they run beside)."""
+    the inactive fault slots of scenario ``like`` (the shapes of the scenario they run
+    beside: its parametric, sensor and actuator slots)."""
     out = []
     for i in range(n):
         h = make_scenario(model, (), noise=noise, seed=seed + 1, index=i)
-        out.append(eqx.tree_at(lambda s: s.faults, h, make_faults(model, (), n_slots)))
+        h = eqx.tree_at(lambda s: s.faults, h, make_faults(model, (), like.faults.n))
+        for part in ("sensor", "actuator"):
+            f = getattr(like, part)
+            if f is not None:
+                off = eqx.tree_at(lambda g: g.active, f, jnp.zeros_like(f.active))
+                h = eqx.tree_at(
+                    lambda s, p=part: getattr(s, p), h, off, is_leaf=lambda v: v is None
+                )
+        out.append(h)
     return out
 
 
@@ -237,7 +246,7 @@ def run_single(
     lanes = [scenario]
     if calibrate:
         nrep = replicates if config.noise else 1
-        lanes += _healthy_replicates(model, noise, seed, nrep, scenario.faults.n)
+        lanes += _healthy_replicates(model, noise, seed, nrep, scenario)
     batch = stack_scenarios(lanes)
 
     def run(thr):

@@ -121,7 +121,7 @@ def _examples(v):
     specs = V.strings(v)
     for i, s in enumerate(specs):
         try:
-            V.fault_spec(s)
+            V.any_fault_spec(s)
         except V.Invalid as e:
             raise V.Invalid(f"item {i + 1}: {e}") from None
     return specs
