@@ -41,6 +41,11 @@ class IsolationTable:
     arr_unavailable: dict[str, str] = dataclasses.field(default_factory=dict)
     arr_classes: tuple[frozenset[str], ...] = ()
     energy: frozenset[str] = frozenset()
+    # Sensed models: sensor and actuator faults' signatures, {name: {family: residuals}}
+    # (``fault_signatures``), and the classes over every fault kind (state signatures).
+    sensor_faults: dict = dataclasses.field(default_factory=dict)
+    actuator_faults: dict = dataclasses.field(default_factory=dict)
+    fault_classes: tuple[frozenset[str], ...] = ()
 
     def class_of(self, pattern) -> frozenset[str] | None:
         """The isolability class whose signature equals the set of states ``pattern``, or
@@ -86,7 +91,22 @@ class IsolationTable:
             out["arrs"] = {a: sorted(ps) for a, ps in self.arrs.items()}
             out["arr_unavailable"] = dict(sorted(self.arr_unavailable.items()))
             out["arr_classes"] = sorted(sorted(c) for c in self.arr_classes)
+            out["sensor_faults"] = {k: self.sensor_faults[k] for k in sorted(self.sensor_faults)}
+            out["actuator_faults"] = {
+                k: self.actuator_faults[k] for k in sorted(self.actuator_faults)
+            }
+            out["fault_classes"] = sorted(sorted(c) for c in self.fault_classes)
         return out
+
+    def _format_channel_faults(self) -> list[str]:
+        lines = ["", "Sensor and actuator faults (residuals they enter: R_d; state; ARRs):"]
+        for kind, faults in (("sensor", self.sensor_faults), ("actuator", self.actuator_faults)):
+            for name, sig in faults.items():
+                fam = [", ".join(sig[f]) or "-" for f in ("energy", "state", "arr")]
+                lines.append(f"  {kind} {name}: {fam[0]}; {fam[1]}; {fam[2]}")
+        lines += ["", "Isolability classes over every fault kind (state residuals):"]
+        lines += ["  {" + ", ".join(c) + "}" for c in sorted(sorted(c) for c in self.fault_classes)]
+        return lines
 
     def _format_arrs(self) -> list[str]:
         lines = [
@@ -104,7 +124,7 @@ class IsolationTable:
         lines += ["", "ARR isolability classes:"]
         lines += ["  {" + ", ".join(c) + "}" for c in sorted(sorted(c) for c in self.arr_classes)]
         lines += ["", "R_d responds to: {" + ", ".join(sorted(self.energy)) + "}"]
-        return lines
+        return lines + self._format_channel_faults()
 
     def format(self) -> str:
         w = max(len("Fault on"), *(len(p) for p in self.parameters)) + 3
@@ -261,14 +281,15 @@ def isolation_table(
         classes,
     )
     if isinstance(graph, BondGraph) and graph.detectors:
-        table = _with_arrs(table, graph, n_samples, seed)
+        table = _with_arrs(table, graph, n_samples, seed, model)
     return table
 
 
-def _with_arrs(table: IsolationTable, graph: BondGraph, n_samples: int, seed: int):
+def _with_arrs(table: IsolationTable, graph: BondGraph, n_samples: int, seed: int, model):
     """``table`` with the ARRs of ``graph``'s detectors, their signatures checked by autodiff
     (they must agree; a mismatch raises ``RuntimeError``)."""
     from .arrs import derive_arrs, energy_signature, numeric_arr_signatures
+    from .fault_signatures import fault_classes, fault_signatures
 
     arrset = derive_arrs(graph)
     structural = arrset.signatures()
@@ -278,8 +299,12 @@ def _with_arrs(table: IsolationTable, graph: BondGraph, n_samples: int, seed: in
         raise RuntimeError(
             f"model {table.model!r}: symbolic and autodiff ARR signatures disagree for {bad}"
         )
+    sensors, actuators = fault_signatures(model)
     return dataclasses.replace(
         table,
+        sensor_faults=sensors,
+        actuator_faults=actuators,
+        fault_classes=fault_classes(table, sensors, actuators),
         sensors=tuple(graph.detectors),
         arrs=structural,
         arr_text={a.name: a.text for a in arrset.arrs},
