@@ -34,6 +34,10 @@ class Isolator:
     classes: tuple[frozenset[str], ...]
     signatures: np.ndarray
     parameter_class: np.ndarray
+    # With sensor and actuator faults (:meth:`with_channels`): each sensor's and source's
+    # class index (empty: the parametric decision).
+    sensor_class: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, np.int64))
+    actuator_class: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, np.int64))
 
     @classmethod
     def of(cls, table, parameter_names) -> Isolator:
@@ -44,6 +48,36 @@ class Isolator:
             table.signature_matrix(),
             np.asarray([member[p] for p in parameter_names], np.int64),
         )
+
+    @classmethod
+    def with_channels(cls, table, model) -> Isolator:
+        """The decision over every fault kind: classes of parameters, sensors and actuators
+        with equal state-residual signatures (``fault_classes``), for studies that draw
+        sensor or actuator faults."""
+        from .._bondgraph.fault_signatures import fault_classes, fault_signatures
+        from .._scenario.faults import sensor_names
+
+        sensors, actuators = fault_signatures(model)
+        classes = fault_classes(table, sensors, actuators)
+        member = {p: i for i, c in enumerate(classes) for p in c}
+        sig = {p: set(table.signatures[p]) for p in table.parameters}
+        for faults in (sensors, actuators):
+            sig |= {k: {s[2:] for s in v["state"]} for k, v in faults.items()}
+        matrix = np.array(
+            [[s in sig[sorted(c)[0]] for s in table.states] for c in classes], dtype=bool
+        ).reshape(len(classes), len(table.states))
+        return cls(
+            classes,
+            matrix,
+            np.asarray([member[p] for p in model.parameter_names], np.int64),
+            np.asarray([member[s] for s in sensor_names(model)], np.int64),
+            np.asarray([member[s] for s in model.input_names], np.int64),
+        )
+
+    @property
+    def channels(self) -> bool:
+        """Whether this decision covers sensor and actuator faults (:meth:`with_channels`)."""
+        return bool(self.sensor_class.size or self.actuator_class.size)
 
     @property
     def labels(self) -> tuple[str, ...]:
@@ -60,11 +94,19 @@ class Isolator:
         found = match.any(axis=1) & pattern.any(axis=1)
         return np.where(found, match.argmax(axis=1), UNKNOWN)
 
-    def true_class(self, param) -> np.ndarray:
+    def true_class(self, param, target=None, channel=None) -> np.ndarray:
         """The class index of each scenario's faulty parameter (index; -1: healthy →
-        ``HEALTHY``)."""
+        ``HEALTHY``), or with ``target`` (1 sensor, 2 actuator; -1 healthy) and ``channel``
+        of its faulty sensor or source."""
         param = np.asarray(param)
-        return np.where(param < 0, HEALTHY, self.parameter_class[np.maximum(param, 0)])
+        out = np.where(param < 0, HEALTHY, self.parameter_class[np.maximum(param, 0)])
+        if target is None:
+            return out
+        target, channel = np.asarray(target), np.maximum(np.asarray(channel), 0)
+        for code, classes in ((1, self.sensor_class), (2, self.actuator_class)):
+            if classes.size:
+                out = np.where(target == code, classes[np.minimum(channel, classes.size - 1)], out)
+        return out
 
     def label(self, cls, detected=None) -> np.ndarray:
         """Labels of class indices: the class's label, ``"unknown"``, ``"none"`` (healthy), or

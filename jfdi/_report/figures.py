@@ -182,4 +182,36 @@ def study_figures(folder, df, summary, study, model) -> list[Path]:
         ax.set_title("detection probability")
         _save(fig, folder / "sensitivity.png")
         written.append(folder / "sensitivity.png")
+    if getattr(study, "channel_targets", False):
+        written.append(_targets_figure(plt, folder / "targets.png", summary))
     return written
+
+
+def _num(v) -> float:
+    return np.nan if v is None else float(v)
+
+
+def _targets_figure(plt, path: Path, summary) -> Path:
+    """Detection rate and median delay per fault target and per mode (``by_target``,
+    ``by_mode``), side by side."""
+    groups = [("target", summary["by_target"]), ("mode", summary["by_mode"])]
+    fig, axes = plt.subplots(2, 2, figsize=(9, 5.5), sharey="row")
+    for col, (what, by) in enumerate(groups):
+        names = list(by)
+        rate = [
+            np.nan if by[k]["detection_rate"] is None else by[k]["detection_rate"] for k in names
+        ]
+        delay = [np.nan if by[k]["median_delay"] is None else by[k]["median_delay"] for k in names]
+        x = np.arange(len(names))
+        axes[0, col].bar(x, rate, color="tab:blue")
+        axes[1, col].bar(x, delay, color="tab:orange")
+        for ax in axes[:, col]:
+            ax.set_xticks(x, [f"{k}\n(n={by[k]['n']})" for k in names], fontsize=8)
+        axes[0, col].set_title(f"by {what}")
+        axes[1, col].set_xlabel(what)
+    axes[0, 0].set_ylabel("detection rate")
+    axes[0, 0].set_ylim(0, 1.05)
+    axes[1, 0].set_ylabel("median delay (s)")
+    fig.suptitle("detection by fault target and mode (study threshold)")
+    _save(fig, path)
+    return path

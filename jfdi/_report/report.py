@@ -232,7 +232,8 @@ def _report(out: Path, study, model, log) -> dict:
         )
     if files:
         _write_parquet(out / "scenarios.parquet", files)
-    results = _results_table(out, columns=list(SUMMARY_COLUMNS), files=files)
+    columns = list(SUMMARY_COLUMNS) + (["target", "mode"] if study.channel_targets else [])
+    results = _results_table(out, columns=columns, files=files)
     holder = [results]
     del results
     df, grid = _frame_and_grid(holder)

@@ -105,7 +105,7 @@ def _detection(c: Columns, study, model) -> dict:
     return s
 
 
-def _isolation(c: Columns, model, table) -> dict:
+def _isolation(c: Columns, model, table, classes=None) -> dict:
     """Isolation accuracy and exact-class rate over detected faulty scenarios (the logic only
     runs after an alarm), and the confusion matrices by class and by parameter."""
     df, ok, faulty, det = c.df, c.ok, c.faulty, c.det
@@ -115,7 +115,8 @@ def _isolation(c: Columns, model, table) -> dict:
     s: dict = {}
     s["isolation_accuracy"], s["isolation_accuracy_ci95"] = ia["rate"], ia["ci95"]
     s["exact_class_rate"], s["exact_class_ci95"] = ex["rate"], ex["ci95"]
-    labels = sorted(class_label(cl) for cl in table.classes) + ["unknown", "none"]
+    classes = table.classes if classes is None else classes
+    labels = sorted(class_label(cl) for cl in classes) + ["unknown", "none"]
     true = np.where(faulty, df["true_class"].to_numpy(object), "none")[ok]
     pred = np.where(det, df["isolated"].to_numpy(object), "none")[ok]
     s["confusion"] = {
@@ -125,6 +126,10 @@ def _isolation(c: Columns, model, table) -> dict:
         "columns": "isolated class",
     }
     params = list(model.parameter_names)
+    if classes is not table.classes:  # every fault kind: parameters, sensors, sources
+        from .._scenario.faults import sensor_names
+
+        params += [n for n in (*sensor_names(model), *model.input_names) if n not in params]
     true_p = df["fault"].to_numpy(object)[ok]
     s["confusion_by_parameter"] = {
         "rows": params + ["none"],
@@ -253,9 +258,43 @@ def summarize(df, study, model, table, grid=None) -> dict:
         grid_t = np.stack(df["alarm_grid"].to_numpy()) if len(df) else np.zeros((0, 0))
     mb, mlabels = _magnitude_bins(df["magnitude"].to_numpy(float))
     s = _detection(c, study, model)
-    s |= _isolation(c, model, table)
+    s |= _isolation(c, model, table, _fault_classes(study, model, table))
     s |= _delays(c)
     s |= _breakdowns(c, mb, mlabels)
     s |= _sensitivity(c, model, mb, mlabels)
     s |= _sweep(c, study, grid_t)
+    s |= _by_target_mode(c)
     return _clean(s)
+
+
+def _fault_classes(study, model, table):
+    """The classes over every fault kind where the study draws sensor or actuator faults
+    (``None``: the parametric classes)."""
+    if not getattr(study, "channel_targets", False):
+        return None
+    from .._detect.isolation import Isolator
+
+    return Isolator.with_channels(table, model).classes
+
+
+def _by_target_mode(c: Columns) -> dict:
+    """Detection rate, median delay and count by fault target (parameter, sensor, actuator)
+    and by mode (parameter, bias, gain, stuck, noise, offset), over faulty scenarios that
+    finished (results without these columns: every fault a parameter)."""
+    df, ok, faulty, det = c.df, c.ok, c.faulty, c.det
+    delay = df["delay"].to_numpy(float)
+    out: dict = {}
+    for col in ("target", "mode"):
+        values = df[col].to_numpy(object) if col in df else np.where(faulty, "parameter", "none")
+        groups = {}
+        for v in sorted(set(values[ok & faulty])):
+            m = ok & faulty & (values == v)
+            d = delay[m & det]
+            d = d[np.isfinite(d) & (d >= 0)]
+            groups[str(v)] = {
+                "n": int(m.sum()),
+                "detection_rate": rate(det[m])["rate"],
+                "median_delay": float(np.median(d)) if d.size else None,
+            }
+        out[f"by_{col}"] = groups
+    return out

@@ -64,7 +64,11 @@ def make_executor(work: StudyChunks, client=None, *, log=print, progress=None):
     return DaskExecutor(client, work, log=log, progress=progress)
 
 
-def _isolator(model) -> Isolator:
+def _isolator(model, study=None) -> Isolator:
+    """The isolation decision: over every fault kind where the study draws sensor or actuator
+    faults, else over the parameters."""
+    if study is not None and study.channel_targets:
+        return Isolator.with_channels(isolation_table(model), model)
     return Isolator.of(isolation_table(model), model.parameter_names)
 
 
@@ -76,7 +80,7 @@ class LocalExecutor:
     def __init__(self, work: StudyChunks, *, log=print, progress=None):
         self.work, self.log, self.progress = work, log, progress
         self.runner = make_runner(work.study, work.model, work.threshold, work.size)
-        self.isolator = _isolator(work.model)
+        self.isolator = _isolator(work.model, work.study)
 
     def run(self, todo, store) -> None:
         w = self.work
@@ -181,7 +185,7 @@ def _chunk_task(study, graph, table, lo, hi, size, threshold, iso):
     if key not in _CACHE:
         model = apply_sources(study, graph.to_model())
         _CACHE.clear()  # one study at a time per worker
-        _CACHE[key] = (model, make_runner(study, model, threshold, size), _isolator(model))
+        _CACHE[key] = (model, make_runner(study, model, threshold, size), _isolator(model, study))
     model, runner, isolator = _CACHE[key]
     n = hi - lo
     summary = runner.run(table, 0, n, index_offset=lo)

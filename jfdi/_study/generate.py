@@ -6,7 +6,7 @@ import dataclasses
 
 import numpy as np
 
-from .._scenario.faults import ABRUPT, KINDS
+from .._scenario.faults import ABRUPT, KINDS, MODES, TARGET_LABELS, sensor_names
 from .spec import Study
 
 
@@ -24,9 +24,26 @@ class ScenarioTable:
     t1: np.ndarray
     noise: np.ndarray
     plant_scale: np.ndarray
+    # The target (TARGET_LABELS code: parameter, sensor, actuator; -1 healthy), the mode
+    # (MODE_LABELS code; -1 healthy), the sensor or source index (-1: none) and the absolute
+    # size of a sensor or actuator fault (bias and offset: magnitude × the channel's healthy
+    # RMS; gain and noise: the magnitude; 0 otherwise). Parametric-only studies: parameter
+    # targets (see :func:`_parametric_targets`).
+    target: np.ndarray | None = None
+    mode: np.ndarray | None = None
+    channel: np.ndarray | None = None
+    value: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.target is None:
+            self.target, self.mode, self.channel, self.value = _parametric_targets(self.param)
 
     def __len__(self) -> int:
         return self.param.size
+
+    @property
+    def healthy(self) -> np.ndarray:
+        return self.target < 0
 
 
 def generate_scenarios(
@@ -69,4 +86,88 @@ def generate_scenarios(
     mag = np.where(healthy, 0.0, mag)
     t0 = np.where(healthy, np.nan, t0)
     t1 = np.where(healthy | (kinds == ABRUPT), t0, t1)
-    return ScenarioTable(pidx, kinds, mag, t0, t1, noise, scale)
+    table = ScenarioTable(pidx, kinds, mag, t0, t1, noise, scale)
+    if study.channel_targets and not healthy.all():
+        table = _with_channel_targets(table, study, model, healthy, seed)
+    return table
+
+
+def _parametric_targets(param: np.ndarray):
+    """Target, mode, channel and value columns of a table with parameter faults only."""
+    healthy = param < 0
+    code = np.where(healthy, -1, 0)
+    return code, code.copy(), np.full(param.shape, -1), np.zeros(param.shape)
+
+
+def _with_channel_targets(table: ScenarioTable, study: Study, model, healthy, seed):
+    """Draw each faulty scenario's target uniformly among the study's targets, then its name,
+    then its mode (an own stream of the seed: the parametric draws stay as they are); a
+    sensor or actuator scenario has no parametric fault (``param`` -1), a stuck one is
+    abrupt."""
+    rng = np.random.default_rng([study.seed if seed is None else seed, 0x5E7])
+    n = len(table)
+    targets = [TARGET_LABELS.index(t[:-1]) for t in study.targets]
+    target = np.asarray(targets)[rng.integers(0, len(targets), n)]
+    sensors = sensor_names(model)
+    pools = {
+        1: ([sensors.index(s) for s in study.sensors or sensors], study.sensor_modes),
+        2: (
+            [model.input_names.index(s) for s in study.actuators or model.input_names],
+            study.actuator_modes,
+        ),
+    }
+    channel = np.full(n, -1)
+    mode = np.zeros(n, dtype=np.int64)
+    pick_name, pick_mode = rng.random(n), rng.random(n)
+    for code, (names, modes) in pools.items():
+        m = target == code
+        channel[m] = np.asarray(names)[(pick_name[m] * len(names)).astype(int)]
+        mode[m] = np.asarray([MODES[x] for x in modes])[(pick_mode[m] * len(modes)).astype(int)]
+    target = np.where(healthy, -1, target)
+    mode = np.where(healthy, -1, mode)
+    channel = np.where(target > 0, channel, -1)
+    param = np.where(target == 0, table.param, -1)
+    kind = np.where(mode == MODES["stuck"], ABRUPT, table.kind)
+    t1 = np.where(kind == ABRUPT, table.onset, table.t1)
+    rms = channel_rms(study, model)
+    scale = np.ones(n)
+    for code, key in ((1, "sensors"), (2, "actuators")):
+        m = (target == code) & np.isin(mode, [MODES["bias"], MODES["offset"]])
+        scale[m] = rms[key][channel[m]]
+    value = np.where(target > 0, table.magnitude * scale, 0.0)
+    value = np.where(mode == MODES["stuck"], 0.0, value)
+    return dataclasses.replace(
+        table,
+        param=param,
+        kind=kind,
+        t1=t1,
+        target=target,
+        mode=mode,
+        channel=channel,
+        value=value,
+    )
+
+
+_RMS: dict = {}
+
+
+def channel_rms(study: Study, model) -> dict:
+    """Each sensor's and source's RMS value over one nominal, noise-free, healthy run of the
+    study's horizon (cached): what bias and offset magnitudes are relative to."""
+    from .._simulate.single import run_single
+
+    key = (model.name, repr(model.params), repr(model.sources), study.t_end, study.dt)
+    if key not in _RMS:
+        run = run_single(
+            model, (), t_end=study.t_end, dt=study.dt, threshold=np.inf, iso_thresholds=np.inf
+        )
+        tr = run.trajectory
+        if getattr(model, "detector_names", ()):
+            sensed = tr["readings"]
+        else:
+            sensed = np.concatenate([tr["x_meas"], tr["y_meas"]], axis=1)
+        _RMS[key] = {
+            "sensors": np.sqrt(np.mean(np.square(sensed), axis=0)),
+            "actuators": np.sqrt(np.mean(np.square(tr["u"]), axis=0)),
+        }
+    return _RMS[key]

@@ -27,7 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._detect.grid import grid_factors
-from .._scenario.faults import Faults, Scenario
+from .._scenario.faults import ChannelFaults, Faults, Scenario
 from .._scenario.noise import scenario_keys
 from .._simulate.config import Detector, SimConfig
 from .._simulate.defaults import default_max_step, default_window
@@ -127,9 +127,33 @@ def _chunk_kernel(model, arrays, config, detector):
     else:
         nch = model.n_states + model.n_inputs
         sigma = jnp.broadcast_to(level, (nch, level.shape[0]))
-    scenario = Scenario(plant, faults, sigma, arrays["key"])
+    scenario = Scenario(plant, faults, sigma, arrays["key"], *_channel_faults(arrays))
     summary, _ = simulate(model, scenario, config, detector)
     return summary
+
+
+def _channel_faults(arrays) -> tuple:
+    """``(process, sensor, actuator)`` of a pass's scenario: the sensor and actuator faults
+    where the chunk's arrays carry them (a static choice: a study without such targets runs
+    the parametric kernel), one slot per lane."""
+    out = [None]
+    for code, key in ((1, "sensor"), (2, "actuator")):
+        if f"{key}_target" not in arrays:
+            out.append(None)
+            continue
+        target = arrays[f"{key}_target"]
+        out.append(
+            ChannelFaults.lanes(
+                arrays["channel"],
+                arrays["mode"],
+                arrays["kind"],
+                arrays["value"],
+                arrays["onset"],
+                arrays["t1"],
+                target == code,
+            )
+        )
+    return tuple(out)
 
 
 def _device_kernel(model, arrays, config, detector, passes: int):
@@ -185,6 +209,7 @@ class Runner:
     detector: Detector
     size: int
     seed: int
+    targets: tuple[str, ...] = ("parameters",)  # the study's: which fault parts compile
 
     def run(self, table: ScenarioTable, lo: int, hi: int, index_offset: int = 0):
         """Scenarios [lo, hi) of ``table`` (at most ``size``), waiting for the result."""
@@ -220,12 +245,28 @@ class Runner:
             "t1": jnp.asarray(take(table.t1, np.nan), dt),
             "noise": jnp.asarray(take(table.noise, 0.0), dt),
             "scale": jnp.asarray(take(table.plant_scale, 1.0), dt),
+            **self._channel_arrays(table, take),
             # Keys outside the kernel: the seed is data, not part of what is compiled.
             "key": scenario_keys(
                 self.seed, np.arange(lo, lo + padded, dtype=np.int64) + index_offset
             ),
         }
         return _kernel(self.model, arrays, self.config, self.detector)
+
+    def _channel_arrays(self, table: ScenarioTable, take) -> dict:
+        """The sensor and actuator fault arrays of a study with such targets (else none)."""
+        parts = [k for k in ("sensors", "actuators") if k in self.targets]
+        if not parts:
+            return {}
+        dt = self.config.dtype
+        out = {
+            "channel": jnp.asarray(take(table.channel, -1), jnp.int32),
+            "mode": jnp.asarray(take(table.mode, -1), jnp.int32),
+            "value": jnp.asarray(take(table.value, 0.0), dt),
+        }
+        for k in parts:  # the same target codes; the key says which part compiles
+            out[f"{k[:-1]}_target"] = jnp.asarray(take(table.target, -1), jnp.int32)
+        return out
 
 
 def make_runner(study: Study, model, threshold: float, size: int) -> Runner:
@@ -251,4 +292,4 @@ def make_runner(study: Study, model, threshold: float, size: int) -> Runner:
         model = jax.tree.map(
             lambda a: a.astype(jnp.float32) if eqx.is_inexact_array(a) else a, model
         )
-    return Runner(model, config, detector, size, study.seed)
+    return Runner(model, config, detector, size, study.seed, study.targets)

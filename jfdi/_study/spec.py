@@ -40,6 +40,11 @@ _PLACE = {
     "magnitude": ("faults", "magnitude"),
     "onset": ("faults", "onset"),
     "drift_duration": ("faults", "drift_duration"),
+    "targets": ("faults", "targets"),
+    "sensors": ("faults", "sensors"),
+    "actuators": ("faults", "actuators"),
+    "sensor_modes": ("faults", "sensor_modes"),
+    "actuator_modes": ("faults", "actuator_modes"),
     "noise": ("noise", "sigma"),
     "uncertainty": ("uncertainty", "relative"),
     "uncertainty_distribution": ("uncertainty", "distribution"),
@@ -59,6 +64,9 @@ _TOP = {k for s, k in _PLACE.values() if not s} | set(_SECTIONS) | {"sources"}
 _REQUIRED = ("name", "model", "t_end", "dt")
 FORMS = ("measured", "parallel")
 KINDS = ("abrupt", "drift")
+TARGETS = ("parameters", "sensors", "actuators")
+SENSOR_MODES = ("bias", "gain", "stuck", "noise")
+ACTUATOR_MODES = ("gain", "offset", "stuck")
 DTYPES = ("float64", "float32")
 DISTRIBUTIONS = ("uniform", "normal")
 
@@ -167,6 +175,11 @@ _CHECKS = {
     "magnitude": _magnitude,
     "onset": _optional(lambda v: V.interval(v, low=0)),
     "drift_duration": _optional(lambda v: V.interval(v, low=0, low_open=True)),
+    "targets": lambda v: V.choices(v, TARGETS),
+    "sensors": _optional(_auto_or(V.names, "a list of sensor names", auto="all")),
+    "actuators": _optional(_auto_or(V.names, "a list of source names", auto="all")),
+    "sensor_modes": lambda v: V.choices(v, SENSOR_MODES),
+    "actuator_modes": lambda v: V.choices(v, ACTUATOR_MODES),
     "noise": _noise,
     "uncertainty": lambda v: V.number(v, low=0, high=1, high_open=True),
     "uncertainty_distribution": lambda v: V.choice(v, DISTRIBUTIONS),
@@ -221,6 +234,11 @@ class Study:
     magnitude: Any = (-0.5, -0.2, 0.2, 0.5)
     onset: tuple[float, float] | None = None  # default: [0.2 T, 0.6 T]
     drift_duration: tuple[float, float] | None = None  # default: [0.05 T, 0.3 T]
+    targets: tuple[str, ...] = ("parameters",)  # and/or "sensors", "actuators"
+    sensors: tuple[str, ...] | None = None  # None: all
+    actuators: tuple[str, ...] | None = None  # None: all
+    sensor_modes: tuple[str, ...] = ("bias", "gain", "stuck")
+    actuator_modes: tuple[str, ...] = ("gain", "stuck")
     noise: tuple[float, ...] = (0.0,)
     uncertainty: float = 0.0
     uncertainty_distribution: str = "uniform"
@@ -389,6 +407,7 @@ class Study:
             f["onset"] = list(self.onset)
         if self.drift_duration is not None:
             f["drift_duration"] = list(self.drift_duration)
+        f |= self._channel_faults_dict()
         d["faults"] = f
         d["noise"] = {"sigma": list(self.noise)}
         d["uncertainty"] = {
@@ -418,6 +437,24 @@ class Study:
         if self.sources:
             d["sources"] = dict(self.sources)
         return d
+
+    @property
+    def channel_targets(self) -> bool:
+        """Whether the study draws sensor or actuator faults."""
+        return self.targets != ("parameters",)
+
+    def _channel_faults_dict(self) -> dict:
+        """The ``[faults]`` keys of sensor and actuator faults, only where the study has them
+        (a parametric study's resolved file, and its hash, stay as they were)."""
+        if not self.channel_targets:
+            return {}
+        return {
+            "targets": list(self.targets),
+            "sensors": list(self.sensors) if self.sensors else "all",
+            "actuators": list(self.actuators) if self.actuators else "all",
+            "sensor_modes": list(self.sensor_modes),
+            "actuator_modes": list(self.actuator_modes),
+        }
 
     def to_toml(self) -> str:
         """The study as a TOML study file."""
@@ -497,6 +534,7 @@ def validate_against_model(study: Study, model) -> None:
     from .._scenario.faults import FaultSpec, check_faults
     from .._simulate.config import SimConfig
 
+    _validate_channel_targets(study, model)
     if study.dtype == "float32":
         _model_float32(study, model)
 
@@ -517,6 +555,27 @@ def validate_against_model(study: Study, model) -> None:
             f"{src}: detector.isolation_thresholds needs one value per state "
             f"({', '.join(model.state_names)})"
         )
+
+
+def _validate_channel_targets(study: Study, model) -> None:
+    """Sensor and actuator targets the model has: known names, and some to draw from."""
+    from .._scenario.faults import sensor_names
+
+    src = study.source
+    for key, allowed, what in (
+        ("sensors", sensor_names(model), "sensors"),
+        ("actuators", tuple(model.input_names), "sources"),
+    ):
+        for name in getattr(study, key) or ():
+            if name not in allowed:
+                raise JfdiInputError(
+                    f"{src}: faults.{key}: unknown {key[:-1]} {name!r} (model {model.name!r} "
+                    f"has {what} {', '.join(allowed) or 'none'})"
+                )
+        if f"{key}" in study.targets and not allowed:
+            raise JfdiInputError(
+                f"{src}: faults.targets: model {model.name!r} has no {what} to fault"
+            )
 
 
 def _model_float32(study: Study, model) -> None:

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from .._detect.isolation import Isolator
-from .._scenario.faults import DRIFT, PROFILE_LABELS
+from .._scenario.faults import DRIFT, MODE_LABELS, PROFILE_LABELS, TARGET_LABELS, sensor_names
 from .._simulate.status import STATUS
 from .generate import ScenarioTable
 
@@ -33,11 +33,10 @@ def chunk_frame(
     """Per-scenario rows of one chunk (see the README for the columns)."""
     import pandas as pd
 
-    names = model.parameter_names
     p = table.param[lo:hi]
     k = table.kind[lo:hi]
-    healthy = p < 0
-    fault = np.where(healthy, "none", np.asarray(names, object)[np.maximum(p, 0)])
+    healthy = table.healthy[lo:hi]
+    fault, target, mode = _fault_names(model, table, lo, hi)
     kind = np.where(healthy, "none", np.asarray(PROFILE_LABELS, object)[np.maximum(k, 0)])
     status = np.asarray(STATUS, object)[summary.status]
     ok = summary.status == 0
@@ -47,7 +46,7 @@ def chunk_frame(
     delay = np.where(detected & ~healthy, alarm - onset, np.nan)
     early = detected & ~healthy & (alarm < onset)  # a false alarm inside a faulty run
     cls = isolator.classify(summary.r_max, iso)
-    true_cls = isolator.true_class(p)
+    true_cls = isolator.true_class(p, table.target[lo:hi], table.channel[lo:hi])
     isolated = isolator.label(cls, detected)
     # The classes partition the parameters: the true parameter is in the isolated class
     # exactly when the isolated class is the true class.
@@ -75,6 +74,9 @@ def chunk_frame(
             "rd_final": summary.rd_final.astype(float),
         }
     )
+    if isolator.channels:  # a study with sensor or actuator faults (parametric: as before)
+        df.insert(2, "target", target.astype(str))
+        df.insert(3, "mode", mode.astype(str))
     for i, s in enumerate(model.state_names):
         df[f"r_max_{s}"] = summary.r_max[i].astype(float)
     for i, s in enumerate(model.state_names):
@@ -83,6 +85,22 @@ def chunk_frame(
     # halves the largest column.
     df["alarm_grid"] = list(summary.crossings.T.astype(np.float32))
     return df
+
+
+def _fault_names(model, table: ScenarioTable, lo: int, hi: int):
+    """Each scenario's ``fault`` (its parameter, sensor or source; ``none``), ``target``
+    (``parameter``, ``sensor``, ``actuator``, ``none``) and ``mode`` (``parameter``, a sensor
+    or actuator mode, ``none``)."""
+    p, tg = table.param[lo:hi], table.target[lo:hi]
+    ch, md = table.channel[lo:hi], table.mode[lo:hi]
+    fault = np.where(tg < 0, "none", np.asarray(model.parameter_names, object)[np.maximum(p, 0)])
+    for code, names in ((1, sensor_names(model)), (2, tuple(model.input_names))):
+        if names:
+            pick = np.asarray(names, object)[np.clip(ch, 0, len(names) - 1)]
+            fault = np.where(tg == code, pick, fault)
+    target = np.where(tg < 0, "none", np.asarray(TARGET_LABELS, object)[np.maximum(tg, 0)])
+    mode = np.where(md < 0, "none", np.asarray(MODE_LABELS, object)[np.maximum(md, 0)])
+    return fault, target, mode
 
 
 def chunk_parquet(model, isolator: Isolator, table, lo, hi, summary, iso, first=None):
