@@ -27,14 +27,11 @@ from __future__ import annotations
 import dataclasses
 import functools
 import itertools
-from typing import TYPE_CHECKING
 
 import sympy as sp
 
-from .structure import StructuralModel, mso_sets, overdetermined, structural_model
-
-if TYPE_CHECKING:
-    from .graph import BondGraph
+from .graph import BondGraph
+from .structure import StructuralModel, mso_sets, structural_model
 
 
 def D(q: sp.Symbol) -> sp.Symbol:
@@ -280,7 +277,10 @@ def _integral_form(sm: StructuralModel, residual, rates):
     # Signal denominators are multiplied out (a residual must not divide by a reading that
     # can be zero); parameter ones stay, so a junction ARR keeps its junction's units.
     pden, _ = den.as_independent(*movable, as_Mul=True)
-    num = sp.expand(num)
+    # A parameter factor common to every term scales the relation without making it
+    # sensitive to that parameter's fault (J·(dw/dt − a) = 0 is a − dw/dt = 0): drop it.
+    content, rest = sp.factor_terms(num).as_independent(*movable, as_Mul=True)
+    num = sp.expand(rest if content.free_symbols else num)
     r = num / pden
     dsyms = [D(q) for q in signals if num.has(D(q))]
     integrand, potential = sp.cancel(num / pden), sp.Integer(0)
@@ -409,27 +409,47 @@ def _describe(sm: StructuralModel, bg: BondGraph, sym) -> str:
     return f"the {'effort' if m[0] == 'e' else 'flow'} on bond [{b.source!r}, {b.target!r}]"
 
 
-def _unavailable(sm: StructuralModel, bg: BondGraph, detector: str) -> str:
-    junction, _ = bg.detector_site(detector)
-    j = sm.index(junction)
-    inc = {i: e.unknowns for i, e in enumerate(sm.equations)}
-    rest = frozenset(i for i in inc if i != j)
-    determined = set().union(*(inc[i] for i in overdetermined(rest, inc))) if rest else set()
-    # Unknowns the other relations leave free (not in their just- or overdetermined part).
+def _unavailable(sm: StructuralModel, bg: BondGraph, detector: str, msos) -> str:
+    """Why ``detector`` has no junction ARR: a variable its junction relation needs that no
+    other relation determines (the Dulmage–Mendelsohn underdetermined part of the others),
+    or, where the relation is structurally redundant, the derivative it cannot form."""
     from .structure import _matching
 
-    var_of, eq_of = _matching(rest, inc)
-    free_vars = [v for v in sorted(inc[j], key=str) if v not in eq_of and v not in determined]
-    missing = free_vars[0] if free_vars else sorted(inc[j], key=str)[0]
-    return (
-        f"its junction relation needs {_describe(sm, bg, missing)}, which is not measured and "
-        f"which no other relation determines from the detectors"
-    )
+    junction, _ = bg.detector_site(detector)
+    j, d = sm.index(junction), sm.index(detector)
+    if any(j in m and d in m for m in msos):
+        return (
+            "its junction relation is redundant, but every realisation needs a derivative "
+            "that cannot be formed from the readings (a second derivative, or one inside a "
+            "product)"
+        )
+    inc = {i: e.unknowns for i, e in enumerate(sm.equations) if i != j}
+    var_of, eq_of = _matching(list(inc), inc)
+    free = {v for q in inc for v in inc[q] if v not in eq_of}
+    todo = list(free)
+    while todo:  # variables reachable from a free one by alternating paths stay free
+        v = todo.pop()
+        for q, vs in inc.items():
+            if v in vs and q in var_of and var_of[q] not in free:
+                free.add(var_of[q])
+                todo.append(var_of[q])
+    missing = sorted((v for v in sm.equations[j].unknowns if v in free or v not in eq_of), key=str)
+    what = _describe(sm, bg, missing[0]) if missing else "a variable"
+    return f"its junction relation needs {what}, which no detector or other relation determines"
 
 
-def derive_arrs(bg: BondGraph) -> ArrSet:
-    """The ARR set of ``bg`` (see the module docstring)."""
-    return _derive(bg)
+def derive_arrs(model) -> ArrSet:
+    """The ARR set of a bond graph with detectors (see the module docstring).
+
+    - ``model``: a :class:`BondGraph`, a compiled bond graph model (its ``graph``), a built-in
+      model name or a model file path.
+    """
+    from .library import load_bond_graph
+
+    if not isinstance(model, BondGraph):
+        graph = getattr(model, "graph", None)
+        model = graph if isinstance(graph, BondGraph) else load_bond_graph(model)
+    return _derive(model)
 
 
 @functools.lru_cache(maxsize=32)
@@ -458,17 +478,25 @@ def _derive(bg: BondGraph) -> ArrSet:
             if best is not None:
                 break
         if best is None:
-            unavailable[d] = _unavailable(sm, bg, d)
+            unavailable[d] = _unavailable(sm, bg, d, msos)
         else:
             arrs.append(best)
     pool: list[ARR] = []
     for mso in msos:
+        # Of its residual equations, the realisation that smooths and integrates least and
+        # reads the fewest parameters: an integrated variable whose rate a parameter scales
+        # would make the residual that parameter times a parameter-free relation, in which
+        # a fault of it cancels (an accelerometer against an encoder: a − dw/dt = 0).
+        dets = sorted(sm.equations[i].name for i in mso if sm.equations[i].kind == "sensor")
+        options = []
         for r_idx in _candidates(sm, mso):
             got = realize(sm, mso, r_idx)
             if got is not None:
-                dets = sorted(sm.equations[i].name for i in mso if sm.equations[i].kind == "sensor")
-                pool.append(_make(sm, "+".join(dets), mso, r_idx, got))
-                break
+                options.append(_make(sm, "+".join(dets), mso, r_idx, got))
+                if _cost(options[-1])[:2] == (0, 0):
+                    break  # nothing smoothed or integrated: the relation itself
+        if options:
+            pool.append(min(options, key=lambda a: (*_cost(a)[:2], len(a.parameters))))
     target = _isolable([a.parameters for a in [*arrs, *pool]], names)
     have = _isolable([a.parameters for a in arrs], names)
     used_names = {a.name for a in arrs}
@@ -566,29 +594,34 @@ def numeric_arr_signatures(bg: BondGraph, n_samples: int = 5, seed: int = 0) -> 
 
     arrs = compiled_arrs(bg)
     names = sorted(p for p, e in bg.elements.items() if e.value is not None)
-    values = {p: float(bg.elements[p].value) for p in names}
+    values_of = {p: float(bg.elements[p].value) for p in names}
     sm = derive_arrs(bg).model
     signals = [*sm.readings, *(f"u_{n}" for n in sm.inputs), *(f"D_u_{n}" for n in sm.inputs)]
     signals += [f"S_{n}" for n in sm.readings]
     rng = np.random.default_rng(seed)
     out = {}
     for a in arrs:
+        parts = {"g": a.integrand, "phi": a.potential}
+        parts |= {f"rate:{v}": h for v, h in zip(a.variables, a.rates, strict=True)}
+        parts |= {f"shift:{v}": c for v, c in zip(a.variables, a.shifts, strict=True)}
+
+        def values(p, env, parts=parts):
+            return {k: jnp.asarray(fn(env | p), float) for k, fn in parts.items()}
+
+        jac_fn = jax.jit(jax.jacfwd(values))  # one trace per ARR, every sample reuses it
         touched: dict[str, set] = {}
         for around in (True, False):
             for _ in range(n_samples):
                 env = {s: jnp.asarray(rng.standard_normal()) for s in [*signals, *a.variables]}
                 scale = np.exp(rng.uniform(-0.5, 0.5, len(names)))
                 p0 = {
-                    p: jnp.asarray((values[p] if around else 1.0) * scale[j])
+                    p: jnp.asarray((values_of[p] if around else 1.0) * scale[j])
                     for j, p in enumerate(names)
                 }
-                parts = {"g": a.integrand, "phi": a.potential}
-                parts |= {f"rate:{v}": h for v, h in zip(a.variables, a.rates, strict=True)}
-                parts |= {f"shift:{v}": c for v, c in zip(a.variables, a.shifts, strict=True)}
-                for key, fn in parts.items():
-                    jac = jax.jacfwd(lambda p, fn=fn, env=env: jnp.asarray(fn(env | p), float))(p0)
+                jac = jac_fn(p0, env)
+                for key in parts:
                     for p in names:
-                        d = np.asarray(jac[p])
+                        d = np.asarray(jac[key][p])
                         if np.any((d != 0) & ~np.isnan(d)):
                             touched.setdefault(key, set()).add(p)
         deps = touched.get("g", set()) | touched.get("phi", set())
