@@ -186,7 +186,7 @@ def _pipeline(model, scenario: Scenario, config: SimConfig, detector: Detector):
     )
     sensor = None
     if scenario.sensor is not None:  # static: without it the loop carries no held values
-        sensor = SensorFaultPart(_lanes(scenario.sensor, batch, dtype), channels)
+        sensor = SensorFaultPart.of(_lanes(scenario.sensor, batch, dtype), channels)
     if sensed:
         sensors = Sensors(dynamics, [], [], key, dt, config.noise, sig_d, nominal, sensor)
     else:
