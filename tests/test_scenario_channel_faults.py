@@ -251,3 +251,11 @@ def test_signatures_against_simulation(drive, kind):
         assert _lit(tr, healthy, "arr", list(arrs)) == sig["arr"], name
         hit = np.abs(tr["R_d"]).max() > 100 * np.abs(healthy["R_d"]).max() + 1e-7
         assert hit == (sig["energy"] == ["R_d"]), name
+
+
+def test_single_run_names_channel_fault_classes(drive):
+    """A run with a sensor or actuator fault is isolated over every fault kind: a weakened
+    supply lands in Va's class (shared with Ra: the same state residual)."""
+    spec = [FaultSpec.parse("Va:gain=-0.2@1")]
+    run = jfdi.run_single(drive, spec, t_end=2.0, dt=2e-3)
+    assert run.detected and run.isolated == frozenset({"Ra", "Va"})

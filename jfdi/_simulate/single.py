@@ -283,7 +283,10 @@ def _single_run(model, faults, summary, traj, threshold: float, iso_thresholds) 
     """Lane 0 of a batch's summary and trajectories as a :class:`SingleRun`."""
     traj = {k: np.asarray(v)[..., 0] for k, v in traj.items()}
     table = isolation_table(model)
-    isolator = Isolator.of(table, model.parameter_names)
+    if all(f.parametric for f in faults):
+        isolator = Isolator.of(table, model.parameter_names)
+    else:  # a sensor or actuator fault: the classes over every fault kind
+        isolator = Isolator.with_channels(table, model)
     iso = np.broadcast_to(np.asarray(iso_thresholds, float), (model.n_states,))
     alarm = float(summary.alarm[0])
     r_max = np.asarray(summary.r_max)[:, :1]
