@@ -93,7 +93,9 @@ def _parser() -> argparse.ArgumentParser:
         default=[],
         type=V.arg(_fault, str),
         metavar="SPEC",
-        help="PARAM=VALUE@T0 (abrupt) or PARAM=VALUE@T0:T1 (drift); repeatable",
+        help="PARAM=VALUE@T0 (abrupt) or PARAM=VALUE@T0:T1 (drift); a sensor or actuator: "
+        "NAME:MODE=VALUE@T0[:T1] (modes bias, gain, noise / gain, offset) or NAME:stuck@T0; "
+        "repeatable",
     )
     s.add_argument(
         "--noise",
@@ -213,7 +215,7 @@ def _detect_parser(sub) -> None:
 
 def _fault(s: str) -> str:
     """A ``--fault`` spec, checked by the study files' rule (names, finite numbers)."""
-    V.fault_spec(s)
+    V.any_fault_spec(s)
     return s
 
 

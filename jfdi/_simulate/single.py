@@ -149,13 +149,22 @@ class SingleRun:
         atomic_write_text(path, "\n".join(lines) + "\n")
 
 
-def _healthy_replicates(model, noise, seed: int, n: int, n_slots: int) -> list:
+def _healthy_replicates(model, noise, seed: int, n: int, like) -> list:
     """``n`` healthy scenarios with the same noise σ and other seeds (seed + 1, index i), with
-    ``n_slots`` inactive fault slots (the shapes of the scenario they run beside)."""
+    the inactive fault slots of scenario ``like`` (the shapes of the scenario they run
+    beside: its parametric, sensor and actuator slots)."""
     out = []
     for i in range(n):
         h = make_scenario(model, (), noise=noise, seed=seed + 1, index=i)
-        out.append(eqx.tree_at(lambda s: s.faults, h, make_faults(model, (), n_slots)))
+        h = eqx.tree_at(lambda s: s.faults, h, make_faults(model, (), like.faults.n))
+        for part in ("sensor", "actuator"):
+            f = getattr(like, part)
+            if f is not None:
+                off = eqx.tree_at(lambda g: g.active, f, jnp.zeros_like(f.active))
+                h = eqx.tree_at(
+                    lambda s, p=part: getattr(s, p), h, off, is_leaf=lambda v: v is None
+                )
+        out.append(h)
     return out
 
 
@@ -237,7 +246,7 @@ def run_single(
     lanes = [scenario]
     if calibrate:
         nrep = replicates if config.noise else 1
-        lanes += _healthy_replicates(model, noise, seed, nrep, scenario.faults.n)
+        lanes += _healthy_replicates(model, noise, seed, nrep, scenario)
     batch = stack_scenarios(lanes)
 
     def run(thr):
@@ -274,7 +283,10 @@ def _single_run(model, faults, summary, traj, threshold: float, iso_thresholds) 
     """Lane 0 of a batch's summary and trajectories as a :class:`SingleRun`."""
     traj = {k: np.asarray(v)[..., 0] for k, v in traj.items()}
     table = isolation_table(model)
-    isolator = Isolator.of(table, model.parameter_names)
+    if all(f.parametric for f in faults):
+        isolator = Isolator.of(table, model.parameter_names)
+    else:  # a sensor or actuator fault: the classes over every fault kind
+        isolator = Isolator.with_channels(table, model)
     iso = np.broadcast_to(np.asarray(iso_thresholds, float), (model.n_states,))
     alarm = float(summary.alarm[0])
     r_max = np.asarray(summary.r_max)[:, :1]
