@@ -21,7 +21,7 @@ import numpy as np
 from ._errors import JfdiInputError
 from ._io import atomic_write_bytes, atomic_write_text, writable_folder
 
-FAMILIES = ("energy", "state")
+FAMILIES = ("energy", "state", "arr")
 REPLICATES = 16  # healthy calibration runs with noise (jfdi simulate's number)
 
 
@@ -98,21 +98,26 @@ def _finite(v):
 
 def parse_thresholds(model, given) -> dict:
     """``{family: value}`` (``energy``: J; ``state``: one number or one per state) checked
-    into ``{"energy": float, "state": tuple per state}`` (missing families absent)."""
+    into ``{"energy": float, "state": tuple per state}`` (missing families absent); a
+    sensed model's ``arr``: one number or one per ARR."""
     out = {}
+    arrs = _arr_names(model)
     for family, v in dict(given or {}).items():
         if family not in FAMILIES:
             raise JfdiInputError(
                 f"--threshold: unknown family {family!r} (families: {', '.join(FAMILIES)})"
             )
         vals = list(v) if isinstance(v, list | tuple | np.ndarray) else [v]
-        if family == "state" and len(vals) == 1:
-            vals = vals * model.n_states
-        want = 1 if family == "energy" else model.n_states
+        if family == "arr" and not arrs:
+            raise JfdiInputError(f"--threshold arr: model {model.name!r} has no ARRs")
+        each = ("ARR", arrs) if family == "arr" else ("state", tuple(model.state_names))
+        if family != "energy" and len(vals) == 1:
+            vals = vals * len(each[1])
+        want = 1 if family == "energy" else len(each[1])
         if len(vals) != want:
             raise JfdiInputError(
-                f"--threshold {family}: needs one number or {want} (one per state "
-                f"{', '.join(model.state_names)}), got {len(vals)}"
+                f"--threshold {family}: needs one number or {want} (one per {each[0]} "
+                f"{', '.join(each[1])}), got {len(vals)}"
             )
         for x in vals:
             if isinstance(x, bool) or not isinstance(x, int | float | np.floating | np.integer):
@@ -121,6 +126,15 @@ def parse_thresholds(model, given) -> dict:
                 raise JfdiInputError(f"--threshold {family}: must be a positive number (got {x})")
         out[family] = float(vals[0]) if family == "energy" else tuple(float(x) for x in vals)
     return out
+
+
+def _arr_names(model) -> tuple[str, ...]:
+    """A sensed model's ARR names (lane order); ``()`` without detectors."""
+    if not getattr(model, "detector_names", ()):
+        return ()
+    from ._bondgraph.arrs import derive_arrs
+
+    return derive_arrs(model).names
 
 
 def _study_thresholds(study, model, rec):
@@ -181,21 +195,31 @@ def _calibrated(model, rec, sigma, window, form, bias):
     ok = np.asarray(healthy.status) == 0
     if not ok.any():
         raise JfdiInputError(f"{rec.source}: every healthy calibration run failed; check dt")
+    arr = None
+    if rec.sensed:
+        from ._replay.sensed import arr_thresholds
+
+        arr = arr_thresholds(np.asarray(healthy.arr_max)[:, ok]) if healthy.arr_max.size else ()
+    if not np.all(np.isfinite(np.asarray(healthy.score)[ok])):  # no energy family
+        return math.nan, (math.nan,) * model.n_states, arr, _CALIBRATED.format(n=n)
     cal = calibrate_thresholds(
         np.asarray(healthy.score)[ok],
         np.asarray(healthy.r_max)[:, ok],
         np.asarray(healthy.x_max)[:, ok],
         np.asarray(healthy.energy_in)[ok],
     )
-    how = (
-        f"calibrated on {n} healthy simulation(s) of the record's horizon, inputs and initial "
-        "state at the noise estimated from its first samples (jfdi simulate's rule)"
-    )
-    return cal.detection, cal.isolation, how
+    return cal.detection, cal.isolation, arr, _CALIBRATED.format(n=n)
+
+
+_CALIBRATED = (
+    "calibrated on {n} healthy simulation(s) of the record's horizon, inputs and initial "
+    "state at the noise estimated from its first samples (jfdi simulate's rule)"
+)
 
 
 def _thresholds(model, rec, sigma, study, given, window, form, bias):
-    """(detection threshold, isolation thresholds, calibration dict, settings)."""
+    """(detection threshold, isolation thresholds, ARR thresholds (``()`` without detectors),
+    calibration dict, settings)."""
     given = parse_thresholds(model, given)
     settings = {"window": window, "form": form, "bias": bias}
     how = []
@@ -212,17 +236,19 @@ def _thresholds(model, rec, sigma, study, given, window, form, bias):
         settings["window"] = default_window(rec.horizon)
     thr = given.get("energy", thr)
     iso = given.get("state", iso)
+    arr = given.get("arr", None if rec.sensed else ())
     if given:
         how.append("given: " + ", ".join(sorted(given)))
-    if thr is None or iso is None:
-        c_thr, c_iso, text = _calibrated(
+    if thr is None or iso is None or arr is None:
+        c_thr, c_iso, c_arr, text = _calibrated(
             model, rec, sigma, settings["window"], settings["form"], settings["bias"]
         )
         thr, iso = c_thr if thr is None else thr, c_iso if iso is None else iso
+        arr = c_arr if arr is None else arr
         how.append(text)
     if study is None and not given:
         method = "calibrated"
-    elif len(given) == 2:
+    elif len(given) == (3 if rec.sensed else 2):
         method = "given"
     else:
         method = "study" if study is not None else "given+calibrated"
@@ -232,12 +258,70 @@ def _thresholds(model, rec, sigma, study, given, window, form, bias):
         "energy": thr,
         "state": dict(zip(model.state_names, iso, strict=True)),
     }
-    return thr, iso, calibration, settings
+    if rec.sensed:
+        calibration["arr"] = dict(zip(_arr_names(model), arr, strict=True))
+    return thr, iso, tuple(arr), calibration, settings
 
 
-def _initial_state(rec, sigma) -> np.ndarray:
+def _replay_record(play, rec, detector, sigma):
+    """``(summary, max|arr| per ARR, trajectory)`` of the residual families over ``rec``."""
+    if rec.sensed:
+        from ._replay.sensed import replay_sensed
+
+        return replay_sensed(play, rec.readings, _sample_inputs(play, rec), rec.dt, detector, sigma)
+    from ._replay.loop import replay
+
+    u = _sample_inputs(play, rec)
+    summary, traj = replay(play, rec.states, rec.outputs, u, rec.dt, detector, sigma)
+    return summary, np.zeros(0), traj
+
+
+def _alarm(families) -> float | None:
+    """The detection alarm: the energy family's; a sensed model's, the earlier of the energy
+    and the ARR families' (the state family only isolates)."""
+    times = [families[f]["alarm"] for f in ("energy", "arr") if f in families]
+    times = [t for t in times if t is not None]
+    return min(times) if times else None
+
+
+def _isolate(model, summary, arr_max, iso, arr_thr):
+    """(pattern, isolated class as a set or ``None``): a sensed model's ARRs over their
+    thresholds against the ARR signatures, else the isolation residuals' states against the
+    isolation table."""
+    if getattr(model, "detector_names", ()):
+        from ._replay.sensed import arr_isolator
+
+        isolator, names = arr_isolator(model)
+        values, thresholds = np.asarray(arr_max), np.asarray(arr_thr)
+    else:
+        from ._bondgraph.signatures import isolation_table
+        from ._detect.isolation import Isolator
+
+        isolator = Isolator.of(isolation_table(model), model.parameter_names)
+        names, values, thresholds = model.state_names, np.asarray(summary.r_max), np.asarray(iso)
+    cls = int(isolator.classify(values[:, None], thresholds)[0])
+    pattern = tuple(s for s, r, v in zip(names, values, thresholds, strict=True) if r > v)
+    return pattern, isolator.class_set(cls)
+
+
+def _measured(model, rec, traj) -> dict:
+    """t and the measured states (a sensed model: those its readings rebuild) for the
+    figure."""
+    if not rec.sensed:
+        return {"t": rec.t, **{s: rec.states[i] for i, s in enumerate(model.state_names)}}
+    if "x_meas" not in traj or traj["x_meas"].shape[1] == 0:
+        return {"t": rec.t}
+    return {"t": rec.t, **{s: traj["x_meas"][:, i] for i, s in enumerate(model.state_names)}}
+
+
+def _initial_state(model, rec, sigma) -> np.ndarray:
     """The record's first state: the first sample when noise-free, else a local quadratic
-    fit over the first 21 samples (what healthy calibration runs start from)."""
+    fit over the first 21 samples (what healthy calibration runs start from); a sensed
+    model's, rebuilt from its readings."""
+    if rec.sensed:
+        from ._replay.sensed import rebuilt_initial_state
+
+        return rebuilt_initial_state(model, rec, sigma)
     n = rec.states.shape[0]
     if not np.any(sigma[:n] > 0):
         return rec.states[:, 0].copy()
@@ -271,7 +355,16 @@ def _model(model):
 def _residual_frame(model, rec, traj):
     import pandas as pd
 
-    cols = {"t": rec.t, "R_d": traj["R_d"]}
+    cols = {"t": rec.t}
+    if "R_d" in traj:
+        cols |= _state_columns(model, traj)
+    for i, a in enumerate(_arr_names(model) if rec.sensed else ()):
+        cols[f"arr_{a}"] = traj["arr"][:, i]
+    return pd.DataFrame(cols)
+
+
+def _state_columns(model, traj) -> dict:
+    cols = {"R_d": traj["R_d"]}
     for i, s in enumerate(model.state_names):
         cols[f"r_{s}"] = traj["r"][:, i]
     for i, s in enumerate(model.state_names):
@@ -279,7 +372,7 @@ def _residual_frame(model, rec, traj):
     cols["score"] = traj["score"]
     for i, s in enumerate(model.state_names):
         cols[f"r_max_{s}"] = traj["r_max"][:, i]
-    return pd.DataFrame(cols)
+    return cols
 
 
 def _stamp(rec, t_rel: float) -> float | None:
@@ -289,12 +382,32 @@ def _stamp(rec, t_rel: float) -> float | None:
     return float(rec.t[int(round(t_rel / rec.dt))])
 
 
-def _families(model, rec, summary, traj, thr, iso):
+def _first_over(rec, r, thresholds) -> float | None:
+    """The record's time of the first sample where any |r_i| (sample, i) exceeds its
+    threshold (``None``: never)."""
+    if r.shape[1] == 0:
+        return None
+    over = np.any(np.abs(r) > np.asarray(thresholds)[None, :], axis=1)
+    return float(rec.t[int(np.argmax(over))]) if over.any() else None
+
+
+def _arr_family(model, rec, arr_max, traj, arr_thr) -> dict:
+    """The ARR family: alarm (the first |arr| over its threshold), score (max|arr|) and
+    threshold, per ARR."""
+    names = _arr_names(model)
+    return {
+        "alarm": _first_over(rec, traj["arr"], arr_thr),
+        "score": {a: float(v) for a, v in zip(names, arr_max, strict=True)},
+        "threshold": {a: float(v) for a, v in zip(names, arr_thr, strict=True)},
+    }
+
+
+def _families(model, rec, summary, traj, thr, iso, arr_max=None, arr_thr=()):
     names = model.state_names
-    over = np.any(np.abs(traj["r"]) > np.asarray(iso)[None, :], axis=1) if names else None
-    state_alarm = None
-    if over is not None and over.any():
-        state_alarm = float(rec.t[int(np.argmax(over))])
+    arr = {"arr": _arr_family(model, rec, arr_max, traj, arr_thr)} if rec.sensed else {}
+    if rec.sensed and "R_d" not in traj:
+        return arr
+    state_alarm = _first_over(rec, traj["r"], iso) if names else None
     return {
         "energy": {
             "alarm": _stamp(rec, float(summary.alarm)),
@@ -306,7 +419,7 @@ def _families(model, rec, summary, traj, thr, iso):
             "score": {s: float(v) for s, v in zip(names, summary.r_max, strict=True)},
             "threshold": {s: float(v) for s, v in zip(names, iso, strict=True)},
         },
-    }
+    } | arr
 
 
 def _identification(model, rec, cls_set, alarm, sigma, onset_window, fit_window):
@@ -336,7 +449,12 @@ def _identification(model, rec, cls_set, alarm, sigma, onset_window, fit_window)
         "onset_window": onset_window,
         "fit_window": fit_window,
     }
-    return {e.parameter: e for e in est}, info, fitted_channels(rec, est[0])
+    fitted = fitted_channels(rec, est[0])
+    if rec.sensed:  # the fitted readings as the states they rebuild (the figure's)
+        from ._identify.recorded import rebuilt_states
+
+        fitted["channels"] = rebuilt_states(model, fitted["channels"])
+    return {e.parameter: e for e in est}, info, fitted
 
 
 def detect(
@@ -376,10 +494,8 @@ def detect(
     import jax.numpy as jnp
 
     from . import _validate as V
-    from ._bondgraph.signatures import isolation_table
-    from ._detect.isolation import Isolator, class_label
+    from ._detect.isolation import class_label
     from ._replay.inputs import RecordedInputs
-    from ._replay.loop import replay
     from ._replay.noise import ESTIMATOR, lead_sigma
     from ._replay.recording import channel_names, read_recording
     from ._simulate.config import Detector
@@ -394,8 +510,8 @@ def detect(
         except V.Invalid as e:
             raise JfdiInputError(f"window: {e}") from None
     sigma = lead_sigma(rec.channels)
-    play = RecordedInputs.of(model, rec, x0=_initial_state(rec, sigma))
-    thr, iso, calibration, settings = _thresholds(
+    play = RecordedInputs.of(model, rec, x0=_initial_state(model, rec, sigma))
+    thr, iso, arr_thr, calibration, settings = _thresholds(
         play, rec, sigma, study, thresholds, window, form, bias_correction
     )
     detector = Detector(
@@ -405,15 +521,11 @@ def detect(
         form=settings["form"],
         bias_correction=settings["bias"],
     )
-    summary, traj = replay(
-        play, rec.states, rec.outputs, _sample_inputs(play, rec), rec.dt, detector, sigma
-    )
-    alarm = _stamp(rec, float(summary.alarm))
-    isolator = Isolator.of(isolation_table(model), model.parameter_names)
-    cls = int(isolator.classify(np.asarray(summary.r_max)[:, None], np.asarray(iso))[0])
-    hits = zip(model.state_names, summary.r_max, iso, strict=True)
-    pattern = tuple(s for s, r, v in hits if r > v)
-    cls_set = isolator.class_set(cls) if alarm is not None else None
+    summary, arr_max, traj = _replay_record(play, rec, detector, sigma)
+    families = _families(model, rec, summary, traj, thr, iso, arr_max, arr_thr)
+    alarm = _alarm(families)
+    pattern, cls_set = _isolate(model, summary, arr_max, iso, arr_thr)
+    cls_set = cls_set if alarm is not None else None
     isolated = None if alarm is None else ("unknown" if cls_set is None else class_label(cls_set))
     estimate, ident, fitted = ({}, {"skipped": "not asked"}, None)
     if identify:
@@ -428,7 +540,7 @@ def detect(
         alarm=alarm,
         isolated=isolated,
         pattern=pattern,
-        families=_families(model, rec, summary, traj, thr, iso),
+        families=families,
         estimate=estimate,
         identification=ident,
         calibration=calibration,
@@ -440,7 +552,7 @@ def detect(
         ignored_columns=rec.ignored,
         settings=settings,
         residuals=_residual_frame(model, rec, traj),
-        measured={"t": rec.t, **{s: rec.states[i] for i, s in enumerate(model.state_names)}},
+        measured=_measured(model, rec, traj),
         fitted=fitted,
     )
     if out is not None:

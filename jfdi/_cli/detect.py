@@ -45,10 +45,16 @@ def detect_command(args) -> int:
         fit_window=args.fit_window,
         onset_window=args.onset_window,
     )
-    e = det.families["energy"]
     print(f"model {det.model}: {len(det.residuals)} samples of {det.source}")
     print(f"thresholds: {det.calibration['description']}")
-    print(f"detection threshold: {e['threshold']:.6g} J; max |R_d| = {e['score']:.6g} J")
+    e = det.families.get("energy")
+    if e is not None:
+        print(f"detection threshold: {e['threshold']:.6g} J; max |R_d| = {e['score']:.6g} J")
+    a = det.families.get("arr")
+    if a is not None:
+        over = [n for n, v in a["score"].items() if v > a["threshold"][n]]
+        first = "no alarm" if a["alarm"] is None else f"alarm at t = {a['alarm']:.6g} s"
+        print(f"ARR family: {first}; over their thresholds: {{{', '.join(over)}}}")
     if not det.detected:
         print("no alarm")
     else:

@@ -65,6 +65,9 @@ class Window(eqx.Module):
       ``mask``: (sample,) 1 for samples that count, 0 for padding.
     - ``scale``: (state,) the initial state's unit in the unknowns.
     - ``dt``: the sample period; ``substeps``: RK4 steps per sample.
+    - ``sensed``: the channels are a sensed model's detector readings (the plant's, noise-free)
+      instead of states and outputs; ``x_start``: the initial state the fit starts from
+      (default: the first measured state).
     """
 
     model: AbstractPortHamiltonian
@@ -74,6 +77,8 @@ class Window(eqx.Module):
     scale: Float[Array, " state"]
     dt: float = eqx.field(static=True)
     substeps: int = eqx.field(static=True, default=1)
+    sensed: bool = eqx.field(static=True, default=False)
+    x_start: Float[Array, " state"] | None = None
 
     @property
     def n_samples(self) -> int:
@@ -106,21 +111,28 @@ def predict(w: Window, index: Int[Array, ""], value, onset, x0) -> Float[Array, 
     events = [jnp.asarray(e, dtype) for e in model.input_jump_times()]
     plant = RK4Plant(dyn, events, dt, (), w.substeps, n_steps, n_steps * w.dt)
     zeros = [jnp.zeros((), dtype)]
-    sensors = Sensors(
-        dyn, zeros * model.n_states, zeros * model.n_inputs, jnp.zeros((2,), jnp.uint32), dt, False
-    )
+    key = jnp.zeros((2,), jnp.uint32)
+    if w.sensed:
+        d = zeros * len(model.detector_names)
+        sensors = Sensors(dyn, [], [], key, dt, False, d, nominal)
+    else:
+        sensors = Sensors(dyn, zeros * model.n_states, zeros * model.n_inputs, key, dt, False)
+
+    def channels(x, k):
+        xk, yk, _, rk, _ = sensors.observe(x, k, [])
+        return jnp.stack(rk if w.sensed else xk + yk)
+
     state, flags, _ = plant.init([x0[i] for i in range(model.n_states)])
-    xm, ym, _ = sensors.measure(plant.states(state), jnp.asarray(0, jnp.int32), [])
+    first = channels(plant.states(state), jnp.asarray(0, jnp.int32))
 
     def body(s, inp):
         k, flag = inp
         s = plant.step(s, k, flag)
-        xk, yk, _ = sensors.measure(plant.states(s), k, [])
-        return s, jnp.stack(xk + yk)
+        return s, channels(plant.states(s), k)
 
     ks = jnp.arange(1, n_steps + 1, dtype=jnp.int32)
     _, rest = jax.lax.scan(body, state, (ks, flags))
-    return jnp.concatenate([jnp.stack(xm + ym)[None], rest]).T
+    return jnp.concatenate([first[None], rest]).T
 
 
 def _residuals(y, args) -> Float[Array, " n"]:
@@ -156,7 +168,9 @@ def cost(y, w: Window, index, onset) -> Float[Array, ""]:
 
 
 def start(w: Window) -> Float[Array, " p"]:
-    """Unknowns at the nominal value and the window's first measured state."""
+    """Unknowns at the nominal value and the window's first measured state (``x_start``)."""
+    if w.x_start is not None:
+        return jnp.concatenate([jnp.ones((1,)), w.x_start / w.scale])
     n = w.model.n_states
     return jnp.concatenate([jnp.ones((1,)), w.meas[:n, 0] / w.scale])
 

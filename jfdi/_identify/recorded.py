@@ -121,7 +121,13 @@ def window_of(model, rec: Recording, start: int, end: int, sigma, x0=None) -> F.
     shifted = RecordedInputs.of(model, rec, x0).shifted(start * rec.dt)
     meas = rec.channels[:, start : end + 1]
     n = model.n_states
-    scale = np.max(np.abs(meas[:n]), axis=1) if n else np.zeros(0)
+    x_start = None
+    if rec.sensed:
+        states = rebuilt_states(model, meas)
+        x_start = jnp.asarray(states[:, 0])
+    else:
+        states = meas[:n]
+    scale = np.max(np.abs(states), axis=1) if n else np.zeros(0)
     scale = np.where(scale > 0, scale, 1.0)
     # Padded (mask 0) to a multiple of BUCKET samples: windows of nearly equal length share
     # one compiled fit.
@@ -137,6 +143,19 @@ def window_of(model, rec: Recording, start: int, end: int, sigma, x0=None) -> F.
         jnp.asarray(scale),
         float(rec.dt),
         substeps(rec.dt),
+        rec.sensed,
+        x_start,
+    )
+
+
+def rebuilt_states(model, readings) -> np.ndarray:
+    """(state, sample): the states a sensed model's ``readings`` (detector, sample) rebuild
+    with its nominal parameters; a state no reading determines stays at its initial value."""
+    rebuilt = model.reconstruct_lanes([jnp.asarray(r) for r in readings], model.params)
+    x0 = np.asarray(model.x0, float)
+    m = readings.shape[1]
+    return np.stack(
+        [np.full(m, x0[i]) if v is None else np.asarray(v, float) for i, v in enumerate(rebuilt)]
     )
 
 

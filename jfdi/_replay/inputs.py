@@ -151,3 +151,50 @@ class RecordedInputs(AbstractPortHamiltonian):
 
     def structural_signatures(self):
         return self.base.structural_signatures()
+
+    # -- a sensed model's detectors (the base model's; the inputs' rates are this model's) --
+
+    @property
+    def detector_names(self) -> tuple[str, ...]:
+        return getattr(self.base, "detector_names", ())
+
+    @property
+    def detector_noise(self) -> tuple[float, ...]:
+        return self.base.detector_noise
+
+    @property
+    def detector_derivative(self) -> tuple[bool, ...]:
+        return self.base.detector_derivative
+
+    @property
+    def state_detectors(self) -> tuple:
+        return self.base.state_detectors
+
+    @property
+    def energy_params(self) -> tuple[str, ...]:
+        return self.base.energy_params
+
+    @property
+    def program(self):
+        return self.base.program
+
+    @property
+    def reconstructable(self) -> tuple[bool, ...]:
+        return self.base.reconstructable
+
+    def detector_lanes(self, xs, us, params=None, us_dot=None) -> list:
+        return self.base.detector_lanes(xs, us, self._p(params), us_dot)
+
+    def reconstruct_lanes(self, readings, params=None) -> list:
+        return self.base.reconstruct_lanes(readings, self._p(params))
+
+    def input_rates(self, t) -> list:
+        """The played inputs' time derivatives at ``t`` (a recorded source: the slope of its
+        linear interpolation), by ``jax.jvp``."""
+        if not self.input_names:
+            return []
+        t = jnp.asarray(t)
+        if not jnp.issubdtype(t.dtype, jnp.floating):
+            t = t.astype(self.x0.dtype)
+        _, du = jax.jvp(lambda s: self.inputs(s), (t,), (jnp.ones_like(t),))
+        return list(du)

@@ -1,7 +1,7 @@
 """Recorded measurements: a table (CSV, Parquet or a pandas DataFrame) with a time column ``t``
 and one column per measured channel, as ``jfdi simulate --out F.csv`` writes them: the state
-names and the port outputs ``y_<source>``; a column ``u_<source>`` gives that source's
-recorded input. Other columns are ignored (and listed).
+names and the port outputs ``y_<source>`` (a sensed model: its detectors' names); a column
+``u_<source>`` gives that source's recorded input. Other columns are ignored (and listed).
 
 Every check happens here, before anything is computed or written: a missing channel, an empty
 or non-numeric cell, a non-finite number, a time column that is not strictly increasing or not
@@ -35,6 +35,8 @@ class Recording:
       the measured port outputs y in the model's source order.
     - ``inputs``: recorded source inputs by source name (sample,), for the ``u_*`` columns.
     - ``ignored``: the other columns, sorted; ``source``: the data's name in messages.
+    - ``readings``: a sensed model's detector readings (detector, sample), the measured
+      channels (``states`` and ``outputs`` then have no rows); ``None`` without detectors.
     """
 
     t: np.ndarray
@@ -44,6 +46,11 @@ class Recording:
     inputs: dict
     ignored: tuple[str, ...]
     source: str
+    readings: np.ndarray | None = None
+
+    @property
+    def sensed(self) -> bool:
+        return self.readings is not None
 
     @property
     def n_samples(self) -> int:
@@ -56,12 +63,18 @@ class Recording:
 
     @property
     def channels(self) -> np.ndarray:
-        """(channel, sample): the states, then the port outputs (the order noise σ uses)."""
+        """(channel, sample): the states, then the port outputs (the order noise σ uses); a
+        sensed model's readings."""
+        if self.readings is not None:
+            return self.readings
         return np.concatenate([self.states, self.outputs], axis=0)
 
 
 def channel_names(model) -> list[str]:
-    """The measured channels' column names: the states, then ``y_<source>``."""
+    """The measured channels' column names: the states, then ``y_<source>``; a sensed
+    model's detectors."""
+    if getattr(model, "detector_names", ()):
+        return list(model.detector_names)
     return list(model.state_names) + [f"y_{s}" for s in model.input_names]
 
 
@@ -217,8 +230,13 @@ def read_recording(model, data) -> Recording:
     inputs = {s: _numeric(frame[f"u_{s}"].to_numpy(), f"u_{s}", source, csv_file) for s in recorded}
     t = values["t"]
     dt = _check_time(t, source, csv_file)
-    n = model.n_states
     chans = channel_names(model)
+    if getattr(model, "detector_names", ()):
+        readings = np.stack([values[c] for c in chans])
+        empty = np.zeros((0, t.size))
+        ignored = tuple(sorted(c for c in cols if c not in used))
+        return Recording(t, dt, empty, empty, inputs, ignored, source, readings)
+    n = model.n_states
     states = np.stack([values[c] for c in chans[:n]]) if n else np.zeros((0, t.size))
     outputs = np.stack([values[c] for c in chans[n:]]) if chans[n:] else np.zeros((0, t.size))
     ignored = tuple(sorted(c for c in cols if c not in used))

@@ -1,6 +1,8 @@
 """The figure of a detection on recorded data, after the paper's Fig. 6: (a) R_d with its
 threshold and the alarm, (b) the isolation residuals over their thresholds, then each state
-measured against the nominal model's computed state (and the identified fault's fit)."""
+measured against the nominal model's computed state (and the identified fault's fit). A
+sensed model's figure adds its ARR residuals over their thresholds (and has no R_d and
+state panels when its readings do not determine every state)."""
 
 from __future__ import annotations
 
@@ -16,8 +18,46 @@ def plot_detection(det, path=None):
     res = det.residuals
     t = res["t"].to_numpy()
     names = [c[len("x_H_") :] for c in res.columns if c.startswith("x_H_")]
-    rows = len(names) + 2
-    fig, axes = plt.subplots(rows, 1, figsize=(7.5, 1.9 * rows), sharex=True)
+    arr = "arr" in det.families
+    energy = "energy" in det.families
+    rows = len(names) + 2 * energy + arr
+    fig, axes = plt.subplots(rows, 1, figsize=(7.5, 1.9 * rows), sharex=True, squeeze=False)
+    axes = list(axes[:, 0])
+    k = 2 * energy  # the panels: R_d and the state residuals, the ARRs, the states
+    if energy:
+        _energy_panels(det, axes[:k], t, res, names)
+    if arr:
+        _arr_panel(axes[k], t, res, det.families["arr"]["threshold"])
+    _state_panels(det, axes[k + arr :], t, res, names)
+    if det.alarm is not None:
+        for ax in axes:
+            ax.axvline(det.alarm, color="C3", lw=0.8, ls="--")
+    best = next(iter(det.estimate.values()), None)
+    if best is not None:
+        for ax in axes:
+            ax.axvline(best.onset, color="0.5", lw=0.8, ls="-.")
+    axes[-1].set_xlabel("t (s)")
+    fig.suptitle(_title(det, best), fontsize=10, parse_math=False)
+    if path is None:
+        return fig
+    from .figures import _save
+
+    _save(fig, path)
+    return None
+
+
+def _arr_panel(ax, t, res, thr: dict):
+    for i, (a, v) in enumerate(thr.items()):
+        ax.plot(t, res[f"arr_{a}"] / v, color=f"C{i}", lw=0.9, label=f"arr_{a} / {v:.3g}")
+    for s in (1, -1):
+        ax.axhline(s, color="k", lw=0.6, ls=":")
+    ax.set_yscale("symlog", linthresh=1.0)
+    ax.set_ylabel("ARR / threshold (symlog)")
+    ax.legend(loc="best", fontsize=7)
+    ax.set_title("ARR residuals over their thresholds", fontsize=9, parse_math=False)
+
+
+def _energy_panels(det, axes, t, res, names):
     thr = det.families["energy"]["threshold"]
     ax = axes[0]
     ax.plot(t, res["R_d"], color="C3", lw=1.0)
@@ -37,8 +77,11 @@ def plot_detection(det, path=None):
     ax.set_ylabel("r_i / threshold_i (symlog)")
     ax.legend(loc="best", fontsize=7)
     ax.set_title("b) isolation residuals over their thresholds", fontsize=9)
+
+
+def _state_panels(det, axes, t, res, names):
     fit = det.fitted
-    for i, (ax, s) in enumerate(zip(axes[2:], names, strict=True)):
+    for i, (ax, s) in enumerate(zip(axes, names, strict=True)):
         ax.plot(det.measured["t"], det.measured[s], lw=1.0, label=f"{s} (measured)")
         ax.plot(t, res[f"x_H_{s}"], ls="--", lw=1.0, label=f"{s} (nominal model, computed online)")
         if fit is not None:
@@ -53,21 +96,6 @@ def plot_detection(det, path=None):
         ax.set_ylabel(s)
         ax.legend(loc="best", fontsize=7)
         ax.set_title(f"{chr(ord('c') + i)}) {s}", fontsize=9, parse_math=False)
-    if det.alarm is not None:
-        for ax in axes:
-            ax.axvline(det.alarm, color="C3", lw=0.8, ls="--")
-    best = next(iter(det.estimate.values()), None)
-    if best is not None:
-        for ax in axes:
-            ax.axvline(best.onset, color="0.5", lw=0.8, ls="-.")
-    axes[-1].set_xlabel("t (s)")
-    fig.suptitle(_title(det, best), fontsize=10, parse_math=False)
-    if path is None:
-        return fig
-    from .figures import _save
-
-    _save(fig, path)
-    return None
 
 
 def _title(det, best) -> str:
