@@ -53,7 +53,7 @@ def _replay(model, scenario, x, y, u, config: SimConfig, detector: Detector):
     )
 
     def record(xk, sample, energy, iso, mon):
-        state = LoopState(None, [], xk, energy, iso, mon)
+        state = LoopState(None, [], xk, energy, iso, mon, [], None)
         out = _record(parts, _RECORD, xk, sample, state)
         out["score"] = mon.score
         out["r_max"] = jnp.stack(mon.r_max) if mon.r_max else jnp.zeros((0,), dtype)
