@@ -7,9 +7,10 @@ fitted value at the onset τ, on the sample grid. The window's plant is
 :class:`~jfdi._plant.dynamics.Dynamics` with the fault's
 :class:`~jfdi._scenario.faults.FaultProfile`, and the predicted channels come from
 :class:`~jfdi._plant.measure.Sensors` (states, then port outputs y): pure JAX, so the
-residuals are differentiable in the value and the initial state. An onset on a sample needs no
-step split: a step ending on τ sees the value before, the next one the value after (the RK4
-side rule), exactly as a simulated onset there.
+residuals are differentiable in the value and the initial state. The onset is an event
+instant of the plant, as in a simulation: an onset between samples splits its step there, one
+on a sample needs no split (a step ending on τ sees the value before, the next one the value
+after: the RK4 side rule).
 
 **Fit.** Unknowns y = (θ/θ_nom, x(t_s)/scale): the value and the window's initial state (so the
 fit needs no model of what happened before the window). Residuals (prediction − measurement)
@@ -108,7 +109,9 @@ def predict(w: Window, index: Int[Array, ""], value, onset, x0) -> Float[Array, 
     dyn = Dynamics(model, faults.profile(nominal, model.parameter_names).at, dtype)
     n_steps = w.n_samples - 1
     dt = jnp.asarray(w.dt, dtype)
-    events = [jnp.asarray(e, dtype) for e in model.input_jump_times()]
+    # The onset is an event instant, as in the simulation: an onset between samples splits
+    # its step there (one on a sample splits nothing).
+    events = [jnp.asarray(onset, dtype)] + [jnp.asarray(e, dtype) for e in model.input_jump_times()]
     plant = RK4Plant(dyn, events, dt, (), w.substeps, n_steps, n_steps * w.dt)
     zeros = [jnp.zeros((), dtype)]
     key = jnp.zeros((2,), jnp.uint32)

@@ -8,8 +8,9 @@ window's initial state the unknowns, weights 1/σ of the scenario's noise) on a 
 same length for every lane: ``PAD`` samples before the onset search range [alarm − ``window``,
 alarm], and ``window`` seconds after the alarm. The onset is profiled on that range with
 ``ONSETS`` onsets side by side per level, the same number of levels for every lane (down to
-single samples), each fit at most ``iterations`` Levenberg–Marquardt steps; all lanes of a
-level are one vmapped call.
+single samples, then one level between the samples: a study's onsets lie anywhere, and the
+plant splits its step at an onset as a simulation does), each fit at most ``iterations``
+Levenberg–Marquardt steps; all lanes of a level are one vmapped call.
 
 Columns (:func:`identify_scenarios`): ``estimate_value``, ``estimate_sd``,
 ``estimate_rel_error`` = (estimate − true)/(true − nominal), ``estimate_onset`` (s),
@@ -143,11 +144,11 @@ def identify_scenarios(model, meas, alarm, param, sigma, dt: float, settings: Id
     w0 = _template(model, n_samples, dt, length)
     y_best = np.concatenate([np.ones((lanes, 1)), win[:, :n, 0] / scale], axis=1)
     best = np.full(lanes, np.inf)
-    onset, value_var, y_out = lo.copy(), np.full(lanes, np.nan), y_best.copy()
-    ranges = np.stack([lo, hi], axis=1)
+    onset, value_var, y_out = lo.astype(float), np.full(lanes, np.nan), y_best.copy()
     g = ONSETS
-    while True:
-        pts = np.stack([np.round(np.linspace(r0, r1, g)).astype(int) for r0, r1 in ranges])
+
+    def level(pts):  # (lane, g) onsets in window samples: fit them, keep each lane's best
+        nonlocal best, onset, value_var, y_out
         rep = np.repeat
         ys, cost, var = _fit_all(
             w0,
@@ -157,23 +158,28 @@ def identify_scenarios(model, meas, alarm, param, sigma, dt: float, settings: Id
             jnp.asarray(rep(start * dt, g)),
             jnp.asarray(rep(np.asarray(param), g)),
             jnp.asarray(pts.reshape(-1) * dt),
-            jnp.asarray(rep(y_best, g, axis=0)),
+            jnp.asarray(rep(y_out, g, axis=0)),
             settings.iterations,
         )
         cost = np.where(np.isfinite(cost), np.asarray(cost), np.inf).reshape(lanes, g)
-        j = np.argmin(cost, axis=1)
-        take = np.arange(lanes), j
+        take = np.arange(lanes), np.argmin(cost, axis=1)
         better = cost[take] <= best
         best = np.where(better, cost[take], best)
         onset = np.where(better, pts[take], onset)
         value_var = np.where(better, np.asarray(var).reshape(lanes, g)[take], value_var)
         y_out = np.where(better[:, None], np.asarray(ys).reshape(lanes, g, -1)[take], y_out)
-        y_best = y_out
+
+    ranges = np.stack([lo, hi], axis=1)
+    while True:  # on the samples, coarse to fine
+        level(np.stack([np.round(np.linspace(r0, r1, g)) for r0, r1 in ranges]))
         width = ranges[:, 1] - ranges[:, 0]
         if np.all(width + 1 <= g):
             break
         step = np.ceil(width / (g - 1)).astype(int)
-        ranges = np.stack([np.maximum(lo, onset - step), np.minimum(hi, onset + step)], axis=1)
+        c = onset.astype(int)
+        ranges = np.stack([np.maximum(lo, c - step), np.minimum(hi, c + step)], axis=1)
+    # Between the samples: a study's onsets lie anywhere (the plant splits its step there).
+    level(np.clip(onset[:, None] + np.linspace(-1, 1, g)[None, :], lo[:, None], hi[:, None]))
     nominal = np.asarray([float(model.params[k]) for k in model.parameter_names])[param]
     sd = np.abs(nominal) * np.sqrt(np.where(value_var >= 0, value_var, np.nan))
     return {"value": y_out[:, 0] * nominal, "sd": sd, "onset": (start + onset) * dt, "cost": best}
