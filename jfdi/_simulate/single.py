@@ -152,12 +152,13 @@ class SingleRun:
 def _healthy_replicates(model, noise, seed: int, n: int, like) -> list:
     """``n`` healthy scenarios with the same noise σ and other seeds (seed + 1, index i), with
     the inactive fault slots of scenario ``like`` (the shapes of the scenario they run
-    beside: its parametric, sensor and actuator slots)."""
+    beside: its parametric, sensor and actuator slots), or ``like`` parametric slots."""
     out = []
+    slots = like if isinstance(like, int) else like.faults.n
     for i in range(n):
         h = make_scenario(model, (), noise=noise, seed=seed + 1, index=i)
-        h = eqx.tree_at(lambda s: s.faults, h, make_faults(model, (), like.faults.n))
-        for part in ("sensor", "actuator"):
+        h = eqx.tree_at(lambda s: s.faults, h, make_faults(model, (), slots))
+        for part in () if isinstance(like, int) else ("sensor", "actuator"):
             f = getattr(like, part)
             if f is not None:
                 off = eqx.tree_at(lambda g: g.active, f, jnp.zeros_like(f.active))
