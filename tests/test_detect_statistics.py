@@ -11,7 +11,7 @@ from __future__ import annotations
 import equinox as eqx
 import numpy as np
 import pytest
-from hypothesis import given, strategies as st
+from hypothesis import example, given, strategies as st
 from hypothesis.extra.numpy import arrays
 
 from jfdi import _validate as V
@@ -32,9 +32,16 @@ def _first(stat: np.ndarray, thr: float, start: int = 0) -> np.ndarray:
     return out
 
 
+def _alarms(stat, thr, start=0):
+    """The alarm window: the first crossings of thr ∓ rounding (a statistic within rounding
+    of the threshold may cross it either way: sums in another order)."""
+    tol = 1e-12 * max(1.0, thr)
+    return _first(stat, thr - tol, start), _first(stat, thr + tol, start)
+
+
 def ref_max(r, thr):
     a = np.abs(r)
-    return a.max(axis=0), _first(a, thr)
+    return a.max(axis=0), *_alarms(a, thr)
 
 
 def ref_mean(r, thr, w):
@@ -42,7 +49,7 @@ def ref_mean(r, thr, w):
     for k in range(w - 1, len(r)):
         m[k] = r[k - w + 1 : k + 1].sum(axis=0) / w
     a = np.abs(m)
-    return a[w - 1 :].max(axis=0), _first(a, thr, w - 1)
+    return a[w - 1 :].max(axis=0), *_alarms(a, thr, w - 1)
 
 
 def ref_cusum(r, thr, s, drift):
@@ -52,14 +59,18 @@ def ref_cusum(r, thr, s, drift):
         up = np.maximum(0.0, up + r[k] / s - drift)
         down = np.maximum(0.0, down - r[k] / s - drift)
         g[k] = np.maximum(up, down)
-    return g.max(axis=0), _first(g, thr)
+    return g.max(axis=0), *_alarms(g, thr)
 
 
 def _check(stat, r, want):
-    score, alarm = _run(stat, r)
-    np.testing.assert_allclose(np.asarray(score), want[0], rtol=1e-12, atol=1e-12)
-    np.testing.assert_array_equal(np.isnan(np.asarray(alarm)), np.isnan(want[1]))
-    np.testing.assert_allclose(np.asarray(alarm), want[1], rtol=1e-12)
+    score, alarm = map(np.asarray, _run(stat, r))
+    np.testing.assert_allclose(score, want[0], rtol=1e-12, atol=1e-12)
+    early, late = want[1], want[2]
+    assert np.all(np.isnan(alarm) <= np.isnan(late))  # a clear crossing is an alarm
+    assert np.all(np.isnan(early) <= np.isnan(alarm))  # no crossing, no alarm
+    ok = np.isnan(alarm) | ((alarm >= early - 1e-12) & ~(alarm > late + 1e-12))
+    assert np.all(ok), (alarm, early, late)
+    np.testing.assert_allclose(alarm / DT, np.round(alarm / DT), atol=1e-9)  # a sample time
 
 
 streams = arrays(np.float64, (N, LANES), elements=st.floats(-10, 10, width=64))
@@ -72,6 +83,7 @@ def test_max_matches_reference(r, thr):
 
 @pytest.mark.parametrize("w", [1, 2, 7, 32, N])
 @given(r=streams, thr=st.floats(0.01, 8))
+@example(r=np.full((N, LANES), 5.920664463019859), thr=5.920664463019859)  # a tie (found)
 def test_moving_mean_matches_reference(w, r, thr):
     _check(make_statistic("mean", thr, DT, window=w * DT), r, ref_mean(r, thr, w))
 
