@@ -56,6 +56,8 @@ def check_scenarios_table(df: pd.DataFrame, n: int, study: jfdi.Study):
     assert df["scenario"].dtype == np.int64 and df["detected"].dtype == bool
     healthy = df["fault"] == "none"
     assert ((df["kind"] == "none") == healthy).all()
+    assert (df.loc[healthy, "target"] == "none").all() and (df.loc[healthy, "mode"] == "none").all()
+    assert set(df.loc[~healthy, "target"]) <= {"parameter", "sensor", "actuator"}
     assert set(df["kind"]) <= {"abrupt", "drift", "none"}
     assert (df.loc[healthy, "magnitude"] == 0).all() and df.loc[healthy, "onset"].isna().all()
     assert df.loc[~healthy, "magnitude"].isin(study.magnitude).all()

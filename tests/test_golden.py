@@ -14,7 +14,9 @@ GOLDEN = Path(__file__).parent / "golden"
 
 
 def assert_frames_identical(got: pd.DataFrame, want: pd.DataFrame):
-    assert list(got.columns) == list(want.columns)
+    # Every pinned column, in its order; columns added since (target, mode) may sit between.
+    assert [c for c in got.columns if c in set(want.columns)] == list(want.columns)
+    assert set(got.columns) - set(want.columns) <= {"target", "mode"}
     assert len(got) == len(want)
     for c in want.columns:
         a, b = got[c].to_numpy(), want[c].to_numpy()

@@ -127,7 +127,10 @@ def test_chunk_checksum_finds_truncation_and_changed_bytes(base):
         bad.write_bytes(data[:n])
         with pytest.raises(ChunkError):
             verify_chunk(bad)
-    for i in (4, 100, len(data) // 3):  # inside the data pages
+    from jfdi._study.store import _footer_start
+
+    pages = _footer_start(data)  # what the checksum covers: every byte before the footer
+    for i in (4, pages // 3, pages // 2, pages - 1):  # inside the data pages
         b = bytearray(data)
         b[i] ^= 0xFF
         bad.write_bytes(bytes(b))

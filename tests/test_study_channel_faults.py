@@ -5,7 +5,7 @@ over every fault class).
 
 References: the spec's rules (one-line errors naming file, section and field); the RMS of the
 healthy noise-free run recomputed here from a single run; parametric studies' files as
-before (no target/mode columns, the same resolved study)."""
+before (the pinned columns unchanged, target/mode every fault a parameter)."""
 
 from __future__ import annotations
 

@@ -74,9 +74,10 @@ def chunk_frame(
             "rd_final": summary.rd_final.astype(float),
         }
     )
-    if isolator.channels:  # a study with sensor or actuator faults (parametric: as before)
-        df.insert(2, "target", target.astype(str))
-        df.insert(3, "mode", mode.astype(str))
+    # The fault's target and mode, after the pinned columns (parametric studies: parameter).
+    at = df.columns.get_loc("status") + 1
+    df.insert(at, "target", target.astype(str))
+    df.insert(at + 1, "mode", mode.astype(str))
     for i, s in enumerate(model.state_names):
         df[f"r_max_{s}"] = summary.r_max[i].astype(float)
     for i, s in enumerate(model.state_names):
