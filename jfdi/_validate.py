@@ -260,6 +260,24 @@ FAULT_FORMAT = "PARAM=VALUE@T0 (abrupt) or PARAM=VALUE@T0:T1 (drift)"
 _FAULT = re.compile(r"\s*([^=\s]*)\s*=\s*([^@]+)@([^:]+)(?::(.+))?\s*")
 
 
+def _spec_numbers(groups) -> list:
+    """VALUE, T0 and T1 of a fault spec (``None`` where absent), each a checked number."""
+    out = []
+    for label, s in zip(("VALUE", "T0", "T1"), groups, strict=True):
+        if s is None:
+            out.append(None)
+            continue
+        try:
+            x = float(s)
+        except ValueError:
+            raise Invalid(f"VALUE, T0 and T1 must be numbers ({label} got {s.strip()!r})") from None
+        try:
+            out.append(number(x))
+        except Invalid as e:
+            raise Invalid(f"{label} {e}") from None
+    return out
+
+
 def fault_spec(v: Any) -> tuple[str, float, float, float | None]:
     """``PARAM=VALUE@T0`` or ``PARAM=VALUE@T0:T1`` → (param, value, t0, t1 or None); PARAM a
     :func:`name`, the numbers finite and bounded."""
@@ -272,19 +290,7 @@ def fault_spec(v: Any) -> tuple[str, float, float, float | None]:
         param = name(m.group(1))
     except Invalid as e:
         raise Invalid(f"PARAM {e}") from None
-    out = []
-    for label, s in zip(("VALUE", "T0", "T1"), m.group(2, 3, 4), strict=True):
-        if s is None:
-            out.append(None)
-            continue
-        try:
-            x = float(s)
-        except ValueError:
-            raise Invalid(f"VALUE, T0 and T1 must be numbers ({label} got {s.strip()!r})") from None
-        try:
-            out.append(number(x))
-        except Invalid as e:
-            raise Invalid(f"{label} {e}") from None
+    out = _spec_numbers(m.group(2, 3, 4))
     return param, out[0], out[1], out[2]
 
 
@@ -320,19 +326,7 @@ def any_fault_spec(v: Any) -> tuple[str, str, float, float, float | None]:
         raise Invalid("stuck has no drift form (NAME:stuck@T0)")
     if mode != "stuck" and m.group(3) is None:
         raise Invalid(f"mode {mode} needs a value (NAME:{mode}=VALUE@T0[:T1])")
-    out = []
-    for label, s in zip(("VALUE", "T0", "T1"), m.group(3, 4, 5), strict=True):
-        if s is None:
-            out.append(None)
-            continue
-        try:
-            x = float(s)
-        except ValueError:
-            raise Invalid(f"VALUE, T0 and T1 must be numbers ({label} got {s.strip()!r})") from None
-        try:
-            out.append(number(x))
-        except Invalid as e:
-            raise Invalid(f"{label} {e}") from None
+    out = _spec_numbers(m.group(3, 4, 5))
     return nm, mode, 0.0 if out[0] is None else out[0], out[1], out[2]
 
 
