@@ -134,6 +134,8 @@ class Detector(eqx.Module):
       correction, fourth order for smooth signals, at the cost of a few extra operations per
       sample; see ``jfdi._residuals.quadrature``) or ``"auto"`` (corrected in float64; the
       plain trapezoid in float32, where the correction's gain is below the rounding floor).
+    - ``families``: residual families reduced side by side (``FamilyDetector`` of
+      ``jfdi._detect.families``; default none: only the monitor's max|R_d|).
     """
 
     threshold: Float[Array, ""]
@@ -142,6 +144,7 @@ class Detector(eqx.Module):
     form: str = eqx.field(static=True, default="measured")
     bias_correction: bool = eqx.field(static=True, default=False)
     quadrature: str = eqx.field(static=True, default="auto")
+    families: tuple = ()
 
     def __check_init__(self):
         for name in ("threshold", "grid"):

@@ -23,6 +23,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float, Int
 
+from .._detect.families import FamilySummary
 from .._detect.monitor import Monitor, MonitorState
 from .._errors import JfdiInputError
 from .._model.ph import AbstractPortHamiltonian
@@ -71,6 +72,7 @@ class Summary(eqx.Module):
     energy_in: Float[Array, " *batch"]  # ∫ |yᵀu| dt
     rd_final: Float[Array, " *batch"]
     arr_max: Float[Array, " arr *batch"]  # max_t |ARR residual| (sensed models; else no rows)
+    families: tuple = ()  # a FamilySummary per family of the detector's (jfdi._detect.families)
     # A family that does not run (a sensed model whose detectors do not determine every
     # state) leaves its reductions NaN: score, alarm, crossings, energy_in and rd_final
     # (energy), r_max (state residuals), x_max (measured states).
@@ -88,6 +90,7 @@ class LoopState(eqx.Module):
     readings: list  # the detectors' readings (sensed models; else empty)
     arr: ArrState | None  # the ARR family's (None: no ARRs)
     held: list | None = None  # sensor faults: each channel's value at its stuck onset
+    families: tuple = ()  # each family's FamilyState (the detector's families; else none)
 
 
 class Pipeline(eqx.Module):
@@ -103,6 +106,21 @@ class Pipeline(eqx.Module):
     nominal: dict
     dt: Float[Array, ""]
     batch: tuple = eqx.field(static=True)
+    families: tuple = ()  # a FamilyMonitor per family of the detector's
+
+    def family_values(self, c: LoopState) -> list:
+        """Each family's component residuals (lanes) of the carried state."""
+        rd, r, _ = self.values(c)
+        arr = [] if self.arr is None else self.arr.value(c.arr)
+        values = {"energy": [rd], "state": list(r), "arr": list(arr)}
+        return [values[f.name] for f in self.families]
+
+    def families_step(self, c: LoopState, k) -> tuple:
+        """The families' states with sample ``k`` (the carried values) reduced."""
+        vals = self.family_values(c)
+        return tuple(
+            f.step(s, v, k) for f, s, v in zip(self.families, c.families, vals, strict=True)
+        )
 
     @property
     def states(self) -> bool:
@@ -204,19 +222,38 @@ def _pipeline(model, scenario: Scenario, config: SimConfig, detector: Detector):
     monitor = Monitor(
         jnp.asarray(detector.threshold, dtype), jnp.asarray(detector.grid, dtype).reshape(-1)
     )
+    arr = arr_family(model, nominal, dt, batch, detector.window, corrected) if sensed else None
     parts = Pipeline(
         integrator,
         sensors,
         EnergyResidual(model, nominal, dt, bias, batch, corrected) if families else None,
         isolation,
-        arr_family(model, nominal, dt, batch, detector.window, corrected) if sensed else None,
+        arr,
         monitor,
         model,
         nominal,
         dt,
         batch,
+        _family_monitors(model, detector, config, families, arr),
     )
     return parts, x0
+
+
+def _family_monitors(model, detector: Detector, config: SimConfig, states: bool, arr) -> tuple:
+    """The detector's families as loop parts, each checked against what runs: the energy
+    and state families need measured states, the ARR family a sensed model's ARRs."""
+    out = []
+    for f in detector.families:
+        runs = states if f.name in ("energy", "state") else arr is not None
+        if not runs:
+            raise JfdiInputError(f"the {f.name} family does not run on model {model.name!r}")
+        size = {"energy": 1, "state": model.n_states, "arr": len(arr.arrs) if arr else 0}
+        if f.scale.shape[0] != size[f.name]:
+            raise JfdiInputError(
+                f"the {f.name} family has {f.scale.shape[0]} spreads for {size[f.name]} residuals"
+            )
+        out.append(f.monitor(config.dt, jnp.dtype(config.dtype)))
+    return tuple(out)
 
 
 def _lanes(f: ChannelFaults, batch, dtype) -> ChannelFaults:
@@ -281,8 +318,11 @@ def _iteration(parts: Pipeline, names: tuple, c: LoopState, k, per_step):
     sample = parts.sample(k, x_meas, y_meas, u, c.x_meas, readings, u_dot)
     energy = None if parts.energy is None else parts.energy.step(c.energy, sample, k)
     isolation = None if parts.isolation is None else parts.isolation.step(c.isolation, sample, k)
+    fams = parts.families_step(c, k - 1) if parts.families else ()
     arr = None if parts.arr is None else parts.arr.step(c.arr, sample, k)
-    state = LoopState(plant_state, noise, x_meas, energy, isolation, monitor, readings, arr, held)
+    state = LoopState(
+        plant_state, noise, x_meas, energy, isolation, monitor, readings, arr, held, fams
+    )
     return state, (_record(parts, names, x, sample, state) if names else None)
 
 
@@ -331,6 +371,14 @@ def _summary(parts: Pipeline, c: LoopState, ok) -> Summary:
 
     batch, dtype = parts.batch, parts.dt.dtype
     arr_max = _stack([] if c.arr is None else c.arr.peak, batch, dtype)
+    fams = tuple(
+        FamilySummary(
+            mask(f.score(s, batch, dtype)),
+            mask(f.alarm(s, batch, dtype)),
+            mask(_stack(s.sumsq, batch, dtype)),
+        )
+        for f, s in zip(parts.families, c.families, strict=True)
+    )
     if c.energy is None:  # no energy family, no state residuals, no measured states
         n = parts.model.n_states
 
@@ -347,6 +395,7 @@ def _summary(parts: Pipeline, c: LoopState, ok) -> Summary:
             energy_in=nan(),
             rd_final=nan(),
             arr_max=mask(arr_max),
+            families=fams,
         )
     return Summary(
         status=status,
@@ -358,6 +407,7 @@ def _summary(parts: Pipeline, c: LoopState, ok) -> Summary:
         energy_in=mask(c.energy.energy_in),
         rd_final=mask(c.energy.residual),
         arr_max=mask(arr_max),
+        families=fams,
     )
 
 
@@ -413,14 +463,16 @@ def simulate(
     else:  # the readings' maxima (their finiteness), no state residuals
         monitor0 = parts.monitor.init(rd0, parts.batch, parts.dt.dtype, residuals=0)
     arr0 = None if parts.arr is None else parts.arr.init(sample0)
-    c0 = LoopState(plant0, noise1, xm0, energy0, isolation0, monitor0, rd0, arr0, held0)
+    fams0 = tuple(f.init(parts.batch, parts.dt.dtype) for f in parts.families)
+    c0 = LoopState(plant0, noise1, xm0, energy0, isolation0, monitor0, rd0, arr0, held0, fams0)
     ks = jnp.arange(1, config.n_steps + 1, dtype=jnp.int32)
     c, recs = jax.lax.scan(lambda c, inp: _iteration(parts, names, c, *inp), c0, (ks, per_step))
     last = c.monitor  # the last sample is reduced after the loop
-    last = parts.monitor.step(
-        last, jnp.asarray(config.n_steps, jnp.int32) * parts.dt, *parts.values(c)
-    )
-    summary = _summary(parts, eqx.tree_at(lambda s: s.monitor, c, last), ok)
+    k_last = jnp.asarray(config.n_steps, jnp.int32)
+    last = parts.monitor.step(last, k_last * parts.dt, *parts.values(c))
+    fams = parts.families_step(c, k_last) if parts.families else ()
+    c = eqx.tree_at(lambda s: (s.monitor, s.families), c, (last, fams))
+    summary = _summary(parts, c, ok)
     if not names:
         return summary, None
     first = _record(parts, names, x0, sample0, c0)

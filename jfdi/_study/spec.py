@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from .. import _validate as V
+from .._detect.families import DEFAULT_DETECT, FAMILIES, FamilySettings
 from .._errors import JfdiInputError
 from .._io import to_toml
 from .._resources import builtin_names, looks_like_path, read_builtin
@@ -46,6 +47,7 @@ _PLACE = {
     "sensor_modes": ("faults", "sensor_modes"),
     "actuator_modes": ("faults", "actuator_modes"),
     "noise": ("noise", "sigma"),
+    "process": ("noise", "process"),
     "uncertainty": ("uncertainty", "relative"),
     "uncertainty_distribution": ("uncertainty", "distribution"),
     "threshold": ("detector", "threshold"),
@@ -58,6 +60,13 @@ _PLACE = {
     "isolation_margin": ("detector", "isolation_margin"),
     "calibration": ("detector", "calibration"),
     "grid": ("detector", "grid"),
+    "detect": ("detector", "detect"),
+    "energy": ("detector", "energy"),
+    "state": ("detector", "state"),
+    "arr": ("detector", "arr"),
+    "identify_enabled": ("identify", "enabled"),
+    "identify_window": ("identify", "window"),
+    "identify_iterations": ("identify", "iterations"),
 }
 _SECTIONS = {s: {k for s2, k in _PLACE.values() if s2 == s} for s, _ in _PLACE.values() if s}
 _TOP = {k for s, k in _PLACE.values() if not s} | set(_SECTIONS) | {"sources"}
@@ -152,6 +161,40 @@ def _sources(v):
     return tuple(sorted(out.items()))
 
 
+def _family(family: str):
+    """A ``[detector.FAMILY]`` table (or :class:`FamilySettings`) as FamilySettings; the
+    window against dt and the horizon is checked with the other fields."""
+    keys = ("statistic", "window", "drift") + (("threshold",) if family != "energy" else ())
+
+    def run(v):
+        if isinstance(v, FamilySettings):
+            v = {k: getattr(v, k) for k in keys}
+        if not isinstance(v, dict):
+            raise V.Invalid(f"must be a table of {', '.join(keys)} (got {v!r})")
+        bad = sorted(set(v) - set(keys))
+        if bad:
+            raise V.Invalid(f"unknown key {bad[0]!r} (allowed: {', '.join(sorted(keys))})")
+        out = {}
+        for k, check in (
+            ("statistic", lambda x: V.choice(x, V.STATISTICS)),
+            ("window", _optional(V.positive)),
+            ("drift", lambda x: V.number(x, low=0)),
+            ("threshold", _auto_or(V.threshold, "a positive number")),
+        ):
+            if k in v:
+                try:
+                    out[k] = check(v[k])
+                except V.Invalid as e:
+                    raise V.Invalid(f"{k} {e}") from None
+        return FamilySettings(**out)
+
+    return run
+
+
+def _detect(v):
+    return V.choices(v, FAMILIES)
+
+
 def _model(v):
     return V.text(os.fspath(v) if isinstance(v, os.PathLike) else v, nonempty=True)
 
@@ -181,6 +224,7 @@ _CHECKS = {
     "sensor_modes": lambda v: V.choices(v, SENSOR_MODES),
     "actuator_modes": lambda v: V.choices(v, ACTUATOR_MODES),
     "noise": _noise,
+    "process": _noise,
     "uncertainty": lambda v: V.number(v, low=0, high=1, high_open=True),
     "uncertainty_distribution": lambda v: V.choice(v, DISTRIBUTIONS),
     "threshold": _auto_or(V.threshold, "a positive number"),
@@ -194,6 +238,13 @@ _CHECKS = {
     "calibration": lambda v: V.integer(v, low=1, high=V.MAX_CALIBRATION),
     "grid": lambda v: V.integer(v, low=1, high=V.MAX_GRID),
     "sources": _sources,
+    "detect": _detect,
+    "energy": _family("energy"),
+    "state": _family("state"),
+    "arr": _family("arr"),
+    "identify_enabled": V.boolean,
+    "identify_window": _optional(V.positive),
+    "identify_iterations": lambda v: V.integer(v, low=1, high=100),
 }
 
 
@@ -254,6 +305,14 @@ class Study:
     grid: int = 25
     examples: tuple[str, ...] = ()
     sources: tuple[tuple[str, float], ...] = ()  # source name -> value (constant or offset)
+    process: tuple[float, ...] = (0.0,)  # process-noise σ levels (per √s, state units)
+    detect: tuple[str, ...] = DEFAULT_DETECT  # the families whose alarms count (OR)
+    energy: FamilySettings = FamilySettings()  # [detector.energy]
+    state: FamilySettings = FamilySettings()  # [detector.state]
+    arr: FamilySettings = FamilySettings()  # [detector.arr]
+    identify_enabled: bool = False  # [identify]: fit each detected fault's size and onset
+    identify_window: float | None = None  # its window (s; None: T/20)
+    identify_iterations: int = 8  # its Levenberg–Marquardt steps per fit
     source: str = "<study>"
 
     def __post_init__(self):
@@ -289,6 +348,14 @@ class Study:
                 V.window(self.window, self.dt, self.t_end)
             except V.Invalid as e:
                 raise det.error("window", str(e)) from None
+        for fam in FAMILIES:
+            settings = getattr(self, fam)
+            table = {"statistic": settings.statistic, "drift": settings.drift}
+            if settings.window is not None:
+                table["window"] = settings.window
+            V.statistic_settings(
+                V.Where(self.source, f"[detector.{fam}]"), table, self.dt, self.t_end
+            )
         if self.onset is not None and self.onset[1] > self.t_end:
             raise V.Where(self.source, "[faults]").error(
                 "onset", f"must lie in [0, t_end = {self.t_end}] (got {list(self.onset)})"
@@ -311,6 +378,7 @@ class Study:
             "onset": list(self.onset or ()),
             "drift_duration": list(self.drift_duration or ()),
             "noise": list(self.noise),
+            "process": list(self.process),
             "threshold": [self.threshold if not isinstance(self.threshold, str) else None],
             "window": [self.window],
             "isolation_thresholds": (
@@ -410,6 +478,8 @@ class Study:
         f |= self._channel_faults_dict()
         d["faults"] = f
         d["noise"] = {"sigma": list(self.noise)}
+        if self.process != (0.0,):
+            d["noise"]["process"] = list(self.process)
         d["uncertainty"] = {
             "relative": self.uncertainty,
             "distribution": self.uncertainty_distribution,
@@ -431,12 +501,40 @@ class Study:
         }
         if self.window is not None:
             det["window"] = self.window
+        det |= self._families_dict()
         d["detector"] = det
+        if self.identify_enabled or self.identify_window is not None:
+            d["identify"] = {"enabled": self.identify_enabled}
+            if self.identify_window is not None:
+                d["identify"]["window"] = self.identify_window
+            d["identify"]["iterations"] = self.identify_iterations
         if self.examples:
             d["examples"] = list(self.examples)
         if self.sources:
             d["sources"] = dict(self.sources)
         return d
+
+    def _families_dict(self) -> dict:
+        """``detect`` and the ``[detector.FAMILY]`` tables, only where they differ from the
+        defaults (a default study's resolved file, and its hash, stay as they were)."""
+        out: dict[str, Any] = {}
+        if self.detect != DEFAULT_DETECT:
+            out["detect"] = list(self.detect)
+        for fam in FAMILIES:
+            f = getattr(self, fam)
+            if f == FamilySettings():
+                continue
+            t: dict[str, Any] = {"statistic": f.statistic, "drift": f.drift}
+            if f.window is not None:
+                t["window"] = f.window
+            if fam != "energy":
+                t["threshold"] = f.threshold
+            out[fam] = t
+        return out
+
+    def family(self, name: str) -> FamilySettings:
+        """The settings of family ``name`` (``energy``, ``state``, ``arr``)."""
+        return getattr(self, name)
 
     @property
     def channel_targets(self) -> bool:

@@ -1,0 +1,168 @@
+"""Residual families as detectors, side by side in one time loop: ``energy`` (R_d), ``state``
+(the isolation residuals r_i) and ``arr`` (a sensed model's ARRs), each reduced by its own
+statistic (:mod:`jfdi._detect.statistics`: ``max``, ``mean``, ``cusum``).
+
+A family is a list of residual streams (components: R_d alone, one per state, one per ARR).
+Each component runs the family's statistic on its residual divided by its healthy spread
+s_i (``scale``; 1 for the energy family's max and mean, whose threshold stays in joules as
+the paper's), and the family's alarm is the first time any component's statistic exceeds the
+family's threshold; its score is the largest component statistic. The normalisation makes
+the components of one family comparable (a current and a speed residual), so one threshold
+per family meets a false-alarm target.
+
+Every component also accumulates Σ r² over the samples: the calibration's measure of the
+healthy spread (the same compiled loop calibrates and runs a study).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import equinox as eqx
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+from .._validate import DEFAULT_DRIFT, STATISTICS
+from .statistics import AbstractStatistic, make_statistic
+
+FAMILIES = ("energy", "state", "arr")
+DEFAULT_DETECT = ("energy",)
+
+
+@dataclasses.dataclass(frozen=True)
+class FamilySettings:
+    """A study's ``[detector.FAMILY]``: ``statistic`` (one of :data:`STATISTICS`), ``window``
+    (s, the moving mean's), ``drift`` (CUSUM's, in healthy spreads per sample) and
+    ``threshold`` (``"auto"``: calibrated; the energy family's is ``[detector] threshold``)."""
+
+    statistic: str = "max"
+    window: float | None = None
+    drift: float = DEFAULT_DRIFT
+    threshold: float | str = "auto"
+
+    def __post_init__(self):
+        if self.statistic not in STATISTICS:
+            raise ValueError(f"unknown statistic {self.statistic!r}")
+
+    def normalised(self, family: str) -> bool:
+        """Whether the family's components are divided by their healthy spread."""
+        return family != "energy" or self.statistic == "cusum"
+
+    def units(self, family: str) -> str:
+        """What the family's score and threshold measure (summary text)."""
+        what = {"max": "max |{r}|", "mean": "max |moving mean of {r}|", "cusum": "CUSUM of {r}"}
+        r = {"energy": "R_d", "state": "r_i", "arr": "ARR_i"}[family]
+        text = what[self.statistic].format(r=r if not self.normalised(family) else f"{r}/s")
+        return text + (" (J)" if not self.normalised(family) else " (s: healthy spread)")
+
+
+class FamilyState(eqx.Module):
+    """A family's carried state: each component's statistic state and Σ r²."""
+
+    stats: list
+    sumsq: list
+
+
+class FamilyMonitor(eqx.Module):
+    """One family's statistics (one per component) in the loop (lane layout).
+
+    - ``name``: the family; ``stats``: one statistic per component, on r_i / ``scale_i``.
+    - ``scale``: the components' healthy spreads (1: not normalised).
+    """
+
+    name: str = eqx.field(static=True)
+    stats: list
+    scale: list
+
+    def init(self, batch, dtype) -> FamilyState:
+        zeros = jnp.zeros(batch, dtype)
+        return FamilyState([s.init(batch, dtype) for s in self.stats], [zeros] * len(self.stats))
+
+    def step(self, state: FamilyState, values: list, k) -> FamilyState:
+        """``state`` with sample ``k`` of the components' residuals ``values`` (lanes)."""
+        stats = [
+            st.step(s, v / sc, k)
+            for st, s, v, sc in zip(self.stats, state.stats, values, self.scale, strict=True)
+        ]
+        sumsq = [q + v * v for q, v in zip(state.sumsq, values, strict=True)]
+        return FamilyState(stats, sumsq)
+
+    def score(self, state: FamilyState, batch, dtype):
+        """The family's score: the largest component statistic."""
+        vals = [st.value(s) for st, s in zip(self.stats, state.stats, strict=True)]
+        return functools.reduce(jnp.maximum, vals) if vals else jnp.zeros(batch, dtype)
+
+    def alarm(self, state: FamilyState, batch, dtype):
+        """The family's alarm: the first crossing of any component (NaN: none)."""
+        times = [st.alarm(s) for st, s in zip(self.stats, state.stats, strict=True)]
+        return functools.reduce(jnp.fmin, times) if times else jnp.full(batch, jnp.nan, dtype)
+
+
+class FamilyDetector(eqx.Module):
+    """A family's detector settings for the loop (array leaves: one compile for every
+    threshold and spread).
+
+    - ``name``: ``"energy"``, ``"state"`` or ``"arr"``; ``statistic``, ``window`` (samples).
+    - ``threshold``: the family's (``inf``: no alarm, as while calibrating).
+    - ``scale``: each component's healthy spread (ones where not normalised).
+    - ``drift``: CUSUM's drift.
+    """
+
+    name: str = eqx.field(static=True)
+    statistic: str = eqx.field(static=True)
+    window: int = eqx.field(static=True)
+    threshold: Float[Array, ""]
+    scale: Float[Array, " component"]
+    drift: Float[Array, ""]
+
+    def __check_init__(self):
+        if self.name not in FAMILIES:
+            raise ValueError(f"unknown residual family {self.name!r}")
+        if self.statistic not in STATISTICS:
+            raise ValueError(f"unknown statistic {self.statistic!r}")
+
+    def monitor(self, dt: float, dtype) -> FamilyMonitor:
+        """The loop part: one statistic per component at the family's threshold (``dt``:
+        the sample period, a Python float)."""
+        n = self.scale.shape[0]
+        window_s = self.window * dt if self.statistic == "mean" else None
+        stats: list[AbstractStatistic] = [
+            make_statistic(
+                self.statistic,
+                self.threshold,
+                dt,
+                window=window_s,
+                drift=self.drift,
+                dtype=dtype,
+            )
+            for _ in range(n)
+        ]
+        scale = [jnp.asarray(self.scale[i], dtype) for i in range(n)]
+        return FamilyMonitor(self.name, stats, scale)
+
+
+def family_detector(
+    name: str, settings: FamilySettings, threshold, scale, dt: float, dtype="float64"
+) -> FamilyDetector:
+    """The :class:`FamilyDetector` of ``settings`` with ``threshold`` (``inf`` while
+    calibrating) and component spreads ``scale`` (a sequence; ones where not normalised)."""
+    window = max(1, int(round(settings.window / dt))) if settings.statistic == "mean" else 0
+    scale = jnp.asarray(scale, dtype) if settings.normalised(name) else jnp.ones(len(scale), dtype)
+    return FamilyDetector(
+        name,
+        settings.statistic,
+        window,
+        jnp.asarray(threshold, dtype),
+        scale,
+        jnp.asarray(settings.drift, dtype),
+    )
+
+
+class FamilySummary(eqx.Module):
+    """A family's per-scenario results: ``score``, ``alarm`` (NaN: none) and Σ r² of each
+    component (for the healthy spread)."""
+
+    score: Float[Array, " *batch"]
+    alarm: Float[Array, " *batch"]
+    sumsq: Float[Array, " component *batch"]
