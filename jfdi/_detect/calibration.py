@@ -100,3 +100,64 @@ def calibrate_thresholds(
                 f"{where}: the {what} overflows ({v}); the healthy runs are too large"
             )
     return Thresholds(float(thr), iso)
+
+
+# -- residual families ---------------------------------------------------------------------------
+
+SPREAD_FLOOR = 1e-12  # an absolute floor of a healthy spread (a noise-free residual's is ~0)
+
+
+def healthy_spread(sumsq, samples: int, floor=None) -> np.ndarray:
+    """Each residual's healthy spread s_i = √(mean over the runs of Σ_k r_i,k² / samples)
+    (the RMS over every sample of every healthy run), at least ``floor`` (per residual) and
+    ``SPREAD_FLOOR``.
+
+    - ``sumsq``: (residual, run) Σ r² of each healthy run; ``samples``: samples per run.
+    """
+    sumsq = np.asarray(sumsq, float)
+    s = np.sqrt(np.mean(sumsq, axis=1) / samples) if sumsq.shape[1] else np.ones(len(sumsq))
+    if floor is not None:
+        s = np.maximum(s, np.asarray(floor, float))
+    return np.maximum(s, SPREAD_FLOOR)
+
+
+def family_threshold(score, target_false_alarm: float, floor: float = THRESHOLD_FLOOR) -> float:
+    """A family's threshold on its healthy scores: the smallest with a false-alarm rate at
+    most the target, at least ``floor``."""
+    score = np.asarray(score, float)
+    if score.size == 0:
+        raise ValueError("no healthy runs to calibrate on")
+    return float(max(threshold_for_far(score, target_false_alarm), floor, THRESHOLD_FLOOR))
+
+
+def combined_score(scores: dict, thresholds: dict):
+    """The detection rule's score over several families: max_f score_f / threshold_f."""
+    return np.max(np.stack([np.asarray(scores[f]) / thresholds[f] for f in scores]), axis=0)
+
+
+def joint_thresholds(scores: dict, thresholds: dict, target_false_alarm: float, fixed=()) -> dict:
+    """Family thresholds for a rule of several families (an alarm of any counts): each
+    family's own threshold times one common factor c, the smallest whose combined
+    false-alarm rate on the healthy runs, ``max_f score_f / (c·threshold_f) > 1``, is at
+    most the target. Families in ``fixed`` (given by the user) keep theirs and bound c from
+    below through the combined rate only.
+
+    - ``scores``: {family: healthy scores (run,)}; ``thresholds``: each family's own."""
+    free = [f for f in scores if f not in fixed]
+    if not free:
+        return dict(thresholds)
+    # The combined FAR is non-increasing in c; with the fixed families' alarms counted as
+    # they are, search c over the free families' normalised scores.
+    fixed_alarm = np.zeros(len(next(iter(scores.values()))), bool)
+    for f in fixed:
+        fixed_alarm |= np.asarray(scores[f]) > thresholds[f]
+    free_score = combined_score({f: scores[f] for f in free}, thresholds)
+    n = free_score.size
+    allowed = int(np.floor(target_false_alarm * n + 1e-9)) - int(fixed_alarm.sum())
+    rest = np.sort(free_score[~fixed_alarm])[::-1]
+    if allowed < 0:  # the fixed families alone exceed the target: the free ones stay silent
+        c = float(rest[0]) if rest.size else 1.0
+    else:
+        c = float(rest[allowed]) if allowed < rest.size else 0.0
+    c = max(c, THRESHOLD_FLOOR)
+    return {f: (thresholds[f] * c if f in free else thresholds[f]) for f in scores}

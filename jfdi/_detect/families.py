@@ -34,12 +34,15 @@ DEFAULT_DETECT = ("energy",)
 class FamilySettings:
     """A study's ``[detector.FAMILY]``: ``statistic`` (one of :data:`STATISTICS`), ``window``
     (s, the moving mean's), ``drift`` (CUSUM's, in healthy spreads per sample) and
-    ``threshold`` (``"auto"``: calibrated; the energy family's is ``[detector] threshold``)."""
+    ``threshold`` (``"auto"``: calibrated; the energy family's is ``[detector] threshold``)
+    and ``spread`` (each residual's healthy spread s_i; ``None``: measured by the
+    calibration)."""
 
     statistic: str = "max"
     window: float | None = None
     drift: float = DEFAULT_DRIFT
     threshold: float | str = "auto"
+    spread: tuple[float, ...] | None = None
 
     def __post_init__(self):
         if self.statistic not in STATISTICS:
@@ -92,6 +95,10 @@ class FamilyMonitor(eqx.Module):
         """The family's score: the largest component statistic."""
         vals = [st.value(s) for st, s in zip(self.stats, state.stats, strict=True)]
         return functools.reduce(jnp.maximum, vals) if vals else jnp.zeros(batch, dtype)
+
+    def peaks(self, state: FamilyState, batch, dtype) -> list:
+        """Each component's statistic (its score)."""
+        return [st.value(s) for st, s in zip(self.stats, state.stats, strict=True)]
 
     def alarm(self, state: FamilyState, batch, dtype):
         """The family's alarm: the first crossing of any component (NaN: none)."""
@@ -160,9 +167,11 @@ def family_detector(
 
 
 class FamilySummary(eqx.Module):
-    """A family's per-scenario results: ``score``, ``alarm`` (NaN: none) and Σ r² of each
-    component (for the healthy spread)."""
+    """A family's per-scenario results: ``score``, ``alarm`` (NaN: none), each component's
+    statistic (``peaks``: the max and moving mean scale with the residual, so a calibration
+    normalises them afterwards) and Σ r² of each component (for the healthy spread)."""
 
     score: Float[Array, " *batch"]
     alarm: Float[Array, " *batch"]
+    peaks: Float[Array, " component *batch"]
     sumsq: Float[Array, " component *batch"]

@@ -31,7 +31,7 @@ from .generate import ScenarioTable
 from .kernel import Runner, make_runner
 from .progress import ChunkProgress
 from .spec import Study, apply_sources
-from .store import chunk_parquet
+from .store import DetectRule, chunk_parquet
 
 CONNECT_TIMEOUT_S = 10
 WORKER_XLA_FLAGS = cpu_flags(devices=1, flags="")
@@ -81,6 +81,7 @@ class LocalExecutor:
         self.work, self.log, self.progress = work, log, progress
         self.runner = make_runner(work.study, work.model, work.threshold, work.size)
         self.isolator = _isolator(work.model, work.study)
+        self.rule = DetectRule.of(work.study, work.model)
 
     def run(self, todo, store) -> None:
         w = self.work
@@ -92,7 +93,9 @@ class LocalExecutor:
             summary = Runner.fetch(launched, hi - lo)
             store(
                 c,
-                chunk_parquet(w.model, self.isolator, w.table, lo, hi, summary, w.iso),
+                chunk_parquet(
+                    w.model, self.isolator, w.table, lo, hi, summary, w.iso, rule=self.rule
+                ),
             )
             prog.chunk_done(c, hi - lo)
 
@@ -185,11 +188,14 @@ def _chunk_task(study, graph, table, lo, hi, size, threshold, iso):
     if key not in _CACHE:
         model = apply_sources(study, graph.to_model())
         _CACHE.clear()  # one study at a time per worker
-        _CACHE[key] = (model, make_runner(study, model, threshold, size), _isolator(model, study))
-    model, runner, isolator = _CACHE[key]
+        runner = make_runner(study, model, threshold, size)
+        _CACHE[key] = (model, runner, _isolator(model, study), DetectRule.of(study, model))
+    model, runner, isolator, rule = _CACHE[key]
     n = hi - lo
     summary = runner.run(table, 0, n, index_offset=lo)
-    return chunk_parquet(model, isolator, table, 0, n, summary, np.asarray(iso), first=lo)
+    return chunk_parquet(
+        model, isolator, table, 0, n, summary, np.asarray(iso), first=lo, rule=rule
+    )
 
 
 class DaskExecutor:

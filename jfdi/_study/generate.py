@@ -33,10 +33,13 @@ class ScenarioTable:
     mode: np.ndarray | None = None
     channel: np.ndarray | None = None
     value: np.ndarray | None = None
+    process: np.ndarray | None = None  # process-noise σ (per √s; default 0)
 
     def __post_init__(self):
         if self.target is None:
             self.target, self.mode, self.channel, self.value = _parametric_targets(self.param)
+        if self.process is None:
+            self.process = np.zeros(self.param.shape)
 
     def __len__(self) -> int:
         return self.param.size
@@ -89,6 +92,10 @@ def generate_scenarios(
     table = ScenarioTable(pidx, kinds, mag, t0, t1, noise, scale)
     if study.channel_targets and not healthy.all():
         table = _with_channel_targets(table, study, model, healthy, seed)
+    if any(p > 0 for p in study.process):
+        # An own stream of the seed: the other draws stay as they are.
+        prng = np.random.default_rng([study.seed if seed is None else seed, 0x9C0])
+        table.process = np.asarray(study.process)[prng.integers(0, len(study.process), n)]
     return table
 
 

@@ -26,11 +26,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._detect.families import family_detector
 from .._detect.grid import grid_factors
 from .._scenario.faults import ChannelFaults, Faults, Scenario
 from .._scenario.noise import scenario_keys
 from .._simulate.config import Detector, SimConfig
 from .._simulate.defaults import default_max_step, default_window
+from .._simulate.families import available_families, family_sizes
 from .._simulate.loop import simulate
 from .generate import ScenarioTable
 from .spec import Study
@@ -127,16 +129,17 @@ def _chunk_kernel(model, arrays, config, detector):
     else:
         nch = model.n_states + model.n_inputs
         sigma = jnp.broadcast_to(level, (nch, level.shape[0]))
-    scenario = Scenario(plant, faults, sigma, arrays["key"], *_channel_faults(arrays))
+    process = arrays["process"].astype(dtype) if "process" in arrays else None
+    scenario = Scenario(plant, faults, sigma, arrays["key"], process, *_channel_faults(arrays))
     summary, _ = simulate(model, scenario, config, detector)
     return summary
 
 
 def _channel_faults(arrays) -> tuple:
-    """``(process, sensor, actuator)`` of a pass's scenario: the sensor and actuator faults
-    where the chunk's arrays carry them (a static choice: a study without such targets runs
-    the parametric kernel), one slot per lane."""
-    out = [None]
+    """``(sensor, actuator)`` of a pass's scenario: the sensor and actuator faults where the
+    chunk's arrays carry them (a static choice: a study without such targets runs the
+    parametric kernel), one slot per lane."""
+    out = []
     for code, key in ((1, "sensor"), (2, "actuator")):
         if f"{key}_target" not in arrays:
             out.append(None)
@@ -210,6 +213,7 @@ class Runner:
     size: int
     seed: int
     targets: tuple[str, ...] = ("parameters",)  # the study's: which fault parts compile
+    process: bool = False  # whether the study has process noise (a static part of the loop)
 
     def run(self, table: ScenarioTable, lo: int, hi: int, index_offset: int = 0):
         """Scenarios [lo, hi) of ``table`` (at most ``size``), waiting for the result."""
@@ -246,6 +250,7 @@ class Runner:
             "noise": jnp.asarray(take(table.noise, 0.0), dt),
             "scale": jnp.asarray(take(table.plant_scale, 1.0), dt),
             **self._channel_arrays(table, take),
+            **({"process": jnp.asarray(take(table.process, 0.0), dt)} if self.process else {}),
             # Keys outside the kernel: the seed is data, not part of what is compiled.
             "key": scenario_keys(
                 self.seed, np.arange(lo, lo + padded, dtype=np.int64) + index_offset
@@ -269,16 +274,34 @@ class Runner:
         return out
 
 
+def study_families(study: Study, model, threshold: float) -> tuple:
+    """The study's residual families that run on ``model``, as loop parts: each at its
+    resolved threshold and healthy spreads (``"auto"``: no alarm, spreads of 1, as while
+    calibrating); the energy family's threshold is ``threshold`` (the monitor's)."""
+    sizes = family_sizes(model)
+    out = []
+    for name in available_families(model):
+        f = study.family(name)
+        thr = threshold if name == "energy" else f.threshold
+        thr = np.inf if isinstance(thr, str) else float(thr)
+        spread = f.spread if f.spread is not None else (1.0,) * sizes[name]
+        out.append(family_detector(name, f, thr, spread, study.dt, study.dtype))
+    return tuple(out)
+
+
 def make_runner(study: Study, model, threshold: float, size: int) -> Runner:
     """The runner of ``study`` on ``model`` with detection threshold ``threshold`` (the grid
     around it) for chunks of at most ``size`` scenarios: the study's horizon, steps, noise,
-    dtype and detector settings, with the defaults of ``jfdi._simulate.config``."""
+    process noise, dtype, detector settings and residual families (:func:`study_families`),
+    with the defaults of ``jfdi._simulate.config``."""
+    process = any(p > 0 for p in study.process)
     config = SimConfig.make(
         study.t_end,
         study.dt,
         max_step=study.max_step if study.max_step is not None else default_max_step(study.dt),
         noise=any(s > 0 for s in study.noise),
         dtype=study.dtype,
+        process=process,
     )
     window = study.window if study.window is not None else default_window(study.t_end)
     detector = Detector(
@@ -287,9 +310,10 @@ def make_runner(study: Study, model, threshold: float, size: int) -> Runner:
         window=int(round(window / study.dt)),
         form=study.form,
         bias_correction=study.bias_correction,
+        families=study_families(study, model, threshold),
     )
     if study.dtype == "float32":
         model = jax.tree.map(
             lambda a: a.astype(jnp.float32) if eqx.is_inexact_array(a) else a, model
         )
-    return Runner(model, config, detector, size, study.seed, study.targets)
+    return Runner(model, config, detector, size, study.seed, study.targets, process)

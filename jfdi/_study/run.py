@@ -14,7 +14,6 @@ import jax
 import numpy as np
 
 from .._bondgraph.library import load_model
-from .._detect.calibration import calibrate_thresholds
 from .._errors import JfdiInputError
 from .._io import (
     Lock,
@@ -24,10 +23,9 @@ from .._io import (
     remove_stale_temporaries,
     writable_folder,
 )
-from .._simulate.status import STATUS
+from .calibrate import Calibration, calibrate as calibrate_study
 from .executors import StudyChunks, make_executor
 from .generate import generate_scenarios
-from .kernel import CALIBRATION_OFFSET, make_runner
 from .spec import Study, apply_sources, load_study, validate_against_model
 from .store import ChunkError, chunk_files, chunk_name, model_digest, verify_chunk
 
@@ -35,49 +33,10 @@ __all__ = ["Lock", "check_folder", "prepare", "simulate_study", "spec_identity"]
 
 
 def calibrate(study: Study, model, size: int) -> tuple[float, list[float]]:
-    """The study's thresholds: its own where given, else calibrated (``calibrate_thresholds``)
-    on ``study.calibration`` healthy scenarios with their own seeds and the study's noise and
-    uncertainty; failed runs are left out."""
-    n = max(study.calibration, 1)
-    # Their own seed (the study's + 1, past the seed bound for the largest seed: not a field).
-    healthy = generate_scenarios(study.replace(healthy_fraction=1.0), model, n, seed=study.seed + 1)
-    runner = make_runner(study, model, 1.0, size)
-    scores, rmax, xmax, ein, status = [], [], [], [], []
-    for lo in range(0, n, size):
-        s = runner.run(healthy, lo, min(lo + size, n), index_offset=CALIBRATION_OFFSET)
-        ok = s.status == 0
-        status.append(s.status)
-        scores.append(s.score[ok])
-        rmax.append(s.r_max[:, ok])
-        xmax.append(s.x_max[:, ok])
-        ein.append(s.energy_in[ok])
-    scores = np.concatenate(scores)
-    if scores.size == 0:
-        codes, counts = np.unique(np.concatenate(status), return_counts=True)
-        why = STATUS[int(codes[np.argmax(counts)])]
-        raise JfdiInputError(
-            f"{study.source}: every calibration scenario failed (mostly: {why}); check dt, "
-            "max_step, the noise and the model's values"
-        )
-    cal = calibrate_thresholds(
-        scores,
-        np.concatenate(rmax, axis=1),
-        np.concatenate(xmax, axis=1),
-        np.concatenate(ein),
-        target_false_alarm=study.target_false_alarm,
-        isolation_quantile=study.isolation_quantile,
-        isolation_margin=study.isolation_margin,
-        source=study.source,
-    )
-    thr = cal.detection if study.threshold == "auto" else study.threshold
-    iso = cal.isolation if study.isolation_thresholds == "auto" else study.isolation_thresholds
-    thr, iso = float(thr), [float(v) for v in iso]
-    if not all(math.isfinite(v) and v > 0 for v in (thr, *iso)):
-        raise JfdiInputError(
-            f"{study.source}: calibration gave thresholds that are not positive finite numbers "
-            f"(detection {thr}, isolation {iso}); check the noise, uncertainty and dt"
-        )
-    return thr, iso
+    """The study's detection and isolation thresholds (:func:`calibrate_study` has the
+    families' too)."""
+    cal = calibrate_study(study, model, size)
+    return cal.threshold, cal.isolation
 
 
 def _versions() -> dict:
@@ -180,10 +139,17 @@ def read_resolved(path: Path, model) -> dict:
         and isinstance(d.get("chunk"), int)
         and positive(d["chunk"])
     )
+    fams = d.get("families", {})
+    ok = ok and isinstance(fams, dict)
+    for f in fams.values() if ok else ():
+        spread = f.get("spread") if isinstance(f, dict) else None
+        ok = ok and positive(f.get("threshold")) and isinstance(spread, list)
+        ok = ok and all(positive(v) for v in spread or [None])
     if not ok:
         raise JfdiInputError(
             f"{path}: corrupted (want a positive threshold, {model.n_states} positive "
-            f"isolation_thresholds and a positive integer chunk); remove it to recalibrate"
+            f"isolation_thresholds, a positive integer chunk and families with positive "
+            f"thresholds and spreads); remove it to recalibrate"
         )
     return d
 
@@ -201,12 +167,15 @@ def _setup(study, model, out: Path, spec: dict, size: int, new: NewFiles, log) -
         for name in ("study.toml", "resolved.json", "spec.json"):
             (out / name).unlink(missing_ok=True)
     if spec_path.exists() and resolved_path.exists():
-        return read_resolved(resolved_path, model)
+        d = read_resolved(resolved_path, model)
+        if "families" in d:  # else written before residual families: calibrate them
+            return d
     t0 = time.perf_counter()
-    thr, iso = calibrate(study, model, size)
+    cal = calibrate_study(study, model, size)
     resolved = {
-        "threshold": thr,
-        "isolation_thresholds": iso,
+        "threshold": cal.threshold,
+        "isolation_thresholds": cal.isolation,
+        "families": cal.families,
         "chunk": size,
         "calibration_seconds": time.perf_counter() - t0,
     }
@@ -249,7 +218,8 @@ def simulate_study(study, model, out, spec, size, progress, client, log, new=Non
     size = resolved["chunk"]
     thr = resolved["threshold"]
     iso = np.asarray(resolved["isolation_thresholds"])
-    res_study = study.replace(threshold=thr, isolation_thresholds=tuple(iso.tolist()), chunk=size)
+    cal = Calibration(thr, iso.tolist(), resolved["families"])
+    res_study = cal.resolve(study).replace(chunk=size)
     new.write(out / "study.toml", res_study.to_toml())
     table = generate_scenarios(study, model)
     n = len(table)
@@ -264,7 +234,7 @@ def simulate_study(study, model, out, spec, size, progress, client, log, new=Non
         atomic_write_bytes(cdir / chunk_name(c), data)
         new.stored = True
 
-    work = StudyChunks(study, model, table, size, len(chunks), thr, iso)
+    work = StudyChunks(res_study, model, table, size, len(chunks), thr, iso)
     executor = make_executor(work, client, log=log, progress=progress)
     t_start = time.perf_counter()
     executor.run(todo, store)

@@ -164,7 +164,8 @@ def _sources(v):
 def _family(family: str):
     """A ``[detector.FAMILY]`` table (or :class:`FamilySettings`) as FamilySettings; the
     window against dt and the horizon is checked with the other fields."""
-    keys = ("statistic", "window", "drift") + (("threshold",) if family != "energy" else ())
+    keys = ("statistic", "window", "drift", "spread")
+    keys += ("threshold",) if family != "energy" else ()
 
     def run(v):
         if isinstance(v, FamilySettings):
@@ -180,6 +181,7 @@ def _family(family: str):
             ("window", _optional(V.positive)),
             ("drift", lambda x: V.number(x, low=0)),
             ("threshold", _auto_or(V.threshold, "a positive number")),
+            ("spread", _optional(V.thresholds)),
         ):
             if k in v:
                 try:
@@ -529,6 +531,8 @@ class Study:
                 t["window"] = f.window
             if fam != "energy":
                 t["threshold"] = f.threshold
+            if f.spread is not None:
+                t["spread"] = list(f.spread)
             out[fam] = t
         return out
 
@@ -633,6 +637,7 @@ def validate_against_model(study: Study, model) -> None:
     from .._simulate.config import SimConfig
 
     _validate_channel_targets(study, model)
+    _validate_families(study, model)
     if study.dtype == "float32":
         _model_float32(study, model)
 
@@ -659,6 +664,27 @@ def validate_against_model(study: Study, model) -> None:
             f"{src}: detector.isolation_thresholds needs one value per state "
             f"({', '.join(model.state_names)})"
         )
+
+
+def _validate_families(study: Study, model) -> None:
+    """The detect rule's families run on the model; given spreads, one per residual."""
+    from .._simulate.families import family_availability, family_sizes
+
+    why = family_availability(model)
+    for f in study.detect:
+        if why[f] is not None:
+            raise JfdiInputError(
+                f"{study.source}: [detector] detect: the {f} family does not run on model "
+                f"{model.name!r}: {why[f]}"
+            )
+    sizes = family_sizes(model)
+    for f in FAMILIES:
+        spread = study.family(f).spread
+        if spread is not None and len(spread) != sizes[f]:
+            raise JfdiInputError(
+                f"{study.source}: [detector.{f}] spread: needs {sizes[f]} values, one per "
+                f"residual of model {model.name!r} (got {len(spread)})"
+            )
 
 
 def _validate_channel_targets(study: Study, model) -> None:

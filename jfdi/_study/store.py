@@ -7,6 +7,7 @@ truncated, emptied or altered chunk is found without decoding it (:func:`verify_
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import io
 import re
@@ -21,6 +22,54 @@ from .._simulate.status import STATUS
 from .generate import ScenarioTable
 
 
+@dataclasses.dataclass(frozen=True)
+class DetectRule:
+    """Which residual families a chunk's summary holds (``families``, the kernel's order),
+    which of them count for detection (``detect``) and their resolved thresholds."""
+
+    families: tuple[str, ...] = ()
+    detect: tuple[str, ...] = ("energy",)
+    thresholds: dict = dataclasses.field(default_factory=dict)
+    energy_max: bool = True  # the energy family's statistic is the paper's max|R_d|
+
+    @classmethod
+    def of(cls, study, model) -> DetectRule:
+        """The rule of a resolved ``study`` on ``model``."""
+        from .._simulate.families import available_families
+
+        names = available_families(model)
+        thr = {
+            n: float(study.threshold if n == "energy" else study.family(n).threshold) for n in names
+        }
+        return cls(names, tuple(study.detect), thr, study.energy.statistic == "max")
+
+    def score_alarm(self, summary):
+        """The rule's score and alarm: the monitor's max|R_d| for the paper's rule, one
+        family's own, or max_f score_f / threshold_f and the earliest family alarm."""
+        if not self.families or (self.detect == ("energy",) and self.energy_max):
+            return summary.score, summary.alarm
+        fam = {n: summary.families[i] for i, n in enumerate(self.families)}
+        if len(self.detect) == 1:
+            f = fam[self.detect[0]]
+            return f.score, f.alarm
+        score = np.max(np.stack([fam[n].score / self.thresholds[n] for n in self.detect]), axis=0)
+        alarm = np.fmin.reduce(np.stack([fam[n].alarm for n in self.detect]), axis=0)
+        return score, alarm
+
+
+def _family_columns(rule: DetectRule, summary, ok, healthy, onset) -> dict:
+    """score_F, alarm_F, detected_F and delay_F of every family the kernel ran."""
+    out = {}
+    for i, name in enumerate(rule.families):
+        f = summary.families[i]
+        det = ok & ~np.isnan(f.alarm)
+        out[f"score_{name}"] = f.score.astype(float)
+        out[f"alarm_{name}"] = f.alarm.astype(float)
+        out[f"detected_{name}"] = det
+        out[f"delay_{name}"] = np.where(det & ~healthy, f.alarm - onset, np.nan).astype(float)
+    return out
+
+
 def chunk_frame(
     model,
     isolator: Isolator,
@@ -29,10 +78,14 @@ def chunk_frame(
     hi: int,
     summary,
     iso: np.ndarray,
+    rule: DetectRule | None = None,
 ):
-    """Per-scenario rows of one chunk (see the README for the columns)."""
+    """Per-scenario rows of one chunk (see the README for the columns); ``rule``: the
+    families the summary holds and the detection rule (default: the paper's, no family
+    columns)."""
     import pandas as pd
 
+    rule = DetectRule() if rule is None else rule
     p = table.param[lo:hi]
     k = table.kind[lo:hi]
     healthy = table.healthy[lo:hi]
@@ -40,7 +93,7 @@ def chunk_frame(
     kind = np.where(healthy, "none", np.asarray(PROFILE_LABELS, object)[np.maximum(k, 0)])
     status = np.asarray(STATUS, object)[summary.status]
     ok = summary.status == 0
-    alarm = summary.alarm
+    score, alarm = rule.score_alarm(summary)
     detected = ok & ~np.isnan(alarm)
     onset = table.onset[lo:hi]
     delay = np.where(detected & ~healthy, alarm - onset, np.nan)
@@ -59,7 +112,7 @@ def chunk_frame(
             "magnitude": table.magnitude[lo:hi].astype(float),
             "onset": onset.astype(float),
             "noise": table.noise[lo:hi].astype(float),
-            "score": summary.score.astype(float),
+            "score": np.asarray(score).astype(float),
             "detected": detected,
             "delay": delay.astype(float),
             "isolated": isolated.astype(str),
@@ -85,6 +138,9 @@ def chunk_frame(
     # float32: its resolution (about 1e-7 relative to the horizon) is far below dt, and it
     # halves the largest column.
     df["alarm_grid"] = list(summary.crossings.T.astype(np.float32))
+    for name, col in _family_columns(rule, summary, ok, healthy, onset).items():
+        df[name] = col
+    df["process_noise"] = table.process[lo:hi].astype(float)
     return df
 
 
@@ -104,11 +160,11 @@ def _fault_names(model, table: ScenarioTable, lo: int, hi: int):
     return fault, target, mode
 
 
-def chunk_parquet(model, isolator: Isolator, table, lo, hi, summary, iso, first=None):
+def chunk_parquet(model, isolator: Isolator, table, lo, hi, summary, iso, first=None, rule=None):
     """A chunk's rows (:func:`chunk_frame`) as parquet bytes with their checksum; ``first``:
     the index of the chunk's first scenario where ``table`` holds only the chunk (default:
-    ``lo``)."""
-    df = chunk_frame(model, isolator, table, lo, hi, summary, iso)
+    ``lo``); ``rule``: see :func:`chunk_frame`."""
+    df = chunk_frame(model, isolator, table, lo, hi, summary, iso, rule)
     first = lo if first is None else first
     if first != lo:
         df["scenario"] = np.arange(first, first + hi - lo, dtype=np.int64)
