@@ -10,13 +10,17 @@ import pandas as pd
 import pytest
 from golden_cases import SIMULATE, STUDIES, run_simulate_case, run_study_case
 
+from jfdi._detect.families import FAMILIES
+
 GOLDEN = Path(__file__).parent / "golden"
 
 
 def assert_frames_identical(got: pd.DataFrame, want: pd.DataFrame):
-    # Every pinned column, in its order; columns added since (target, mode) may sit between.
+    # Every pinned column, in its order; columns added since (target, mode; the residual
+    # families' and process_noise) may sit between or after.
     assert [c for c in got.columns if c in set(want.columns)] == list(want.columns)
-    assert set(got.columns) - set(want.columns) <= {"target", "mode"}
+    families = {f"{c}_{f}" for c in ("score", "alarm", "detected", "delay") for f in FAMILIES}
+    assert set(got.columns) - set(want.columns) <= {"target", "mode", "process_noise"} | families
     assert len(got) == len(want)
     for c in want.columns:
         a, b = got[c].to_numpy(), want[c].to_numpy()

@@ -3,15 +3,25 @@
 statistic (:mod:`jfdi._detect.statistics`: ``max``, ``mean``, ``cusum``).
 
 A family is a list of residual streams (components: R_d alone, one per state, one per ARR).
-Each component runs the family's statistic on its residual divided by its healthy spread
-s_i (``scale``; 1 for the energy family's max and mean, whose threshold stays in joules as
-the paper's), and the family's alarm is the first time any component's statistic exceeds the
-family's threshold; its score is the largest component statistic. The normalisation makes
-the components of one family comparable (a current and a speed residual), so one threshold
-per family meets a false-alarm target.
+Every residual here is in integral form (R_d an energy balance, r_i and the ARRs integrals
+since their last restart), so the statistics read two different streams:
 
-Every component also accumulates Σ r² over the samples: the calibration's measure of the
-healthy spread (the same compiled loop calibrates and runs a study).
+- ``max`` reads the residual r itself (the paper's max |R_d|);
+- ``mean`` and ``cusum`` read its increments Δr_k = r_k − r_{k−1} (the per-sample balance
+  error, nearly independent from sample to sample, as CUSUM assumes): the moving mean of
+  Δr is the residual over the last ``window`` seconds (a sliding window instead of the
+  restart window), and the CUSUM of Δr accumulates a persistent mismatch while measurement
+  noise, which only enters r as the difference of two readings, telescopes. At a restart the
+  increment is taken from zero (the restarted integral), so no restart reads as a jump.
+
+Each component's stream is divided by its healthy spread s_i (``scale``: the RMS of that
+stream over the calibration's healthy runs; 1 for the energy family's max, whose threshold
+stays in joules as the paper's), and the family's alarm is the first time any component's
+statistic exceeds the family's threshold; its score is the largest component statistic. The
+normalisation makes one family's components comparable (a current and a speed residual), so
+one threshold per family meets a false-alarm target. Every component also accumulates Σ of
+its stream squared: the calibration's measure of the healthy spread (the same compiled loop
+calibrates and runs a study).
 """
 
 from __future__ import annotations
@@ -50,46 +60,68 @@ class FamilySettings:
 
     def normalised(self, family: str) -> bool:
         """Whether the family's components are divided by their healthy spread."""
-        return family != "energy" or self.statistic == "cusum"
+        return family != "energy" or self.statistic != "max"
+
+    @property
+    def increments(self) -> bool:
+        """Whether the statistic reads the residual's increments (module docstring)."""
+        return self.statistic != "max"
 
     def units(self, family: str) -> str:
         """What the family's score and threshold measure (summary text)."""
-        what = {"max": "max |{r}|", "mean": "max |moving mean of {r}|", "cusum": "CUSUM of {r}"}
+        what = {"max": "max |{r}|", "mean": "max |moving mean of Δ{r}|", "cusum": "CUSUM of Δ{r}"}
         r = {"energy": "R_d", "state": "r_i", "arr": "ARR_i"}[family]
         text = what[self.statistic].format(r=r if not self.normalised(family) else f"{r}/s")
         return text + (" (J)" if not self.normalised(family) else " (s: healthy spread)")
 
 
 class FamilyState(eqx.Module):
-    """A family's carried state: each component's statistic state and Σ r²."""
+    """A family's carried state: each component's statistic state, Σ of its stream squared
+    and (increments) the residual at the previous sample."""
 
     stats: list
     sumsq: list
+    prev: list
 
 
 class FamilyMonitor(eqx.Module):
     """One family's statistics (one per component) in the loop (lane layout).
 
-    - ``name``: the family; ``stats``: one statistic per component, on r_i / ``scale_i``.
+    - ``name``: the family; ``stats``: one statistic per component, on its stream / ``scale_i``.
     - ``scale``: the components' healthy spreads (1: not normalised).
+    - ``increments``: the stream is Δr (else r); ``restart``, ``lag``: the residuals restart
+      every ``restart`` samples (0: never), and the sample ``lag`` after a restart sample is
+      the first of the new integral (0 for the state residuals, 1 for the ARRs).
     """
 
     name: str = eqx.field(static=True)
     stats: list
     scale: list
+    increments: bool = eqx.field(static=True, default=False)
+    restart: int = eqx.field(static=True, default=0)
+    lag: int = eqx.field(static=True, default=0)
 
     def init(self, batch, dtype) -> FamilyState:
         zeros = jnp.zeros(batch, dtype)
-        return FamilyState([s.init(batch, dtype) for s in self.stats], [zeros] * len(self.stats))
+        n = len(self.stats)
+        return FamilyState([s.init(batch, dtype) for s in self.stats], [zeros] * n, [zeros] * n)
 
     def step(self, state: FamilyState, values: list, k) -> FamilyState:
         """``state`` with sample ``k`` of the components' residuals ``values`` (lanes)."""
+        prev = state.prev
+        if self.increments:
+            if self.restart:
+                fresh = ((k - self.lag) % self.restart == 0) & (k >= self.lag)
+                prev = [jnp.where(fresh, 0.0, p) for p in prev]
+            stream = [v - p for v, p in zip(values, prev, strict=True)]
+        else:
+            stream = list(values)
         stats = [
             st.step(s, v / sc, k)
-            for st, s, v, sc in zip(self.stats, state.stats, values, self.scale, strict=True)
+            for st, s, v, sc in zip(self.stats, state.stats, stream, self.scale, strict=True)
         ]
-        sumsq = [q + v * v for q, v in zip(state.sumsq, values, strict=True)]
-        return FamilyState(stats, sumsq)
+        sumsq = [q + v * v for q, v in zip(state.sumsq, stream, strict=True)]
+        return FamilyState(stats, sumsq, list(values) if self.increments else state.prev)
 
     def score(self, state: FamilyState, batch, dtype):
         """The family's score: the largest component statistic."""
@@ -129,9 +161,10 @@ class FamilyDetector(eqx.Module):
         if self.statistic not in STATISTICS:
             raise ValueError(f"unknown statistic {self.statistic!r}")
 
-    def monitor(self, dt: float, dtype) -> FamilyMonitor:
+    def monitor(self, dt: float, dtype, restart: int = 0) -> FamilyMonitor:
         """The loop part: one statistic per component at the family's threshold (``dt``:
-        the sample period, a Python float)."""
+        the sample period, a Python float; ``restart``: the residuals' restart period in
+        samples, 0 for R_d, which never restarts)."""
         n = self.scale.shape[0]
         window_s = self.window * dt if self.statistic == "mean" else None
         stats: list[AbstractStatistic] = [
@@ -146,7 +179,9 @@ class FamilyDetector(eqx.Module):
             for _ in range(n)
         ]
         scale = [jnp.asarray(self.scale[i], dtype) for i in range(n)]
-        return FamilyMonitor(self.name, stats, scale)
+        restart = 0 if self.name == "energy" else restart
+        lag = 1 if self.name == "arr" else 0
+        return FamilyMonitor(self.name, stats, scale, self.statistic != "max", restart, lag)
 
 
 def family_detector(

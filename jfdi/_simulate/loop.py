@@ -252,7 +252,7 @@ def _family_monitors(model, detector: Detector, config: SimConfig, states: bool,
             raise JfdiInputError(
                 f"the {f.name} family has {f.scale.shape[0]} spreads for {size[f.name]} residuals"
             )
-        out.append(f.monitor(config.dt, jnp.dtype(config.dtype)))
+        out.append(f.monitor(config.dt, jnp.dtype(config.dtype), detector.window))
     return tuple(out)
 
 

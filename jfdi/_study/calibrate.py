@@ -105,7 +105,7 @@ def _family_scores(study, model, size, cat, runner, names, spreads) -> dict:
     return scores
 
 
-def _family_thresholds(study: Study, scores: dict, energy_threshold, ein) -> dict:
+def _family_thresholds(study: Study, scores: dict, energy_threshold) -> dict:
     """Each family's own threshold at the target false-alarm rate (the energy family's max:
     the study rule's, energy floor included), then the detect rule's common factor."""
     target = study.target_false_alarm
@@ -124,9 +124,6 @@ def _family_thresholds(study: Study, scores: dict, energy_threshold, ein) -> dic
             fixed.append(name)
         elif name == "energy" and f.statistic == "max":
             out[name] = energy_threshold
-        elif name == "energy" and f.statistic == "mean":  # in J too: the same energy floor
-            floor = C.ENERGY_FLOOR * float(np.median(ein))
-            out[name] = C.family_threshold(sc, target, floor)
         else:
             out[name] = C.family_threshold(sc, target)
     rule = [f for f in study.detect if f in out]
@@ -157,7 +154,7 @@ def calibrate(study: Study, model, size: int) -> Calibration:
     )
     spreads = _spreads(study, model, cat, names)
     scores = _family_scores(study, model, size, cat, runner, names, spreads)
-    fam_thr = _family_thresholds(study, scores, cal.detection, ein)
+    fam_thr = _family_thresholds(study, scores, cal.detection)
     thr = fam_thr["energy"] if "energy" in fam_thr else cal.detection
     if study.threshold != "auto":
         thr = study.threshold
