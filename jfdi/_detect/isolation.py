@@ -74,6 +74,60 @@ class Isolator:
             np.asarray([member[s] for s in model.input_names], np.int64),
         )
 
+    @classmethod
+    def joint(cls, table, model, families: tuple[str, ...], channels: bool) -> Isolator:
+        """The decision over the patterns of several families at once: the state residuals
+        (``table.states``), then the ARRs (where ``"arr"`` is in ``families``), then R_d's
+        alarm (where ``"energy"`` is); the classes are the faults (parameters, and with
+        ``channels`` sensors and sources) with equal joint signatures.
+
+        The feature order is what :meth:`classify` reads: (state…, ARR…, R_d)."""
+        from .._bondgraph.fault_signatures import fault_signatures
+        from .._scenario.faults import sensor_names
+
+        arrs, energy = {}, None
+        graph = getattr(model, "graph", None)
+        if "arr" in families and graph is not None:
+            from .._bondgraph.arrs import derive_arrs
+
+            arrs = derive_arrs(graph).signatures()
+        if "energy" in families:
+            from .._bondgraph.arrs import energy_signature
+
+            energy = energy_signature(graph) if graph is not None else set(table.parameters)
+        names = list(arrs)
+
+        def row(states, arr, rd) -> tuple:
+            out = [s in states for s in table.states] + [a in arr for a in names]
+            return tuple(out + ([rd] if energy is not None else []))
+
+        sig = {
+            p: row(
+                set(table.signatures[p]),
+                {a for a in names if p in arrs[a]},
+                energy is not None and p in energy,
+            )
+            for p in table.parameters
+        }
+        sensors, actuators = fault_signatures(model) if channels else ({}, {})
+        for faults in (sensors, actuators):
+            for k, v in faults.items():
+                sig[k] = row({s[2:] for s in v["state"]}, set(v["arr"]), bool(v["energy"]))
+        groups: dict[tuple, set] = {}
+        for k, r in sig.items():
+            groups.setdefault(r, set()).add(k)
+        classes = tuple(sorted((frozenset(g) for g in groups.values()), key=lambda c: sorted(c)))
+        member = {p: i for i, c in enumerate(classes) for p in c}
+        matrix = np.array([sig[sorted(c)[0]] for c in classes], dtype=bool)
+        pick = (lambda xs: np.asarray([member[x] for x in xs], np.int64)) if channels else None
+        return cls(
+            classes,
+            matrix.reshape(len(classes), -1),
+            np.asarray([member[p] for p in model.parameter_names], np.int64),
+            pick(sensor_names(model)) if channels else np.zeros(0, np.int64),
+            pick(model.input_names) if channels else np.zeros(0, np.int64),
+        )
+
     @property
     def channels(self) -> bool:
         """Whether this decision covers sensor and actuator faults (:meth:`with_channels`)."""
@@ -84,7 +138,8 @@ class Isolator:
         return tuple(class_label(c) for c in self.classes)
 
     def patterns(self, r_max, thresholds) -> np.ndarray:
-        """(scenario, state) booleans max|r_i| > threshold_i; ``r_max`` is (state, scenario)."""
+        """(scenario, feature) booleans value > threshold; ``r_max`` is (feature, scenario):
+        max|r_i| per state (with :meth:`joint`: then the ARRs' statistics and R_d's)."""
         return np.asarray(r_max).T > np.asarray(thresholds)[None, :]
 
     def classify(self, r_max, thresholds) -> np.ndarray:

@@ -105,7 +105,7 @@ def _detection(c: Columns, study, model) -> dict:
     return s
 
 
-def _isolation(c: Columns, model, table, classes=None) -> dict:
+def _isolation(c: Columns, model, table, classes=None, channels: bool = False) -> dict:
     """Isolation accuracy and exact-class rate over detected faulty scenarios (the logic only
     runs after an alarm), and the confusion matrices by class and by parameter."""
     df, ok, faulty, det = c.df, c.ok, c.faulty, c.det
@@ -126,7 +126,7 @@ def _isolation(c: Columns, model, table, classes=None) -> dict:
         "columns": "isolated class",
     }
     params = list(model.parameter_names)
-    if classes is not table.classes:  # every fault kind: parameters, sensors, sources
+    if channels:  # every fault kind: parameters, sensors, sources
         from .._scenario.faults import sensor_names
 
         params += [n for n in (*sensor_names(model), *model.input_names) if n not in params]
@@ -258,7 +258,7 @@ def summarize(df, study, model, table, grid=None) -> dict:
         grid_t = np.stack(df["alarm_grid"].to_numpy()) if len(df) else np.zeros((0, 0))
     mb, mlabels = _magnitude_bins(df["magnitude"].to_numpy(float))
     s = _detection(c, study, model)
-    s |= _isolation(c, model, table, _fault_classes(study, model, table))
+    s |= _isolation(c, model, table, _fault_classes(study, model, table), study.channel_targets)
     s |= _delays(c)
     s |= _breakdowns(c, mb, mlabels)
     s |= _sensitivity(c, model, mb, mlabels)
@@ -268,13 +268,13 @@ def summarize(df, study, model, table, grid=None) -> dict:
 
 
 def _fault_classes(study, model, table):
-    """The classes over every fault kind where the study draws sensor or actuator faults
-    (``None``: the parametric classes)."""
-    if not getattr(study, "channel_targets", False):
-        return None
-    from .._detect.isolation import Isolator
+    """The study's isolation classes (the engine's decision: over every fault kind where the
+    study draws sensor or actuator faults, over joint patterns for a detect rule other than
+    the paper's; ``None``: the parametric classes)."""
+    from .._study.executors import study_isolator
 
-    return Isolator.with_channels(table, model).classes
+    classes = study_isolator(model, study).classes
+    return None if classes == tuple(table.classes) else classes
 
 
 def _by_target_mode(c: Columns) -> dict:

@@ -64,9 +64,13 @@ def make_executor(work: StudyChunks, client=None, *, log=print, progress=None):
     return DaskExecutor(client, work, log=log, progress=progress)
 
 
-def _isolator(model, study=None) -> Isolator:
+def study_isolator(model, study=None) -> Isolator:
     """The isolation decision: over every fault kind where the study draws sensor or actuator
-    faults, else over the parameters."""
+    faults, else over the parameters; with a detect rule other than the paper's, over the
+    joint patterns of the state residuals and the rule's ARR and energy families."""
+    joint = DetectRule.of(study, model).joint if study is not None else ()
+    if joint:
+        return Isolator.joint(isolation_table(model), model, joint, study.channel_targets)
     if study is not None and study.channel_targets:
         return Isolator.with_channels(isolation_table(model), model)
     return Isolator.of(isolation_table(model), model.parameter_names)
@@ -80,7 +84,7 @@ class LocalExecutor:
     def __init__(self, work: StudyChunks, *, log=print, progress=None):
         self.work, self.log, self.progress = work, log, progress
         self.runner = make_runner(work.study, work.model, work.threshold, work.size)
-        self.isolator = _isolator(work.model, work.study)
+        self.isolator = study_isolator(work.model, work.study)
         self.rule = DetectRule.of(work.study, work.model)
 
     def run(self, todo, store) -> None:
@@ -189,7 +193,7 @@ def _chunk_task(study, graph, table, lo, hi, size, threshold, iso):
         model = apply_sources(study, graph.to_model())
         _CACHE.clear()  # one study at a time per worker
         runner = make_runner(study, model, threshold, size)
-        _CACHE[key] = (model, runner, _isolator(model, study), DetectRule.of(study, model))
+        _CACHE[key] = (model, runner, study_isolator(model, study), DetectRule.of(study, model))
     model, runner, isolator, rule = _CACHE[key]
     n = hi - lo
     summary = runner.run(table, 0, n, index_offset=lo)

@@ -32,6 +32,27 @@ class DetectRule:
     thresholds: dict = dataclasses.field(default_factory=dict)
     energy_max: bool = True  # the energy family's statistic is the paper's max|R_d|
 
+    @property
+    def joint(self) -> tuple[str, ...]:
+        """The families whose patterns isolate beside the state residuals' (none for the
+        paper's rule: its isolation is the state residuals' alone)."""
+        if self.detect == ("energy",):
+            return ()
+        return tuple(f for f in ("arr", "energy") if f in self.detect and f in self.families)
+
+    def features(self, summary, iso):
+        """(values (feature, scenario), thresholds) of the isolation pattern: max|r_i| per
+        state, then (:attr:`joint`) each ARR's statistic and R_d's alarm."""
+        values, thr = [np.asarray(summary.r_max)], [np.asarray(iso, float)]
+        fam = {n: summary.families[i] for i, n in enumerate(self.families)}
+        if "arr" in self.joint:
+            values.append(np.asarray(fam["arr"].peaks))
+            thr.append(np.full(len(fam["arr"].peaks), self.thresholds["arr"]))
+        if "energy" in self.joint:
+            values.append((~np.isnan(fam["energy"].alarm)).astype(float)[None])
+            thr.append(np.asarray([0.5]))
+        return np.concatenate(values, axis=0), np.concatenate(thr)
+
     @classmethod
     def of(cls, study, model) -> DetectRule:
         """The rule of a resolved ``study`` on ``model``."""
@@ -98,7 +119,7 @@ def chunk_frame(
     onset = table.onset[lo:hi]
     delay = np.where(detected & ~healthy, alarm - onset, np.nan)
     early = detected & ~healthy & (alarm < onset)  # a false alarm inside a faulty run
-    cls = isolator.classify(summary.r_max, iso)
+    cls = isolator.classify(*rule.features(summary, iso))
     true_cls = isolator.true_class(p, table.target[lo:hi], table.channel[lo:hi])
     isolated = isolator.label(cls, detected)
     # The classes partition the parameters: the true parameter is in the isolated class
