@@ -16,6 +16,7 @@ import pandas as pd
 from helpers import check_summary_against_table
 
 import jfdi
+from jfdi._detect.families import FAMILIES
 
 
 def test_summary_matches_plain_recount(base_run):
@@ -35,6 +36,21 @@ def test_summary_matches_plain_recount(base_run):
     np.testing.assert_allclose(summary["roc"]["fpr"], fpr)
     np.testing.assert_allclose(summary["roc"]["tpr"], tpr)
     assert len(summary["roc"]["thresholds"]) == len(fpr)
+    # The default detect rule is the energy family's max|R_d|: where the engine wrote the
+    # family's columns, its entry repeats the top-level numbers.
+    assert summary["detect"] == ["energy"]
+    assert list(summary["families"]) == [f for f in FAMILIES if f"score_{f}" in df]
+    if "energy" in summary["families"]:
+        fam = summary["families"]["energy"]
+        for key in ("roc_auc", "false_alarm_rate", "detection_rate", "delay", "by_fault"):
+            assert fam[key] == summary[key], key
+    # The sensitivity per fault partitions the grid over every fault.
+    sens = summary["sensitivity"]
+    total = sum(np.asarray(c["n"]) for c in sens["by_fault"].values())
+    assert (
+        np.array_equal(total, sens["n"])
+        and np.sum(sens["n"]) == summary["faulty"] - (df["magnitude"][ok & faulty] == 0).sum()
+    )
 
 
 def test_summarize_excludes_failed_and_handles_all_healthy(base_run):

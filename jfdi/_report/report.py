@@ -17,7 +17,7 @@ from .._io import (
     remove_stale_temporaries,
     writable_folder,
 )
-from .summary import summarize
+from .summary import FAMILIES, summarize
 
 __all__ = ["load_results", "report", "summarize"]
 
@@ -42,6 +42,10 @@ SUMMARY_COLUMNS = (
 )
 _TEXT = ("fault", "kind", "isolated", "status", "true_class")
 _BOOL = ("detected", "isolation_correct", "isolation_exact")
+# Each residual family's columns, where the engine wrote them (not in results from before
+# families existed, nor for a family the model does not support).
+_PER_FAMILY = ("score", "alarm", "detected", "delay")
+FAMILY_COLUMNS = tuple(f"{c}_{f}" for f in FAMILIES for c in _PER_FAMILY)
 
 
 def _column_ok(name: str, t) -> bool:
@@ -49,7 +53,7 @@ def _column_ok(name: str, t) -> bool:
 
     if name in _TEXT:
         return pa.types.is_string(t) or pa.types.is_large_string(t)
-    if name in _BOOL:
+    if name in _BOOL or name.startswith("detected_"):
         return pa.types.is_boolean(t)
     if name == "alarm_grid":
         return pa.types.is_list(t) and pa.types.is_floating(t.value_type)
@@ -71,7 +75,26 @@ def _check_table_file(path: Path) -> int:
     for c in SUMMARY_COLUMNS:
         if c not in schema.names or not _column_ok(c, schema.field(c).type):
             raise JfdiInputError(f"{path}: corrupted (column {c!r} missing or of the wrong type)")
+    for c in FAMILY_COLUMNS:
+        if c in schema.names and not _column_ok(c, schema.field(c).type):
+            raise JfdiInputError(f"{path}: corrupted (column {c!r} of the wrong type)")
     return rows
+
+
+def _family_columns(out: Path, files: list[Path]) -> list[str]:
+    """The family columns every results file holds (a family's score without its other
+    columns is not read)."""
+    import pyarrow.parquet as pq
+
+    have = set(FAMILY_COLUMNS)
+    for f in files or [out / "scenarios.parquet"]:
+        have &= set(pq.ParquetFile(f).schema_arrow.names)
+    return [
+        f"{c}_{f}"
+        for f in FAMILIES
+        if all(f"{c}_{f}" in have for c in _PER_FAMILY)
+        for c in _PER_FAMILY
+    ]
 
 
 def _checked_chunks(out: Path, expected: int | None) -> tuple[list[Path], int]:
@@ -233,6 +256,7 @@ def _report(out: Path, study, model, log) -> dict:
     if files:
         _write_parquet(out / "scenarios.parquet", files)
     columns = list(SUMMARY_COLUMNS) + (["target", "mode"] if study.channel_targets else [])
+    columns += _family_columns(out, files)
     results = _results_table(out, columns=columns, files=files)
     holder = [results]
     del results
@@ -251,11 +275,14 @@ def _print_table(s, log):
     def f(v, fmt="{:.4f}"):
         return "n/a" if v is None else fmt.format(v)
 
+    # Joules for R_d's own threshold; a normalised or combined rule's has no unit.
+    threshold_label = "threshold (J)" if s["score"].endswith("(J)") else "threshold"
+
     rows = [
         ("scenarios (failed)", f"{s['scenarios']} ({s['failed']})"),
         ("healthy / faulty", f"{s['healthy']} / {s['faulty']}"),
         ("ROC AUC", f(s["roc_auc"])),
-        ("threshold (J)", f(s["threshold"], "{:.4g}")),
+        (threshold_label, f(s["threshold"], "{:.4g}")),
         (
             "false-alarm rate",
             f(s["false_alarm_rate"]) + " [" + ", ".join(f(v) for v in s["false_alarm_ci95"]) + "]",
@@ -268,6 +295,13 @@ def _print_table(s, log):
         ("exact-class rate", f(s["exact_class_rate"])),
         ("delay median / p90 (s)", f(s["delay"]["median"]) + " / " + f(s["delay"]["p90"])),
     ]
+    for name, fam in s.get("families", {}).items():
+        rows.append(
+            (
+                f"{name} ({fam['statistic']}): AUC / FA / DR",
+                " / ".join(f(fam[k]) for k in ("roc_auc", "false_alarm_rate", "detection_rate")),
+            )
+        )
     w = max(len(r[0]) for r in rows)
     log("")
     for k, v in rows:

@@ -1,6 +1,7 @@
 """The summary of a study's per-scenario results: detection (ROC, rates), isolation
 (accuracy, confusion), delays, breakdowns by fault, kind, noise and magnitude, sensitivity,
-and the threshold sweep from the stored crossing times."""
+the threshold sweep from the stored crossing times, and each available residual family
+(``score_f`` columns) as if it alone were the detector."""
 
 from __future__ import annotations
 
@@ -14,13 +15,21 @@ from .._detect.isolation import class_label
 from .._stats.metrics import confusion, rate, roc_auc, roc_curve, threshold_for_far
 
 ROC_POINTS = 400  # the summary's ROC is thinned to about this many points (the parquet has all)
+# jfdi._detect.families' FAMILIES and DEFAULT_DETECT (tested equal): that module imports JAX,
+# and the summary is numpy over a results table.
+FAMILIES = ("energy", "state", "arr")
+DEFAULT_DETECT = ("energy",)
 
 
 @dataclasses.dataclass
 class Columns:
     """The columns every section reads, as numpy arrays (``ok``: the scenario finished with a
     finite score; the engine marks a non-finite one failed, and a row that says "ok" with a
-    NaN score, e.g. from an older engine, is not counted as finished either)."""
+    NaN score, e.g. from an older engine, is not counted as finished either).
+
+    ``Columns.of(df)`` reads the detect rule's ``score``, ``detected`` and ``delay``;
+    ``Columns.of(df, family)`` the family's ``score_f``, ``detected_f`` and ``delay_f`` over
+    the same finished rows (less any with a non-finite ``score_f``)."""
 
     df: object
     ok: np.ndarray
@@ -28,23 +37,58 @@ class Columns:
     score: np.ndarray
     det: np.ndarray
     noise: np.ndarray
+    delay: np.ndarray
 
     @classmethod
-    def of(cls, df) -> Columns:
-        score = df["score"].to_numpy(float)
+    def of(cls, df, family: str | None = None) -> Columns:
+        sfx = "" if family is None else f"_{family}"
+        score = df[f"score{sfx}"].to_numpy(float)
+        ok = (df["status"] == "ok").to_numpy() & np.isfinite(score)
+        if family is not None:  # the rule's finished rows, so every family counts the same
+            ok &= np.isfinite(df["score"].to_numpy(float))
         return cls(
             df,
-            (df["status"] == "ok").to_numpy() & np.isfinite(score),
+            ok,
             (df["fault"] != "none").to_numpy(),
             score,
-            df["detected"].to_numpy(bool),
+            df[f"detected{sfx}"].to_numpy(bool),
             df["noise"].to_numpy(float),
+            df[f"delay{sfx}"].to_numpy(float),
         )
 
     @property
     def neg(self) -> np.ndarray:
         """The scores of the healthy scenarios that finished."""
         return self.score[self.ok & ~self.faulty]
+
+
+def family_names(df) -> list[str]:
+    """The residual families a results table holds (``score_f`` columns), in FAMILIES order
+    (none for results written before families existed)."""
+    return [f for f in FAMILIES if f"score_{f}" in df.columns]
+
+
+def family_threshold(study, family: str) -> float | None:
+    """A family's resolved threshold (the energy family's is ``study.threshold``); None where
+    it was never resolved ("auto")."""
+    t = study.threshold if family == "energy" else study.family(family).threshold
+    try:
+        return float(t)
+    except (TypeError, ValueError):
+        return None
+
+
+def detect_rule(study) -> tuple[tuple[str, ...], str, float | None]:
+    """The study's detect rule: its families, what its score measures and its threshold (a
+    combined rule's score is max over families of score_f / threshold_f: threshold 1)."""
+    detect = tuple(getattr(study, "detect", DEFAULT_DETECT))
+    if len(detect) > 1:
+        return detect, f"max over families ({', '.join(detect)}) of score_f / threshold_f", 1.0
+    (f,) = detect
+    settings = study.family(f)
+    if f == "energy" and settings.statistic == "max":  # the paper's, worded as it always was
+        return detect, "max over the horizon of |R_d(t)| (J)", family_threshold(study, f)
+    return detect, settings.units(f), family_threshold(study, f)
 
 
 def _clean(v):
@@ -76,9 +120,10 @@ def _magnitude_bins(mag: np.ndarray, n: int = 6) -> tuple[np.ndarray, list[str]]
 
 
 def _detection(c: Columns, study, model) -> dict:
-    """Counts, the ROC of max|R_d| and the rates at the study threshold."""
+    """Counts, the ROC of the detect rule's score and the rates at its threshold."""
     ok, faulty, score, det = c.ok, c.faulty, c.score, c.det
     pos, neg = score[ok & faulty], c.neg
+    detect, text, threshold = detect_rule(study)
     fpr, tpr, thr = roc_curve(pos, neg)
     if fpr.size > ROC_POINTS:  # keep the JSON readable; the parquet has every score
         keep = np.linspace(0, fpr.size - 1, ROC_POINTS).astype(int)
@@ -91,10 +136,11 @@ def _detection(c: Columns, study, model) -> dict:
         "failed": int((~ok).sum()),
         "healthy": int((ok & ~faulty).sum()),
         "faulty": int((ok & faulty).sum()),
-        "score": "max over the horizon of |R_d(t)| (J)",
+        "detect": list(detect),
+        "score": text,
         "roc_auc": roc_auc(pos, neg),
         "roc": {"fpr": fpr, "tpr": tpr, "thresholds": thr},
-        "threshold": float(study.threshold),
+        "threshold": threshold,
         "target_false_alarm": study.target_false_alarm,
     }
     fa = rate(det[ok & ~faulty])
@@ -142,7 +188,7 @@ def _isolation(c: Columns, model, table, classes=None) -> dict:
 def _delays(c: Columns) -> dict:
     """Detection delays of detected faulty scenarios; an alarm before the onset is a false
     alarm inside a faulty run: counted, not a delay."""
-    d = c.df["delay"].to_numpy(float)[c.ok & c.faulty & c.det]
+    d = c.delay[c.ok & c.faulty & c.det]
     d = d[np.isfinite(d)]
     early = int((d < 0).sum())
     d = d[d >= 0]
@@ -155,24 +201,36 @@ def _delays(c: Columns) -> dict:
     return {"early_alarms": early, "delay": delay}
 
 
+def _median_delay(c: Columns, m: np.ndarray) -> float | None:
+    """The median delay of the detected scenarios in ``m`` (early alarms left out)."""
+    d = c.delay[m & c.det]
+    d = d[np.isfinite(d) & (d >= 0)]
+    return float(np.median(d)) if d.size else None
+
+
+def _by(c: Columns, col: str) -> dict:
+    """Count, AUC (against every healthy score), detection rate and median delay of the
+    finished faulty scenarios by the value of column ``col``."""
+    ok, faulty, score, det, neg = c.ok, c.faulty, c.score, c.det, c.neg
+    out = {}
+    col_v = c.df[col].to_numpy()
+    for v in sorted(set(col_v[ok & faulty])):
+        m = ok & faulty & (col_v == v)
+        out[str(v)] = {
+            "n": int(m.sum()),
+            "auc": roc_auc(score[m], neg),
+            "detection_rate": rate(det[m])["rate"],
+            "median_delay": _median_delay(c, m),
+        }
+    return out
+
+
 def _breakdowns(c: Columns, mb: np.ndarray, mlabels: list[str]) -> dict:
     """AUC and detection rate by fault, kind, noise level (with the false-alarm rate) and
     |magnitude| bin."""
     ok, faulty, score, det, noise, neg = c.ok, c.faulty, c.score, c.det, c.noise, c.neg
-
-    def by(col):
-        out = {}
-        col_v = c.df[col].to_numpy()
-        for v in sorted(set(col_v[ok & faulty])):
-            m = ok & faulty & (col_v == v)
-            out[str(v)] = {
-                "n": int(m.sum()),
-                "auc": roc_auc(score[m], neg),
-                "detection_rate": rate(det[m])["rate"],
-            }
-        return out
-
-    s = {"by_fault": by("fault"), "by_kind": by("kind"), "by_noise": {}, "by_magnitude": {}}
+    s = {"by_fault": _by(c, "fault"), "by_kind": _by(c, "kind"), "by_noise": {}}
+    s["by_magnitude"] = {}
     for v in sorted(set(noise[ok])):
         m, h = ok & faulty & (noise == v), ok & ~faulty & (noise == v)
         s["by_noise"][f"{v:g}"] = {
@@ -192,19 +250,34 @@ def _breakdowns(c: Columns, mb: np.ndarray, mlabels: list[str]) -> dict:
     return s
 
 
+def _grid(c: Columns, mask, mb, bins: int, levels) -> tuple[np.ndarray, np.ndarray]:
+    """Detection probability (NaN: no scenario) and scenario count over |magnitude| bin ×
+    noise level, of the finished faulty scenarios in ``mask``."""
+    grid = np.full((bins, len(levels)), np.nan)
+    n = np.zeros((bins, len(levels)), int)
+    base = mask & c.ok & c.faulty
+    for i in range(bins):
+        for j, v in enumerate(levels):
+            m = base & (mb == i) & (c.noise == v)
+            n[i, j] = m.sum()
+            if n[i, j]:
+                grid[i, j] = c.det[m].mean()
+    return grid, n
+
+
 def _sensitivity(c: Columns, model, mb: np.ndarray, mlabels: list[str]) -> dict:
-    """Detection probability over |magnitude| bin × noise level, and the smallest |magnitude|
-    bin detected in ≥ 90 % of (at least 5) cases per parameter."""
+    """Detection probability over |magnitude| bin × noise level, over every fault and per
+    fault (a fault R_d cannot see, the motor's k, would dilute every cell of the first), and
+    the smallest |magnitude| bin detected in ≥ 90 % of (at least 5) cases per parameter."""
     ok, faulty, det, noise = c.ok, c.faulty, c.det, c.noise
     levels = sorted(set(noise[ok]))
-    grid = np.full((len(mlabels), len(levels)), np.nan)
-    for i in range(len(mlabels)):
-        for j, v in enumerate(levels):
-            m = ok & faulty & (mb == i) & (noise == v)
-            if m.any():
-                grid[i, j] = det[m].mean()
-    mdf = {}
+    grid, n = _grid(c, ok, mb, len(mlabels), levels)
     fault = c.df["fault"].to_numpy(object)
+    by_fault = {}
+    for p in sorted(set(fault[ok & faulty])):
+        g, k = _grid(c, fault == p, mb, len(mlabels), levels)
+        by_fault[str(p)] = {"detection": g, "n": k}
+    mdf = {}
     for p in model.parameter_names:
         best = None
         for i, lab in enumerate(mlabels):
@@ -213,15 +286,14 @@ def _sensitivity(c: Columns, model, mb: np.ndarray, mlabels: list[str]) -> dict:
                 best = lab
                 break
         mdf[p] = best
-    return {
-        "sensitivity": {"magnitude_bins": mlabels, "noise": levels, "detection": grid},
-        "minimum_detectable_magnitude": mdf,
-    }
+    sens = {"magnitude_bins": mlabels, "noise": levels, "detection": grid, "n": n}
+    return {"sensitivity": sens | {"by_fault": by_fault}, "minimum_detectable_magnitude": mdf}
 
 
-def _sweep(c: Columns, study, grid_t: np.ndarray) -> dict:
-    """Rates and median delay at each grid threshold, from the stored first-crossing times
-    (no re-simulation), and the threshold that meets the target false-alarm rate."""
+def _sweep(c: Columns, threshold: float | None, target: float, grid_t: np.ndarray) -> dict:
+    """Rates and median delay at each grid threshold (factors of the rule's ``threshold``),
+    from the stored first-crossing times (no re-simulation), and the threshold that meets the
+    ``target`` false-alarm rate."""
     ok, faulty = c.ok, c.faulty
     factors = grid_factors(grid_t.shape[1]) if grid_t.size else np.zeros(0)
     sweep = []
@@ -232,15 +304,39 @@ def _sweep(c: Columns, study, grid_t: np.ndarray) -> dict:
         dl = dl[dl >= 0]  # early alarms are false alarms, not delays (as in "delay")
         sweep.append(
             {
-                "threshold": float(study.threshold * f),
+                "threshold": None if threshold is None else float(threshold * f),
                 "false_alarm_rate": rate(crossed[ok & ~faulty])["rate"],
                 "detection_rate": rate(crossed[ok & faulty])["rate"],
                 "median_delay": float(np.median(dl)) if dl.size else None,
             }
         )
     neg = c.neg
-    at_target = threshold_for_far(neg, study.target_false_alarm) if neg.size else None
+    at_target = threshold_for_far(neg, target) if neg.size else None
     return {"sweep": sweep, "threshold_at_target_far": at_target}
+
+
+def _family(df, study, family: str) -> dict:
+    """One residual family as if it alone were the detector: its settings, ROC AUC, rates at
+    its own threshold, delays and breakdown by fault."""
+    c = Columns.of(df, family)
+    settings = study.family(family)
+    fa, dr = rate(c.det[c.ok & ~c.faulty]), rate(c.det[c.ok & c.faulty])
+    return {
+        "statistic": settings.statistic,
+        "window": settings.window,
+        "drift": settings.drift,
+        "score": settings.units(family),
+        "threshold": family_threshold(study, family),
+        "healthy": int((c.ok & ~c.faulty).sum()),
+        "faulty": int((c.ok & c.faulty).sum()),
+        "roc_auc": roc_auc(c.score[c.ok & c.faulty], c.neg),
+        "false_alarm_rate": fa["rate"],
+        "false_alarm_ci95": fa["ci95"],
+        "detection_rate": dr["rate"],
+        "detection_ci95": dr["ci95"],
+        **_delays(c),
+        "by_fault": _by(c, "fault"),
+    }
 
 
 def summarize(df, study, model, table, grid=None) -> dict:
@@ -250,6 +346,9 @@ def summarize(df, study, model, table, grid=None) -> dict:
     - ``study``, ``model``, ``table``: the resolved study, its model and isolation table.
     - ``grid``: the alarm-grid crossing times as a (scenario, grid) array (default: from
       ``df["alarm_grid"]``).
+
+    The top-level numbers are the detect rule's (``score``, ``detected``, ``delay``);
+    ``families`` has each family the table holds (empty for results from before families).
     """
     c = Columns.of(df)
     if grid is not None:
@@ -262,8 +361,9 @@ def summarize(df, study, model, table, grid=None) -> dict:
     s |= _delays(c)
     s |= _breakdowns(c, mb, mlabels)
     s |= _sensitivity(c, model, mb, mlabels)
-    s |= _sweep(c, study, grid_t)
+    s |= _sweep(c, s["threshold"], study.target_false_alarm, grid_t)
     s |= _by_target_mode(c)
+    s["families"] = {f: _family(df, study, f) for f in family_names(df)}
     return _clean(s)
 
 
@@ -282,19 +382,16 @@ def _by_target_mode(c: Columns) -> dict:
     and by mode (parameter, bias, gain, stuck, noise, offset), over faulty scenarios that
     finished (results without these columns: every fault a parameter)."""
     df, ok, faulty, det = c.df, c.ok, c.faulty, c.det
-    delay = df["delay"].to_numpy(float)
     out: dict = {}
     for col in ("target", "mode"):
         values = df[col].to_numpy(object) if col in df else np.where(faulty, "parameter", "none")
         groups = {}
         for v in sorted(set(values[ok & faulty])):
             m = ok & faulty & (values == v)
-            d = delay[m & det]
-            d = d[np.isfinite(d) & (d >= 0)]
             groups[str(v)] = {
                 "n": int(m.sum()),
                 "detection_rate": rate(det[m])["rate"],
-                "median_delay": float(np.median(d)) if d.size else None,
+                "median_delay": _median_delay(c, m),
             }
         out[f"by_{col}"] = groups
     return out
