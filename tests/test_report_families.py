@@ -1,6 +1,6 @@
 """Residual families in the report (jfdi/_report/summary.py, figures.py): each family's
 summary entry as if it alone were the detector, the detect rule's score text and threshold,
-results from before families existed.
+results from before families existed, and the family figures.
 
 Reference: synthetic per-scenario tables (the store's columns, ``score_f``, ``alarm_f``,
 ``detected_f``, ``delay_f`` for the families given) recounted with plain numpy (rates, delays)
@@ -18,6 +18,7 @@ from helpers import auc_rank
 import jfdi
 from jfdi._detect.families import DEFAULT_DETECT, FAMILIES, FamilySettings
 from jfdi._report import summary as summary_mod
+from jfdi._report.figures import study_figures
 from jfdi._report.summary import summarize
 
 MODEL = jfdi.load_model("dc_motor")
@@ -294,3 +295,30 @@ def test_report_reads_family_columns(tmp_path, monkeypatch):
 def test_family_constants_match_the_engine():
     # summary.py keeps its own copies so that it needs no JAX.
     assert summary_mod.FAMILIES == FAMILIES and summary_mod.DEFAULT_DETECT == DEFAULT_DETECT
+
+
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize("families", [("energy",), ("energy", "state"), FAMILIES, ()])
+def test_figures_for_families(tmp_path, families):
+    """Every figure is written, for 1, 2 and 3 families and for results from before families;
+    families.png only where there are families to compare."""
+    detect = families[:2] or ("energy",)
+    # Three faults but for three families (every parameter: the full grid of panels), so
+    # that the four cases stay fast.
+    params = MODEL.parameter_names if len(families) == 3 else ("Ra", "b", "k")
+    df = family_frame(families or ("energy",), detect, n=300, params=params)
+    if not families:
+        df = old_frame(df)
+    else:  # a fault the energy family never detects: its delay bar says "none"
+        df.loc[df["fault"] == "k", "detected_energy"] = False
+        df.loc[df["fault"] == "k", "delay_energy"] = np.nan
+    study = family_study(detect)
+    s = summarize(df, study, MODEL, TABLE)
+    written = study_figures(tmp_path, df, s, study, MODEL)
+    names = {p.name for p in written}
+    assert {"roc.png", "confusion.png", "delays.png", "sensitivity.png"} <= names
+    assert ("families.png" in names) == bool(families)
+    for p in written:
+        assert p.read_bytes()[:8] == PNG and p.stat().st_size > 10_000

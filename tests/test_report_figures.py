@@ -1,4 +1,6 @@
-"""The report's figures (jfdi/_report/figures.py): user text in titles is text, not mathtext."""
+"""The report's figures (jfdi/_report/figures.py): user text in titles is text, not mathtext;
+the figure set of a study run (synthetic frames with 1 to 3 residual families:
+test_report_families.py)."""
 
 import jfdi
 
@@ -18,4 +20,7 @@ def test_study_name_with_mathtext_characters(tmp_path):
     )
     summary = jfdi.run_study(study, tmp_path / "out", progress=False, log=lambda *a: None)
     assert summary["scenarios"] == 4
-    assert (tmp_path / "out" / "figures" / "roc.png").stat().st_size > 0
+    figures = tmp_path / "out" / "figures"
+    assert (figures / "roc.png").stat().st_size > 0
+    # families.png compares the residual families the results hold (none: not drawn).
+    assert (figures / "families.png").exists() == bool(summary["families"])

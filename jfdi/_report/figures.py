@@ -1,5 +1,6 @@
-"""Figures: the paper's Fig. 6 for one scenario, and a study's ROC, confusion matrix, delay
-histogram and sensitivity heatmap."""
+"""Figures: the paper's Fig. 6 for one scenario, and a study's ROC (per residual family and
+for the detect rule), confusion matrix, delay histogram, family comparison per fault and
+sensitivity per fault."""
 
 from __future__ import annotations
 
@@ -97,34 +98,78 @@ def study_figures(folder, df, summary, study, model) -> list[Path]:
     plt = _plt()
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    written = []
-    # The summary's notion of a finished scenario, so the figures agree with summary.json.
-    c = Columns.of(df)
-    ok, faulty, score, noise = c.ok, c.faulty, c.score, c.noise
+    written = [
+        _roc_figure(plt, folder / "roc.png", df, summary, study),
+        _confusion_figure(plt, folder / "confusion.png", summary),
+        _delays_figure(plt, folder / "delays.png", df),
+    ]
+    if summary.get("families"):
+        written.append(_families_figure(plt, folder / "families.png", summary))
+    sens = _sensitivity_figure(plt, folder / "sensitivity.png", summary)
+    if sens is not None:
+        written.append(sens)
+    if getattr(study, "channel_targets", False):
+        written.append(_targets_figure(plt, folder / "targets.png", summary))
+    return written
+
+
+def _rule_label(summary) -> str:
+    return "detect rule: " + " OR ".join(summary.get("detect") or ["energy"])
+
+
+def _roc_figure(plt, path: Path, df, summary, study) -> Path:
+    """(a) the ROC of each residual family and of the detect rule, each with its operating
+    point at its threshold; (b) where the study has several noise levels, the rule's ROC per
+    level."""
     from .._stats.metrics import roc_auc, roc_curve
 
-    # ROC, overall and per noise level.
-    fig, ax = plt.subplots(figsize=(5, 5))
-    fpr, tpr, _ = roc_curve(score[ok & faulty], score[ok & ~faulty])
-    auc = np.nan if summary["roc_auc"] is None else summary["roc_auc"]  # 0.0 is an AUC
-    ax.plot(fpr, tpr, color="k", lw=2, label=f"all (AUC {auc:.3f})")
+    # The summary's notion of a finished scenario, so the figure agrees with summary.json.
+    c = Columns.of(df)
+    ok, faulty, score, noise = c.ok, c.faulty, c.score, c.noise
     levels = sorted(set(noise[ok]))
-    if len(levels) > 1:
+    panels = 2 if len(levels) > 1 else 1
+    fig, axes = plt.subplots(1, panels, figsize=(5.2 * panels, 5), squeeze=False)
+    ax = axes[0, 0]
+    families = summary.get("families") or {}
+    for i, (f, fam) in enumerate(families.items()):
+        fc = Columns.of(df, f)
+        fpr, tpr, _ = roc_curve(fc.score[fc.ok & fc.faulty], fc.neg)
+        label = f"{f} ({fam['statistic']}): AUC {_num(fam['roc_auc']):.3f}"
+        ax.plot(fpr, tpr, color=f"C{i}", lw=1.4, label=label)
+        ax.plot(_num(fam["false_alarm_rate"]), _num(fam["detection_rate"]), "o", color=f"C{i}")
+    fpr, tpr, _ = roc_curve(score[ok & faulty], c.neg)
+    label = f"{_rule_label(summary)}: AUC {_num(summary['roc_auc']):.3f}"
+    ax.plot(fpr, tpr, color="k", lw=2, ls="--" if families else "-", label=label)
+    ax.plot(
+        _num(summary["false_alarm_rate"]), _num(summary["detection_rate"]), "*", color="k", ms=12
+    )
+    if families:
+        ax.plot([], [], "o", color="0.4", label="each family at its threshold")
+    ax.plot([], [], "*", color="k", ms=10, label="the rule at its threshold")
+    what = "by residual family" if families else "of the detect rule"
+    ax.set_title(f"{study.name}: ROC {what}", parse_math=False)
+    if panels > 1:
+        ax = axes[0, 1]
         for v in levels:
             m = ok & (noise == v)
             if (m & faulty).any() and (m & ~faulty).any():
-                f, t, _ = roc_curve(score[m & faulty], score[m & ~faulty])
+                f_, t_, _ = roc_curve(score[m & faulty], score[m & ~faulty])
                 auc = roc_auc(score[m & faulty], score[m & ~faulty])
-                ax.plot(f, t, lw=1, label=f"σ = {v:g} (AUC {auc:.3f})")
-    ax.plot([0, 1], [0, 1], color="0.7", lw=0.8, ls=":")
-    ax.set_xlabel("false-alarm rate")
-    ax.set_ylabel("detection rate")
-    ax.set_title(f"{study.name}: ROC of max|R_d|", parse_math=False)
-    ax.legend(loc="lower right", fontsize=8)
-    _save(fig, folder / "roc.png")
-    written.append(folder / "roc.png")
+                ax.plot(f_, t_, lw=1, label=f"σ = {v:g} (AUC {auc:.3f})")
+        ax.set_title(f"{_rule_label(summary)}, by noise level", parse_math=False)
+    for ax in axes[0]:
+        ax.plot([0, 1], [0, 1], color="0.7", lw=0.8, ls=":")
+        ax.set_xlabel("false-alarm rate")
+        ax.set_ylabel("detection rate")
+        ax.set_xlim(-0.01, 1.01)
+        ax.set_ylim(-0.01, 1.01)
+        ax.legend(loc="lower right", fontsize=8)
+    _save(fig, path)
+    return path
 
-    # Confusion matrix (class level).
+
+def _confusion_figure(plt, path: Path, summary) -> Path:
+    """The class-level confusion matrix: counts, coloured by row fraction."""
     conf = summary["confusion"]
     mat = np.asarray(conf["matrix"], float)
     rows = mat.sum(axis=1, keepdims=True)
@@ -148,10 +193,12 @@ def study_figures(folder, df, summary, study, model) -> list[Path]:
     ax.set_xlabel("isolated class")
     ax.set_ylabel("true class")
     ax.set_title("isolation confusion (counts; colour: row fraction)")
-    _save(fig, folder / "confusion.png")
-    written.append(folder / "confusion.png")
+    _save(fig, path)
+    return path
 
-    # Detection delays.
+
+def _delays_figure(plt, path: Path, df) -> Path:
+    """Histogram of the detect rule's delays, by fault kind."""
     delay = df["delay"].to_numpy(float)
     delay = np.where(delay >= 0, delay, np.nan)  # early alarms are not delays
     d = delay[np.isfinite(delay)]
@@ -165,26 +212,106 @@ def study_figures(folder, df, summary, study, model) -> list[Path]:
     ax.set_xlabel("detection delay (s)")
     ax.set_ylabel("scenarios")
     ax.set_title("detection delay at the study threshold")
-    _save(fig, folder / "delays.png")
-    written.append(folder / "delays.png")
+    _save(fig, path)
+    return path
 
-    # Sensitivity heatmap (magnitude × noise), where the study has both axes.
+
+def _families_figure(plt, path: Path, summary) -> Path:
+    """Detection rate (top) and median delay (bottom) of each residual family, alone at its
+    threshold, over all faults and per faulted parameter (grouped bars; the detect rule's
+    too where it combines several families)."""
+    bars = {
+        f"{f} ({fam['statistic']}, FA {_pct(fam['false_alarm_rate'])})": (fam, fam["by_fault"])
+        for f, fam in summary["families"].items()
+    }
+    if len(summary.get("detect") or []) > 1:
+        rule = f"{_rule_label(summary)} (FA {_pct(summary['false_alarm_rate'])})"
+        bars[rule] = (summary, summary["by_fault"])
+    faults = sorted({p for _, by in bars.values() for p in by})
+    n = {p: max(by[p]["n"] for _, by in bars.values() if p in by) for p in faults}
+    groups = ["all faults", *faults]
+    labels = [f"all\n(n={summary['faulty']})", *(f"{p}\n(n={n[p]})" for p in faults)]
+    width = 0.8 / len(bars)
+    x = np.arange(len(groups))
+    size = (max(7.0, 0.3 * len(groups) * len(bars) + 2.5), 6.5)
+    fig, axes = plt.subplots(2, 1, figsize=size, layout="constrained")
+    for i, (name, (top, by)) in enumerate(bars.items()):
+        rate = [_num(top["detection_rate"])]
+        rate += [_num(by.get(p, {}).get("detection_rate")) for p in faults]
+        delay = [_num(top["delay"]["median"])]
+        delay += [_num(by.get(p, {}).get("median_delay")) for p in faults]
+        xi = x - 0.4 + width * (i + 0.5)
+        colour = "k" if name.startswith("detect rule") else f"C{i}"
+        axes[0].bar(xi, rate, width, color=colour, label=name)
+        axes[1].bar(xi, delay, width, color=colour)
+        # A zero rate or no delay would be a missing bar: say so.
+        for xv, rv, dv in zip(xi, rate, delay, strict=True):
+            if rv == 0:
+                axes[0].text(xv, 0, "0", ha="center", va="bottom", fontsize=7)
+            if not np.isfinite(dv):
+                axes[1].text(xv, 0, "none", rotation=90, ha="center", va="bottom", fontsize=7)
+    for ax in axes:
+        ax.set_xticks(x, labels, fontsize=8)
+        ax.set_xlim(-0.6, len(groups) - 0.4)
+        ax.axvline(0.5, color="0.6", lw=0.8)  # all faults | per parameter
+    axes[0].set_ylim(0, 1.3)  # room for the legend above the bars
+    axes[0].set_yticks(np.linspace(0, 1, 6))
+    axes[0].set_ylabel("detection rate")
+    axes[0].legend(fontsize=8, loc="upper center", ncol=min(len(bars), 2), frameon=False)
+    fig.suptitle("each residual family alone at its threshold (FA: its false-alarm rate)")
+    axes[1].set_ylabel("median delay (s)")
+    axes[1].set_xlabel("faulted parameter (n: faulty scenarios)")
+    _save(fig, path)
+    return path
+
+
+def _pct(v) -> str:
+    return "n/a" if v is None else f"{100 * v:.1f} %"
+
+
+def _sensitivity_figure(plt, path: Path, summary) -> Path | None:
+    """Detection probability of the detect rule over |magnitude| bin × noise level, one panel
+    per faulted parameter, each cell with its scenario count (None: nothing to draw)."""
     sens = summary["sensitivity"]
-    g = np.asarray(sens["detection"], dtype=float) if sens["detection"] else np.zeros((0, 0))
-    if g.size and g.shape[0] > 1 and g.shape[1] > 1:
-        fig, ax = plt.subplots(figsize=(1.2 * g.shape[1] + 3, 0.5 * g.shape[0] + 2))
-        im = ax.imshow(g, cmap="viridis", vmin=0, vmax=1, aspect="auto", origin="lower")
-        ax.set_xticks(range(g.shape[1]), [f"{v:g}" for v in sens["noise"]])
-        ax.set_yticks(range(g.shape[0]), sens["magnitude_bins"])
-        ax.set_xlabel("noise σ")
-        ax.set_ylabel("|relative fault magnitude|")
-        fig.colorbar(im, ax=ax, label="detection probability")
-        ax.set_title("detection probability")
-        _save(fig, folder / "sensitivity.png")
-        written.append(folder / "sensitivity.png")
-    if getattr(study, "channel_targets", False):
-        written.append(_targets_figure(plt, folder / "targets.png", summary))
-    return written
+    by = sens.get("by_fault") or {}
+    bins, levels = sens["magnitude_bins"], sens["noise"]
+    if not (by and bins and levels):
+        return None
+    cols = min(4, len(by))
+    rows = -(-len(by) // cols)
+    w, h = 0.9 * len(levels) + 1.0, 0.42 * len(bins) + 1.0
+    fig, axes = plt.subplots(
+        rows,
+        cols,
+        figsize=(w * cols + 1.6, h * rows + 0.6),
+        squeeze=False,
+        sharey=True,
+        layout="constrained",  # the colour bar next to the panels, ticks clear of titles
+    )
+    cmap = plt.get_cmap("viridis").with_extremes(bad="0.85")  # grey: no scenario in the cell
+    im = None
+    for idx, (fault, cell) in enumerate(by.items()):
+        ax = axes.flat[idx]
+        g = np.array([[_num(v) for v in row] for row in cell["detection"]], float)
+        k = np.asarray(cell["n"], int)
+        im = ax.imshow(g, cmap=cmap, vmin=0, vmax=1, aspect="auto", origin="lower")
+        for (i, j), cnt in np.ndenumerate(k):
+            text = f"{g[i, j]:.2f}\nn={cnt}" if cnt else "–"
+            dark = cnt and g[i, j] < 0.6
+            ax.text(j, i, text, ha="center", va="center", fontsize=6.5, color="w" if dark else "k")
+        ax.set_title(f"{fault} (n={int(k.sum())})", fontsize=9, parse_math=False)
+        ax.set_xticks(range(len(levels)), [f"{v:g}" for v in levels], fontsize=7)
+        if idx + cols >= len(by):  # the lowest panel of its column
+            ax.set_xlabel("noise σ", fontsize=8)
+    for ax in axes.flat[len(by) :]:
+        ax.axis("off")
+    for ax in axes[:, 0]:
+        ax.set_yticks(range(len(bins)), bins, fontsize=7)
+        ax.set_ylabel("|relative magnitude|", fontsize=8)
+    fig.colorbar(im, ax=axes, label="detection probability", shrink=0.8, aspect=30)
+    fig.suptitle(f"detection probability by fault ({_rule_label(summary)})", fontsize=10)
+    _save(fig, path)
+    return path
 
 
 def _num(v) -> float:
