@@ -271,11 +271,12 @@ def _pct(v) -> str:
 
 def _sensitivity_figure(plt, path: Path, summary) -> Path | None:
     """Detection probability of the detect rule over |magnitude| bin × noise level, one panel
-    per faulted parameter, each cell with its scenario count (None: nothing to draw)."""
+    per faulted parameter, each cell with its scenario count (None: no grid to draw, i.e. no
+    faulty scenario, or one magnitude bin at one noise level)."""
     sens = summary["sensitivity"]
     by = sens.get("by_fault") or {}
     bins, levels = sens["magnitude_bins"], sens["noise"]
-    if not (by and bins and levels):
+    if not (by and bins and levels) or len(bins) * len(levels) == 1:  # one number per fault
         return None
     cols = min(4, len(by))
     rows = -(-len(by) // cols)
