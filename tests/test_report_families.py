@@ -305,9 +305,9 @@ def test_figures_for_families(tmp_path, families):
     """Every figure is written, for 1, 2 and 3 families and for results from before families;
     families.png only where there are families to compare."""
     detect = families[:2] or ("energy",)
-    # Three faults but for three families (every parameter: the full grid of panels), so
-    # that the four cases stay fast.
-    params = MODEL.parameter_names if len(families) == 3 else ("Ra", "b", "k")
+    # Few faults, so that the four cases stay fast; five for three families (two rows of
+    # sensitivity panels, the last row part empty).
+    params = ("J", "La", "Ra", "b", "k") if len(families) == 3 else ("Ra", "b", "k")
     df = family_frame(families or ("energy",), detect, n=300, params=params)
     if not families:
         df = old_frame(df)
