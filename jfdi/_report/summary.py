@@ -291,7 +291,7 @@ def _sensitivity(c: Columns, model, mb: np.ndarray, mlabels: list[str]) -> dict:
 
 
 def _sweep(c: Columns, threshold: float | None, target: float, grid_t: np.ndarray) -> dict:
-    """Rates and median delay at each grid threshold (factors of the rule's ``threshold``),
+    """Rates and median delay at each grid threshold (factors of the energy ``threshold``),
     from the stored first-crossing times (no re-simulation), and the threshold that meets the
     ``target`` false-alarm rate."""
     ok, faulty = c.ok, c.faulty
@@ -361,7 +361,10 @@ def summarize(df, study, model, table, grid=None) -> dict:
     s |= _delays(c)
     s |= _breakdowns(c, mb, mlabels)
     s |= _sensitivity(c, model, mb, mlabels)
-    s |= _sweep(c, s["threshold"], study.target_false_alarm, grid_t)
+    # The stored crossings are the monitor's: max|R_d| around the energy threshold.
+    energy_thr = None if isinstance(study.threshold, str) else float(study.threshold)
+    s |= _sweep(c, energy_thr, study.target_false_alarm, grid_t)
+    s["sweep_family"] = "energy (max|R_d|)"
     s |= _by_target_mode(c)
     s["families"] = {f: _family(df, study, f) for f in family_names(df)}
     return _clean(s)
