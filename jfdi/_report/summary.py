@@ -366,8 +366,16 @@ def summarize(df, study, model, table, grid=None) -> dict:
     s |= _sweep(c, energy_thr, study.target_false_alarm, grid_t)
     s["sweep_family"] = "energy (max|R_d|)"
     s |= _by_target_mode(c)
+    s["families_unavailable"] = _unavailable(model)
     s["families"] = {f: _family(df, study, f) for f in family_names(df)}
     return _clean(s)
+
+
+def _unavailable(model) -> dict:
+    """{family: why it does not run on ``model``} (empty where all run)."""
+    from .._simulate.families import family_availability
+
+    return {f: why for f, why in family_availability(model).items() if why is not None}
 
 
 def _fault_classes(study, model, table):
