@@ -17,6 +17,7 @@ from helpers import auc_rank
 
 import jfdi
 from jfdi._detect.families import DEFAULT_DETECT, FAMILIES, FamilySettings
+from jfdi._detect.isolation import Isolator
 from jfdi._report import summary as summary_mod
 from jfdi._report.figures import study_figures
 from jfdi._report.summary import summarize
@@ -77,7 +78,14 @@ def family_frame(
         score = np.max(ratios, axis=0)
     alarm = np.fmin.reduce(alarms, axis=0)
     detected = ~np.isnan(alarm)
-    classes = {p: "|".join(sorted(TABLE.class_of_parameter(p))) for p in params}
+    # The engine's classes: a rule other than the paper's isolates over the joint patterns
+    # (dc_motor runs no ARR family: the state residuals with R_d's alarm).
+    joint = ("energy",) if detect != ("energy",) and "energy" in detect else ()
+    if joint:
+        members = Isolator.joint(TABLE, MODEL, joint, False).classes
+        classes = {p: "|".join(sorted(c)) for c in members for p in c}
+    else:
+        classes = {p: "|".join(sorted(TABLE.class_of_parameter(p))) for p in params}
     true_class = np.array([classes.get(p, "") for p in fault], object)
     isolated = np.where(detected, np.where(rng.random(n) < 0.7, true_class, "unknown"), "")
     isolated = np.where(detected & ~faulty, "unknown", isolated)
@@ -223,7 +231,8 @@ def test_detect_rule_text_threshold_and_numbers():
 
     mean = family_study(energy=FamilySettings(statistic="mean", window=0.5))
     s = summarize(family_frame(), mean, MODEL, TABLE)
-    assert s["score"] == "max |moving mean of R_d| (J)" and s["threshold"] == THRESHOLDS["energy"]
+    want = "max |moving mean of ΔR_d/s| (s: healthy spread)"
+    assert s["score"] == want and s["threshold"] == THRESHOLDS["energy"]
 
     detect = ("energy", "arr")
     df = family_frame(FAMILIES, detect)
@@ -240,7 +249,8 @@ def test_detect_rule_text_threshold_and_numbers():
     # OR over the families: the rule detects at least what each family does.
     for f in detect:
         assert s["detection_rate"] >= s["families"][f]["detection_rate"]
-    assert [g["threshold"] for g in s["sweep"]] == [] or s["sweep"][0]["threshold"] == 0.01
+    # The sweep is the energy family's (the stored crossings are max|R_d|'s).
+    assert s["sweep_family"].startswith("energy")
 
 
 def test_results_from_before_families():
@@ -282,7 +292,7 @@ def test_report_reads_family_columns(tmp_path, monkeypatch):
     study = family_study(("energy", "state"))
     for name, df in (
         ("new", family_frame(("energy", "state"), ("energy", "state"))),
-        ("old", old_frame(family_frame())),
+        ("old", old_frame(family_frame(detect=("energy", "state")))),
     ):
         out = tmp_path / name
         out.mkdir()

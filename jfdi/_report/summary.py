@@ -362,7 +362,8 @@ def summarize(df, study, model, table, grid=None) -> dict:
     s |= _breakdowns(c, mb, mlabels)
     s |= _sensitivity(c, model, mb, mlabels)
     # The stored crossings are the monitor's: max|R_d| around the energy threshold.
-    energy_thr = None if isinstance(study.threshold, str) else float(study.threshold)
+    energy_max = getattr(study, "energy", None) is None or study.energy.statistic == "max"
+    energy_thr = None if isinstance(study.threshold, str) or not energy_max else study.threshold
     s |= _sweep(c, energy_thr, study.target_false_alarm, grid_t)
     s["sweep_family"] = "energy (max|R_d|)"
     s |= _by_target_mode(c)

@@ -187,7 +187,7 @@ def _family(family: str):
                 try:
                     out[k] = check(v[k])
                 except V.Invalid as e:
-                    raise V.Invalid(f"{k} {e}") from None
+                    raise V.Invalid(f"{k}: {e}") from None
         return FamilySettings(**out)
 
     return run
@@ -254,6 +254,8 @@ def _where(source: str, field: str) -> tuple[V.Where, str]:
     """The place of a field in a study file: its section and its key."""
     if field == "sources":
         return V.Where(source, "[sources]"), ""
+    if field in FAMILIES:  # a [detector.FAMILY] table: its errors name its keys
+        return V.Where(source, f"[detector.{field}]"), ""
     section, key = _PLACE[field]
     return V.Where(source, f"[{section}]" if section else ""), key
 
