@@ -53,6 +53,8 @@ _EXPORTS = {
     "packed_normals": "._scenario.noise",
     "unpack_normals": "._scenario.noise",
     "Study": "._study.spec",
+    "FamilySettings": "._detect.families",
+    "family_availability": "._simulate.families",
     "ScenarioTable": "._study.generate",
     "builtin_studies": "._study.spec",
     "generate_scenarios": "._study.generate",
@@ -102,6 +104,7 @@ if TYPE_CHECKING:
         literal_signatures as literal_signatures,
         numeric_signatures as numeric_signatures,
     )
+    from ._detect.families import FamilySettings as FamilySettings
     from ._detection import Detection as Detection, detect as detect, identify as identify
     from ._errors import (
         CausalityError as CausalityError,
@@ -138,6 +141,7 @@ if TYPE_CHECKING:
         stack_scenarios as stack_scenarios,
     )
     from ._simulate.config import Detector as Detector, SimConfig as SimConfig
+    from ._simulate.families import family_availability as family_availability
     from ._simulate.loop import Summary as Summary, simulate as simulate
     from ._simulate.single import SingleRun as SingleRun, run_single as run_single
     from ._stats.metrics import (

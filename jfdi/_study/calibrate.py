@@ -137,9 +137,15 @@ def calibrate(study: Study, model, size: int) -> Calibration:
     """The study's thresholds: its own where given, else calibrated on ``study.calibration``
     healthy scenarios with their own seeds and the study's noise and uncertainty; failed
     runs are left out (``jfdi._detect.calibration`` has the rules)."""
-    from .._simulate.families import available_families
+    from .._simulate.families import available_families, family_availability
 
     names = available_families(model)
+    if "energy" not in names:  # the isolation decision and the resolved study need them
+        why = family_availability(model)["energy"]
+        raise JfdiInputError(
+            f"{study.source}: model {model.name!r}: studies need the energy and state "
+            f"families, which do not run: {why}"
+        )
     cat, runner = _healthy_runs(study, model, size)
     ein = cat(lambda s: s.energy_in)
     cal = C.calibrate_thresholds(
