@@ -77,9 +77,9 @@ class Isolator:
     @classmethod
     def joint(cls, table, model, families: tuple[str, ...], channels: bool) -> Isolator:
         """The decision over the patterns of several families at once: the state residuals
-        (``table.states``), then the ARRs (where ``"arr"`` is in ``families``), then R_d's
-        alarm (where ``"energy"`` is); the classes are the faults (parameters, and with
-        ``channels`` sensors and sources) with equal joint signatures.
+        (``table.states``, where ``"state"`` is in ``families``), then the ARRs (where
+        ``"arr"`` is), then R_d's alarm (where ``"energy"`` is); the classes are the faults
+        (parameters, and with ``channels`` sensors and sources) with equal joint signatures.
 
         The feature order is what :meth:`classify` reads: (state…, ARR…, R_d)."""
         from .._bondgraph.fault_signatures import fault_signatures
@@ -96,9 +96,10 @@ class Isolator:
 
             energy = energy_signature(graph) if graph is not None else set(table.parameters)
         names = list(arrs)
+        states = list(table.states) if "state" in families else []
 
-        def row(states, arr, rd) -> tuple:
-            out = [s in states for s in table.states] + [a in arr for a in names]
+        def row(hit, arr, rd) -> tuple:
+            out = [s in hit for s in states] + [a in arr for a in names]
             return tuple(out + ([rd] if energy is not None else []))
 
         sig = {

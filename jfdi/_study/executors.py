@@ -69,7 +69,7 @@ def study_isolator(model, study=None) -> Isolator:
     faults, else over the parameters; with a detect rule other than the paper's, over the
     joint patterns of the state residuals and the rule's ARR and energy families."""
     joint = DetectRule.of(study, model).joint if study is not None else ()
-    if joint:
+    if joint and joint != ("state",):
         return Isolator.joint(isolation_table(model), model, joint, study.channel_targets)
     if study is not None and study.channel_targets:
         return Isolator.with_channels(isolation_table(model), model)

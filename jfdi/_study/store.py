@@ -34,21 +34,29 @@ class DetectRule:
 
     @property
     def joint(self) -> tuple[str, ...]:
-        """The families whose patterns isolate beside the state residuals' (none for the
-        paper's rule: its isolation is the state residuals' alone)."""
+        """The families whose patterns isolate: the paper's rule isolates by the state
+        residuals alone (``()``); any other rule by its own families' joint pattern (state
+        residuals, ARRs, R_d's alarm: those in ``detect`` that run)."""
         if self.detect == ("energy",):
             return ()
-        return tuple(f for f in ("arr", "energy") if f in self.detect and f in self.families)
+        runs = set(self.detect) & set(self.families)
+        out = tuple(f for f in ("state", "arr", "energy") if f in runs)
+        return out if {"state", "arr"} & set(out) else ("state", *out)
 
     def features(self, summary, iso):
         """(values (feature, scenario), thresholds) of the isolation pattern: max|r_i| per
-        state, then (:attr:`joint`) each ARR's statistic and R_d's alarm."""
-        values, thr = [np.asarray(summary.r_max)], [np.asarray(iso, float)]
+        state over its isolation threshold, then (:attr:`joint`) each ARR's statistic over
+        the ARR family's threshold and R_d's alarm."""
+        joint = self.joint or ("state",)
+        values, thr = [], []
+        if "state" in joint:
+            values.append(np.asarray(summary.r_max))
+            thr.append(np.asarray(iso, float))
         fam = {n: summary.families[i] for i, n in enumerate(self.families)}
-        if "arr" in self.joint:
+        if "arr" in joint:
             values.append(np.asarray(fam["arr"].peaks))
             thr.append(np.full(len(fam["arr"].peaks), self.thresholds["arr"]))
-        if "energy" in self.joint:
+        if "energy" in joint:
             values.append((~np.isnan(fam["energy"].alarm)).astype(float)[None])
             thr.append(np.asarray([0.5]))
         return np.concatenate(values, axis=0), np.concatenate(thr)
