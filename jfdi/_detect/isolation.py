@@ -38,6 +38,11 @@ class Isolator:
     # class index (empty: the parametric decision).
     sensor_class: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, np.int64))
     actuator_class: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, np.int64))
+    # ``exact``: a pattern isolates the class whose signature it equals (Table I's rule);
+    # ``subset`` (joint patterns of several families, where a weakly sensitive residual may
+    # stay below its threshold): the class with the smallest signature containing the
+    # pattern, ``UNKNOWN`` where none does or two such are equally small.
+    matching: str = "exact"
 
     @classmethod
     def of(cls, table, parameter_names) -> Isolator:
@@ -127,6 +132,7 @@ class Isolator:
             np.asarray([member[p] for p in model.parameter_names], np.int64),
             pick(sensor_names(model)) if channels else np.zeros(0, np.int64),
             pick(model.input_names) if channels else np.zeros(0, np.int64),
+            matching="subset",
         )
 
     @property
@@ -146,9 +152,17 @@ class Isolator:
     def classify(self, r_max, thresholds) -> np.ndarray:
         """The isolated class index of each scenario (``UNKNOWN`` where none matches)."""
         pattern = self.patterns(r_max, thresholds)
-        match = np.all(pattern[:, None, :] == self.signatures[None, :, :], axis=-1)
-        found = match.any(axis=1) & pattern.any(axis=1)
-        return np.where(found, match.argmax(axis=1), UNKNOWN)
+        sig = self.signatures[None, :, :]
+        if self.matching == "exact":
+            match = np.all(pattern[:, None, :] == sig, axis=-1)
+            found = match.any(axis=1) & pattern.any(axis=1)
+            return np.where(found, match.argmax(axis=1), UNKNOWN)
+        contains = np.all(~pattern[:, None, :] | sig, axis=-1)  # pattern ⊆ signature
+        size = np.where(contains, self.signatures.sum(axis=1)[None, :], np.iinfo(np.int64).max)
+        best = size.min(axis=1, keepdims=True)
+        unique = (size == best).sum(axis=1) == 1
+        found = contains.any(axis=1) & pattern.any(axis=1) & unique
+        return np.where(found, size.argmin(axis=1), UNKNOWN)
 
     def true_class(self, param, target=None, channel=None) -> np.ndarray:
         """The class index of each scenario's faulty parameter (index; -1: healthy →
