@@ -67,9 +67,9 @@ class DetectRule:
         from .._simulate.families import available_families
 
         names = available_families(model)
-        thr = {
-            n: float(study.threshold if n == "energy" else study.family(n).threshold) for n in names
-        }
+        given = {n: study.threshold if n == "energy" else study.family(n).threshold for n in names}
+        # An unresolved ("auto") threshold: no rule score from it (NaN), as before calibration.
+        thr = {n: np.nan if isinstance(v, str) else float(v) for n, v in given.items()}
         return cls(names, tuple(study.detect), thr, study.energy.statistic == "max")
 
     def score_alarm(self, summary):
