@@ -14,9 +14,14 @@ from .summary import Columns
 
 
 def _plt():
+    import sys
+
     import matplotlib
 
-    matplotlib.use("Agg")
+    # Headless by default (the CLI, servers); a program that imported pyplot first (a notebook
+    # with inline figures) keeps its backend: study figures are saved and closed either way.
+    if "matplotlib.pyplot" not in sys.modules:
+        matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     return plt
