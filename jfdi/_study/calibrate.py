@@ -74,6 +74,9 @@ def _spreads(study: Study, model, cat, names) -> dict:
         if given is not None:
             out[name] = np.asarray(given, float)
             continue
+        if not study.family(name).normalised(name):  # max|R_d| stays in joules: no spread
+            out[name] = np.ones(1)
+            continue
         floor = x_scale if name == "state" else None
         out[name] = C.healthy_spread(cat(lambda s, i=i: s.families[i].sumsq), samples, floor)
     return out
@@ -170,11 +173,13 @@ def calibrate(study: Study, model, size: int) -> Calibration:
         n: {"threshold": float(fam_thr[n]), "spread": [float(v) for v in spreads[n]]} for n in names
     }
     values = [thr, *iso, *(f["threshold"] for f in families.values())]
+    values += [v for f in families.values() for v in f["spread"]]
     if not all(math.isfinite(v) and v > 0 for v in values):
         raise JfdiInputError(
             f"{study.source}: calibration gave thresholds that are not positive finite numbers "
             f"(detection {thr}, isolation {iso}, families "
-            f"{ {n: f['threshold'] for n, f in families.items()} }); check the noise, "
+            f"{ {n: f['threshold'] for n, f in families.items()} }, or their healthy spreads); "
+            "check the noise, "
             "uncertainty and dt"
         )
     return Calibration(thr, iso, families)
