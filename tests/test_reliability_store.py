@@ -301,18 +301,20 @@ def test_failed_calibration_leaves_nothing_that_blocks_the_retry(
     out = tmp_path / "out"
     if dir_existed:
         out.mkdir()
-    real = study_run.calibrate_thresholds
+    # The study calibration's rule (jfdi._study.calibrate reads it from this module).
+    rules = importlib.import_module("jfdi._detect.calibration")
+    real = rules.calibrate_thresholds
 
     def non_finite(*args, **kw):
         return SimpleNamespace(detection=float("nan"), isolation=real(*args, **kw).isolation)
 
-    monkeypatch.setattr(study_run, "calibrate_thresholds", non_finite)
+    monkeypatch.setattr(rules, "calibrate_thresholds", non_finite)
     with pytest.raises(jfdi.JfdiInputError, match="not positive finite numbers"):
         jfdi.run_study(base[0], out, log=quiet, progress=False)
     assert out.exists() == dir_existed
     if dir_existed:
         assert list(out.iterdir()) == []
-    monkeypatch.setattr(study_run, "calibrate_thresholds", real)
+    monkeypatch.setattr(rules, "calibrate_thresholds", real)
     assert jfdi.run_study(base[0], out, log=quiet, progress=False) == base[2]
     same_results(out, base)
 
