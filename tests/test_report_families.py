@@ -80,7 +80,7 @@ def family_frame(
     detected = ~np.isnan(alarm)
     # The engine's classes: a rule other than the paper's isolates over the joint patterns
     # (dc_motor runs no ARR family: the state residuals with R_d's alarm).
-    joint = ("energy",) if detect != ("energy",) and "energy" in detect else ()
+    joint = ("state", "energy") if detect != ("energy",) and "energy" in detect else ()
     if joint:
         members = Isolator.joint(TABLE, MODEL, joint, False).classes
         classes = {p: "|".join(sorted(c)) for c in members for p in c}
