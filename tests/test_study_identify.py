@@ -1,12 +1,18 @@
-"""Batch identification for studies (jfdi._study.identify): the ``[identify]`` section's
-parser, the vmapped fits on re-simulated scenarios, and the summary's statistics.
+"""Identification in a study's chunks (jfdi._study.identify, jfdi._identify.joint): the
+``[identify]`` parser, the window prediction against the simulation's plant, its derivative
+in the onset, and one chunk of a small study identified end to end.
 
-References: the faults that generated the scenarios (noise-free, onsets on the sample grid:
-the fit must return them to rounding), and hand-computed medians, quantiles and coverage.
+References: the plant that generated the data (RK4 with its step split at the onset), central
+finite differences, the faults that generated the scenarios (noise-free: the fit must return
+them), and hand-computed medians, quantiles and coverage.
 """
 
 from __future__ import annotations
 
+import dataclasses
+
+import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pandas as pd
@@ -14,22 +20,20 @@ import pytest
 
 import jfdi
 from jfdi._errors import JfdiInputError
-from jfdi._scenario.scenario import make_scenario, stack_scenarios
-from jfdi._simulate.config import Detector, SimConfig
-from jfdi._study.identify import (
-    IdentifySettings,
-    estimate_columns,
-    identification_summary,
-    identify_scenarios,
-    measure_scenarios,
-    parse_identify,
-)
+from jfdi._identify import joint as J
+from jfdi._simulate.config import SimConfig
+from jfdi._study import identify as I
+from jfdi._study.generate import ScenarioTable, generate_scenarios
+from jfdi._study.kernel import make_runner
+from jfdi._study.spec import Study
+
+DT = 1e-3
 
 
 def test_parse_identify():
-    assert parse_identify(None) == IdentifySettings(False, None, 8)
-    assert parse_identify({"enabled": True, "window": 0.5, "iterations": 4}) == (
-        IdentifySettings(True, 0.5, 4)
+    assert I.parse_identify(None) == I.IdentifySettings(False, None, I.ITERATIONS)
+    assert I.parse_identify({"enabled": True, "window": 0.5, "iterations": 4}) == (
+        I.IdentifySettings(True, 0.5, 4)
     )
     for table, msg in (
         ({"enable": True}, "no key 'enable'"),
@@ -40,43 +44,204 @@ def test_parse_identify():
         ({"iterations": 2.5}, "iterations must be a whole number"),
     ):
         with pytest.raises(JfdiInputError, match=msg):
-            parse_identify(table, "s.toml")
+            I.parse_identify(table, "s.toml")
 
 
-def test_batch_fit_recovers_the_faults():
+def _table(param, magnitude, onset, noise):
+    n = len(param)
+    kind = np.zeros(n, int)
+    return ScenarioTable(
+        np.asarray(param), kind, np.asarray(magnitude, float), np.asarray(onset, float),
+        np.asarray(onset, float), np.asarray(noise, float), np.ones((7, n)),
+    )  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def window():
+    """The plant's states and noise-free channels of a b fault (onset between samples) and a
+    La fault (onset on a sample), and a jitted window prediction."""
     model = jfdi.load_model("dc_motor")
-    dt, t_end = 1e-3, 2.0
-    faults = [("b", 0.8, 1.2), ("Re", 12.0, 1.0), ("Ra", 1.5, 1.4)]
-    batch = stack_scenarios(
-        [make_scenario(model, [jfdi.FaultSpec(p, v, t)], noise=0.0) for p, v, t in faults]
+    config = SimConfig.make(0.2, DT, noise=False)
+    names = model.parameter_names
+    onsets = np.array([110.3, 112.0]) * DT
+    table = _table([names.index("b"), names.index("La")], [0.6, -0.3], onsets, [0.0, 0.0])
+    arrays = I._arrays(table, np.arange(2), 0, 0)
+    truth = I._truth(model, arrays)
+    start, length = 100, 40
+    buf = eqx.filter_jit(I._states)(model, config, truth, config.n_steps)
+    meas = I._measured(model, config, truth, buf, jnp.full(2, start, jnp.int32), length)
+    plan = J.Plan(model, DT, 1, length)
+
+    @jax.jit
+    def predict(index, value, onset, x0):  # the channels and their derivative in the onset
+        no = jnp.asarray(False)
+        lane = J.Lane(meas[0], jnp.ones(5), jnp.asarray(start), index, x0, x0, no, no)
+
+        def f(tau):
+            return J.predict(plan, lane, value[None], tau[None], x0)
+
+        return jax.jvp(f, (onset,), (jnp.ones_like(onset),))
+
+    values = np.asarray(truth.faults.value[0])
+    return {
+        "model": model,
+        "index": np.asarray(arrays["param"]),
+        "values": values,
+        "onsets": onsets,
+        "x0": np.asarray(buf[start]).T,  # (lane, state)
+        "meas": np.asarray(meas),
+        "predict": predict,
+    }
+
+
+def test_prediction_is_the_plant(window):
+    """The window's RK4 steps split at the onset as the plant's do: the same channels (states
+    and outputs) from the plant's state at the window's start, whether the onset lies
+    between samples (b) or on one (La: an output the parameter enters jumps there)."""
+    w = window
+    for lane in range(2):
+        pred, _ = w["predict"](
+            w["index"][lane], jnp.asarray(w["values"][lane]), jnp.asarray(w["onsets"][lane]),
+            jnp.asarray(w["x0"][lane]),
+        )  # fmt: skip
+        np.testing.assert_allclose(pred, w["meas"][lane], rtol=1e-12, atol=1e-12)
+
+
+def test_onset_derivative(window):
+    """The prediction's forward-mode derivative in the onset: central differences between
+    samples; on a sample, the derivative from the left (the state there still feels the
+    onset; just after it, that sample is before the onset: a kink, no jump)."""
+    w = window
+    b, x0, v = w["index"][0], jnp.asarray(w["x0"][0]), jnp.asarray(w["values"][0])
+
+    def f(tau):
+        return w["predict"](b, v, tau, x0)[0]
+
+    for tau, side in ((np.float64(110.3 * DT), "central"), (np.float64(110.0 * DT), "left")):
+        tau = jnp.asarray(tau)
+        d = w["predict"](b, v, tau, x0)[1]
+        h = 1e-3 * DT  # inside the sample interval; far above the rounding of f
+        if side == "central":
+            fd, tol = (f(tau + h) - f(tau - h)) / (2 * h), 1e-5
+        else:
+            fd, tol = (f(tau) - f(tau - h)) / h, 1e-2  # first order: O(h) off
+        scale = np.max(np.abs(fd))
+        assert scale > 0
+        np.testing.assert_allclose(d, fd, atol=tol * scale)
+    # Continuous across the sample.
+    eps = 1e-9
+    jump = f(jnp.asarray(110 * DT + eps)) - f(jnp.asarray(110 * DT - eps))
+    assert np.max(np.abs(jump)) < 1e-6 * np.max(np.abs(w["meas"][0]))
+
+
+def test_direct_parameters():
+    """The channels of the DC motor read the inductances (the currents are outputs), not the
+    resistances nor the inertia (the measured momentum is a state)."""
+    model = jfdi.load_model("dc_motor")
+    direct = dict(zip(model.parameter_names, J.direct(model), strict=True))
+    assert direct["La"] and direct["Le"]
+    assert not direct["Ra"] and not direct["b"] and not direct["J"]
+
+
+@pytest.fixture(scope="module")
+def chunk():
+    """One chunk of a small study identified: abrupt and drift faults of b, Re, La, with and
+    without noise, onsets anywhere."""
+    study = Study(
+        name="identify",
+        model="dc_motor",
+        t_end=1.0,
+        dt=DT,
+        scenarios=48,
+        seed=5,
+        healthy_fraction=0.15,
+        parameters=("b", "Re", "La"),
+        kinds=("abrupt", "drift"),
+        magnitude=(-0.4, 0.3),
+        onset=(0.3, 0.7),
+        noise=(0.0, 1e-3),
     )
-    config = SimConfig.make(t_end, dt, noise=False)
-    det = Detector(jnp.asarray(1e-3), jnp.zeros((0,)), window=200)
-    summary, meas = measure_scenarios(model, batch, config, det)
-    alarm = np.asarray(summary.alarm)
-    assert meas.shape == (3, model.n_states + model.n_inputs, 2001) and np.all(np.isfinite(alarm))
-    param = np.array([model.parameter_names.index(p) for p, _, _ in faults])
-    sigma = np.zeros((3, meas.shape[1]))
-    est = identify_scenarios(model, meas, alarm, param, sigma, dt, IdentifySettings(True, 0.1, 8))
-    true = np.array([v for _, v, _ in faults])
-    nominal = np.array([float(model.params[p]) for p, _, _ in faults])
-    np.testing.assert_allclose(est["value"], true, rtol=1e-7)
-    np.testing.assert_allclose(est["onset"], [t for _, _, t in faults], atol=1e-9)
-    cols = estimate_columns(est, true, nominal)
-    assert np.all(np.abs(cols["estimate_rel_error"]) < 1e-6)
-    # A wrong "true" value far outside the interval is not covered.
-    assert not np.any(estimate_columns(est, true * 1.1, nominal)["estimate_ok"])
+    model = jfdi.load_model("dc_motor")
+    n = study.scenarios
+    # The threshold from healthy runs of the same compiled kernel (no calibration compile).
+    runner = make_runner(study, model, np.inf, n)
+    healthy = generate_scenarios(study.replace(healthy_fraction=1.0), model, n, seed=99)
+    score = runner.run(healthy, 0, n, index_offset=1 << 20).score
+    runner = dataclasses.replace(runner, detector=eqx.tree_at(
+        lambda d: d.threshold, runner.detector, jnp.asarray(1.5 * np.max(score))
+    ))  # fmt: skip
+    table = generate_scenarios(study, model)
+    summary = runner.run(table, 0, n)
+    settings = I.IdentifySettings(True)
+    cols = I.identify_chunk(runner, table, 0, n, summary, settings)
+    return {
+        "model": model,
+        "runner": runner,
+        "table": table,
+        "summary": summary,
+        "cols": cols,
+        "settings": settings,
+    }
+
+
+def test_chunk_columns(chunk):
+    """Every row has the five columns; exactly the detected abrupt parametric rows with the
+    alarm after the onset are identified; the noise-free ones to rounding (value and onset),
+    the noisy ones inside a few sd (the interval is calibrated on larger studies:
+    benchmarks/README.md)."""
+    t, s, cols, model = chunk["table"], chunk["summary"], chunk["cols"], chunk["model"]
+    n = len(t)
+    assert set(cols) == set(I.COLUMNS) and all(v.shape == (n,) for v in cols.values())
+    want = I.identifiable(t, 0, n, s)
+    assert want.sum() >= 15 and np.any(t.kind == 1) and np.any(t.healthy)
+    got = np.isfinite(cols["estimate_value"])
+    np.testing.assert_array_equal(got, want)
+    assert not np.any(cols["estimate_ok"][~want])
+    nominal = np.asarray([float(model.params[k]) for k in model.parameter_names])[t.param]
+    true = nominal * (1 + t.magnitude)
+    clean = want & (t.noise == 0)
+    noisy = want & (t.noise > 0)
+    assert clean.sum() >= 5 and noisy.sum() >= 5
+    np.testing.assert_allclose(cols["estimate_value"][clean], true[clean], rtol=1e-6)
+    # The onset where it lies in the search range (the window before the alarm); one before
+    # it leaves the whole window faulty: the value still fits, the onset sits at its start.
+    span = I.Geometry.of(chunk["settings"], chunk["runner"].config).span * DT
+    inside = clean & (s.alarm - t.onset < span)
+    assert inside.sum() >= 5
+    np.testing.assert_allclose(cols["estimate_onset"][inside], t.onset[inside], atol=1e-3 * DT)
+    assert np.all(np.abs(cols["estimate_rel_error"][clean]) < 1e-5)
+    assert np.all(cols["estimate_ok"][clean])
+    z = (cols["estimate_value"][noisy] - true[noisy]) / cols["estimate_sd"][noisy]
+    assert np.all(np.abs(z) < 6) and np.median(np.abs(z)) < 2
+    inside = noisy & (s.alarm - t.onset < span)
+    assert np.all(np.abs(cols["estimate_onset"][inside] - t.onset[inside]) < 5 * DT)
+
+
+def test_chunk_slice_with_offset(chunk):
+    """A table holding only a slice of the chunk, with its index offset (the Dask executor's
+    form): the same estimates for those scenarios."""
+    t, s, cols = chunk["table"], chunk["summary"], chunk["cols"]
+    lo, hi = 9, 33
+    part = ScenarioTable(*(getattr(t, f.name)[..., lo:hi] for f in dataclasses.fields(t)))
+    sub = jax.tree.map(lambda a: a[..., lo:hi], s)
+    got = I.identify_chunk(chunk["runner"], part, 0, hi - lo, sub, chunk["settings"], lo)
+    for k in I.COLUMNS:
+        np.testing.assert_allclose(got[k], cols[k][lo:hi], rtol=1e-9, equal_nan=True)
+    off = I.identify_chunk(chunk["runner"], t, 0, 4, s, I.IdentifySettings(False))
+    assert np.all(np.isnan(off["estimate_value"])) and not np.any(off["estimate_ok"])
 
 
 def test_identification_summary():
     frame = pd.DataFrame(
         {
-            "fault": ["b", "b", "Re", "Re"],
-            "estimate_rel_error": [0.1, -0.3, 0.2, np.nan],
-            "estimate_ok": [True, False, True, True],
+            "fault": ["b", "b", "Re", "Re", "none"],
+            "estimate_value": [1.0, 1.0, 2.0, 2.0, np.nan],
+            "estimate_rel_error": [0.1, -0.3, 0.2, np.nan, np.nan],
+            "estimate_ok": [True, False, True, True, False],
         }
     )
-    s = identification_summary(frame)
+    s = I.identification_summary(frame)
+    assert s["identified"] == 4 and "none" not in s["by_fault"]
     assert s["median_abs_rel_error"] == pytest.approx(0.2)
     assert s["p90_abs_rel_error"] == pytest.approx(np.quantile([0.1, 0.2, 0.3], 0.9))
     assert s["coverage"] == pytest.approx(0.75)

@@ -1,53 +1,81 @@
-"""Identification in a study: every detected faulty scenario's fault size and onset fitted
-in the batch (vmapped fits, a fixed iteration budget), and the accuracy of those estimates.
+"""Identification in a study: every detected abrupt parametric fault's size and onset fitted
+in the batch, and the accuracy of those estimates.
 
-The study's chunks keep no trajectories, so the detected faulty lanes are re-simulated with
-their measurements recorded (:func:`measure_scenarios`); each is then fitted like one record
-(:mod:`jfdi._identify.fit`: an abrupt fault of the true fault's parameter, the value and the
-window's initial state the unknowns, weights 1/σ of the scenario's noise) on a window of the
-same length for every lane: ``PAD`` samples before the onset search range [alarm − ``window``,
-alarm], and ``window`` seconds after the alarm. The onset is profiled on that range with
-``ONSETS`` onsets side by side per level, the same number of levels for every lane (down to
-single samples, then one level between the samples: a study's onsets lie anywhere, and the
-plant splits its step at an onset as a simulation does), each fit at most ``iterations``
-Levenberg–Marquardt steps; all lanes of a level are one vmapped call.
+**One call per chunk** (:func:`identify_chunk`). A chunk keeps no trajectories, so the lanes
+to identify (faulty, an abrupt parametric fault, detected, the alarm not before the onset)
+are re-simulated: the plant with the scenario's own fault from t = 0 to the end of its fit
+window, its states kept, then measured on the two windows below with the scenario's own noise
+(the counter-based generator: the same noise as in the chunk). Lanes run in groups of
+``GROUP`` (padded: one compile per study), each group one compiled call of re-simulation,
+start and fit (:mod:`jfdi._identify.joint`):
 
-Columns (:func:`identify_scenarios`): ``estimate_value``, ``estimate_sd``,
-``estimate_rel_error`` = (estimate − true)/(true − nominal), ``estimate_onset`` (s),
-``estimate_ok`` (the true value inside the 95 % interval). Summary
+- *start*: on [alarm − ``window`` − ``PAD`` samples, alarm + ``window``/4], the profile over
+  ``CANDIDATES`` onsets spread over the ``window`` before the alarm (one forward pass);
+- *fit*: on [onset₀ − ``PAD`` samples, onset₀ + ``window``] (onset₀ the start's), value,
+  onset (continuous) and initial state jointly, ``iterations`` Levenberg–Marquardt steps; the
+  95 % interval is the value's marginal of their joint covariance.
+
+The channels' weights are 1/σ of the scenario's noise (floored at ``WEIGHT_FLOOR`` × the
+channel's RMS in the window: noise-free scenarios). The fit's model is the study's nominal
+model: with ``[uncertainty]`` the plant's other parameters differ from it, which the
+interval does not cover.
+
+**Columns** (:func:`identify_chunk`): ``estimate_value``, ``estimate_sd``,
+``estimate_rel_error`` = (estimate − true)/(true − plant value), ``estimate_onset`` (s),
+``estimate_ok`` (the true value inside value ± 1.96 sd). **Summary**
 (:func:`identification_summary`): ``median_abs_rel_error``, ``p90_abs_rel_error``,
-``coverage`` (share of true values inside their interval), ``by_fault``.
-
-Scope: models without detectors (a sensed model's readings are not recorded here yet).
+``coverage``, ``by_fault``.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import weakref
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Array, Float, Int
 
 from .._errors import JfdiInputError
-from .._identify import fit as F
+from .._identify import joint as J
+from .._plant.dynamics import Dynamics
+from .._plant.events import event_instants
+from .._plant.measure import Sensors
+from .._plant.rk4 import RK4Plant
+from .._scenario.faults import ABRUPT, Faults
+from .._scenario.noise import scenario_keys
+from .._simulate.config import SimConfig
+from .._simulate.loop import states_measured
 
-PAD = 10  # samples before the earliest onset
-ONSETS = 8  # onsets fitted side by side per profile level
-ITERATIONS = 8  # Levenberg–Marquardt steps per fit (the study's fixed budget)
+PAD = 10  # samples before the onset that pin the initial state
+ITERATIONS = 3  # Levenberg–Marquardt steps per fit (the study's fixed budget)
+WINDOW_SAMPLES = 100  # the default window, in samples (at most T/10)
+GROUP = 64  # lanes per compiled call
+BUFFER_BYTES = 1 << 28  # the re-simulated states of a group stay below this
+WEIGHT_FLOOR = 1e-6  # σ floor, relative to the channel's RMS (noise-free scenarios)
+COLUMNS = ("estimate_value", "estimate_sd", "estimate_rel_error", "estimate_onset", "estimate_ok")
 
 
 @dataclasses.dataclass(frozen=True)
 class IdentifySettings:
-    """A study's ``[identify]``: ``enabled`` (default false), ``window`` (s: the onset search
-    range before the alarm and the fitted span after it; ``None``: T/20) and ``iterations``
-    (Levenberg–Marquardt steps per fit)."""
+    """A study's ``[identify]``: ``enabled`` (default false), ``window`` (s: the span fitted
+    after the onset, and the span before the alarm the onset is searched in; ``None``:
+    ``WINDOW_SAMPLES`` samples, at most T/10) and ``iterations`` (Levenberg–Marquardt steps
+    per fit)."""
 
     enabled: bool = False
     window: float | None = None
     iterations: int = ITERATIONS
+
+    def to_dict(self) -> dict:
+        """The settings as a study file's ``[identify]`` (``window`` left out when default)."""
+        out = {"enabled": self.enabled, "iterations": self.iterations}
+        if self.window is not None:
+            out["window"] = self.window
+        return out
 
 
 def parse_identify(table: dict | None, source: str = "study") -> IdentifySettings:
@@ -74,136 +102,350 @@ def parse_identify(table: dict | None, source: str = "study") -> IdentifySetting
     return IdentifySettings(enabled, None if window is None else float(window), it)
 
 
-def measure_scenarios(model, batch, config, detector):
-    """Re-simulate a batch of scenarios (lanes last) keeping their measurements: ``(summary,
-    meas)``, meas (lane, channel, sample) the measured states then port outputs."""
-    from .._simulate.single import _simulate_jit
+@dataclasses.dataclass(frozen=True)
+class Geometry:
+    """The windows in samples: ``span``, the onset search before the alarm (and, with
+    ``after``, the fitted span after the onset)."""
 
-    summary, traj = _simulate_jit(model, batch, config, detector, record=("x_meas", "y_meas"))
-    meas = jnp.concatenate([traj["x_meas"], traj["y_meas"]], axis=1)  # (sample, channel, lane)
-    return summary, np.asarray(jnp.transpose(meas, (2, 1, 0)))
+    span: int
+
+    @classmethod
+    def of(cls, settings: IdentifySettings, config: SimConfig) -> Geometry:
+        n = config.n_steps
+        if settings.window is None:
+            span = min(WINDOW_SAMPLES, n // 10)
+        else:
+            span = round(settings.window / config.dt)
+        # Both windows fit in the horizon.
+        return cls(int(max(J.MIN_CANDIDATES, min(span, (n + 1 - PAD) * 4 // 5 - 1))))
+
+    @property
+    def after(self) -> int:
+        """Samples after the alarm in the start's window."""
+        return max(1, self.span // 4)
+
+    @property
+    def length(self) -> int:
+        """Both windows' length: the start's [alarm − span − PAD, alarm + after], the
+        fit's from PAD samples before the start's onset."""
+        return PAD + self.span + self.after + 1
 
 
-@eqx.filter_jit
-def _fit_all(w0: F.Window, meas, weight, scale, offset, index, onset, y0, steps: int):
-    def one(m, wt, sc, off, i, o, y):
-        w = eqx.tree_at(lambda v: (v.meas, v.weight, v.scale), w0, (m, wt, sc))
-        w = eqx.tree_at(lambda v: v.model.offset, w, off)
-        fit = F._fit(w, i, o, y, steps)
-        return fit.y, fit.cost, fit.cov[0, 0]
-
-    return jax.vmap(one)(meas, weight, scale, offset, index, onset, y0)
+def _float64(model, config: SimConfig):
+    """The model and config in float64: the fit's normal equations need it (a float32
+    study's plant differs from it by float32 rounding, far below any noise)."""
+    model = jax.tree.map(lambda a: a.astype(jnp.float64) if eqx.is_inexact_array(a) else a, model)
+    return model, dataclasses.replace(config, dtype="float64")
 
 
-def _template(model, n_samples: int, dt: float, length: int) -> F.Window:
-    from .._identify.recorded import substeps
-    from .._replay.inputs import RecordedInputs
-    from .._replay.recording import Recording
+class Truth(eqx.Module):
+    """The lanes' scenarios as the plant runs them (lanes last): plant parameters, faults,
+    noise σ per channel and noise keys."""
 
-    t = np.arange(n_samples) * dt
-    rec = Recording(t, dt, np.zeros((0, n_samples)), np.zeros((0, n_samples)), {}, (), "study")
-    play = RecordedInputs.of(model, rec)
-    ch = model.n_states + model.n_inputs
-    return F.Window(
-        play,
-        jnp.zeros((ch, length)),
-        jnp.ones((ch,)),
-        jnp.ones((length,)),
-        jnp.ones((model.n_states,)),
-        float(dt),
-        substeps(dt),
+    plant: dict
+    faults: Faults
+    sigma: Float[Array, "channel lane"]
+    key: Array
+
+
+def _truth(model, arrays) -> Truth:
+    """The kernel's scenario of ``arrays`` (its arrays, lanes last), parametric faults only."""
+    names = model.parameter_names
+    plant = {p: model.params[p] * arrays["scale"][i] for i, p in enumerate(names)}
+    stacked = jnp.stack([plant[p] for p in names])
+    faults = Faults.relative(
+        stacked, arrays["param"], arrays["kind"], arrays["magnitude"], arrays["onset"], arrays["t1"]
+    )
+    level = arrays["noise"]
+    if getattr(model, "detector_names", ()):
+        sigma = jnp.asarray(model.detector_noise, float)[:, None] * level[None, :]
+    else:
+        sigma = jnp.broadcast_to(level, (model.n_states + model.n_inputs, level.shape[0]))
+    return Truth(plant, faults, sigma, arrays["key"])
+
+
+def _states(model, config: SimConfig, truth: Truth, k_end) -> Float[Array, "sample state lane"]:
+    """The plant's states at samples 0..k_end (later rows zero): the chunk kernel's plant."""
+    dtype = jnp.float64
+    batch = truth.faults.param.shape[1:]
+    dt = jnp.asarray(config.dt, dtype)
+    dyn = Dynamics(model, truth.faults.profile(truth.plant, model.parameter_names).at, dtype)
+    events = event_instants(model, truth.faults, batch, dtype)
+    plant = RK4Plant(dyn, events, dt, batch, config.substeps, config.n_steps, config.t_end)
+    x0 = [jnp.broadcast_to(v, batch) for v in model.x0.astype(dtype)]
+    state, flags, _ = plant.init(x0)
+    buf = jnp.zeros((config.n_steps + 1, model.n_states, *batch), dtype).at[0].set(jnp.stack(x0))
+
+    def body(k, c):
+        s, buf = c
+        s = plant.step(s, k, flags[k - 1])
+        row = jnp.stack(plant.states(s))[None]
+        return s, jax.lax.dynamic_update_slice_in_dim(buf, row, k, 0)
+
+    return jax.lax.fori_loop(1, k_end + 1, body, (state, buf))[1]
+
+
+def _measured(model, config: SimConfig, truth: Truth, buf, starts, length: int):
+    """The measured channels (lane, channel, sample) of the windows starting at ``starts``
+    (lane,): the plant's states there through the simulation's sensors, with its noise."""
+    dtype = jnp.float64
+    n = model.n_states
+    idx = starts[None, :] + jnp.arange(length)[:, None]  # (sample, lane)
+    lanes = jnp.arange(idx.shape[1])[None, :]
+    xw = buf[idx, :, lanes]  # (sample, lane, state)
+    nominal = {k: jnp.asarray(v, dtype) for k, v in model.params.items()}
+    dyn = Dynamics(model, truth.faults.profile(truth.plant, model.parameter_names).at, dtype)
+    dt = jnp.asarray(config.dt, dtype)
+    sigma = list(truth.sigma)
+    if getattr(model, "detector_names", ()):
+        sensors = Sensors(dyn, [], [], truth.key, dt, config.noise, sigma, nominal)
+    else:
+        sensors = Sensors(dyn, sigma[:n], sigma[n:], truth.key, dt, config.noise)
+    k = idx.astype(jnp.int32)
+    xm, ym, _, rk, _ = sensors.observe([xw[..., i] for i in range(n)], k, sensors.normals(k))
+    channels = rk if sensors.sensed else xm + ym
+    return jnp.moveaxis(jnp.stack(channels), -1, 0)
+
+
+def _lanes(model, meas, sigma, starts, arrays) -> J.Lane:
+    """The fit's lanes of windows ``meas`` (lane, channel, sample)."""
+    n = model.n_states
+    if getattr(model, "detector_names", ()):
+        nominal = {k: jnp.asarray(v, jnp.float64) for k, v in model.params.items()}
+        rebuilt = model.reconstruct_lanes(list(jnp.moveaxis(meas, 1, 0)), nominal)
+        states = jnp.moveaxis(jnp.stack(rebuilt), 0, 1)  # (lane, state, sample)
+    else:
+        states = meas[:, :n]
+    rms = jnp.sqrt(jnp.mean(meas**2, axis=2))
+    floor = WEIGHT_FLOOR * jnp.where(rms > 0, rms, 1.0)
+    weight = 1.0 / jnp.maximum(sigma, floor)
+    scale = jnp.max(jnp.abs(states), axis=2)
+    scale = jnp.where(scale > 0, scale, 1.0)
+    return J.Lane(
+        meas,
+        weight,
+        starts.astype(jnp.int32),
+        arrays["param"],
+        states[:, :, 0],
+        scale,
+        arrays["reciprocal"],
+        arrays["direct"],
     )
 
 
-def identify_scenarios(model, meas, alarm, param, sigma, dt: float, settings: IdentifySettings):
-    """Fit each lane's fault (abrupt, parameter index ``param``) to its measurements.
+class Estimates(eqx.Module):
+    """A group's estimates (lane,): ``value``, ``sd``, ``onset`` (s), ``cost``."""
 
-    - ``meas``: (lane, channel, sample); ``alarm``: (lane,) alarm times (s, finite);
-      ``param``: (lane,) parameter indices; ``sigma``: (lane, channel) the noise σ.
+    value: Float[Array, " lane"]
+    sd: Float[Array, " lane"]
+    onset: Float[Array, " lane"]
+    cost: Float[Array, " lane"]
 
-    **Returns:** dict of (lane,) arrays: ``value``, ``sd``, ``onset`` (s), ``cost``.
+
+@eqx.filter_jit
+def _group(model, config: SimConfig, arrays, alarm: Int[Array, " lane"], geo: Geometry, steps: int):
+    """Re-simulate, start and fit one group of lanes (see the module); ``arrays["levels"]``
+    (a scalar): how many refining levels the start runs."""
+    dt = config.dt
+    last = config.n_steps
+    length = geo.length
+    truth = _truth(model, arrays)
+    sigma = truth.sigma.T
+    # One measured span holds both windows: the start's [alarm − span − PAD, + length) and
+    # the fit's, from PAD samples before the start's onset (in [alarm − span, alarm]).
+    wide = length + geo.span
+    base = jnp.clip(alarm - geo.span - PAD, 0, last + 1 - wide)
+    s1 = jnp.clip(alarm - geo.span - PAD, base, base + geo.span)
+    buf = _states(model, config, truth, jnp.minimum(jnp.max(base) + wide - 1, last))
+    meas = _measured(model, config, truth, buf, base, wide)  # (lane, channel, wide)
+
+    def lanes(starts):
+        off = starts - base
+        idx = off[:, None] + jnp.arange(length)[None, :]
+        window = jnp.take_along_axis(meas, idx[:, None, :], axis=2)
+        return _lanes(model, window, sigma, starts, arrays)
+
+    def second(onset):  # the fit window: PAD samples before the start's onset
+        s2 = jnp.floor(onset).astype(jnp.int32) - PAD
+        return lanes(jnp.clip(s2, base, base + geo.span))
+
+    sensed = bool(getattr(model, "detector_names", ()))
+    plan = J.Plan(model, dt, config.substeps, length, sensed)
+    schedule = J.Schedule.of(geo.span, model.n_states)
+    end = (alarm - s1).astype(plan.dtype)  # the search ends at the alarm
+    res = J.identify(plan, lanes(s1), end, schedule, arrays["levels"], steps, second)
+    ok = jnp.isfinite(res.cost) & jnp.all(jnp.isfinite(res.y), axis=1) & jnp.isfinite(res.sd)
+    nan = jnp.nan
+    return Estimates(
+        jnp.where(ok, res.value, nan),
+        jnp.where(ok, res.sd, nan),
+        jnp.where(ok, res.onset, nan),
+        jnp.where(ok, res.cost, nan),
+    )
+
+
+def identifiable(table, lo: int, hi: int, summary) -> np.ndarray:
+    """Which rows of scenarios [lo, hi) are identified: an abrupt parametric fault, detected
+    (status ok, an alarm), the alarm not before the onset (an alarm before it is a false
+    alarm: its window holds no fault)."""
+    alarm = np.asarray(summary.alarm, float)
+    onset = table.onset[lo:hi]
+    with np.errstate(invalid="ignore"):
+        late = alarm >= onset
+    return (
+        (table.target[lo:hi] == 0)
+        & (table.param[lo:hi] >= 0)
+        & (table.kind[lo:hi] == ABRUPT)
+        & (np.asarray(summary.status) == 0)
+        & np.isfinite(alarm)
+        & late
+    )
+
+
+def empty_columns(n: int) -> dict[str, np.ndarray]:
+    """The estimate columns of ``n`` rows none of which is identified."""
+    nan = np.full(n, np.nan)
+    return {
+        "estimate_value": nan,
+        "estimate_sd": nan.copy(),
+        "estimate_rel_error": nan.copy(),
+        "estimate_onset": nan.copy(),
+        "estimate_ok": np.zeros(n, bool),
+    }
+
+
+def identify_chunk(
+    runner, table, lo: int, hi: int, summary, settings: IdentifySettings, index_offset: int = 0
+) -> dict[str, np.ndarray]:
+    """The estimate columns of scenarios [lo, hi) of ``table`` after their chunk ran.
+
+    - ``runner``: the chunk's :class:`~jfdi._study.kernel.Runner` (its model, config and
+      seed: the scenarios are re-simulated as the chunk ran them).
+    - ``summary``: the chunk's numpy summary (``Runner.fetch``: status, alarm; rows lo..hi).
+    - ``settings``: the study's ``[identify]``; ``index_offset``: as in ``Runner.run`` (a
+      table holding only the chunk's slice: the scenarios' indices are row + offset).
+
+    **Returns:** ``{name: (hi − lo,) array}`` for :data:`COLUMNS`, in the chunk's row order:
+    NaN (``estimate_ok`` False) for every row not identified (disabled, healthy, not
+    detected or failed, an alarm before the onset, a drift, a sensor or actuator fault, a
+    sensed model whose detectors do not determine every state) and for a fit that failed.
     """
-    meas = np.asarray(meas, float)
-    lanes, ch, n_samples = meas.shape
-    horizon = (n_samples - 1) * dt
-    span = max(ONSETS, round((settings.window or horizon / 20) / dt))
-    length = PAD + 2 * span + 1
-    if length > n_samples:
-        span = max(1, (n_samples - 1 - PAD) // 2)
-        length = PAD + 2 * span + 1
-    a = np.clip(np.round(np.asarray(alarm, float) / dt).astype(int), 0, n_samples - 1)
-    start = np.clip(a - span - PAD, 0, n_samples - length)
-    lo, hi = np.maximum(a - span, start + 1) - start, a - start  # window indices
-    idx = start[:, None] + np.arange(length)[None, :]
-    win = np.take_along_axis(meas, idx[:, None, :].repeat(ch, axis=1), axis=2)
-    rms = np.sqrt(np.mean(win**2, axis=2))
-    weight = 1.0 / np.maximum(np.asarray(sigma, float), F.WEIGHT_FLOOR * np.where(rms > 0, rms, 1))
-    n = model.n_states
-    scale = np.max(np.abs(win[:, :n]), axis=2)
-    scale = np.where(scale > 0, scale, 1.0)
-    w0 = _template(model, n_samples, dt, length)
-    y_best = np.concatenate([np.ones((lanes, 1)), win[:, :n, 0] / scale], axis=1)
-    best = np.full(lanes, np.inf)
-    onset, value_var, y_out = lo.astype(float), np.full(lanes, np.nan), y_best.copy()
-    g = ONSETS
-
-    def level(pts):  # (lane, g) onsets in window samples: fit them, keep each lane's best
-        nonlocal best, onset, value_var, y_out
-        rep = np.repeat
-        ys, cost, var = _fit_all(
-            w0,
-            jnp.asarray(rep(win, g, axis=0)),
-            jnp.asarray(rep(weight, g, axis=0)),
-            jnp.asarray(rep(scale, g, axis=0)),
-            jnp.asarray(rep(start * dt, g)),
-            jnp.asarray(rep(np.asarray(param), g)),
-            jnp.asarray(pts.reshape(-1) * dt),
-            jnp.asarray(rep(y_out, g, axis=0)),
-            settings.iterations,
-        )
-        cost = np.where(np.isfinite(cost), np.asarray(cost), np.inf).reshape(lanes, g)
-        take = np.arange(lanes), np.argmin(cost, axis=1)
-        better = cost[take] <= best
-        best = np.where(better, cost[take], best)
-        onset = np.where(better, pts[take], onset)
-        value_var = np.where(better, np.asarray(var).reshape(lanes, g)[take], value_var)
-        y_out = np.where(better[:, None], np.asarray(ys).reshape(lanes, g, -1)[take], y_out)
-
-    ranges = np.stack([lo, hi], axis=1)
-    while True:  # on the samples, coarse to fine
-        level(np.stack([np.round(np.linspace(r0, r1, g)) for r0, r1 in ranges]))
-        width = ranges[:, 1] - ranges[:, 0]
-        if np.all(width + 1 <= g):
-            break
-        step = np.ceil(width / (g - 1)).astype(int)
-        c = onset.astype(int)
-        ranges = np.stack([np.maximum(lo, c - step), np.minimum(hi, c + step)], axis=1)
-    # Between the samples: a study's onsets lie anywhere (the plant splits its step there).
-    level(np.clip(onset[:, None] + np.linspace(-1, 1, g)[None, :], lo[:, None], hi[:, None]))
-    nominal = np.asarray([float(model.params[k]) for k in model.parameter_names])[param]
-    sd = np.abs(nominal) * np.sqrt(np.where(value_var >= 0, value_var, np.nan))
-    return {"value": y_out[:, 0] * nominal, "sd": sd, "onset": (start + onset) * dt, "cost": best}
+    n = hi - lo
+    out = empty_columns(n)
+    if not settings.enabled or n == 0 or not states_measured(runner.model):
+        return out
+    rows = np.nonzero(identifiable(table, lo, hi, summary))[0]
+    model, config, flags = _prepared(runner)
+    geo = Geometry.of(settings, config)
+    if rows.size == 0 or geo.length > config.n_steps + 1:
+        return out
+    alarm = np.round(np.asarray(summary.alarm, float)[rows] / config.dt)
+    alarm = np.clip(alarm, 0, config.n_steps).astype(np.int32)
+    param = table.param[lo + rows]
+    size = _group_size(model, config)
+    schedule = J.Schedule.of(geo.span, model.n_states)
+    launched = []
+    # One program, two schedules: a parameter the channels read directly refines the start
+    # to its sample interval (the fit keeps it), the others stop at a few samples (the fit
+    # moves the onset freely). Lanes by alarm: a group re-simulates to its latest alarm.
+    for direct in (False, True):
+        sel = np.nonzero(flags["direct"][param] == direct)[0]
+        sel = sel[np.argsort(alarm[sel], kind="stable")]
+        n_levels = len(schedule.offsets) if direct else schedule.coarse
+        for g in range(0, sel.size, size):
+            take = sel[g : g + size]
+            lanes = np.concatenate([take, np.full(size - take.size, take[-1])])  # padded
+            arrays = _arrays(table, lo + rows[lanes], runner.seed, index_offset)
+            arrays |= {k: jnp.asarray(v[param[lanes]]) for k, v in flags.items()}
+            arrays["levels"] = jnp.asarray(n_levels, jnp.int32)
+            alarms = jnp.asarray(alarm[lanes])
+            launched.append((take, _group(model, config, arrays, alarms, geo, settings.iterations)))
+    est = {k: np.full(rows.size, np.nan) for k in ("value", "sd", "onset")}
+    for take, e in launched:  # dispatched all before waiting for any
+        for k in est:
+            est[k][take] = np.asarray(getattr(e, k))[: take.size]
+    i = lo + rows
+    plant = np.asarray([float(model.params[k]) for k in model.parameter_names])[param]
+    plant = plant * table.plant_scale[param, i]
+    cols = estimate_columns(est, plant * (1 + table.magnitude[i]), plant)
+    for k, v in cols.items():
+        out[k][rows] = v
+    return out
 
 
-def estimate_columns(est: dict, true_value, nominal) -> dict:
-    """The scenarios.parquet columns of :func:`identify_scenarios`'s estimates."""
-    v, sd = est["value"], est["sd"]
-    true_value, nominal = np.asarray(true_value, float), np.asarray(nominal, float)
+_PREPARED: dict = {}
+
+
+def _prepared(runner):
+    """The runner's model and config in float64 and its :func:`parameter_flags`, kept for
+    the runner's lifetime (every chunk of a study shares them)."""
+    hit = _PREPARED.get(id(runner))
+    if hit is not None and hit[0]() is runner:
+        return hit[1]
+    model, config = _float64(runner.model, runner.config)
+    value = (model, config, parameter_flags(model))
+    _PREPARED.clear()  # one study at a time
+    _PREPARED[id(runner)] = (weakref.ref(runner), value)
+    return value
+
+
+def parameter_flags(model) -> dict[str, np.ndarray]:
+    """Per parameter: ``direct`` (the channels read it: :func:`~jfdi._identify.joint.direct`)
+    and ``reciprocal`` (a storage element's: fitted as θ_nom/θ)."""
+    sensed = bool(getattr(model, "detector_names", ()))
+    storage = set(getattr(model, "energy_params", ()))
+    return {
+        "direct": np.asarray(J.direct(model, sensed)),
+        "reciprocal": np.asarray([k in storage for k in model.parameter_names]),
+    }
+
+
+def _group_size(model, config: SimConfig) -> int:
+    """Lanes per group: ``GROUP``, fewer where the re-simulated states would pass
+    ``BUFFER_BYTES``."""
+    per_lane = 8 * (config.n_steps + 1) * max(1, model.n_states)
+    return int(max(1, min(GROUP, BUFFER_BYTES // per_lane)))
+
+
+def _arrays(table, rows: np.ndarray, seed: int, index_offset: int) -> dict:
+    """The kernel's arrays of table rows ``rows`` (lanes last), the noise keys of scenarios
+    ``rows + index_offset`` (as ``Runner.launch``)."""
+    f = np.float64
+    return {
+        "param": jnp.asarray(table.param[rows], jnp.int32),
+        "kind": jnp.asarray(table.kind[rows], jnp.int32),
+        "magnitude": jnp.asarray(table.magnitude[rows], f),
+        "onset": jnp.asarray(table.onset[rows], f),
+        "t1": jnp.asarray(table.t1[rows], f),
+        "noise": jnp.asarray(table.noise[rows], f),
+        "scale": jnp.asarray(table.plant_scale[:, rows], f),
+        "key": scenario_keys(seed, np.asarray(rows, np.int64) + index_offset),
+    }
+
+
+def estimate_columns(est: dict, true_value, plant_value) -> dict:
+    """The estimate columns of estimates ``est`` (``value``, ``sd``, ``onset``) against the
+    true faulty values and the plant's values before the fault."""
+    v, sd = np.asarray(est["value"], float), np.asarray(est["sd"], float)
+    true_value, plant_value = np.asarray(true_value, float), np.asarray(plant_value, float)
     with np.errstate(divide="ignore", invalid="ignore"):
-        rel = (v - true_value) / (true_value - nominal)
-    ok = np.abs(v - true_value) <= F.Z95 * sd
+        rel = (v - true_value) / (true_value - plant_value)
+        ok = np.abs(v - true_value) <= J.Z95 * sd
     return {
         "estimate_value": v,
         "estimate_sd": sd,
         "estimate_rel_error": rel,
-        "estimate_onset": est["onset"],
+        "estimate_onset": np.asarray(est["onset"], float),
         "estimate_ok": ok & np.isfinite(sd),
     }
 
 
 def identification_summary(frame) -> dict:
-    """summary.json's ``identification`` from the identified rows (``fault`` names the
-    faulty parameter)."""
+    """summary.json's ``identification`` from scenarios.parquet's rows (``fault``, the
+    estimate columns): over the identified rows (a finite ``estimate_value``), ``identified``,
+    ``median_abs_rel_error``, ``p90_abs_rel_error`` and ``coverage`` (the share of true
+    values inside their 95 % interval), overall and ``by_fault``."""
+    rows = frame[np.isfinite(frame["estimate_value"].to_numpy(float))]
 
     def stats(df) -> dict:
         e = np.abs(df["estimate_rel_error"].to_numpy(float))
@@ -215,6 +457,6 @@ def identification_summary(frame) -> dict:
             "coverage": float(df["estimate_ok"].mean()) if len(df) else None,
         }
 
-    out = stats(frame)
-    out["by_fault"] = {str(k): stats(g) for k, g in frame.groupby("fault", sort=True)}
+    out = stats(rows)
+    out["by_fault"] = {str(k): stats(g) for k, g in rows.groupby("fault", sort=True)}
     return out
