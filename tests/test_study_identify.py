@@ -134,11 +134,12 @@ def test_onset_derivative(window):
     assert np.max(np.abs(jump)) < 1e-6 * np.max(np.abs(w["meas"][0]))
 
 
-def test_direct_parameters():
+def test_direct_parameters(chunk):
     """The channels of the DC motor read the inductances (the currents are outputs), not the
     resistances nor the inertia (the measured momentum is a state)."""
-    model = jfdi.load_model("dc_motor")
-    direct = dict(zip(model.parameter_names, J.direct(model), strict=True))
+    model = chunk["model"]
+    flags = I._prepared(chunk["runner"])[2]  # the study's, computed once
+    direct = dict(zip(model.parameter_names, flags["direct"], strict=True))
     assert direct["La"] and direct["Le"]
     assert not direct["Ra"] and not direct["b"] and not direct["J"]
 

@@ -338,76 +338,64 @@ def _where(mask, a, b):
     return jnp.where(mask.reshape(mask.shape + (1,) * (a.ndim - mask.ndim)), a, b)
 
 
-def identify(plan: Plan, lanes: Lane, end, schedule: Schedule, n_levels, steps: int, second):
-    """Identify a batch of lanes (leading lane axis; see the module).
+class _Stages:
+    """The stages of :func:`identify` for one batch: each ``prepare`` gives the pass's
+    unknowns z and directions, each ``after`` takes its residuals and columns."""
 
-    - ``lanes``: the start's windows; ``end``: (lane,) the end of the onset search (samples
-      from the window's start): the first profile's onsets are ``end − schedule.first``.
-    - ``n_levels``: how many of the schedule's levels run (may be traced).
-    - ``steps``: Levenberg–Marquardt steps; ``second``: ``onset -> Lane``, the fit windows
-      (the same length) around the start's onsets (lane,; absolute samples).
+    def __init__(self, plan: Plan, lanes: Lane, end, schedule: Schedule, second):
+        self.plan, self.second, self.schedule = plan, second, schedule
+        n = self.n = plan.model.n_states
+        nl = self.nl = end.shape[0]
+        t = self.t = slots(n)
+        self.g1, self.p = t - n, n + 2
+        width = n + 2 * t
+        dtype = self.dtype = plan.dtype
+        eye = jnp.eye(width, dtype=dtype)
+        self.top = plan.length - 1.0
+        self.rows = jnp.arange(nl)
+        self.ones = jnp.ones((nl, t), dtype)
+        self.park = jnp.full((nl, t), self.top, dtype)  # unused slots: nominal, at the end
+        self.x_unit = lanes.x_init / lanes.scale
+        first = end[:, None] - jnp.asarray(schedule.first, dtype)[None, :]
+        self.first = jnp.clip(first, 0.0, self.top)
+        self.first_dirs = eye[:t]  # the state's, then the first g1 slots' values
+        self.value_dirs = eye[n : n + t]
+        fit = [eye[n : n + 1], eye[n + t : n + t + 1], eye[:n]]  # u, onset, state
+        self.fit_dirs = jnp.concatenate(fit + [jnp.zeros((t - self.p, width), dtype)])
+        self.offsets = jnp.asarray(schedule.offsets, dtype)
+        self.snap = jnp.asarray(schedule.snap, bool)
 
-    Every stage (the first profile, each level, the fit's start and each step) is one
-    forward pass along ``slots`` directions, all stages one loop around that pass: the
-    program compiles one pass, whatever the levels and steps."""
-    n = plan.model.n_states
-    nl = end.shape[0]
-    t = slots(n)
-    g1 = t - n
-    p = n + 2
-    width = n + 2 * t
-    dtype = plan.dtype
-    eye = jnp.eye(width, dtype=dtype)
-    top = plan.length - 1.0
-    rows = jnp.arange(nl)
-    batch = jax.vmap(columns, in_axes=(None, 0, 0, None, None))
-    ones = jnp.ones((nl, t), dtype)
-    park = jnp.full((nl, t), top, dtype)  # unused slots: at nominal, onsets at the end
-    x_unit = lanes.x_init / lanes.scale
-    first = jnp.clip(end[:, None] - jnp.asarray(schedule.first, dtype)[None, :], 0.0, top)
-    first_dirs = eye[:t]  # the state's, then the first g1 slots' values
-    value_dirs = eye[n : n + t]
-    fit_dirs = jnp.concatenate([eye[n : n + 1], eye[n + t : n + t + 1], eye[:n]])
-    fit_dirs = jnp.concatenate([fit_dirs, jnp.zeros((t - p, width), dtype)])
-    offsets = jnp.asarray(schedule.offsets, dtype)
-    snap = jnp.asarray(schedule.snap, bool)
+    def z_fit(self, y):  # slot 0 the fault, the others parked
+        ones, park = self.ones[:, 1:], self.park[:, 1:]
+        return jnp.concatenate([y[:, 2:], y[:, :1], ones, y[:, 1:2], park], axis=1)
 
-    def z_fit(y):  # slot 0 the fault, the others parked
-        return jnp.concatenate([y[:, 2:], y[:, :1], ones[:, 1:], y[:, 1:2], park[:, 1:]], axis=1)
+    def start(self, s, c: _Loop):
+        rel = jnp.concatenate([self.first, self.park[:, self.g1 :]], axis=1)
+        return c, jnp.concatenate([self.x_unit, self.ones, rel], axis=1), self.first_dirs
 
-    def start(s, c: _Loop):
-        rel = jnp.concatenate([first, park[:, g1:]], axis=1)
-        return c, jnp.concatenate([x_unit, ones, rel], axis=1), first_dirs_padded
-
-    first_dirs_padded = (
-        first_dirs
-        if first_dirs.shape[0] == t
-        else jnp.concatenate([first_dirs, jnp.zeros((t - first_dirs.shape[0], width), dtype)])
-    )
-
-    def refine(s, c: _Loop):
-        level = jnp.clip(s - 1, 0, offsets.shape[0] - 1)
-        off = offsets[level][None, :]
+    def refine(self, s, c: _Loop):
+        level = jnp.clip(s - 1, 0, self.offsets.shape[0] - 1)
+        off = self.offsets[level][None, :]
         on = c.onset0[:, None]
-        cands = jnp.where(snap[level], jnp.floor(on) + 0.5 + off, on + off)
+        cands = jnp.where(self.snap[level], jnp.floor(on) + 0.5 + off, on + off)
         start = c.lane.start[:, None]
-        cands = jnp.clip(cands, start, start + top)
-        z = jnp.concatenate([x_unit, ones, cands - start], axis=1)
-        return eqx.tree_at(lambda v: v.cands, c, cands), z, value_dirs
+        cands = jnp.clip(cands, start, start + self.top)
+        z = jnp.concatenate([self.x_unit, self.ones, cands - start], axis=1)
+        return eqx.tree_at(lambda v: v.cands, c, cands), z, self.value_dirs
 
-    def switch(s, c: _Loop):
-        fit = second(c.onset0)
+    def switch(self, s, c: _Loop):
+        fit = self.second(c.onset0)
         rel = c.onset0 - fit.start
         k = jnp.floor(rel)
         kept = jnp.stack([k + 1e-6, k + 1.0], axis=1)
-        free = jnp.broadcast_to(jnp.asarray([0.0, top], dtype), kept.shape)
+        free = jnp.broadcast_to(jnp.asarray([0.0, self.top], self.dtype), kept.shape)
         bounds = jnp.where(fit.direct[:, None], kept, free)
-        u0 = jnp.maximum(1.0 + c.step0[:, n], V_MIN)
+        u0 = jnp.maximum(1.0 + c.step0[:, self.n], V_MIN)
         y0 = jnp.concatenate([u0[:, None], rel[:, None], fit.x_init / fit.scale], axis=1)
         c = eqx.tree_at(lambda v: (v.lane, v.bounds, v.trial), c, (fit, bounds, y0))
-        return c, z_fit(y0), fit_dirs
+        return c, self.z_fit(y0), self.fit_dirs
 
-    def step(s, c: _Loop):
+    def step(self, s, c: _Loop):
         ata = jnp.einsum("lri,lrj->lij", c.jac, c.jac)
         diag = jnp.diagonal(ata, axis1=1, axis2=2)
         damp = c.lam[:, None] * (diag + 1e-30 * jnp.max(diag, axis=1, keepdims=True))
@@ -416,9 +404,10 @@ def identify(plan: Plan, lanes: Lane, end, schedule: Schedule, n_levels, steps: 
         u = jnp.maximum(y1[:, :1], V_MIN)
         tau = jnp.clip(y1[:, 1:2], c.bounds[:, :1], c.bounds[:, 1:])
         y1 = jnp.concatenate([u, tau, y1[:, 2:]], axis=1)
-        return eqx.tree_at(lambda v: v.trial, c, y1), z_fit(y1), fit_dirs
+        return eqx.tree_at(lambda v: v.trial, c, y1), self.z_fit(y1), self.fit_dirs
 
-    def take_best(c: _Loop, costs, d, cands):
+    def _best(self, c: _Loop, costs, d, cands):
+        rows = self.rows
         j = jnp.argmin(costs, axis=1)
         better = costs[rows, j] < c.cost0
         return eqx.tree_at(
@@ -431,21 +420,21 @@ def identify(plan: Plan, lanes: Lane, end, schedule: Schedule, n_levels, steps: 
             ),
         )
 
-    def after_start(c: _Loop, r, cols):
-        x = cols[:, :, :n]
+    def after_start(self, c: _Loop, r, cols):
+        x = cols[:, :, : self.n]
         c = eqx.tree_at(lambda v: (v.r0, v.x), c, (r, x))
-        costs, d = jax.vmap(profile)(r, x, cols[:, :, n : n + g1])
-        return take_best(c, costs, d, c.lane.start[:, None] + first)
+        costs, d = jax.vmap(profile)(r, x, cols[:, :, self.n : self.n + self.g1])
+        return self._best(c, costs, d, c.lane.start[:, None] + self.first)
 
-    def after_refine(c: _Loop, r, cols):
+    def after_refine(self, c: _Loop, r, cols):
         costs, d = jax.vmap(profile)(c.r0, c.x, cols)
-        return take_best(c, costs, d, c.cands)
+        return self._best(c, costs, d, c.cands)
 
-    def after_switch(c: _Loop, r, cols):
-        return eqx.tree_at(lambda v: (v.y, v.r, v.jac), c, (c.trial, r, cols[:, :, :p]))
+    def after_switch(self, c: _Loop, r, cols):
+        return eqx.tree_at(lambda v: (v.y, v.r, v.jac), c, (c.trial, r, cols[:, :, : self.p]))
 
-    def after_step(c: _Loop, r, cols):
-        jac = cols[:, :, :p]
+    def after_step(self, c: _Loop, r, cols):
+        jac = cols[:, :, : self.p]
         c0, c1 = jnp.sum(c.r**2, axis=1), jnp.sum(r**2, axis=1)
         ok = jnp.isfinite(c1) & (c1 < c0) & jnp.all(jnp.isfinite(jac), axis=(1, 2))
         return eqx.tree_at(
@@ -460,33 +449,54 @@ def identify(plan: Plan, lanes: Lane, end, schedule: Schedule, n_levels, steps: 
             ),
         )
 
-    def body(s, c: _Loop):
-        kind = jnp.select([s == 0, s <= n_levels, s == n_levels + 1], [0, 1, 2], 3)
-        c, z, dirs = jax.lax.switch(kind, (start, refine, switch, step), s, c)
-        r, cols = batch(plan, c.lane, z, dirs, t)
-        return jax.lax.switch(
-            kind, (after_start, after_refine, after_switch, after_step), c, r, cols
+    def initial(self, lanes: Lane) -> _Loop:
+        nl, n, t, p = self.nl, self.n, self.t, self.p
+        n_res = lanes.meas.shape[1] * lanes.meas.shape[2]
+        zeros = partial(jnp.zeros, dtype=self.dtype)
+        return _Loop(
+            lanes,
+            zeros((nl, n_res)),
+            zeros((nl, n_res, n)),
+            jnp.full((nl,), jnp.inf, self.dtype),
+            zeros((nl,)),
+            zeros((nl, n + 1)),
+            zeros((nl, t)),
+            zeros((nl, p)),
+            zeros((nl, n_res)),
+            zeros((nl, n_res, p)),
+            jnp.full((nl,), LAMBDA0, self.dtype),
+            zeros((nl, 2)),
+            zeros((nl, p)),
+            jnp.zeros((nl,), jnp.int32),
         )
 
-    n_res = lanes.meas.shape[1] * lanes.meas.shape[2]
-    zeros = partial(jnp.zeros, dtype=dtype)
-    c0 = _Loop(
-        lanes,
-        zeros((nl, n_res)),
-        zeros((nl, n_res, n)),
-        jnp.full((nl,), jnp.inf, dtype),
-        zeros((nl,)),
-        zeros((nl, n + 1)),
-        zeros((nl, t)),
-        zeros((nl, p)),
-        zeros((nl, n_res)),
-        zeros((nl, n_res, p)),
-        jnp.full((nl,), LAMBDA0, dtype),
-        zeros((nl, 2)),
-        zeros((nl, p)),
-        jnp.zeros((nl,), jnp.int32),
-    )
-    c = jax.lax.fori_loop(0, n_levels + 2 + steps, body, c0)
+
+def identify(plan: Plan, lanes: Lane, end, schedule: Schedule, n_levels, steps: int, second):
+    """Identify a batch of lanes (leading lane axis; see the module).
+
+    - ``lanes``: the start's windows; ``end``: (lane,) the end of the onset search (samples
+      from the window's start): the first profile's onsets are ``end − schedule.first``.
+    - ``n_levels``: how many of the schedule's levels run (may be traced).
+    - ``steps``: Levenberg–Marquardt steps; ``second``: ``onset -> Lane``, the fit windows
+      (the same length) around the start's onsets (lane,; absolute samples).
+
+    Every stage (the first profile, each level, the fit's start and each step) is one
+    forward pass along ``slots`` directions, all stages one loop around that pass: the
+    program compiles one pass, whatever the levels and steps."""
+    st = _Stages(plan, lanes, end, schedule, second)
+    batch = jax.vmap(columns, in_axes=(None, 0, 0, None, None))
+    prepare = (st.start, st.refine, st.switch, st.step)
+    after = (st.after_start, st.after_refine, st.after_switch, st.after_step)
+
+    def body(s, c: _Loop):
+        kind = jnp.select([s == 0, s <= n_levels, s == n_levels + 1], [0, 1, 2], 3)
+        c, z, dirs = jax.lax.switch(kind, prepare, s, c)
+        r, cols = batch(plan, c.lane, z, dirs, st.t)
+        return jax.lax.switch(kind, after, c, r, cols)
+
+    c = jax.lax.fori_loop(0, n_levels + 2 + steps, body, st.initial(lanes))
+    p = st.p
+    n_res = c.r.shape[1]
     cost = jnp.sum(c.r**2, axis=1)
     ata = jnp.einsum("lri,lrj->lij", c.jac, c.jac)
     cov = jnp.linalg.inv(ata) * jnp.maximum(1.0, cost / max(n_res - p, 1))[:, None, None]

@@ -37,7 +37,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Float, Int
+from jaxtyping import Array, Float
 
 from .._errors import JfdiInputError
 from .._identify import joint as J
@@ -243,9 +243,33 @@ class Estimates(eqx.Module):
 
 
 @eqx.filter_jit
-def _group(model, config: SimConfig, arrays, alarm: Int[Array, " lane"], geo: Geometry, steps: int):
-    """Re-simulate, start and fit one group of lanes (see the module); ``arrays["levels"]``
-    (a scalar): how many refining levels the start runs."""
+def _group(model, config: SimConfig, arrays, geo: Geometry, steps: int) -> Estimates:
+    """:func:`_lanes_group` split over the local devices along the lanes (CPU: one device
+    per core, as the chunk kernel), one compiled program for all of them."""
+    devices = jax.local_devices()
+    if len(devices) == 1:
+        return _lanes_group(model, config, arrays, geo, steps)
+    P = jax.sharding.PartitionSpec
+    mesh = jax.sharding.Mesh(np.array(devices), ("lanes",))
+
+    def spec(a):
+        return P(*([None] * (a.ndim - 1)), "lanes") if a.ndim else P()
+
+    f = jax.shard_map(
+        lambda m, a: _lanes_group(m, config, a, geo, steps),
+        mesh=mesh,
+        in_specs=(P(), jax.tree.map(spec, arrays)),
+        out_specs=P("lanes"),
+        check_vma=False,
+    )
+    return f(model, arrays)
+
+
+def _lanes_group(model, config: SimConfig, arrays, geo: Geometry, steps: int) -> Estimates:
+    """Re-simulate, start and fit one group of lanes (see the module): ``arrays``, the
+    kernel's arrays of the lanes (lanes last) with their ``alarm`` (samples), ``direct`` and
+    ``reciprocal`` flags, and ``levels`` (a scalar: the start's refining levels)."""
+    alarm = arrays["alarm"]
     dt = config.dt
     last = config.n_steps
     length = geo.length
@@ -344,22 +368,16 @@ def identify_chunk(
     param = table.param[lo + rows]
     size = _group_size(model, config)
     schedule = J.Schedule.of(geo.span, model.n_states)
+    direct = flags["direct"][param]
     launched = []
-    # One program, two schedules: a parameter the channels read directly refines the start
-    # to its sample interval (the fit keeps it), the others stop at a few samples (the fit
-    # moves the onset freely). Lanes by alarm: a group re-simulates to its latest alarm.
-    for direct in (False, True):
-        sel = np.nonzero(flags["direct"][param] == direct)[0]
-        sel = sel[np.argsort(alarm[sel], kind="stable")]
-        n_levels = len(schedule.offsets) if direct else schedule.coarse
-        for g in range(0, sel.size, size):
-            take = sel[g : g + size]
-            lanes = np.concatenate([take, np.full(size - take.size, take[-1])])  # padded
-            arrays = _arrays(table, lo + rows[lanes], runner.seed, index_offset)
-            arrays |= {k: jnp.asarray(v[param[lanes]]) for k, v in flags.items()}
-            arrays["levels"] = jnp.asarray(n_levels, jnp.int32)
-            alarms = jnp.asarray(alarm[lanes])
-            launched.append((take, _group(model, config, arrays, alarms, geo, settings.iterations)))
+    for take, full in _groups(direct, alarm, size):
+        lanes = np.concatenate([take, np.full(size - take.size, take[-1])])  # padded
+        arrays = _arrays(table, lo + rows[lanes], runner.seed, index_offset)
+        arrays |= {k: jnp.asarray(v[param[lanes]]) for k, v in flags.items()}
+        n_levels = len(schedule.offsets) if full else schedule.coarse
+        arrays["levels"] = jnp.asarray(n_levels, jnp.int32)
+        arrays["alarm"] = jnp.asarray(alarm[lanes])
+        launched.append((take, _group(model, config, arrays, geo, settings.iterations)))
     est = {k: np.full(rows.size, np.nan) for k in ("value", "sd", "onset")}
     for take, e in launched:  # dispatched all before waiting for any
         for k in est:
@@ -400,11 +418,32 @@ def parameter_flags(model) -> dict[str, np.ndarray]:
     }
 
 
+def _groups(direct: np.ndarray, alarm: np.ndarray, size: int):
+    """``(lanes, full)`` groups of at most ``size`` lanes: a parameter the channels read
+    directly needs the start's every level (``full``: its sample interval), the others only
+    the coarse ones (the fit moves their onset freely), so each kind fills groups of its
+    own; what is left of both shares the last groups (full: the padding of two part-filled
+    groups costs more than the levels). Lanes by alarm: a group re-simulates to its latest."""
+    left = []
+    for kind in (False, True):
+        sel = np.nonzero(direct == kind)[0]
+        sel = sel[np.argsort(alarm[sel], kind="stable")]
+        whole = sel.size // size * size
+        for g in range(0, whole, size):
+            yield sel[g : g + size], kind
+        left.append(sel[whole:])
+    rest = np.concatenate(left)
+    rest = rest[np.argsort(alarm[rest], kind="stable")]
+    for g in range(0, rest.size, size):
+        take = rest[g : g + size]
+        yield take, bool(np.any(direct[take]))
+
+
 def _group_size(model, config: SimConfig) -> int:
-    """Lanes per group: ``GROUP``, fewer where the re-simulated states would pass
-    ``BUFFER_BYTES``."""
+    """Lanes per group: ``GROUP`` on each local device, fewer where the re-simulated states
+    would pass ``BUFFER_BYTES``."""
     per_lane = 8 * (config.n_steps + 1) * max(1, model.n_states)
-    return int(max(1, min(GROUP, BUFFER_BYTES // per_lane)))
+    return len(jax.local_devices()) * int(max(1, min(GROUP, BUFFER_BYTES // per_lane)))
 
 
 def _arrays(table, rows: np.ndarray, seed: int, index_offset: int) -> dict:
