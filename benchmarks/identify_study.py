@@ -12,7 +12,7 @@ executor runs them (the kernel, then the chunk's rows); with identification, the
 the fastest kept (wall and CPU time); compile is timed apart (the first chunk of each).
 
     python benchmarks/identify_study.py [--n 10000] [--parameters b,Re,Ra] [--healthy 0.5]
-        [--iterations 3] [--window S] [--repeat 2] [--no-recorded] [--figure PNG]
+        [--iterations 4] [--window S] [--repeat 2] [--no-recorded] [--figure PNG]
         [--out benchmarks/identify_study.json]
 """
 
@@ -187,7 +187,7 @@ def main() -> None:
     ap.add_argument("--parameters", default="b,Re,Ra")
     ap.add_argument("--healthy", type=float, default=0.5)
     ap.add_argument("--sigma", type=float, default=1e-3)
-    ap.add_argument("--iterations", type=int, default=3)
+    ap.add_argument("--iterations", type=int, default=4)
     ap.add_argument("--window", type=float, default=None)
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--no-recorded", action="store_true")

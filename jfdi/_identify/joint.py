@@ -280,7 +280,7 @@ class Schedule(eqx.Module):
     def of(cls, span: int, n_states: int) -> Schedule:
         t = slots(n_states)
         g = t - n_states
-        first = tuple(np.linspace(span - 0.5, 0.0, g).tolist())
+        first = tuple(np.linspace(span, 0.5, g).tolist())
         gap = (span - 0.5) / (g - 1)
         levels, coarse = [], None
         while gap > 2:

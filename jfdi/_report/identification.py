@@ -15,6 +15,7 @@ from .figures import _plt, _save
 
 Z95 = 1.959963984540054
 MAX_COLUMNS = 4  # panels per row
+MAX_BARS = 150  # points per panel drawn with their own interval (more: a band)
 
 
 def _columns(frame) -> dict:
@@ -44,11 +45,22 @@ def _columns(frame) -> dict:
     return out
 
 
+def _band(x, half, bins: int = 24):
+    """The median of ``half`` in bins of ``x``, at the bins' edges (NaN where empty)."""
+    edges = np.linspace(np.nanmin(x), np.nanmax(x), bins + 1)
+    which = np.clip(np.digitize(x, edges) - 1, 0, bins - 1)
+    med = np.array(
+        [np.nanmedian(half[which == b]) if np.any(which == b) else np.nan for b in range(bins)]
+    )
+    return np.repeat(edges, 2)[1:-1], np.repeat(med, 2)
+
+
 def identification_figure(frame, path=None):
     """Estimated against true fault size (% of the plant value) per faulted parameter, the
     y = x line, 95 % intervals as bars, n and the intervals' coverage in each title; below
     each, the error in % of the fault's change against the true size, with its interval
-    (points outside it in red). ``frame``: scenarios.parquet's rows (``fault``,
+    (points outside it in red; over ``MAX_BARS`` points, the intervals' median half-width
+    per bin as a band). ``frame``: scenarios.parquet's rows (``fault``,
     ``magnitude`` and the estimate columns; rows without an estimate are left out). Returns
     the figure, or writes a PNG to ``path``."""
     plt = _plt()
@@ -74,7 +86,8 @@ def identification_figure(frame, path=None):
         colors = np.where(cover, "C0", "C3")
         lim = np.nanmax(np.abs(np.concatenate([c["true"], c["estimate"]]))) * 1.08
         top.plot([-lim, lim], [-lim, lim], color="0.5", lw=0.8, zorder=0)
-        top.errorbar(c["true"], c["estimate"], yerr=c["half"], fmt="none", ecolor="0.7", lw=0.6)
+        if cover.size <= MAX_BARS:
+            top.errorbar(c["true"], c["estimate"], yerr=c["half"], fmt="none", ecolor="0.7", lw=0.6)
         top.scatter(c["true"], c["estimate"], s=7, c=colors, lw=0)
         top.set_xlim(-lim, lim)
         top.set_ylim(-lim, lim)
@@ -88,11 +101,15 @@ def identification_figure(frame, path=None):
         top.set_ylabel("estimated change (%)", fontsize=8)
         err = c["error"]
         bottom.axhline(0, color="0.5", lw=0.8, zorder=0)
-        bottom.errorbar(c["true"], err, yerr=c["half_error"], fmt="none", ecolor="0.75", lw=0.6)
+        if cover.size <= MAX_BARS:
+            bottom.errorbar(c["true"], err, yerr=c["half_error"], fmt="none", ecolor="0.75", lw=0.6)
+        else:  # many points: the intervals' typical half-width as a band
+            x, half = _band(c["true"], c["half_error"])
+            bottom.fill_between(x, -half, half, color="0.85", lw=0, where=np.isfinite(half))
         bottom.scatter(c["true"], err, s=7, c=colors, lw=0)
         med = np.nanmedian(np.abs(err))
         p90 = np.nanquantile(np.abs(err), 0.9)
-        bottom.set_title(f"|error| median {med:.2g} %, p90 {p90:.2g} % of the change", fontsize=8)
+        bottom.set_title(f"|error| median {med:.2g} %, p90 {p90:.2g} %", fontsize=8)
         bottom.set_xlim(-lim, lim)
         span = np.nanquantile(np.abs(err) + np.nan_to_num(c["half_error"]), 0.98) * 1.3
         if np.isfinite(span) and span > 0:

@@ -51,7 +51,7 @@ from .._simulate.config import SimConfig
 from .._simulate.loop import states_measured
 
 PAD = 10  # samples before the onset that pin the initial state
-ITERATIONS = 3  # Levenberg–Marquardt steps per fit (the study's fixed budget)
+ITERATIONS = 4  # Levenberg–Marquardt steps per fit (the study's fixed budget)
 WINDOW_SAMPLES = 100  # the default window, in samples (at most T/10)
 GROUP = 64  # lanes per compiled call
 BUFFER_BYTES = 1 << 28  # the re-simulated states of a group stay below this
