@@ -242,9 +242,17 @@ def test_identification_summary():
         }
     )
     s = I.identification_summary(frame)
-    assert s["identified"] == 4 and "none" not in s["by_fault"]
+    assert s["identified"] == 4 and "none" not in s["by_fault"] and "failed" not in s
     assert s["median_abs_rel_error"] == pytest.approx(0.2)
     assert s["p90_abs_rel_error"] == pytest.approx(np.quantile([0.1, 0.2, 0.3], 0.9))
     assert s["coverage"] == pytest.approx(0.75)
     assert s["by_fault"]["b"]["coverage"] == 0.5 and s["by_fault"]["Re"]["identified"] == 2
     assert s["by_fault"]["Re"]["median_abs_rel_error"] == pytest.approx(0.2)
+    # With the chunk's columns: a detected abrupt parametric row without an estimate failed.
+    frame["detected"] = [True, True, True, True, True]
+    frame["kind"] = ["abrupt", "abrupt", "abrupt", "drift", "abrupt"]
+    frame["target"] = ["parameter"] * 4 + ["none"]
+    frame["early_alarm"] = False
+    frame.loc[1, "estimate_value"] = np.nan
+    s = I.identification_summary(frame)
+    assert s["failed"] == 1 and s["identified"] == 3 and s["coverage"] == 1.0

@@ -2,29 +2,33 @@
 in the batch, and the accuracy of those estimates.
 
 **One call per chunk** (:func:`identify_chunk`). A chunk keeps no trajectories, so the lanes
-to identify (faulty, an abrupt parametric fault, detected, the alarm not before the onset)
-are re-simulated: the plant with the scenario's own fault from t = 0 to the end of its fit
-window, its states kept, then measured on the two windows below with the scenario's own noise
-(the counter-based generator: the same noise as in the chunk). Lanes run in groups of
-``GROUP`` (padded: one compile per study), each group one compiled call of re-simulation,
-start and fit (:mod:`jfdi._identify.joint`):
+to identify (an abrupt parametric fault, detected, the alarm not before the onset) are
+re-simulated: the chunk kernel's plant with the scenario's own fault, from t = 0 to the end
+of the span its windows read, then measured there with the scenario's own noise (the
+counter-based generator: the same noise as in the chunk). The lanes run in groups of
+``GROUP`` per device (padded: one compile per study), each group one compiled call of
+re-simulation, start and fit (:func:`jfdi._identify.joint.identify`), on two windows of the
+same length, ``PAD`` + ``window`` + ``window``/4 + 1 samples:
 
-- *start*: on [alarm − ``window`` − ``PAD`` samples, alarm + ``window``/4], the profile over
-  ``CANDIDATES`` onsets spread over the ``window`` before the alarm (one forward pass);
-- *fit*: on [onset₀ − ``PAD`` samples, onset₀ + ``window``] (onset₀ the start's), value,
-  onset (continuous) and initial state jointly, ``iterations`` Levenberg–Marquardt steps; the
-  95 % interval is the value's marginal of their joint covariance.
+- *start*: from ``PAD`` samples before the search range [alarm − ``window``, alarm], a
+  linearised profile of the onset (:class:`~jfdi._identify.joint.Schedule`): to a few
+  samples, or to its sample interval for a parameter the channels read directly;
+- *fit*: from ``PAD`` samples before the start's onset, value, onset (continuous) and
+  initial state jointly, ``iterations`` Levenberg–Marquardt steps; the 95 % interval is the
+  value's marginal of their joint covariance.
 
 The channels' weights are 1/σ of the scenario's noise (floored at ``WEIGHT_FLOOR`` × the
 channel's RMS in the window: noise-free scenarios). The fit's model is the study's nominal
 model: with ``[uncertainty]`` the plant's other parameters differ from it, which the
-interval does not cover.
+interval does not cover. An onset more than ``window`` before its alarm is outside the
+search: the window is then faulty throughout, the value still fits, the onset estimate sits
+at its start.
 
 **Columns** (:func:`identify_chunk`): ``estimate_value``, ``estimate_sd``,
 ``estimate_rel_error`` = (estimate − true)/(true − plant value), ``estimate_onset`` (s),
 ``estimate_ok`` (the true value inside value ± 1.96 sd). **Summary**
 (:func:`identification_summary`): ``median_abs_rel_error``, ``p90_abs_rel_error``,
-``coverage``, ``by_fault``.
+``coverage``, ``by_fault``. Measured: benchmarks/README.md.
 """
 
 from __future__ import annotations
@@ -116,8 +120,8 @@ class Geometry:
             span = min(WINDOW_SAMPLES, n // 10)
         else:
             span = round(settings.window / config.dt)
-        # Both windows fit in the horizon.
-        return cls(int(max(J.MIN_CANDIDATES, min(span, (n + 1 - PAD) * 4 // 5 - 1))))
+        # The measured span (both windows) fits in the horizon: 2.25 spans + PAD + 1.
+        return cls(int(max(J.MIN_CANDIDATES, min(span, (n - PAD) * 4 // 9))))
 
     @property
     def after(self) -> int:
@@ -129,6 +133,11 @@ class Geometry:
         """Both windows' length: the start's [alarm − span − PAD, alarm + after], the
         fit's from PAD samples before the start's onset."""
         return PAD + self.span + self.after + 1
+
+    @property
+    def wide(self) -> int:
+        """The measured span: both windows (the fit's starts at most ``span`` later)."""
+        return self.length + self.span
 
 
 def _float64(model, config: SimConfig):
@@ -277,7 +286,7 @@ def _lanes_group(model, config: SimConfig, arrays, geo: Geometry, steps: int) ->
     sigma = truth.sigma.T
     # One measured span holds both windows: the start's [alarm − span − PAD, + length) and
     # the fit's, from PAD samples before the start's onset (in [alarm − span, alarm]).
-    wide = length + geo.span
+    wide = geo.wide
     base = jnp.clip(alarm - geo.span - PAD, 0, last + 1 - wide)
     s1 = jnp.clip(alarm - geo.span - PAD, base, base + geo.span)
     buf = _states(model, config, truth, jnp.minimum(jnp.max(base) + wide - 1, last))
@@ -361,7 +370,7 @@ def identify_chunk(
     rows = np.nonzero(identifiable(table, lo, hi, summary))[0]
     model, config, flags = _prepared(runner)
     geo = Geometry.of(settings, config)
-    if rows.size == 0 or geo.length > config.n_steps + 1:
+    if rows.size == 0 or geo.wide > config.n_steps + 1:
         return out
     alarm = np.round(np.asarray(summary.alarm, float)[rows] / config.dt)
     alarm = np.clip(alarm, 0, config.n_steps).astype(np.int32)
@@ -483,8 +492,11 @@ def identification_summary(frame) -> dict:
     """summary.json's ``identification`` from scenarios.parquet's rows (``fault``, the
     estimate columns): over the identified rows (a finite ``estimate_value``), ``identified``,
     ``median_abs_rel_error``, ``p90_abs_rel_error`` and ``coverage`` (the share of true
-    values inside their 95 % interval), overall and ``by_fault``."""
-    rows = frame[np.isfinite(frame["estimate_value"].to_numpy(float))]
+    values inside their 95 % interval), overall and ``by_fault``; ``failed``: the rows
+    :func:`identifiable` would take (from ``detected``, ``kind``, ``target`` and
+    ``early_alarm``, where the frame has them) whose fit gave no estimate."""
+    found = np.isfinite(frame["estimate_value"].to_numpy(float))
+    rows = frame[found]
 
     def stats(df) -> dict:
         e = np.abs(df["estimate_rel_error"].to_numpy(float))
@@ -497,5 +509,13 @@ def identification_summary(frame) -> dict:
         }
 
     out = stats(rows)
+    if {"detected", "kind", "target", "early_alarm"} <= set(frame.columns):
+        tried = (
+            frame["detected"].to_numpy(bool)
+            & (frame["kind"].to_numpy() == "abrupt")
+            & (frame["target"].to_numpy() == "parameter")
+            & ~frame["early_alarm"].to_numpy(bool)
+        )
+        out["failed"] = int(np.sum(tried & ~found))
     out["by_fault"] = {str(k): stats(g) for k, g in rows.groupby("fault", sort=True)}
     return out
