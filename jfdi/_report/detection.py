@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import io
 
-from .figures import _plt
+from .plotting import _plt
 
 
 def plot_detection(det, path=None):
@@ -40,7 +40,7 @@ def plot_detection(det, path=None):
     fig.suptitle(_title(det, best), fontsize=10, parse_math=False)
     if path is None:
         return fig
-    from .figures import _save
+    from .plotting import _save
 
     _save(fig, path)
     return None

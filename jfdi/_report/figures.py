@@ -4,34 +4,12 @@ sensitivity per fault."""
 
 from __future__ import annotations
 
-import io
 from pathlib import Path
 
 import numpy as np
 
-from .._io import atomic_write_bytes
+from .plotting import _plt, _save
 from .summary import Columns
-
-
-def _plt():
-    import sys
-
-    import matplotlib
-
-    # Headless by default (the CLI, servers); a program that imported pyplot first (a notebook
-    # with inline figures) keeps its backend: study figures are saved and closed either way.
-    if "matplotlib.pyplot" not in sys.modules:
-        matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _save(fig, path) -> None:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
-    _plt().close(fig)
-    atomic_write_bytes(path, buf.getvalue())
 
 
 def plot_scenario(run, path=None, title: str | None = None):
@@ -115,6 +93,11 @@ def study_figures(folder, df, summary, study, model) -> list[Path]:
         written.append(sens)
     if getattr(study, "channel_targets", False):
         written.append(_targets_figure(plt, folder / "targets.png", summary))
+    if "estimate_value" in df.columns:  # [identify] enabled
+        from .identification import identification_figure
+
+        identification_figure(df, folder / "identification.png")
+        written.append(folder / "identification.png")
     return written
 
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .figures import _plt, _save
+from .plotting import _plt, _save
 
 Z95 = 1.959963984540054
 MAX_COLUMNS = 4  # panels per row
@@ -24,7 +24,7 @@ def _columns(frame) -> dict:
     ok = np.isfinite(frame["estimate_value"].to_numpy(float))
     rows = frame[ok]
     out = {}
-    for fault, g in rows.groupby("fault", sort=True):
+    for fault, g in rows.groupby("fault", sort=True, observed=True):
         m = g["magnitude"].to_numpy(float)
         rel = g["estimate_rel_error"].to_numpy(float)
         est = g["estimate_value"].to_numpy(float)

@@ -46,6 +46,13 @@ _BOOL = ("detected", "isolation_correct", "isolation_exact")
 # families existed, nor for a family the model does not support).
 _PER_FAMILY = ("score", "alarm", "detected", "delay")
 FAMILY_COLUMNS = tuple(f"{c}_{f}" for f in FAMILIES for c in _PER_FAMILY)
+ESTIMATE_COLUMNS = (
+    "estimate_value",
+    "estimate_sd",
+    "estimate_rel_error",
+    "estimate_onset",
+    "estimate_ok",
+)
 
 
 def _column_ok(name: str, t) -> bool:
@@ -95,6 +102,20 @@ def _family_columns(out: Path, files: list[Path]) -> list[str]:
         if all(f"{c}_{f}" in have for c in _PER_FAMILY)
         for c in _PER_FAMILY
     ]
+
+
+def _estimate_columns(out: Path, files: list[Path]) -> list[str]:
+    """The identification's columns (and what its summary counts failed fits by) where every
+    results file holds them (``[identify]`` enabled)."""
+    import pyarrow.parquet as pq
+
+    have = None
+    for f in files or [out / "scenarios.parquet"]:
+        names = set(pq.ParquetFile(f).schema_arrow.names)
+        have = names if have is None else have & names
+    if not have or not set(ESTIMATE_COLUMNS) <= have:
+        return []
+    return list(ESTIMATE_COLUMNS) + [c for c in ("target", "early_alarm") if c in have]
 
 
 def _checked_chunks(out: Path, expected: int | None) -> tuple[list[Path], int]:
@@ -257,6 +278,7 @@ def _report(out: Path, study, model, log) -> dict:
         _write_parquet(out / "scenarios.parquet", files)
     columns = list(SUMMARY_COLUMNS) + (["target", "mode"] if study.channel_targets else [])
     columns += _family_columns(out, files)
+    columns += _estimate_columns(out, files)
     results = _results_table(out, columns=columns, files=files)
     holder = [results]
     del results
@@ -300,6 +322,15 @@ def _print_table(s, log):
             (
                 f"{name} ({fam['statistic']}): AUC / FA / DR",
                 " / ".join(f(fam[k]) for k in ("roc_auc", "false_alarm_rate", "detection_rate")),
+            )
+        )
+    ident = s.get("identification")
+    if ident:
+        rows.append(
+            (
+                "identified: n / coverage / median |rel. error|",
+                f"{ident['identified']} / {f(ident['coverage'])} / "
+                + f(ident["median_abs_rel_error"], "{:.2e}"),
             )
         )
     w = max(len(r[0]) for r in rows)

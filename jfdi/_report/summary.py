@@ -348,7 +348,8 @@ def summarize(df, study, model, table, grid=None) -> dict:
       ``df["alarm_grid"]``).
 
     The top-level numbers are the detect rule's (``score``, ``detected``, ``delay``);
-    ``families`` has each family the table holds (empty for results from before families).
+    ``families`` has each family the table holds (empty for results from before families);
+    ``identification``, the estimates' accuracy where the table has them (``[identify]``).
     """
     c = Columns.of(df)
     if grid is not None:
@@ -369,6 +370,10 @@ def summarize(df, study, model, table, grid=None) -> dict:
     s |= _by_target_mode(c)
     s["families_unavailable"] = _unavailable(model)
     s["families"] = {f: _family(df, study, f) for f in family_names(df)}
+    if "estimate_value" in df.columns:  # [identify] enabled
+        from .._study.identify import identification_summary
+
+        s["identification"] = identification_summary(df)
     return _clean(s)
 
 

@@ -19,6 +19,7 @@ import contextlib
 import dataclasses
 import hashlib
 import os
+import types
 
 import numpy as np
 
@@ -28,6 +29,7 @@ from .._detect.isolation import Isolator
 from .._errors import JfdiInputError
 from .._xla import cpu_flags
 from .generate import ScenarioTable
+from .identify import identify_chunk, study_identify
 from .kernel import Runner, make_runner
 from .progress import ChunkProgress
 from .spec import Study, apply_sources
@@ -76,6 +78,17 @@ def study_isolator(model, study=None) -> Isolator:
     return Isolator.of(isolation_table(model), model.parameter_names)
 
 
+def chunk_estimates(study, runner, rule: DetectRule, table, lo, hi, summary, index_offset=0):
+    """The identification's columns of a chunk that ran (``None`` where ``[identify]`` is
+    off): the lanes the detect rule alarmed on, fitted from the rule's alarm."""
+    settings = study_identify(study)
+    if not settings.enabled:
+        return None
+    _, alarm = rule.score_alarm(summary)
+    view = types.SimpleNamespace(alarm=alarm, status=summary.status)
+    return identify_chunk(runner, table, lo, hi, view, settings, index_offset)
+
+
 class LocalExecutor:
     """Chunks on this process's devices."""
 
@@ -95,12 +108,11 @@ class LocalExecutor:
 
         def finish(c, lo, hi, launched):
             summary = Runner.fetch(launched, hi - lo)
-            store(
-                c,
-                chunk_parquet(
-                    w.model, self.isolator, w.table, lo, hi, summary, w.iso, rule=self.rule
-                ),
+            extra = chunk_estimates(w.study, self.runner, self.rule, w.table, lo, hi, summary)
+            data = chunk_parquet(
+                w.model, self.isolator, w.table, lo, hi, summary, w.iso, rule=self.rule, extra=extra
             )
+            store(c, data)
             prog.chunk_done(c, hi - lo)
 
         # One chunk in flight while the previous one is stored: the devices do not wait for
@@ -197,8 +209,9 @@ def _chunk_task(study, graph, table, lo, hi, size, threshold, iso):
     model, runner, isolator, rule = _CACHE[key]
     n = hi - lo
     summary = runner.run(table, 0, n, index_offset=lo)
+    extra = chunk_estimates(study, runner, rule, table, 0, n, summary, index_offset=lo)
     return chunk_parquet(
-        model, isolator, table, 0, n, summary, np.asarray(iso), first=lo, rule=rule
+        model, isolator, table, 0, n, summary, np.asarray(iso), first=lo, rule=rule, extra=extra
     )
 
 

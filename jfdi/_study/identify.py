@@ -82,6 +82,13 @@ class IdentifySettings:
         return out
 
 
+def study_identify(study) -> IdentifySettings:
+    """The ``[identify]`` settings of a parsed study (:class:`~jfdi._study.spec.Study`)."""
+    return IdentifySettings(
+        study.identify_enabled, study.identify_window, study.identify_iterations
+    )
+
+
 def parse_identify(table: dict | None, source: str = "study") -> IdentifySettings:
     """The ``[identify]`` section of a study file (a dict; ``None``: the defaults)."""
     table = dict(table or {})
@@ -320,13 +327,17 @@ def _lanes_group(model, config: SimConfig, arrays, geo: Geometry, steps: int) ->
 def identifiable(table, lo: int, hi: int, summary) -> np.ndarray:
     """Which rows of scenarios [lo, hi) are identified: an abrupt parametric fault, detected
     (status ok, an alarm), the alarm not before the onset (an alarm before it is a false
-    alarm: its window holds no fault)."""
+    alarm: its window holds no fault), no process noise (the re-simulation and the fit's
+    model have none)."""
     alarm = np.asarray(summary.alarm, float)
     onset = table.onset[lo:hi]
     with np.errstate(invalid="ignore"):
         late = alarm >= onset
+    process = getattr(table, "process", None)
+    quiet = np.ones(hi - lo, bool) if process is None else np.asarray(process[lo:hi]) == 0
     return (
-        (table.target[lo:hi] == 0)
+        quiet
+        & (table.target[lo:hi] == 0)
         & (table.param[lo:hi] >= 0)
         & (table.kind[lo:hi] == ABRUPT)
         & (np.asarray(summary.status) == 0)
@@ -360,8 +371,9 @@ def identify_chunk(
 
     **Returns:** ``{name: (hi − lo,) array}`` for :data:`COLUMNS`, in the chunk's row order:
     NaN (``estimate_ok`` False) for every row not identified (disabled, healthy, not
-    detected or failed, an alarm before the onset, a drift, a sensor or actuator fault, a
-    sensed model whose detectors do not determine every state) and for a fit that failed.
+    detected or failed, an alarm before the onset, a drift, a sensor or actuator fault,
+    process noise, a sensed model whose detectors do not determine every state) and for a
+    fit that failed.
     """
     n = hi - lo
     out = empty_columns(n)
@@ -517,5 +529,5 @@ def identification_summary(frame) -> dict:
             & ~frame["early_alarm"].to_numpy(bool)
         )
         out["failed"] = int(np.sum(tried & ~found))
-    out["by_fault"] = {str(k): stats(g) for k, g in rows.groupby("fault", sort=True)}
+    out["by_fault"] = {str(k): stats(g) for k, g in rows.groupby("fault", sort=True, observed=True)}
     return out

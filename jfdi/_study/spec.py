@@ -315,8 +315,8 @@ class Study:
     state: FamilySettings = FamilySettings()  # [detector.state]
     arr: FamilySettings = FamilySettings()  # [detector.arr]
     identify_enabled: bool = False  # [identify]: fit each detected fault's size and onset
-    identify_window: float | None = None  # its window (s; None: T/20)
-    identify_iterations: int = 8  # its Levenberg–Marquardt steps per fit
+    identify_window: float | None = None  # its window (s; None: 100 samples, at most T/10)
+    identify_iterations: int = 4  # its Levenberg–Marquardt steps per fit
     source: str = "<study>"
 
     def __post_init__(self):
@@ -507,7 +507,8 @@ class Study:
             det["window"] = self.window
         det |= self._families_dict()
         d["detector"] = det
-        if self.identify_enabled or self.identify_window is not None:
+        default = (False, None, 4)
+        if (self.identify_enabled, self.identify_window, self.identify_iterations) != default:
             d["identify"] = {"enabled": self.identify_enabled}
             if self.identify_window is not None:
                 d["identify"]["window"] = self.identify_window

@@ -189,11 +189,16 @@ def _fault_names(model, table: ScenarioTable, lo: int, hi: int):
     return fault, target, mode
 
 
-def chunk_parquet(model, isolator: Isolator, table, lo, hi, summary, iso, first=None, rule=None):
+def chunk_parquet(
+    model, isolator: Isolator, table, lo, hi, summary, iso, first=None, rule=None, extra=None
+):
     """A chunk's rows (:func:`chunk_frame`) as parquet bytes with their checksum; ``first``:
     the index of the chunk's first scenario where ``table`` holds only the chunk (default:
-    ``lo``); ``rule``: see :func:`chunk_frame`."""
+    ``lo``); ``rule``: see :func:`chunk_frame`; ``extra``: further columns ``{name: (hi −
+    lo,) array}`` appended after the others (the identification's estimates)."""
     df = chunk_frame(model, isolator, table, lo, hi, summary, iso, rule)
+    for name, values in (extra or {}).items():
+        df[name] = np.asarray(values)
     first = lo if first is None else first
     if first != lo:
         df["scenario"] = np.arange(first, first + hi - lo, dtype=np.int64)
