@@ -35,8 +35,8 @@ def bond_graphs(draw):
     a bond or TF, equal types across a GY, the junction's natural storage first, a source of
     the junction's kind) so that a good share compiles; the rest must give a CausalityError.
     """
-    n = draw(st.integers(1, 5), label="junctions")
-    chain = draw(st.booleans(), label="chain")
+    n = draw(st.integers(1, 5))
+    chain = draw(st.booleans())
     parents = [None] + [i - 1 if chain else draw(st.integers(0, i - 1)) for i in range(1, n)]
     vias = [None] + [draw(st.sampled_from(["bond", "bond", "TF", "GY"])) for _ in range(1, n)]
     jtypes = [draw(st.sampled_from("01"))]

@@ -215,9 +215,13 @@ SMALL = study_text("refused", scenarios=4, calibration=4).replace("process = [0.
         (
             "dc_motor",
             '[detector.state]\nstatistic = "cusum"\ndrift = true',
-            r"\[detector(\.state\]|\] state:) drift .*True",
+            r"\[detector\.state\] drift: .*True",
         ),
-        ("dc_motor", '[detector.state]\nstatistic = "median"', r"state:? statistic .*median"),
+        (
+            "dc_motor",
+            '[detector.state]\nstatistic = "median"',
+            r"\[detector\.state\] statistic: .*median",
+        ),
     ],
     ids=[
         "unknown-family",

@@ -159,5 +159,7 @@ def joint_thresholds(scores: dict, thresholds: dict, target_false_alarm: float, 
         c = float(rest[0]) if rest.size else 1.0
     else:
         c = float(rest[allowed]) if allowed < rest.size else 0.0
-    c = max(c, THRESHOLD_FLOOR)
+    # A few ulps above the order statistic: score_f / (c·threshold_f) rounds differently
+    # from (score_f / threshold_f) / c, which would put the run at c itself over the line.
+    c = max(c * (1 + 16 * np.finfo(float).eps), THRESHOLD_FLOOR)
     return {f: (thresholds[f] * c if f in free else thresholds[f]) for f in scores}
