@@ -120,3 +120,10 @@ def failing_run(studies, tmp_path_factory):
         mp.setattr(kernel, "_kernel", eqx.filter_jit(counting))
         summary = jfdi.run_study(studies / "failing.toml", out, log=quiet)
     return out, summary, traces
+
+
+def pytest_collection_modifyitems(session, config, items):
+    """The notebooks first: they are the longest test file, and a worker that starts with them
+    finishes with the rest of the suite (``-n 2 --dist loadfile``: files go to the workers in
+    this order)."""
+    items.sort(key=lambda item: item.nodeid.split("::")[0] != "tests/test_notebooks.py")

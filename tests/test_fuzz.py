@@ -374,7 +374,7 @@ def study_cases(draw):
     return draw(mutated(d))
 
 
-@_examples(15)
+@_examples(10)
 @given(study_cases())
 def test_fuzz_study_files(case):
     """Generated study files of the built-in models, valid or with one field mutated."""

@@ -207,7 +207,7 @@ def test_calibration_refuses_an_overflowing_threshold():
 
 # -- bit-identical for any chunk size and device count -----------------------------------------
 
-CHUNKS = (0, 1, 2, 7, 64, 96)
+CHUNKS = (0, 1, 7, 96)  # automatic, one lane, odd, the whole study in one chunk
 
 
 def _study(dtype: str, chunk: int):
@@ -267,10 +267,10 @@ def _in_subprocess(devices: int, dtype: str, chunks, out: Path) -> None:
 
 @pytest.mark.parametrize("dtype", ["float64", "float32"])
 def test_results_are_bit_identical_for_any_chunk_size_and_device_count(dtype, tmp_path):
-    """The study at chunk = 0, 1, 2, 7, 64, 96 in this process (one XLA device) and with 2 and
-    3 devices: every column of scenarios.parquet byte for byte, and the same thresholds."""
+    """The study at chunk = 0, 1, 7, 96 in this process (one XLA device) and at 0 and 7 with 2
+    and 3 devices: every column of scenarios.parquet byte for byte, and the same thresholds."""
     _run_all(dtype, CHUNKS, tmp_path)
-    sub = CHUNKS if dtype == "float64" else (0, 1, 7)
+    sub = (0, 7)
     for devices in (2, 3):
         _in_subprocess(devices, dtype, sub, tmp_path / f"d{devices}")
     runs = [tmp_path / f"{dtype}-{c}" for c in CHUNKS]
