@@ -422,15 +422,34 @@ def _families(model, rec, summary, traj, thr, iso, arr_max=None, arr_thr=()):
     } | arr
 
 
-def _identification(model, rec, cls_set, alarm, sigma, onset_window, fit_window):
-    """(estimates by cost, the identification dict, the best fit's channels or None)."""
+def channel_candidates(model, pattern) -> list[str]:
+    """The sensor and actuator faults (``NAME:MODE``, the modes a fit sizes) whose residual
+    signature is ``pattern``: the states whose isolation residual crossed, or a sensed
+    model's ARRs (``jfdi._bondgraph.fault_signatures``)."""
+    from ._bondgraph.fault_signatures import fault_signatures
+    from ._identify.recorded import ACTUATOR_MODES, SENSOR_MODES
+
+    if not pattern:
+        return []
+    sensed = bool(getattr(model, "detector_names", ()))
+    family, want = ("arr", set(pattern)) if sensed else ("state", {f"r_{s}" for s in pattern})
+    sensors, actuators = fault_signatures(model)
+    out = []
+    for faults, modes in ((sensors, SENSOR_MODES), (actuators, ACTUATOR_MODES)):
+        out += [f"{n}:{m}" for n, sig in faults.items() if set(sig[family]) == want for m in modes]
+    return out
+
+
+def _identification(model, rec, cls_set, pattern, alarm, sigma, onset_window, fit_window):
+    """(estimates by cost, the identification dict, the best fit's channels or None): the
+    isolated class's parameters and the sensor and actuator faults of the same pattern."""
     from ._identify.recorded import fitted_channels, identify_recording
 
     if alarm is None:
         return {}, {"skipped": "no alarm"}, None
-    if cls_set is None:
+    cands = sorted(cls_set or ()) + channel_candidates(model, pattern)
+    if not cands:
         return {}, {"skipped": "the isolated class is unknown"}, None
-    cands = sorted(cls_set)
     est = identify_recording(
         model,
         rec,
@@ -442,8 +461,9 @@ def _identification(model, rec, cls_set, alarm, sigma, onset_window, fit_window)
     )
     info = {
         "candidates": cands,
-        "method": "abrupt fault; Levenberg-Marquardt on the value and the window's initial "
-        "state through the RK4 plant; onset profiled on the samples (coarse to fine)",
+        "method": "abrupt fault (a parameter's value, a sensor's bias or gain, a source's "
+        "gain or offset); Levenberg-Marquardt on its size and the window's initial state "
+        "through the RK4 plant; onset profiled on the samples (coarse to fine)",
         "window": list(est[0].window),
         "onset_range": list(est[0].onset_range),
         "onset_window": onset_window,
@@ -530,7 +550,7 @@ def detect(
     estimate, ident, fitted = ({}, {"skipped": "not asked"}, None)
     if identify:
         estimate, ident, fitted = _identification(
-            model, rec, cls_set, alarm, sigma, onset_window, fit_window
+            model, rec, cls_set, pattern, alarm, sigma, onset_window, fit_window
         )
     settings |= {"fit_window": fit_window, "onset_window": onset_window}
     det = Detection(
@@ -574,7 +594,8 @@ def identify(
     """Identify an abrupt fault of each candidate parameter in recorded data.
 
     - ``model``: a model or a built-in name / model file; ``data``: a DataFrame or a path.
-    - ``candidates``: parameter names (or one name).
+    - ``candidates``: parameter names, or sensor / source faults ``NAME:MODE`` (sensor
+      ``bias`` or ``gain``, source ``gain`` or ``offset``), or one of them.
     - ``alarm``: the alarm time (s); onsets are searched in ``onset_window`` before it and the
       fit runs ``fit_window`` past it (default: to the end). Without an alarm the whole record
       is searched.

@@ -21,6 +21,7 @@ import pytest
 from helpers import run_cli
 
 import jfdi
+from jfdi._detection import channel_candidates
 from jfdi._identify import fit as F
 from jfdi._identify.recorded import window_of
 from jfdi._replay.noise import difference_sigma, lead_sigma
@@ -121,10 +122,12 @@ def test_other_formats_same_result(model, records, detections, tmp_path):
 # -- identification ------------------------------------------------------------------------------
 
 
-def test_identification_noise_free_is_exact(detections):
+def test_identification_noise_free_is_exact(model, detections):
     det, _ = detections[0.0]
     est = det.estimate["b"]
-    assert list(det.estimate) == ["b"]
+    # The class's parameter and the sensor and actuator faults of the same pattern, b first.
+    assert list(det.estimate)[0] == "b"
+    assert set(det.estimate) == {"b", *channel_candidates(model, det.pattern)}
     assert est.value == pytest.approx(1.0, rel=1e-8)  # the brief's bound is 1 %
     assert abs(est.onset - 3.5) <= 2 * DT and est.onset_resolution == DT
     assert est.converged and not est.onset_at_edge

@@ -44,10 +44,11 @@ import optimistix as optx
 from jaxtyping import Array, Float, Int
 
 from .._model.ph import AbstractPortHamiltonian
+from .._plant.channel_faults import ActuatorFaultPart, SensorFaultPart
 from .._plant.dynamics import Dynamics
 from .._plant.measure import Sensors
 from .._plant.rk4 import RK4Plant
-from .._scenario.faults import ABRUPT, Faults
+from .._scenario.faults import ABRUPT, ChannelFaults, Faults
 
 MAX_STEPS = 16  # Levenberg–Marquardt steps per fit
 GRID = 16  # onsets fitted side by side per level
@@ -55,6 +56,7 @@ RTOL = ATOL = 1e-6
 RESIDUAL_SLACK = 1e3  # the residuals' stopping tolerance, relative to the unknowns'
 WEIGHT_FLOOR = 1e-6  # σ̂ floor, relative to the channel's RMS (noise-free data)
 Z95 = 1.959963984540054
+SENSOR, ACTUATOR = 1, 2  # channel candidates' targets (a parameter is 0)
 
 
 class Window(eqx.Module):
@@ -69,6 +71,9 @@ class Window(eqx.Module):
     - ``sensed``: the channels are a sensed model's detector readings (the plant's, noise-free)
       instead of states and outputs; ``x_start``: the initial state the fit starts from
       (default: the first measured state).
+    - ``channels``: sensor and actuator candidates, one row each (target ``SENSOR`` or
+      ``ACTUATOR``, the channel or source index, the :class:`~jfdi._scenario.faults.Mode`);
+      candidate ``P + j`` (P parameters) is row j. ``None``: parameters only.
     """
 
     model: AbstractPortHamiltonian
@@ -80,33 +85,62 @@ class Window(eqx.Module):
     substeps: int = eqx.field(static=True, default=1)
     sensed: bool = eqx.field(static=True, default=False)
     x_start: Float[Array, " state"] | None = None
+    channels: Int[Array, "candidate 3"] | None = None
 
     @property
     def n_samples(self) -> int:
         return self.meas.shape[-1]
 
     def nominal_of(self, index) -> Float[Array, ""]:
-        """The nominal value of parameter ``index`` (model order)."""
+        """The unit of candidate ``index``'s unknown: a parameter's nominal value (the
+        unknown is θ/θ_nom), 1 for a sensor or actuator fault (its size itself)."""
         names = self.model.parameter_names
-        return jnp.stack([jnp.asarray(self.model.params[k], float) for k in names])[index]
+        units = [jnp.asarray(self.model.params[k], float) for k in names]
+        if self.channels is not None:
+            units += [jnp.ones((), float)] * self.channels.shape[0]
+        return jnp.stack(units)[index]
 
 
-def predict(w: Window, index: Int[Array, ""], value, onset, x0) -> Float[Array, "channel sample"]:
-    """The channels the plant gives with parameter ``index`` stepping to ``value`` at
-    ``onset`` (window time, s) from the initial state ``x0`` (state,)."""
-    model = w.model
+def _channel_faults(w: Window, index, value, onset, target: int):
+    """The one-slot :class:`ChannelFaults` of candidate ``index`` where it is a ``target``
+    fault (inactive otherwise)."""
+    p = len(w.model.parameter_names)
+    row = w.channels[jnp.clip(index - p, 0, w.channels.shape[0] - 1)]
     dtype = jnp.result_type(float)
-    nominal = {k: jnp.asarray(v, dtype) for k, v in model.params.items()}
-    one = jnp.ones((1,), bool)
-    faults = Faults(
-        param=jnp.reshape(index, (1,)),
+    return ChannelFaults(
+        index=row[1:2],
+        mode=row[2:3],
         kind=jnp.full((1,), ABRUPT),
         value=jnp.reshape(value, (1,)).astype(dtype),
         t0=jnp.reshape(onset, (1,)).astype(dtype),
         t1=jnp.reshape(onset, (1,)).astype(dtype),
-        active=one,
+        active=jnp.reshape((index >= p) & (row[0] == target), (1,)),
     )
-    dyn = Dynamics(model, faults.profile(nominal, model.parameter_names).at, dtype)
+
+
+def predict(w: Window, index: Int[Array, ""], value, onset, x0) -> Float[Array, "channel sample"]:
+    """The channels the plant gives with candidate ``index`` (a parameter, or a sensor or
+    actuator fault: ``Window.channels``) stepping to ``value`` at ``onset`` (window time, s)
+    from the initial state ``x0`` (state,)."""
+    model = w.model
+    dtype = jnp.result_type(float)
+    nominal = {k: jnp.asarray(v, dtype) for k, v in model.params.items()}
+    p = len(model.parameter_names)
+    faults = Faults(
+        param=jnp.reshape(jnp.clip(index, 0, p - 1), (1,)),
+        kind=jnp.full((1,), ABRUPT),
+        value=jnp.reshape(value, (1,)).astype(dtype),
+        t0=jnp.reshape(onset, (1,)).astype(dtype),
+        t1=jnp.reshape(onset, (1,)).astype(dtype),
+        active=jnp.reshape(index < p, (1,)),
+    )
+    actuator = sensor = None
+    if w.channels is not None:  # static: a fit of parameters only carries no channel parts
+        act = _channel_faults(w, index, value, onset, ACTUATOR)
+        actuator = ActuatorFaultPart.of(act, model, dtype)
+        n_channels = len(model.detector_names) if w.sensed else model.n_states + model.n_inputs
+        sensor = SensorFaultPart.of(_channel_faults(w, index, value, onset, SENSOR), n_channels)
+    dyn = Dynamics(model, faults.profile(nominal, model.parameter_names).at, dtype, actuator)
     n_steps = w.n_samples - 1
     dt = jnp.asarray(w.dt, dtype)
     # The onset is an event instant, as in the simulation: an onset between samples splits
@@ -117,9 +151,10 @@ def predict(w: Window, index: Int[Array, ""], value, onset, x0) -> Float[Array, 
     key = jnp.zeros((2,), jnp.uint32)
     if w.sensed:
         d = zeros * len(model.detector_names)
-        sensors = Sensors(dyn, [], [], key, dt, False, d, nominal)
+        sensors = Sensors(dyn, [], [], key, dt, False, d, nominal, sensor)
     else:
-        sensors = Sensors(dyn, zeros * model.n_states, zeros * model.n_inputs, key, dt, False)
+        sx, sy = zeros * model.n_states, zeros * model.n_inputs
+        sensors = Sensors(dyn, sx, sy, key, dt, False, faults=sensor)
 
     def channels(x, k):
         xk, yk, _, rk, _ = sensors.observe(x, k, [])
@@ -273,6 +308,7 @@ def profile(
     c = len(indices)
     ranges = [(lo, hi)] * c
     y_best = np.tile(np.asarray(start(w)), (c, 1))
+    y_best[np.asarray(indices) >= len(w.model.parameter_names), 0] = 0.0  # no fault: size 0
     best: list = [None] * c
     tried = [set() for _ in range(c)]
     done = [False] * c

@@ -21,6 +21,7 @@ from .._errors import JfdiInputError
 from .._replay.inputs import RecordedInputs
 from .._replay.noise import lead_sigma
 from .._replay.recording import Recording
+from .._scenario.faults import Mode, sensor_names
 from .._simulate.defaults import default_max_step, default_window
 from . import fit as F
 
@@ -28,6 +29,33 @@ PAD = 10  # samples before the earliest onset
 MIN_ONSET_SAMPLES = 20
 BUCKET = 128  # fit windows are padded to a multiple of this many samples
 MAX_FIT_SAMPLES = 20_000  # the default fit window: to the end, at most this many samples
+# The sensor and actuator modes whose size a fit estimates (stuck has no size; a noise fault
+# changes no mean).
+SENSOR_MODES = ("bias", "gain")
+ACTUATOR_MODES = ("gain", "offset")
+
+
+def channel_candidate(model, name: str) -> tuple[int, int, int] | None:
+    """``(target, index, mode)`` of a sensor or actuator candidate ``NAME:MODE`` (``None``
+    for a parameter name); a one-line error for a name or mode the model does not have."""
+    if ":" not in name:
+        return None
+    what, _, mode = name.partition(":")
+    sensors, sources = sensor_names(model), tuple(model.input_names)
+    if what in sensors:
+        target, index, modes = F.SENSOR, sensors.index(what), SENSOR_MODES
+    elif what in sources:
+        target, index, modes = F.ACTUATOR, sources.index(what), ACTUATOR_MODES
+    else:
+        raise JfdiInputError(
+            f"identification: {name!r}: no sensor or source {what!r} in model {model.name!r} "
+            f"(sensors: {', '.join(sensors)}; sources: {', '.join(sources)})"
+        )
+    if mode not in modes:
+        raise JfdiInputError(
+            f"identification: {name!r}: mode {mode!r} is not fitted (modes: {', '.join(modes)})"
+        )
+    return target, index, int(Mode[mode.upper()])
 
 
 @dataclasses.dataclass(frozen=True)
@@ -116,8 +144,11 @@ def spans(rec: Recording, alarm, onset_window, fit_window) -> tuple[int, int, in
     return max(0, lo - PAD), lo, hi, max(end, hi)
 
 
-def window_of(model, rec: Recording, start: int, end: int, sigma, x0=None) -> F.Window:
-    """The :class:`~jfdi._identify.fit.Window` of samples start..end of ``rec``."""
+def window_of(
+    model, rec: Recording, start: int, end: int, sigma, x0=None, channels=None
+) -> F.Window:
+    """The :class:`~jfdi._identify.fit.Window` of samples start..end of ``rec``;
+    ``channels``: its sensor and actuator candidates' rows (``Window.channels``)."""
     shifted = RecordedInputs.of(model, rec, x0).shifted(start * rec.dt)
     meas = rec.channels[:, start : end + 1]
     n = model.n_states
@@ -145,6 +176,7 @@ def window_of(model, rec: Recording, start: int, end: int, sigma, x0=None) -> F.
         substeps(rec.dt),
         rec.sensed,
         x_start,
+        None if channels is None else jnp.asarray(channels, jnp.int32),
     )
 
 
@@ -171,7 +203,10 @@ def identify_recording(
     grid: int = F.GRID,
     max_steps: int = F.MAX_STEPS,
 ) -> list[Estimate]:
-    """Fit each candidate parameter's abrupt fault to ``rec``; estimates ordered by cost.
+    """Fit each candidate's abrupt fault to ``rec``; estimates ordered by cost. A candidate
+    is a parameter name, or a sensor's or source's ``NAME:MODE`` (sensor ``bias`` (absolute)
+    or ``gain`` (relative); source ``gain`` or ``offset``), whose fitted value is the
+    fault's size (nominal 0).
 
     - ``alarm``: the alarm time (s, the data's time); ``None``: search the whole record.
     - ``onset_window``, ``fit_window``: see the module; ``sigma``: noise σ per channel
@@ -180,11 +215,18 @@ def identify_recording(
     """
     names = model.parameter_names
     candidates = list(candidates)
+    rows, index = [], []
     for c in candidates:
-        if c not in names:
+        row = channel_candidate(model, c)
+        if row is not None:
+            index.append(len(names) + len(rows))
+            rows.append(row)
+        elif c in names:
+            index.append(names.index(c))
+        else:
             raise JfdiInputError(
                 f"identification: unknown parameter {c!r} (model {model.name!r} has "
-                f"{', '.join(names)})"
+                f"{', '.join(names)}; a sensor or actuator fault is NAME:MODE)"
             )
     for name, v, low in (("grid", grid, 2), ("max_steps", max_steps, 1)):
         if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < low:
@@ -193,10 +235,11 @@ def identify_recording(
         return []
     sigma = lead_sigma(rec.channels) if sigma is None else np.asarray(sigma, float)
     start, lo, hi, end = spans(rec, alarm, onset_window, fit_window)
-    w = window_of(model, rec, start, end, sigma)
+    w = window_of(model, rec, start, end, sigma, channels=rows or None)
+    label = dict(zip(index, candidates, strict=True))
     fits = F.profile(
         w,
-        [names.index(c) for c in candidates],
+        index,
         lo - start,
         hi - start,
         grid=grid,
@@ -205,11 +248,12 @@ def identify_recording(
     t = rec.t
     out = []
     for p in fits:
-        name = names[p.index]
-        nominal = float(model.params[name])
+        name = label[p.index]
+        nominal = float(model.params[name]) if p.index < len(names) else 0.0
+        unit = nominal if p.index < len(names) else 1.0
         var = float(p.fit.cov[0, 0])
-        sd = abs(nominal) * math.sqrt(var) if math.isfinite(var) and var >= 0 else math.nan
-        value = float(p.fit.y[0] * nominal)
+        sd = abs(unit) * math.sqrt(var) if math.isfinite(var) and var >= 0 else math.nan
+        value = float(p.fit.y[0] * unit)
         ci = (value - F.Z95 * sd, value + F.Z95 * sd) if math.isfinite(sd) else None
         x0 = tuple(float(v) for v in p.fit.y[1:] * np.asarray(w.scale))
         pred = np.asarray(p.fit.pred)[:, : end - start + 1]
