@@ -45,7 +45,7 @@ def _run(monitor, values):
     return (
         monitor.score(s, batch, dtype),
         monitor.alarm(s, batch, dtype),
-        jnp.stack(monitor.peaks(s, batch, dtype)),
+        jnp.stack(monitor.peaks(s)),
         jnp.stack(s.sumsq),
     )
 

@@ -30,21 +30,29 @@ from jfdi._study.spec import Study
 DT = 1e-3
 
 
-def test_parse_identify():
-    assert I.parse_identify(None) == I.IdentifySettings(False, None, I.ITERATIONS)
-    assert I.parse_identify({"enabled": True, "window": 0.5, "iterations": 4}) == (
-        I.IdentifySettings(True, 0.5, 4)
-    )
+def test_identify_section():
+    """A study file's ``[identify]``: the settings identification runs with, what the
+    resolved study.toml writes back (only when not the default), and one-line errors naming
+    the section and key."""
+    base = jfdi.load_study("paper_dc_motor").to_dict()
+    assert "identify" not in base
+    assert I.study_identify(Study.from_dict(base)) == I.IdentifySettings(False, None, I.ITERATIONS)
+    d = base | {"identify": {"enabled": True, "window": 0.5}}
+    study = Study.from_dict(d, source="s.toml")
+    assert I.study_identify(study) == I.IdentifySettings(True, 0.5, I.ITERATIONS)
+    assert study.to_dict()["identify"] == {"enabled": True, "window": 0.5, "iterations": 4}
     for table, msg in (
-        ({"enable": True}, "no key 'enable'"),
-        ({"enabled": 1}, "enabled must be true or false"),
-        ({"window": -1.0}, "window must be a positive"),
-        ({"window": float("nan")}, "window must be a positive"),
-        ({"iterations": 0}, "iterations must be a whole number"),
-        ({"iterations": 2.5}, "iterations must be a whole number"),
+        ({"enable": True}, r"unknown key 'enable' in \[identify\]"),
+        ({"enabled": 1}, r"\[identify\] enabled: must be true or false"),
+        ({"window": -1.0}, r"\[identify\] window: must be positive"),
+        ({"window": float("nan")}, r"\[identify\] window: "),
+        ({"iterations": 0}, r"\[identify\] iterations: must be positive"),
+        ({"iterations": 2.5}, r"\[identify\] iterations: must be an integer"),
+        ({"iterations": True}, r"\[identify\] iterations: must be an integer"),
     ):
-        with pytest.raises(JfdiInputError, match=msg):
-            I.parse_identify(table, "s.toml")
+        with pytest.raises(JfdiInputError, match=msg) as e:
+            Study.from_dict(base | {"identify": table}, source="s.toml")
+        assert str(e.value).startswith("s.toml: ") and "\n" not in str(e.value)
 
 
 def _table(param, magnitude, onset, noise):
@@ -193,7 +201,7 @@ def test_chunk_columns(chunk):
     t, s, cols, model = chunk["table"], chunk["summary"], chunk["cols"], chunk["model"]
     n = len(t)
     assert set(cols) == set(I.COLUMNS) and all(v.shape == (n,) for v in cols.values())
-    want = I.identifiable(t, 0, n, s)
+    want = I.identifiable(t, 0, n, s.status, s.alarm)
     assert want.sum() >= 15 and np.any(t.kind == 1) and np.any(t.healthy)
     got = np.isfinite(cols["estimate_value"])
     np.testing.assert_array_equal(got, want)

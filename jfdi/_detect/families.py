@@ -123,14 +123,14 @@ class FamilyMonitor(eqx.Module):
         sumsq = [q + v * v for q, v in zip(state.sumsq, stream, strict=True)]
         return FamilyState(stats, sumsq, list(values) if self.increments else state.prev)
 
-    def score(self, state: FamilyState, batch, dtype):
-        """The family's score: the largest component statistic."""
-        vals = [st.value(s) for st, s in zip(self.stats, state.stats, strict=True)]
-        return functools.reduce(jnp.maximum, vals) if vals else jnp.zeros(batch, dtype)
-
-    def peaks(self, state: FamilyState, batch, dtype) -> list:
+    def peaks(self, state: FamilyState) -> list:
         """Each component's statistic (its score)."""
         return [st.value(s) for st, s in zip(self.stats, state.stats, strict=True)]
+
+    def score(self, state: FamilyState, batch, dtype):
+        """The family's score: the largest component statistic."""
+        vals = self.peaks(state)
+        return functools.reduce(jnp.maximum, vals) if vals else jnp.zeros(batch, dtype)
 
     def alarm(self, state: FamilyState, batch, dtype):
         """The family's alarm: the first crossing of any component (NaN: none)."""

@@ -13,14 +13,17 @@ on a sample needs no split (a step ending on τ sees the value before, the next 
 after: the RK4 side rule).
 
 **Fit.** Unknowns y = (θ/θ_nom, x(t_s)/scale): the value and the window's initial state (so the
-fit needs no model of what happened before the window). Residuals (prediction − measurement)
-× weight per channel, weight = 1/σ̂ (σ̂ floored at 10⁻⁶ × the channel's RMS for noise-free
-data), so the cost Σ r² is in units of the noise. ``optimistix.least_squares`` with
-``LevenbergMarquardt``, at most ``MAX_STEPS`` steps, stopping when an accepted step moves the
-unknowns by less than 10⁻⁶ (relative) and the residuals by about 10⁻³ noise units (see
-:func:`_step_norm`), then one Gauss–Newton step from the final Jacobian (kept if it lowers the
-cost), which also tells whether the fit converged. The residuals' derivative is their
-forward-mode Jacobian, materialised in one batched pass through the plant.
+fit needs no model of what happened before the window). A sensor or actuator candidate
+(``Window.channels``: a sensor's bias or gain, a source's gain or offset, through the plant's
+channel-fault parts) has its size itself as the first unknown, starting from 0 (no fault).
+Residuals (prediction − measurement) × weight per channel, weight = 1/σ̂ (σ̂ floored at 10⁻⁶ ×
+the channel's RMS for noise-free data), so the cost Σ r² is in units of the noise.
+``optimistix.least_squares`` with ``LevenbergMarquardt``, at most ``MAX_STEPS`` steps, stopping
+when an accepted step moves the unknowns by less than 10⁻⁶ (relative) and the residuals by
+about 10⁻³ noise units (see :func:`_step_norm`), then one Gauss–Newton step from the final
+Jacobian (kept if it lowers the cost), which also tells whether the fit converged. The
+residuals' derivative is their forward-mode Jacobian, materialised in one batched pass through
+the plant.
 
 **Onset.** The cost is not smooth in τ: it is profiled on the samples of [lo, hi] — a grid of
 ``grid`` onsets fitted side by side (vmapped; each candidate parameter too), then a grid over
@@ -91,7 +94,7 @@ class Window(eqx.Module):
     def n_samples(self) -> int:
         return self.meas.shape[-1]
 
-    def nominal_of(self, index) -> Float[Array, ""]:
+    def unit_of(self, index) -> Float[Array, ""]:
         """The unit of candidate ``index``'s unknown: a parameter's nominal value (the
         unknown is θ/θ_nom), 1 for a sensor or actuator fault (its size itself)."""
         names = self.model.parameter_names
@@ -175,7 +178,7 @@ def predict(w: Window, index: Int[Array, ""], value, onset, x0) -> Float[Array, 
 
 def _residuals(y, args) -> Float[Array, " n"]:
     w, index, onset = args
-    value = y[0] * w.nominal_of(index)
+    value = y[0] * w.unit_of(index)
     pred = predict(w, index, value, onset, y[1:] * w.scale)
     r = jnp.where(w.mask[None, :] > 0, (pred - w.meas) * w.weight[:, None], 0.0)
     return r.reshape(-1)
@@ -257,7 +260,7 @@ def polish(w: Window, index, onset, y):
     cov = jnp.linalg.inv(jtj) * (c_out / jnp.maximum(n - y.shape[0], 1))
     sd = jnp.sqrt(jnp.abs(jnp.diag(cov)))
     converged = jnp.all(jnp.abs(step) <= 1e-2 * sd + 1e-8 * (1 + jnp.abs(y)))
-    pred = predict(w, index, y_out[0] * w.nominal_of(index), onset, y_out[1:] * w.scale)
+    pred = predict(w, index, y_out[0] * w.unit_of(index), onset, y_out[1:] * w.scale)
     return Fit(y_out, c_out, cov, converged, jnp.zeros((), jnp.int32), pred)
 
 

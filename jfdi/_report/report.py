@@ -46,13 +46,6 @@ _BOOL = ("detected", "isolation_correct", "isolation_exact")
 # families existed, nor for a family the model does not support).
 _PER_FAMILY = ("score", "alarm", "detected", "delay")
 FAMILY_COLUMNS = tuple(f"{c}_{f}" for f in FAMILIES for c in _PER_FAMILY)
-ESTIMATE_COLUMNS = (
-    "estimate_value",
-    "estimate_sd",
-    "estimate_rel_error",
-    "estimate_onset",
-    "estimate_ok",
-)
 
 
 def _column_ok(name: str, t) -> bool:
@@ -88,14 +81,17 @@ def _check_table_file(path: Path) -> int:
     return rows
 
 
-def _family_columns(out: Path, files: list[Path]) -> list[str]:
-    """The family columns every results file holds (a family's score without its other
-    columns is not read)."""
+def _common_columns(out: Path, files: list[Path]) -> set[str]:
+    """The column names every results file holds (the chunks, else scenarios.parquet)."""
     import pyarrow.parquet as pq
 
-    have = set(FAMILY_COLUMNS)
-    for f in files or [out / "scenarios.parquet"]:
-        have &= set(pq.ParquetFile(f).schema_arrow.names)
+    paths = files or [out / "scenarios.parquet"]
+    return set.intersection(*(set(pq.ParquetFile(f).schema_arrow.names) for f in paths))
+
+
+def _family_columns(have: set[str]) -> list[str]:
+    """The family columns of the results (a family's score without its other columns is not
+    read)."""
     return [
         f"{c}_{f}"
         for f in FAMILIES
@@ -104,18 +100,14 @@ def _family_columns(out: Path, files: list[Path]) -> list[str]:
     ]
 
 
-def _estimate_columns(out: Path, files: list[Path]) -> list[str]:
-    """The identification's columns (and what its summary counts failed fits by) where every
-    results file holds them (``[identify]`` enabled)."""
-    import pyarrow.parquet as pq
+def _estimate_columns(have: set[str]) -> list[str]:
+    """The identification's columns (and what its summary counts failed fits by) where the
+    results hold them (``[identify]`` enabled)."""
+    from .._study.identify import COLUMNS
 
-    have = None
-    for f in files or [out / "scenarios.parquet"]:
-        names = set(pq.ParquetFile(f).schema_arrow.names)
-        have = names if have is None else have & names
-    if not have or not set(ESTIMATE_COLUMNS) <= have:
+    if not set(COLUMNS) <= have:
         return []
-    return list(ESTIMATE_COLUMNS) + [c for c in ("target", "early_alarm") if c in have]
+    return list(COLUMNS) + [c for c in ("target", "early_alarm") if c in have]
 
 
 def _checked_chunks(out: Path, expected: int | None) -> tuple[list[Path], int]:
@@ -277,8 +269,8 @@ def _report(out: Path, study, model, log) -> dict:
     if files:
         _write_parquet(out / "scenarios.parquet", files)
     columns = list(SUMMARY_COLUMNS) + (["target", "mode"] if study.channel_targets else [])
-    columns += _family_columns(out, files)
-    columns += _estimate_columns(out, files)
+    have = _common_columns(out, files)
+    columns += _family_columns(have) + _estimate_columns(have)
     results = _results_table(out, columns=columns, files=files)
     holder = [results]
     del results

@@ -375,7 +375,7 @@ def _summary(parts: Pipeline, c: LoopState, ok) -> Summary:
         FamilySummary(
             mask(f.score(s, batch, dtype)),
             mask(f.alarm(s, batch, dtype)),
-            mask(_stack(f.peaks(s, batch, dtype), batch, dtype)),
+            mask(_stack(f.peaks(s), batch, dtype)),
             mask(_stack(s.sumsq, batch, dtype)),
         )
         for f, s in zip(parts.families, c.families, strict=True)

@@ -19,7 +19,6 @@ import contextlib
 import dataclasses
 import hashlib
 import os
-import types
 
 import numpy as np
 
@@ -85,8 +84,7 @@ def chunk_estimates(study, runner, rule: DetectRule, table, lo, hi, summary, ind
     if not settings.enabled:
         return None
     _, alarm = rule.score_alarm(summary)
-    view = types.SimpleNamespace(alarm=alarm, status=summary.status)
-    return identify_chunk(runner, table, lo, hi, view, settings, index_offset)
+    return identify_chunk(runner, table, lo, hi, summary, settings, index_offset, alarm)
 
 
 class LocalExecutor:

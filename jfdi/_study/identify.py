@@ -34,7 +34,6 @@ at its start.
 from __future__ import annotations
 
 import dataclasses
-import math
 import weakref
 
 import equinox as eqx
@@ -43,7 +42,6 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from .._errors import JfdiInputError
 from .._identify import joint as J
 from .._plant.dynamics import Dynamics
 from .._plant.events import event_instants
@@ -74,43 +72,13 @@ class IdentifySettings:
     window: float | None = None
     iterations: int = ITERATIONS
 
-    def to_dict(self) -> dict:
-        """The settings as a study file's ``[identify]`` (``window`` left out when default)."""
-        out = {"enabled": self.enabled, "iterations": self.iterations}
-        if self.window is not None:
-            out["window"] = self.window
-        return out
-
 
 def study_identify(study) -> IdentifySettings:
-    """The ``[identify]`` settings of a parsed study (:class:`~jfdi._study.spec.Study`)."""
+    """The ``[identify]`` settings of a parsed study (:class:`~jfdi._study.spec.Study`, which
+    validates them)."""
     return IdentifySettings(
         study.identify_enabled, study.identify_window, study.identify_iterations
     )
-
-
-def parse_identify(table: dict | None, source: str = "study") -> IdentifySettings:
-    """The ``[identify]`` section of a study file (a dict; ``None``: the defaults)."""
-    table = dict(table or {})
-    unknown = sorted(set(table) - {"enabled", "window", "iterations"})
-    if unknown:
-        raise JfdiInputError(
-            f"{source}: [identify] has no key {unknown[0]!r} (keys: enabled, window, iterations)"
-        )
-    enabled = table.get("enabled", False)
-    if not isinstance(enabled, bool):
-        raise JfdiInputError(f"{source}: [identify] enabled must be true or false")
-    window = table.get("window")
-    if window is not None and (
-        isinstance(window, bool)
-        or not isinstance(window, int | float)
-        or not (math.isfinite(window) and window > 0)
-    ):
-        raise JfdiInputError(f"{source}: [identify] window must be a positive number of seconds")
-    it = table.get("iterations", ITERATIONS)
-    if isinstance(it, bool) or not isinstance(it, int) or not 1 <= it <= 100:
-        raise JfdiInputError(f"{source}: [identify] iterations must be a whole number in 1..100")
-    return IdentifySettings(enabled, None if window is None else float(window), it)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -324,12 +292,12 @@ def _lanes_group(model, config: SimConfig, arrays, geo: Geometry, steps: int) ->
     )
 
 
-def identifiable(table, lo: int, hi: int, summary) -> np.ndarray:
+def identifiable(table, lo: int, hi: int, status, alarm) -> np.ndarray:
     """Which rows of scenarios [lo, hi) are identified: an abrupt parametric fault, detected
     (status ok, an alarm), the alarm not before the onset (an alarm before it is a false
     alarm: its window holds no fault), no process noise (the re-simulation and the fit's
-    model have none)."""
-    alarm = np.asarray(summary.alarm, float)
+    model have none). ``status``, ``alarm``: the chunk's rows'."""
+    alarm = np.asarray(alarm, float)
     onset = table.onset[lo:hi]
     with np.errstate(invalid="ignore"):
         late = alarm >= onset
@@ -340,7 +308,7 @@ def identifiable(table, lo: int, hi: int, summary) -> np.ndarray:
         & (table.target[lo:hi] == 0)
         & (table.param[lo:hi] >= 0)
         & (table.kind[lo:hi] == ABRUPT)
-        & (np.asarray(summary.status) == 0)
+        & (np.asarray(status) == 0)
         & np.isfinite(alarm)
         & late
     )
@@ -359,7 +327,14 @@ def empty_columns(n: int) -> dict[str, np.ndarray]:
 
 
 def identify_chunk(
-    runner, table, lo: int, hi: int, summary, settings: IdentifySettings, index_offset: int = 0
+    runner,
+    table,
+    lo: int,
+    hi: int,
+    summary,
+    settings: IdentifySettings,
+    index_offset: int = 0,
+    alarm=None,
 ) -> dict[str, np.ndarray]:
     """The estimate columns of scenarios [lo, hi) of ``table`` after their chunk ran.
 
@@ -368,6 +343,8 @@ def identify_chunk(
     - ``summary``: the chunk's numpy summary (``Runner.fetch``: status, alarm; rows lo..hi).
     - ``settings``: the study's ``[identify]``; ``index_offset``: as in ``Runner.run`` (a
       table holding only the chunk's slice: the scenarios' indices are row + offset).
+    - ``alarm``: the alarm times the fits start from (default ``summary.alarm``, the energy
+      monitor's; a study passes its detect rule's).
 
     **Returns:** ``{name: (hi − lo,) array}`` for :data:`COLUMNS`, in the chunk's row order:
     NaN (``estimate_ok`` False) for every row not identified (disabled, healthy, not
@@ -379,12 +356,13 @@ def identify_chunk(
     out = empty_columns(n)
     if not settings.enabled or n == 0 or not states_measured(runner.model):
         return out
-    rows = np.nonzero(identifiable(table, lo, hi, summary))[0]
+    alarm = np.asarray(summary.alarm if alarm is None else alarm, float)
+    rows = np.nonzero(identifiable(table, lo, hi, summary.status, alarm))[0]
     model, config, flags = _prepared(runner)
     geo = Geometry.of(settings, config)
     if rows.size == 0 or geo.wide > config.n_steps + 1:
         return out
-    alarm = np.round(np.asarray(summary.alarm, float)[rows] / config.dt)
+    alarm = np.round(alarm[rows] / config.dt)
     alarm = np.clip(alarm, 0, config.n_steps).astype(np.int32)
     param = table.param[lo + rows]
     size = _group_size(model, config)
