@@ -20,6 +20,7 @@ import numpy as np
 
 from ._errors import JfdiInputError
 from ._io import atomic_write_bytes, atomic_write_text, writable_folder
+from ._recorded_rule import StudyRule
 
 FAMILIES = ("energy", "state", "arr")
 REPLICATES = 16  # healthy calibration runs with noise (jfdi simulate's number)
@@ -140,8 +141,9 @@ def _arr_names(model) -> tuple[str, ...]:
 def _study_thresholds(study, model, rec):
     """A study's resolved thresholds (``jfdi run``'s calibration where they are "auto") and
     its detector settings, checked against the model and the record."""
+    from ._study.calibrate import calibrate as calibrate_study
     from ._study.kernel import chunk_size
-    from ._study.run import calibrate, prepare
+    from ._study.run import prepare
 
     study, smodel = prepare(study)
     src = study.source
@@ -153,18 +155,32 @@ def _study_thresholds(study, model, rec):
         raise JfdiInputError(
             f"--study {src}: its dt = {study.dt} is not the data's sampling period {rec.dt:.9g}"
         )
-    if isinstance(study.threshold, str) or isinstance(study.isolation_thresholds, str):
-        thr, iso = calibrate(study, smodel, chunk_size(study, smodel))
+    from ._simulate.families import available_families
+
+    # The detect rule's families (the others only isolate, with the per-residual maxima).
+    names = [f for f in study.detect if f in available_families(smodel)]
+    unresolved = [
+        n
+        for n in names
+        if isinstance(study.threshold if n == "energy" else study.family(n).threshold, str)
+        or (study.family(n).normalised(n) and study.family(n).spread is None)
+    ]
+    if (
+        isinstance(study.threshold, str)
+        or isinstance(study.isolation_thresholds, str)
+        or unresolved
+    ):
+        study = calibrate_study(study, smodel, chunk_size(study, smodel)).resolve(study)
         how = (
             f"study {study.name!r}: calibrated as jfdi run does ({study.calibration} healthy runs)"
         )
     else:
-        thr, iso = float(study.threshold), [float(v) for v in study.isolation_thresholds]
         how = f"study {study.name!r}: its thresholds"
+    thr, iso = float(study.threshold), [float(v) for v in study.isolation_thresholds]
     if abs(study.t_end - rec.horizon) > 1e-9 * rec.horizon:
         how += f" (its horizon {study.t_end:g} s, the data's {rec.horizon:.6g} s)"
     settings = {"window": study.window, "form": study.form, "bias": study.bias_correction}
-    return thr, tuple(iso), how, settings
+    return thr, tuple(iso), how, settings, StudyRule.of(study, smodel)
 
 
 def _calibrated(model, rec, sigma, window, form, bias):
@@ -219,13 +235,13 @@ _CALIBRATED = (
 
 def _thresholds(model, rec, sigma, study, given, window, form, bias):
     """(detection threshold, isolation thresholds, ARR thresholds (``()`` without detectors),
-    calibration dict, settings)."""
+    calibration dict, settings, the study's detection rule or ``None``)."""
     given = parse_thresholds(model, given)
     settings = {"window": window, "form": form, "bias": bias}
     how = []
-    thr = iso = None
+    thr = iso = rule = None
     if study is not None:
-        thr, iso, text, s = _study_thresholds(study, model, rec)
+        thr, iso, text, s, rule = _study_thresholds(study, model, rec)
         settings = {k: (settings[k] if settings[k] is not None else s[k]) for k in settings}
         how.append(text)
     settings["form"] = settings["form"] or "measured"
@@ -236,6 +252,8 @@ def _thresholds(model, rec, sigma, study, given, window, form, bias):
         settings["window"] = default_window(rec.horizon)
     thr = given.get("energy", thr)
     iso = given.get("state", iso)
+    if rule is not None and "energy" in given:
+        rule = rule.with_energy(thr)
     arr = given.get("arr", None if rec.sensed else ())
     if given:
         how.append("given: " + ", ".join(sorted(given)))
@@ -260,7 +278,9 @@ def _thresholds(model, rec, sigma, study, given, window, form, bias):
     }
     if rec.sensed:
         calibration["arr"] = dict(zip(_arr_names(model), arr, strict=True))
-    return thr, iso, tuple(arr), calibration, settings
+    if rule is not None:
+        calibration["families"] = rule.to_json()
+    return thr, iso, tuple(arr), calibration, settings, rule
 
 
 def _replay_record(play, rec, detector, sigma):
@@ -352,7 +372,7 @@ def _model(model):
     return model
 
 
-def _residual_frame(model, rec, traj):
+def _residual_frame(model, rec, traj, running=None):
     import pandas as pd
 
     cols = {"t": rec.t}
@@ -360,6 +380,8 @@ def _residual_frame(model, rec, traj):
         cols |= _state_columns(model, traj)
     for i, a in enumerate(_arr_names(model) if rec.sensed else ()):
         cols[f"arr_{a}"] = traj["arr"][:, i]
+    for family, values in (running or {}).items():
+        cols[f"statistic_{family}"] = values
     return pd.DataFrame(cols)
 
 
@@ -531,7 +553,7 @@ def detect(
             raise JfdiInputError(f"window: {e}") from None
     sigma = lead_sigma(rec.channels)
     play = RecordedInputs.of(model, rec, x0=_initial_state(model, rec, sigma))
-    thr, iso, arr_thr, calibration, settings = _thresholds(
+    thr, iso, arr_thr, calibration, settings, rule = _thresholds(
         play, rec, sigma, study, thresholds, window, form, bias_correction
     )
     detector = Detector(
@@ -543,8 +565,17 @@ def detect(
     )
     summary, arr_max, traj = _replay_record(play, rec, detector, sigma)
     families = _families(model, rec, summary, traj, thr, iso, arr_max, arr_thr)
-    alarm = _alarm(families)
-    pattern, cls_set = _isolate(model, summary, arr_max, iso, arr_thr)
+    running = {}
+    if rule is not None:
+        running, peaks = rule.apply(families, traj, rec, detector.window, lambda t: _stamp(rec, t))
+        settings["detect"] = list(rule.detect)
+    alarm = _alarm(families) if rule is None else rule.alarm(families)
+    if rule is not None and rule.joint:
+        pattern, cls_set = rule.isolate(
+            model, families, summary.r_max, iso, peaks, _arr_names(model)
+        )
+    else:
+        pattern, cls_set = _isolate(model, summary, arr_max, iso, arr_thr)
     cls_set = cls_set if alarm is not None else None
     isolated = None if alarm is None else ("unknown" if cls_set is None else class_label(cls_set))
     estimate, ident, fitted = ({}, {"skipped": "not asked"}, None)
@@ -571,7 +602,7 @@ def detect(
         inputs=play.input_sources(),
         ignored_columns=rec.ignored,
         settings=settings,
-        residuals=_residual_frame(model, rec, traj),
+        residuals=_residual_frame(model, rec, traj, running),
         measured=_measured(model, rec, traj),
         fitted=fitted,
     )

@@ -48,13 +48,22 @@ def detect_command(args) -> int:
     print(f"model {det.model}: {len(det.residuals)} samples of {det.source}")
     print(f"thresholds: {det.calibration['description']}")
     e = det.families.get("energy")
-    if e is not None:
+    if e is not None and e.get("statistic", "max") == "max":
         print(f"detection threshold: {e['threshold']:.6g} J; max |R_d| = {e['score']:.6g} J")
     a = det.families.get("arr")
     if a is not None:
         over = [n for n, v in a["score"].items() if v > a["threshold"][n]]
         first = "no alarm" if a["alarm"] is None else f"alarm at t = {a['alarm']:.6g} s"
-        print(f"ARR family: {first}; over their thresholds: {{{', '.join(over)}}}")
+        print(f"ARR residuals (max): {first}; over their thresholds: {{{', '.join(over)}}}")
+    for name in det.settings.get("detect", ()):
+        f = det.families[name]
+        stat = f if name == "energy" else f["statistic"]
+        kind = stat["statistic"] if name == "energy" else stat["name"]
+        when = "no alarm" if stat["alarm"] is None else f"alarm at t = {stat['alarm']:.6g} s"
+        print(
+            f"study rule, {name} family ({kind}): score {stat['score']:.6g}, "
+            f"threshold {stat['threshold']:.6g}; {when}"
+        )
     if not det.detected:
         print("no alarm")
     else:

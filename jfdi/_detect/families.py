@@ -30,6 +30,7 @@ import dataclasses
 import functools
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
@@ -210,3 +211,31 @@ class FamilySummary(eqx.Module):
     alarm: Float[Array, " *batch"]
     peaks: Float[Array, " component *batch"]
     sumsq: Float[Array, " component *batch"]
+
+
+def run_family(detector: FamilyDetector, values, dt: float, restart: int = 0):
+    """``(running score, alarm)`` of a family over a whole record: the loop's
+    :class:`FamilyMonitor` fed sample by sample from k = 0 (``jfdi detect`` on recorded
+    residuals; the same rule as the study kernel's, restarts and increments included).
+
+    - ``detector``: the family's settings, threshold and spreads (:func:`family_detector`).
+    - ``values``: the family's residuals, (sample, component).
+    - ``dt``: the sample period (s); ``restart``: the residuals' restart period in samples.
+
+    **Returns:** the family's score after each sample (sample,), its alarm (s, NaN: none)
+    and each component's statistic (component,).
+    """
+    values = jnp.asarray(values)
+    dtype = values.dtype
+    monitor = detector.monitor(dt, dtype, restart)
+
+    def body(state, item):
+        k, v = item
+        state = monitor.step(state, list(v), k)
+        return state, monitor.score(state, (), dtype)
+
+    ks = jnp.arange(values.shape[0], dtype=jnp.int32)
+    final, running = jax.lax.scan(body, monitor.init((), dtype), (ks, values))
+    peaks = monitor.peaks(final)
+    peaks = jnp.stack(peaks) if peaks else jnp.zeros((0,), dtype)
+    return running, monitor.alarm(final, (), dtype), peaks

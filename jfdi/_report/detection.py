@@ -2,7 +2,8 @@
 threshold and the alarm, (b) the isolation residuals over their thresholds, then each state
 measured against the nominal model's computed state (and the identified fault's fit). A
 sensed model's figure adds its ARR residuals over their thresholds (and has no R_d and
-state panels when its readings do not determine every state)."""
+state panels when its readings do not determine every state); with a study's rule, a panel
+of its families' running scores over their thresholds."""
 
 from __future__ import annotations
 
@@ -20,7 +21,8 @@ def plot_detection(det, path=None):
     names = [c[len("x_H_") :] for c in res.columns if c.startswith("x_H_")]
     arr = "arr" in det.families
     energy = "energy" in det.families
-    rows = len(names) + 2 * energy + arr
+    rule = _rule_thresholds(det, res)
+    rows = len(names) + 2 * energy + arr + bool(rule)
     fig, axes = plt.subplots(rows, 1, figsize=(7.5, 1.9 * rows), sharex=True, squeeze=False)
     axes = list(axes[:, 0])
     k = 2 * energy  # the panels: R_d and the state residuals, the ARRs, the states
@@ -28,7 +30,9 @@ def plot_detection(det, path=None):
         _energy_panels(det, axes[:k], t, res, names)
     if arr:
         _arr_panel(axes[k], t, res, det.families["arr"]["threshold"])
-    _state_panels(det, axes[k + arr :], t, res, names)
+    if rule:
+        _rule_panel(axes[k + arr], t, res, rule)
+    _state_panels(det, axes[k + arr + bool(rule) :], t, res, names)
     if det.alarm is not None:
         for ax in axes:
             ax.axvline(det.alarm, color="C3", lw=0.8, ls="--")
@@ -44,6 +48,30 @@ def plot_detection(det, path=None):
 
     _save(fig, path)
     return None
+
+
+def _rule_thresholds(det, res) -> dict:
+    """{family: (statistic, threshold)} of a study's rule applied to the record."""
+    out = {}
+    for name, fam in det.families.items():
+        if f"statistic_{name}" not in res:
+            continue
+        if name == "energy":
+            out[name] = (fam["statistic"], fam["threshold"])
+        else:
+            out[name] = (fam["statistic"]["name"], fam["statistic"]["threshold"])
+    return out
+
+
+def _rule_panel(ax, t, res, rule: dict):
+    for i, (name, (stat, thr)) in enumerate(rule.items()):
+        y = res[f"statistic_{name}"] / thr
+        ax.plot(t, y, color=f"C{i}", lw=0.9, label=f"{name} ({stat}) / {thr:.3g}")
+    ax.axhline(1, color="k", lw=0.6, ls=":")
+    ax.set_yscale("symlog", linthresh=1.0)
+    ax.set_ylabel("score / threshold (symlog)")
+    ax.legend(loc="best", fontsize=7)
+    ax.set_title("the study's detection rule: running scores", fontsize=9, parse_math=False)
 
 
 def _arr_panel(ax, t, res, thr: dict):

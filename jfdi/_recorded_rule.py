@@ -1,0 +1,153 @@
+"""A study's detection rule on recorded data (``jfdi detect --study``): its ``detect``
+families, each with its statistic, threshold and healthy spreads as ``jfdi run`` resolves them,
+run over the replayed residuals by the study kernel's own loop part
+(:func:`jfdi._detect.families.run_family`), and its isolation decision (the joint patterns of
+a rule other than the paper's: :class:`jfdi._study.store.DetectRule`).
+
+It sits with :mod:`jfdi._detection` above the study stage, whose calibration it uses.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from ._errors import JfdiInputError
+
+
+@dataclasses.dataclass(frozen=True)
+class StudyRule:
+    """A resolved study's rule for recorded data.
+
+    - ``detect``: the families whose alarms count (those of the study's that run).
+    - ``settings``, ``thresholds``: per family of ``detect``, its :class:`FamilySettings`
+      (spreads resolved) and threshold (a given ``--threshold energy`` replaces the energy
+      family's when its statistic is ``max``: both are J).
+    - ``joint``: the families whose joint pattern isolates (``()``: the paper's isolation by
+      the state residuals); ``isolator``: that decision (``None`` with ``joint = ()``).
+    """
+
+    detect: tuple[str, ...]
+    settings: dict
+    thresholds: dict
+    joint: tuple[str, ...] = ()
+    isolator: object = None
+
+    @classmethod
+    def of(cls, study, model) -> StudyRule:
+        """The rule of a resolved ``study`` (thresholds and the spreads of its ``detect``
+        families given) on its ``model``."""
+        from ._simulate.families import available_families
+        from ._study.executors import study_isolator
+        from ._study.store import DetectRule
+
+        names = tuple(f for f in study.detect if f in available_families(model))
+        if not names:
+            raise JfdiInputError(
+                f"--study {study.source}: none of its detect families {list(study.detect)} "
+                f"runs on model {model.name!r}"
+            )
+        joint = DetectRule.of(study, model).joint
+        joint = () if joint == ("state",) else joint
+        return cls(
+            names,
+            {n: study.family(n) for n in names},
+            {
+                n: float(study.threshold if n == "energy" else study.family(n).threshold)
+                for n in names
+            },
+            joint,
+            study_isolator(model, study) if joint else None,
+        )
+
+    def with_energy(self, threshold: float) -> StudyRule:
+        """The rule with a given energy threshold (J), where its energy family is max|R_d|."""
+        f = self.settings.get("energy")
+        if f is None or f.statistic != "max":
+            return self
+        return dataclasses.replace(self, thresholds=self.thresholds | {"energy": threshold})
+
+    def to_json(self) -> dict:
+        """``calibration.families``: each family's statistic, threshold and spreads."""
+        return {
+            n: {
+                "statistic": f.statistic,
+                "threshold": self.thresholds[n],
+                "spread": None if f.spread is None else list(f.spread),
+            }
+            for n, f in self.settings.items()
+        }
+
+    def apply(self, families: dict, traj: dict, rec, window: int, stamp) -> tuple[dict, dict]:
+        """Each family's statistic over the record, entered in ``families``: the energy
+        family's alarm, score and threshold become its statistic's (the same for ``max``);
+        the state and ARR families, which also isolate, keep their per-residual max and
+        thresholds and gain a ``statistic`` entry.
+
+        - ``traj``: the replay's trajectories; ``window``: the restart period in samples.
+        - ``stamp``: the record's time of a time since its first sample (NaN: ``None``).
+
+        **Returns:** each family's running score (sample,) and its residuals' statistics
+        (component,)."""
+        from ._detect.families import family_detector, run_family
+
+        residuals = {"energy": traj.get("R_d"), "state": traj.get("r"), "arr": traj.get("arr")}
+        running, peaks = {}, {}
+        for name, f in self.settings.items():
+            values = residuals[name]
+            if values is None or name not in families:
+                continue
+            values = np.asarray(values, float).reshape(rec.n_samples, -1)
+            thr = self.thresholds[name]
+            spread = f.spread if f.spread is not None else (1.0,) * values.shape[1]
+            det = family_detector(name, f, thr, spread, rec.dt)
+            restart = 0 if name == "energy" else window
+            score, alarm, peak = (np.asarray(v) for v in run_family(det, values, rec.dt, restart))
+            running[name], peaks[name] = score, peak
+            entry = {
+                "name": f.statistic,
+                "alarm": stamp(float(alarm)),
+                "score": float(score[-1]),
+                "threshold": thr,
+            }
+            if name == "energy":
+                families[name] = {k: entry[k] for k in ("alarm", "score", "threshold")}
+                families[name]["statistic"] = f.statistic
+            else:
+                families[name]["statistic"] = entry
+        return running, peaks
+
+    def alarm(self, families: dict) -> float | None:
+        """The rule's alarm: the earliest of its families' statistic alarms."""
+        times = []
+        for f in self.detect:
+            entry = families.get(f, {})
+            times.append(
+                entry.get("alarm") if f == "energy" else entry.get("statistic", {}).get("alarm")
+            )
+        times = [t for t in times if t is not None]
+        return min(times) if times else None
+
+    def isolate(self, model, families: dict, r_max, iso, peaks: dict, arr_names):
+        """(pattern, class as a set or ``None``) by the joint decision, the study's
+        features: max|r_i| over the isolation thresholds (``"state"`` in :attr:`joint`), each
+        ARR's statistic over the ARR family's threshold, R_d's alarm. The pattern names the
+        residuals that crossed (a sensed model's ARRs, else the states), as without a study."""
+        values, thr, names = [], [], []
+        if "state" in self.joint:
+            values += list(np.asarray(r_max, float))
+            thr += list(np.asarray(iso, float))
+            names += list(model.state_names)
+        if "arr" in self.joint:
+            values += list(peaks["arr"])
+            thr += [self.thresholds["arr"]] * len(peaks["arr"])
+            names += list(arr_names)
+        if "energy" in self.joint:
+            values.append(float(families["energy"]["alarm"] is not None))
+            thr.append(0.5)
+            names.append("R_d")
+        cls = int(self.isolator.classify(np.asarray(values)[:, None], np.asarray(thr))[0])
+        crossed = {n for n, v, t in zip(names, values, thr, strict=True) if v > t}
+        order = arr_names if getattr(model, "detector_names", ()) else model.state_names
+        return tuple(n for n in order if n in crossed), self.isolator.class_set(cls)
