@@ -7,7 +7,9 @@ each with
   before residual families);
 - ``families, max``: every available family with the max statistic (what a default study
   runs);
-- ``families, mean/cusum``: energy max, state CUSUM, ARR moving mean (50 ms).
+- ``families, mean/cusum``: energy max, state CUSUM, ARR moving mean (50 ms);
+- ``families, arr directed`` (the sensed twin): every family max but the ARRs', ``directed``
+  at a damper fault b × 2 (the ARRs' sensitivities by forward differentiation in the loop).
 
 Each case: one chunk of ``--lanes`` scenarios, compile excluded, the minimum of ``--runs``
 warm runs (interleaved, so load drifts hit every case alike); the ratio to ``energy only``.
@@ -46,6 +48,9 @@ def _runners(study, model, lanes):
         "families, max": base,
         "families, mean/cusum": kernel.make_runner(cusum, model, 1.0, lanes),
     }
+    if getattr(model, "detector_names", ()):
+        directed = study.replace(arr=FamilySettings("directed", parameter="b", magnitude=1.0))
+        out["families, arr directed"] = kernel.make_runner(directed, model, 1.0, lanes)
     return out
 
 

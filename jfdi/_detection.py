@@ -20,7 +20,7 @@ import numpy as np
 
 from ._errors import JfdiInputError
 from ._io import atomic_write_bytes, atomic_write_text, writable_folder
-from ._recorded_rule import StudyRule
+from ._recorded_rule import StudyRule, model_arrs
 
 FAMILIES = ("energy", "state", "arr")
 REPLICATES = 16  # healthy calibration runs with noise (jfdi simulate's number)
@@ -131,11 +131,7 @@ def parse_thresholds(model, given) -> dict:
 
 def _arr_names(model) -> tuple[str, ...]:
     """A sensed model's ARR names (lane order); ``()`` without detectors."""
-    if not getattr(model, "detector_names", ()):
-        return ()
-    from ._bondgraph.arrs import derive_arrs
-
-    return derive_arrs(model).names
+    return model_arrs(model)
 
 
 def _study_thresholds(study, model, rec):
@@ -380,6 +376,8 @@ def _residual_frame(model, rec, traj, running=None):
         cols |= _state_columns(model, traj)
     for i, a in enumerate(_arr_names(model) if rec.sensed else ()):
         cols[f"arr_{a}"] = traj["arr"][:, i]
+    for i, a in enumerate(_arr_names(model) if "sensitivity" in traj else ()):
+        cols[f"sensitivity_arr_{a}"] = traj["sensitivity"][:, i]  # ∂arr/∂θ (directed)
     for family, values in (running or {}).items():
         cols[f"statistic_{family}"] = values
     return pd.DataFrame(cols)
@@ -562,6 +560,7 @@ def detect(
         window=int(round(settings["window"] / rec.dt)),
         form=settings["form"],
         bias_correction=settings["bias"],
+        families=() if rule is None else rule.loop_families(model, rec.dt),
     )
     summary, arr_max, traj = _replay_record(play, rec, detector, sigma)
     families = _families(model, rec, summary, traj, thr, iso, arr_max, arr_thr)

@@ -26,6 +26,7 @@ class StudyRule:
       family's when its statistic is ``max``: both are J).
     - ``joint``: the families whose joint pattern isolates (``()``: the paper's isolation by
       the state residuals); ``isolator``: that decision (``None`` with ``joint = ()``).
+    - ``nominal``: the model's parameters (a directed statistic's designed change).
     """
 
     detect: tuple[str, ...]
@@ -33,6 +34,7 @@ class StudyRule:
     thresholds: dict
     joint: tuple[str, ...] = ()
     isolator: object = None
+    nominal: dict = dataclasses.field(default_factory=dict)
 
     @classmethod
     def of(cls, study, model) -> StudyRule:
@@ -59,6 +61,7 @@ class StudyRule:
             },
             joint,
             study_isolator(model, study) if joint else None,
+            _nominal(model),
         )
 
     def with_energy(self, threshold: float) -> StudyRule:
@@ -78,6 +81,17 @@ class StudyRule:
             }
             for n, f in self.settings.items()
         }
+
+    def loop_families(self, model, dt: float) -> tuple:
+        """The rule's directed family as a loop part for the replay, which then records
+        the ARRs' sensitivities (``()`` without one)."""
+        from ._detect.families import family_detector
+
+        f = self.settings.get("arr")
+        if f is None or f.statistic != "directed":
+            return ()
+        spread = f.spread if f.spread is not None else (1.0,) * len(model_arrs(model))
+        return (family_detector("arr", f, np.inf, spread, dt, nominal=_nominal(model)),)
 
     def apply(self, families: dict, traj: dict, rec, window: int, stamp) -> tuple[dict, dict]:
         """Each family's statistic over the record, entered in ``families``: the energy
@@ -101,9 +115,11 @@ class StudyRule:
             values = np.asarray(values, float).reshape(rec.n_samples, -1)
             thr = self.thresholds[name]
             spread = f.spread if f.spread is not None else (1.0,) * values.shape[1]
-            det = family_detector(name, f, thr, spread, rec.dt)
+            det = family_detector(name, f, thr, spread, rec.dt, nominal=self.nominal)
             restart = 0 if name == "energy" else window
-            score, alarm, peak = (np.asarray(v) for v in run_family(det, values, rec.dt, restart))
+            regs = traj["sensitivity"] if det.design is not None else None
+            out = run_family(det, values, rec.dt, restart, regs)
+            score, alarm, peak = (np.asarray(v) for v in out)
             running[name], peaks[name] = score, peak
             entry = {
                 "name": f.statistic,
@@ -151,3 +167,16 @@ class StudyRule:
         crossed = {n for n, v, t in zip(names, values, thr, strict=True) if v > t}
         order = arr_names if getattr(model, "detector_names", ()) else model.state_names
         return tuple(n for n in order if n in crossed), self.isolator.class_set(cls)
+
+
+def _nominal(model) -> dict:
+    return {k: float(v) for k, v in model.params.items()}
+
+
+def model_arrs(model) -> tuple[str, ...]:
+    """A sensed model's ARR names (``()`` without detectors)."""
+    if not getattr(model, "detector_names", ()):
+        return ()
+    from ._bondgraph.arrs import derive_arrs
+
+    return derive_arrs(model).names

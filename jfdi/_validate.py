@@ -332,18 +332,25 @@ def any_fault_spec(v: Any) -> tuple[str, str, float, float, float | None]:
 
 # -- residual statistics ---------------------------------------------------------------------
 
-STATISTICS = ("max", "mean", "cusum")
+STATISTICS = ("max", "mean", "cusum", "directed")
 DEFAULT_DRIFT = 0.5
+DIRECTED_FAMILIES = ("arr",)  # the families whose residuals' sensitivities "directed" reads
 
 
-def statistic_settings(where: Where, table: dict, dt: float, t_end: float) -> dict:
+def statistic_settings(
+    where: Where, table: dict, dt: float, t_end: float, family: str | None = None
+) -> dict:
     """The statistic keys of a ``[detector.FAMILY]`` table (``where`` names file and section;
     its other keys are the caller's): ``statistic``, one of :data:`STATISTICS` (default
     ``"max"``); ``window`` (s), the moving mean's, required by ``"mean"``: > 0, at least one
     sample ``dt`` and at most ``t_end``; ``drift``, CUSUM's allowance per sample in units of
-    the healthy spread, ≥ 0 (default :data:`DEFAULT_DRIFT`). Returns ``{"statistic",
-    "window", "drift"}`` (``window`` ``None`` where not given)."""
+    the healthy spread, ≥ 0 (default :data:`DEFAULT_DRIFT`); ``"directed"`` (the ARR family
+    only: ``family``) needs ``parameter`` (a name) and ``magnitude`` (the designed fault's
+    relative size, θ·(1 + magnitude): finite, ≠ 0, > −1), which no other statistic takes.
+    Returns ``{"statistic", "window", "drift", "parameter", "magnitude"}`` (``None`` where
+    not given)."""
     stat = where.check("statistic", table.get("statistic", "max"), choice, STATISTICS)
+    designed = _designed_fault(where, table, stat, family)
     window = table.get("window")
     if window is not None:
         window = where.check("window", window, positive)
@@ -354,7 +361,30 @@ def statistic_settings(where: Where, table: dict, dt: float, t_end: float) -> di
     elif stat == "mean":
         raise where.error(None, "missing 'window' (the moving mean's, in seconds)")
     drift = where.check("drift", table.get("drift", DEFAULT_DRIFT), number, low=0)
-    return {"statistic": stat, "window": window, "drift": drift}
+    return {"statistic": stat, "window": window, "drift": drift, **designed}
+
+
+def _designed_fault(where: Where, table: dict, stat: str, family: str | None) -> dict:
+    """``parameter`` and ``magnitude`` of a ``"directed"`` statistic (else both absent)."""
+    given = [k for k in ("parameter", "magnitude") if table.get(k) is not None]
+    if stat != "directed":
+        if given:
+            raise where.error(given[0], 'is only for statistic = "directed"')
+        return {"parameter": None, "magnitude": None}
+    if family is not None and family not in DIRECTED_FAMILIES:
+        raise where.error(
+            "statistic", f'"directed" is for the {", ".join(DIRECTED_FAMILIES)} family only'
+        )
+    for k in ("parameter", "magnitude"):
+        if k not in given:
+            raise where.error(
+                None, f"missing {k!r} (the fault a directed statistic is designed for)"
+            )
+    parameter = where.check("parameter", table["parameter"], name)
+    magnitude = where.check("magnitude", table["magnitude"], number, low=-1.0)
+    if magnitude in (0.0, -1.0):
+        raise where.error("magnitude", f"must be > -1 and not 0 {_got(magnitude)}")
+    return {"parameter": parameter, "magnitude": magnitude}
 
 
 # -- where a value comes from ---------------------------------------------------------------------

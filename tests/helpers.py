@@ -468,3 +468,24 @@ def check_summary_against_table(summary, df):
     assert summary["healthy"] == ref["healthy"] and summary["faulty"] == ref["faulty"]
     assert summary["scenarios"] == len(df)
     assert summary["failed"] == int((df["status"] != "ok").sum())
+
+
+def friction_rig_detect(folder, study: str, seed: int):
+    """A noisy friction-rig log (friction 1 → 10 at 10 s, σ = 0.01) at ``folder/rig.csv``
+    and ``jfdi.detect`` on it with built-in ``study``'s rule (64 calibration runs), outputs in
+    ``folder/out``: (detection, the CSV path)."""
+    import jfdi
+
+    run = jfdi.run_single(
+        jfdi.load_model("friction_rig"),
+        [jfdi.FaultSpec("friction", 10.0, 10.0)],
+        t_end=20.0,
+        dt=0.01,
+        noise=0.01,
+        seed=seed,
+    )
+    path = folder / "rig.csv"
+    run.to_csv(path)
+    rule = jfdi.load_study(study).replace(calibration=64)
+    det = jfdi.detect("friction_rig", path, study=rule, out=folder / "out", identify=False)
+    return det, path

@@ -135,17 +135,65 @@ def _settings(table, dt=0.001, t_end=10.0):
     return V.statistic_settings(V.Where("s.toml", "[detector.energy]"), table, dt, t_end)
 
 
+NO_DESIGN = {"parameter": None, "magnitude": None}
+
+
 def test_settings_defaults_and_values():
-    assert _settings({}) == {"statistic": "max", "window": None, "drift": V.DEFAULT_DRIFT}
+    want = {"statistic": "max", "window": None, "drift": V.DEFAULT_DRIFT, **NO_DESIGN}
+    assert _settings({}) == want
     got = _settings({"statistic": "cusum", "drift": 0, "window": 1})
-    assert got == {"statistic": "cusum", "window": 1.0, "drift": 0.0}
+    assert got == {"statistic": "cusum", "window": 1.0, "drift": 0.0, **NO_DESIGN}
     assert _settings({"statistic": "mean", "window": 0.001})["window"] == 0.001
+    where = V.Where("s.toml", "[detector.arr]")
+    table = {"statistic": "directed", "parameter": "b", "magnitude": -0.5}
+    got = V.statistic_settings(where, table, 0.001, 10.0, "arr")
+    assert (got["parameter"], got["magnitude"]) == ("b", -0.5)
+
+
+@pytest.mark.parametrize(
+    "family, table, message",
+    [
+        ("state", {"statistic": "directed"}, 'statistic: "directed" is for the arr family only'),
+        ("arr", {"statistic": "directed", "parameter": "b"}, "missing 'magnitude'"),
+        ("arr", {"statistic": "directed", "magnitude": 1.0}, "missing 'parameter'"),
+        (
+            "arr",
+            {"statistic": "cusum", "magnitude": 1.0},
+            'magnitude: is only for statistic = "directed"',
+        ),
+        (
+            "arr",
+            {"statistic": "directed", "parameter": "b", "magnitude": 0},
+            "must be > -1 and not 0",
+        ),
+        (
+            "arr",
+            {"statistic": "directed", "parameter": "b", "magnitude": -1},
+            "must be > -1 and not 0",
+        ),
+        (
+            "arr",
+            {"statistic": "directed", "parameter": "b", "magnitude": True},
+            "magnitude: must be a finite number (got True)",
+        ),
+        ("arr", {"statistic": "directed", "parameter": "1b", "magnitude": 1.0}, "parameter: "),
+    ],
+)
+def test_directed_settings_errors(family, table, message):
+    with pytest.raises(JfdiInputError) as e:
+        V.statistic_settings(V.Where("s.toml", f"[detector.{family}]"), table, 0.001, 10.0, family)
+    text = str(e.value)
+    assert "\n" not in text and text.startswith(f"s.toml: [detector.{family}] ")
+    assert message in text
 
 
 @pytest.mark.parametrize(
     "table, message",
     [
-        ({"statistic": "median"}, "statistic: must be one of max, mean, cusum (got 'median')"),
+        (
+            {"statistic": "median"},
+            "statistic: must be one of max, mean, cusum, directed (got 'median')",
+        ),
         ({"statistic": "mean"}, "missing 'window'"),
         ({"statistic": "mean", "window": 0}, "window: must be positive (got 0)"),
         ({"window": 0.0005}, "window: must be at least one sample, dt = 0.001 (got 0.0005)"),

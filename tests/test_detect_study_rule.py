@@ -9,9 +9,12 @@ max|R_d| alarm without a study (the same rule).
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pandas as pd
 import pytest
+from helpers import friction_rig_detect
 from test_detect_recorded import STUDY  # the paper rule with given thresholds
 
 import jfdi
@@ -43,18 +46,7 @@ def rig(tmp_path_factory):
     """A noisy friction-rig record (friction 1 → 10 at 10 s, σ = 0.01) and detect's result
     with the friction_rig study's rule (a smaller calibration)."""
     d = tmp_path_factory.mktemp("rule")
-    run = jfdi.run_single(
-        jfdi.load_model("friction_rig"),
-        [jfdi.FaultSpec("friction", 10.0, 10.0)],
-        t_end=20.0,
-        dt=0.01,
-        noise=0.01,
-        seed=3,
-    )
-    path = d / "rig.csv"
-    run.to_csv(path)
-    study = jfdi.load_study("friction_rig").replace(calibration=64)
-    det = jfdi.detect("friction_rig", path, study=study, out=d / "out", identify=False)
+    det, _ = friction_rig_detect(d, "friction_rig", seed=3)
     return det, d / "out"
 
 
@@ -112,28 +104,22 @@ def test_paper_rule_is_max_rd(tmp_path):
     assert high.families["energy"]["threshold"] == 1e6 and not high.detected
 
 
-def test_cli_prints_the_rule(rig, capsys):
-    """``jfdi detect --study`` names the rule's family, statistic and alarm."""
+def test_cli_prints_the_rule(tmp_path, capsys, monkeypatch):
+    """``jfdi detect --study`` names the rule's family, statistic and alarm (identification,
+    tested elsewhere, skipped)."""
+    from jfdi import _detection
     from jfdi._cli import main
 
-    det, out = rig
-    study = out.parent / "rule.toml"
-    study.write_text(jfdi.load_study("friction_rig").replace(calibration=64).to_toml())
-    csv = out.parent / "rig.csv"
-    assert (
-        main(
-            [
-                "detect",
-                "friction_rig",
-                str(csv),
-                "--out",
-                str(out.parent / "cli"),
-                "--study",
-                str(study),
-            ]
-        )
-        == 0
+    monkeypatch.setattr(_detection, "_identification", lambda *a: ({}, {"skipped": "test"}, None))
+
+    run = jfdi.run_single(
+        jfdi.load_model("dc_motor"), [jfdi.FaultSpec("b", 1.0, 3.5)], t_end=6.0, dt=1e-3, seed=2
     )
+    run.to_csv(tmp_path / "m.csv")
+    (tmp_path / "s.toml").write_text(STUDY)
+    args = ["detect", "dc_motor", str(tmp_path / "m.csv"), "--out", str(tmp_path / "o")]
+    assert main([*args, "--study", str(tmp_path / "s.toml")]) == 0
+    det = json.loads((tmp_path / "o" / "detection.json").read_text())
     text = capsys.readouterr().out
-    line = next(x for x in text.splitlines() if x.startswith("study rule, arr family (cusum)"))
-    assert f"alarm at t = {det.alarm:.6g} s" in line
+    line = next(x for x in text.splitlines() if x.startswith("study rule, energy family (max)"))
+    assert "threshold 0.1;" in line and f"alarm at t = {det['alarm']:.6g} s" in line

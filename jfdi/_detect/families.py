@@ -22,6 +22,14 @@ normalisation makes one family's components comparable (a current and a speed re
 one threshold per family meets a false-alarm target. Every component also accumulates Σ of
 its stream squared: the calibration's measure of the healthy spread (the same compiled loop
 calibrates and runs a study).
+
+``directed`` (the ARR family) is designed for one fault, a parameter θ changed by δ =
+θ·magnitude: with the increment's sensitivity Δs_k = ∂Δr_k/∂θ (the ARR evaluated on fused
+readings, :mod:`jfdi._residuals.sensitivity`), the fault adds −δ·Δs_k to an increment of
+healthy spread σ (the residual holds the nominal θ on data that obey θ + δ: to first order
+r(θ) = r(θ + δ) − δ·s = −δ·s), and the stream is the log-likelihood ratio of that change,
+ℓ_k = u_k·y_k − u_k²/2 with y_k = Δr_k/σ and u_k = −δ·Δs_k/σ (white Gaussian increments),
+reduced by a one-sided CUSUM (:class:`~jfdi._detect.statistics.Directed`).
 """
 
 from __future__ import annotations
@@ -47,13 +55,16 @@ class FamilySettings:
     (s, the moving mean's), ``drift`` (CUSUM's, in healthy spreads per sample) and
     ``threshold`` (``"auto"``: calibrated; the energy family's is ``[detector] threshold``)
     and ``spread`` (each residual's healthy spread s_i; ``None``: measured by the
-    calibration)."""
+    calibration); ``"directed"``: the fault it is designed for, ``parameter`` with the
+    relative size ``magnitude``."""
 
     statistic: str = "max"
     window: float | None = None
     drift: float = DEFAULT_DRIFT
     threshold: float | str = "auto"
     spread: tuple[float, ...] | None = None
+    parameter: str | None = None
+    magnitude: float | None = None
 
     def __post_init__(self):
         if self.statistic not in STATISTICS:
@@ -70,8 +81,13 @@ class FamilySettings:
 
     def units(self, family: str) -> str:
         """What the family's score and threshold measure (summary text)."""
-        what = {"max": "max |{r}|", "mean": "max |moving mean of Δ{r}|", "cusum": "CUSUM of Δ{r}"}
         r = {"energy": "R_d", "state": "r_i", "arr": "ARR_i"}[family]
+        if self.statistic == "directed":
+            return (
+                f"CUSUM of the log-likelihood ratio of {self.parameter} × "
+                f"(1 + {self.magnitude:g}) in Δ{r} (nats)"
+            )
+        what = {"max": "max |{r}|", "mean": "max |moving mean of Δ{r}|", "cusum": "CUSUM of Δ{r}"}
         text = what[self.statistic].format(r=r if not self.normalised(family) else f"{r}/s")
         return text + (" (J)" if not self.normalised(family) else " (s: healthy spread)")
 
@@ -83,6 +99,7 @@ class FamilyState(eqx.Module):
     stats: list
     sumsq: list
     prev: list
+    prev_reg: list = dataclasses.field(default_factory=list)  # directed: Δs's previous s
 
 
 class FamilyMonitor(eqx.Module):
@@ -93,6 +110,7 @@ class FamilyMonitor(eqx.Module):
     - ``increments``: the stream is Δr (else r); ``restart``, ``lag``: the residuals restart
       every ``restart`` samples (0: never), and the sample ``lag`` after a restart sample is
       the first of the new integral (0 for the state residuals, 1 for the ARRs).
+    - ``design``: ``directed``'s designed change δ (``None``: another statistic).
     """
 
     name: str = eqx.field(static=True)
@@ -101,28 +119,38 @@ class FamilyMonitor(eqx.Module):
     increments: bool = eqx.field(static=True, default=False)
     restart: int = eqx.field(static=True, default=0)
     lag: int = eqx.field(static=True, default=0)
+    design: Float[Array, ""] | None = None
 
     def init(self, batch, dtype) -> FamilyState:
         zeros = jnp.zeros(batch, dtype)
         n = len(self.stats)
-        return FamilyState([s.init(batch, dtype) for s in self.stats], [zeros] * n, [zeros] * n)
+        reg = [zeros] * n if self.design is not None else []
+        return FamilyState(
+            [s.init(batch, dtype) for s in self.stats], [zeros] * n, [zeros] * n, reg
+        )
 
-    def step(self, state: FamilyState, values: list, k) -> FamilyState:
-        """``state`` with sample ``k`` of the components' residuals ``values`` (lanes)."""
-        prev = state.prev
-        if self.increments:
-            if self.restart:
-                fresh = ((k - self.lag) % self.restart == 0) & (k >= self.lag)
-                prev = [jnp.where(fresh, 0.0, p) for p in prev]
-            stream = [v - p for v, p in zip(values, prev, strict=True)]
-        else:
-            stream = list(values)
-        stats = [
-            st.step(s, v / sc, k)
-            for st, s, v, sc in zip(self.stats, state.stats, stream, self.scale, strict=True)
-        ]
+    def _increments(self, values: list, prev: list, k) -> list:
+        """Δ of each component from its previous value (from zero after a restart)."""
+        if self.restart:
+            fresh = ((k - self.lag) % self.restart == 0) & (k >= self.lag)
+            prev = [jnp.where(fresh, 0.0, p) for p in prev]
+        return [v - p for v, p in zip(values, prev, strict=True)]
+
+    def step(self, state: FamilyState, values: list, k, regressors=None) -> FamilyState:
+        """``state`` with sample ``k`` of the components' residuals ``values`` (lanes) and,
+        for ``directed``, their sensitivities ``regressors`` to the designed parameter."""
+        stream = self._increments(values, state.prev, k) if self.increments else list(values)
+        y = [v / sc for v, sc in zip(stream, self.scale, strict=True)]
+        prev_reg = state.prev_reg
+        if self.design is not None:
+            ds = self._increments(regressors, state.prev_reg, k)
+            u = [-self.design * d / sc for d, sc in zip(ds, self.scale, strict=True)]
+            y = [ui * yi - 0.5 * ui * ui for ui, yi in zip(u, y, strict=True)]
+            prev_reg = list(regressors)
+        stats = [st.step(s, v, k) for st, s, v in zip(self.stats, state.stats, y, strict=True)]
         sumsq = [q + v * v for q, v in zip(state.sumsq, stream, strict=True)]
-        return FamilyState(stats, sumsq, list(values) if self.increments else state.prev)
+        prev = list(values) if self.increments else state.prev
+        return FamilyState(stats, sumsq, prev, prev_reg)
 
     def peaks(self, state: FamilyState) -> list:
         """Each component's statistic (its score)."""
@@ -146,7 +174,8 @@ class FamilyDetector(eqx.Module):
     - ``name``: ``"energy"``, ``"state"`` or ``"arr"``; ``statistic``, ``window`` (samples).
     - ``threshold``: the family's (``inf``: no alarm, as while calibrating).
     - ``scale``: each component's healthy spread (ones where not normalised).
-    - ``drift``: CUSUM's drift.
+    - ``drift``: CUSUM's drift; ``design``: ``directed``'s designed change δ of
+      ``parameter`` (``None`` for the other statistics).
     """
 
     name: str = eqx.field(static=True)
@@ -155,12 +184,16 @@ class FamilyDetector(eqx.Module):
     threshold: Float[Array, ""]
     scale: Float[Array, " component"]
     drift: Float[Array, ""]
+    design: Float[Array, ""] | None = None
+    parameter: str | None = eqx.field(static=True, default=None)
 
     def __check_init__(self):
         if self.name not in FAMILIES:
             raise ValueError(f"unknown residual family {self.name!r}")
         if self.statistic not in STATISTICS:
             raise ValueError(f"unknown statistic {self.statistic!r}")
+        if (self.statistic == "directed") != (self.design is not None):
+            raise ValueError("a directed statistic, and only it, has a designed change")
 
     def monitor(self, dt: float, dtype, restart: int = 0) -> FamilyMonitor:
         """The loop part: one statistic per component at the family's threshold (``dt``:
@@ -182,16 +215,30 @@ class FamilyDetector(eqx.Module):
         scale = [jnp.asarray(self.scale[i], dtype) for i in range(n)]
         restart = 0 if self.name == "energy" else restart
         lag = 1 if self.name == "arr" else 0
-        return FamilyMonitor(self.name, stats, scale, self.statistic != "max", restart, lag)
+        design = None if self.design is None else jnp.asarray(self.design, dtype)
+        increments = self.statistic != "max"
+        return FamilyMonitor(self.name, stats, scale, increments, restart, lag, design)
 
 
 def family_detector(
-    name: str, settings: FamilySettings, threshold, scale, dt: float, dtype="float64"
+    name: str,
+    settings: FamilySettings,
+    threshold,
+    scale,
+    dt: float,
+    dtype="float64",
+    nominal: dict | None = None,
 ) -> FamilyDetector:
     """The :class:`FamilyDetector` of ``settings`` with ``threshold`` (``inf`` while
-    calibrating) and component spreads ``scale`` (a sequence; ones where not normalised)."""
+    calibrating) and component spreads ``scale`` (a sequence; ones where not normalised);
+    ``nominal``: the model's parameters (``directed``: δ = θ·magnitude)."""
     window = max(1, int(round(settings.window / dt))) if settings.statistic == "mean" else 0
     scale = jnp.asarray(scale, dtype) if settings.normalised(name) else jnp.ones(len(scale), dtype)
+    design = None
+    if settings.statistic == "directed":
+        if nominal is None or settings.parameter not in nominal:
+            raise ValueError(f"a directed statistic needs the nominal {settings.parameter!r}")
+        design = jnp.asarray(nominal[settings.parameter], dtype) * settings.magnitude
     return FamilyDetector(
         name,
         settings.statistic,
@@ -199,6 +246,8 @@ def family_detector(
         jnp.asarray(threshold, dtype),
         scale,
         jnp.asarray(settings.drift, dtype),
+        design,
+        settings.parameter if design is not None else None,
     )
 
 
@@ -213,7 +262,7 @@ class FamilySummary(eqx.Module):
     sumsq: Float[Array, " component *batch"]
 
 
-def run_family(detector: FamilyDetector, values, dt: float, restart: int = 0):
+def run_family(detector: FamilyDetector, values, dt: float, restart: int = 0, regressors=None):
     """``(running score, alarm)`` of a family over a whole record: the loop's
     :class:`FamilyMonitor` fed sample by sample from k = 0 (``jfdi detect`` on recorded
     residuals; the same rule as the study kernel's, restarts and increments included).
@@ -221,6 +270,7 @@ def run_family(detector: FamilyDetector, values, dt: float, restart: int = 0):
     - ``detector``: the family's settings, threshold and spreads (:func:`family_detector`).
     - ``values``: the family's residuals, (sample, component).
     - ``dt``: the sample period (s); ``restart``: the residuals' restart period in samples.
+    - ``regressors``: ``directed``'s sensitivities ∂r/∂θ, (sample, component).
 
     **Returns:** the family's score after each sample (sample,), its alarm (s, NaN: none)
     and each component's statistic (component,).
@@ -229,13 +279,17 @@ def run_family(detector: FamilyDetector, values, dt: float, restart: int = 0):
     dtype = values.dtype
     monitor = detector.monitor(dt, dtype, restart)
 
+    if (regressors is None) != (detector.design is None):
+        raise ValueError("a directed statistic, and only it, reads regressors")
+    regs = values if regressors is None else jnp.asarray(regressors, dtype)
+
     def body(state, item):
-        k, v = item
-        state = monitor.step(state, list(v), k)
+        k, v, s = item
+        state = monitor.step(state, list(v), k, None if regressors is None else list(s))
         return state, monitor.score(state, (), dtype)
 
     ks = jnp.arange(values.shape[0], dtype=jnp.int32)
-    final, running = jax.lax.scan(body, monitor.init((), dtype), (ks, values))
+    final, running = jax.lax.scan(body, monitor.init((), dtype), (ks, values, regs))
     peaks = monitor.peaks(final)
     peaks = jnp.stack(peaks) if peaks else jnp.zeros((0,), dtype)
     return running, monitor.alarm(final, (), dtype), peaks

@@ -7,7 +7,11 @@ they can run inside the time loop:
   window in samples; defined from k = w − 1, the first full window), score max_k |m_k|;
 - ``"cusum"``: the two-sided CUSUM of r/s (s: the healthy spread, from calibration),
   g⁺_k = max(0, g⁺_{k−1} + r_k/s − drift), g⁻_k = max(0, g⁻_{k−1} − r_k/s − drift),
-  g^±_{−1} = 0; score max_k max(g⁺_k, g⁻_k).
+  g^±_{−1} = 0; score max_k max(g⁺_k, g⁻_k);
+- ``"directed"``: the one-sided CUSUM of a log-likelihood ratio stream ℓ_k (Lorden's rule:
+  the optimal detector of a known change at an unknown time), S_k = max(0, S_{k−1} + ℓ_k),
+  S_{−1} = 0; score max_k S_k. Its stream is the family's (:mod:`jfdi._detect.families`:
+  the designed fault's expected increment against the residual's).
 
 Each is a Module with ``init(batch, dtype)``, ``step(state, r, k)`` (sample ``k`` of the
 stream, at time k·dt, fed in order from k = 0) and ``value(state)`` (the running score); the
@@ -156,6 +160,23 @@ class Cusum(AbstractStatistic):
         return CusumState(self._reduce(state.base, jnp.maximum(up, down), k), up, down)
 
 
+class DirectedState(eqx.Module):
+    base: StatisticState
+    sum: Float[Array, " *batch"]  # S
+
+
+class Directed(AbstractStatistic):
+    """``"directed"``: the one-sided CUSUM of a log-likelihood ratio stream (module
+    docstring)."""
+
+    def init(self, batch, dtype) -> DirectedState:
+        return DirectedState(self._start(batch, dtype), jnp.zeros(batch, dtype))
+
+    def step(self, state: DirectedState, r, k) -> DirectedState:
+        s = jnp.maximum(0.0, state.sum + r)
+        return DirectedState(self._reduce(state.base, s, k), s)
+
+
 def make_statistic(
     name: str, threshold, dt: float, *, window=None, scale=1.0, drift=0.0, dtype="float64"
 ) -> AbstractStatistic:
@@ -175,6 +196,8 @@ def make_statistic(
         return MovingMean(thr, dt_, max(1, int(round(window / dt))))
     if name == "cusum":
         return Cusum(thr, dt_, jnp.asarray(scale, dtype), jnp.asarray(drift, dtype))
+    if name == "directed":
+        return Directed(thr, dt_)
     raise ValueError(f"unknown statistic {name!r} (one of {', '.join(STATISTICS)})")
 
 

@@ -167,6 +167,10 @@ class RecordedInputs(AbstractPortHamiltonian):
         return self.base.detector_derivative
 
     @property
+    def detector_vars(self) -> tuple[int, ...]:
+        return self.base.detector_vars
+
+    @property
     def state_detectors(self) -> tuple:
         return self.base.state_detectors
 

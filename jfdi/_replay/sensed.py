@@ -55,36 +55,41 @@ def _replay(model, scenario, r, u, config: SimConfig, detector: Detector):
     energy0 = None if parts.energy is None else parts.energy.init(sample0)
     iso0 = None if parts.isolation is None else parts.isolation.init(sample0)
     arr0 = parts.arr.init(sample0)
+    sens = parts.sensitivity  # a directed statistic's ∂ARR/∂θ (None: not asked)
+    sens0 = None if sens is None else sens.init(sample0)
     if parts.states:
         mon0 = parts.monitor.init(x0, (), dtype)
     else:
         mon0 = parts.monitor.init(r0, (), dtype, residuals=0)
 
-    def reduce(x, energy, iso, mon, rk, arr, sample):
+    def reduce(x, energy, iso, mon, rk, arr, sample, s):
         state = LoopState(None, [], x, energy, iso, mon, rk, arr)
         mon = parts.monitor.step(mon, sample.t, *parts.values(state))
         state = LoopState(None, [], x, energy, iso, mon, rk, arr)
         out = _record(parts, _RECORD, x, sample, state)
         out["score"] = mon.score
         out["r_max"] = jnp.stack(mon.r_max) if mon.r_max else jnp.zeros((0,), dtype)
+        if sens is not None:
+            out["sensitivity"] = jnp.stack(sens.value(s))
         return mon, out
 
-    mon0, first = reduce(x0, energy0, iso0, mon0, r0, arr0, sample0)
+    mon0, first = reduce(x0, energy0, iso0, mon0, r0, arr0, sample0, sens0)
 
     def body(c, inp):
         k, rk, uk = inp
-        x_prev, energy, iso, arr, mon = c
+        x_prev, energy, iso, arr, mon, s = c
         x, y, uk, rk, udk = _observe(model, parts, k, rk, uk)
         sample = parts.sample(k, x, y, uk, x_prev, rk, udk)
         energy = None if energy is None else parts.energy.step(energy, sample, k)
         iso = None if iso is None else parts.isolation.step(iso, sample, k)
         arr = parts.arr.step(arr, sample, k)
-        mon, out = reduce(x, energy, iso, mon, rk, arr, sample)
-        return (x, energy, iso, arr, mon), out
+        s = None if sens is None else sens.step(s, sample, k)
+        mon, out = reduce(x, energy, iso, mon, rk, arr, sample, s)
+        return (x, energy, iso, arr, mon, s), out
 
     ks = jnp.arange(1, r.shape[1], dtype=jnp.int32)
-    c0 = (x0, energy0, iso0, arr0, mon0)
-    (_, energy, _, arr, mon), recs = jax.lax.scan(body, c0, (ks, r[:, 1:].T, u[:, 1:].T))
+    c0 = (x0, energy0, iso0, arr0, mon0, sens0)
+    (_, energy, _, arr, mon, _), recs = jax.lax.scan(body, c0, (ks, r[:, 1:].T, u[:, 1:].T))
     traj = jax.tree.map(lambda a, b: jnp.concatenate([a[None], b]), first, recs)
     nan = jnp.full((), jnp.nan, dtype)
     r_max = jnp.stack(mon.r_max) if mon.r_max else jnp.full((model.n_states,), jnp.nan, dtype)

@@ -325,6 +325,11 @@ def _family(df, study, family: str) -> dict:
         "statistic": settings.statistic,
         "window": settings.window,
         "drift": settings.drift,
+        **(
+            {"parameter": settings.parameter, "magnitude": settings.magnitude}
+            if settings.parameter
+            else {}
+        ),
         "score": settings.units(family),
         "threshold": family_threshold(study, family),
         "healthy": int((c.ok & ~c.faulty).sum()),

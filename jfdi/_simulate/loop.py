@@ -37,6 +37,7 @@ from .._plant.rk4 import RK4Plant
 from .._residuals.arr import ArrResidual, ArrState, arr_family
 from .._residuals.energy import EnergyResidual, EnergyState, noise_bias_weights
 from .._residuals.protocol import AbstractResidual, Sample, nominal_sample
+from .._residuals.sensitivity import ArrSensitivity, SensitivityState, arr_sensitivity
 from .._residuals.state import MeasuredResidual, MeasuredState, ParallelResidual, ParallelState
 from .._scenario.faults import DRIFT, ChannelFaults, Scenario
 from .config import Detector, SimConfig
@@ -91,6 +92,7 @@ class LoopState(eqx.Module):
     arr: ArrState | None  # the ARR family's (None: no ARRs)
     held: list | None = None  # sensor faults: each channel's value at its stuck onset
     families: tuple = ()  # each family's FamilyState (the detector's families; else none)
+    sensitivity: SensitivityState | None = None  # a directed statistic's (else none)
 
 
 class Pipeline(eqx.Module):
@@ -107,6 +109,7 @@ class Pipeline(eqx.Module):
     dt: Float[Array, ""]
     batch: tuple = eqx.field(static=True)
     families: tuple = ()  # a FamilyMonitor per family of the detector's
+    sensitivity: ArrSensitivity | None = None  # ∂ARR/∂θ for a directed statistic (else none)
 
     def family_values(self, c: LoopState) -> list:
         """Each family's component residuals (lanes) of the carried state."""
@@ -118,8 +121,10 @@ class Pipeline(eqx.Module):
     def families_step(self, c: LoopState, k) -> tuple:
         """The families' states with sample ``k`` (the carried values) reduced."""
         vals = self.family_values(c)
+        reg = None if self.sensitivity is None else self.sensitivity.value(c.sensitivity)
         return tuple(
-            f.step(s, v, k) for f, s, v in zip(self.families, c.families, vals, strict=True)
+            f.step(s, v, k, reg if f.design is not None else None)
+            for f, s, v in zip(self.families, c.families, vals, strict=True)
         )
 
     @property
@@ -223,6 +228,10 @@ def _pipeline(model, scenario: Scenario, config: SimConfig, detector: Detector):
         jnp.asarray(detector.threshold, dtype), jnp.asarray(detector.grid, dtype).reshape(-1)
     )
     arr = arr_family(model, nominal, dt, batch, detector.window, corrected) if sensed else None
+    sensitivity = None
+    directed = [f for f in detector.families if f.design is not None]
+    if directed and arr is not None:
+        sensitivity = arr_sensitivity(model, arr, directed[0].parameter, sig_d, dt)
     parts = Pipeline(
         integrator,
         sensors,
@@ -235,6 +244,7 @@ def _pipeline(model, scenario: Scenario, config: SimConfig, detector: Detector):
         dt,
         batch,
         _family_monitors(model, detector, config, families, arr),
+        sensitivity,
     )
     return parts, x0
 
@@ -320,8 +330,11 @@ def _iteration(parts: Pipeline, names: tuple, c: LoopState, k, per_step):
     isolation = None if parts.isolation is None else parts.isolation.step(c.isolation, sample, k)
     fams = parts.families_step(c, k - 1) if parts.families else ()
     arr = None if parts.arr is None else parts.arr.step(c.arr, sample, k)
+    sens = c.sensitivity
+    if parts.sensitivity is not None:
+        sens = parts.sensitivity.step(c.sensitivity, sample, k)
     state = LoopState(
-        plant_state, noise, x_meas, energy, isolation, monitor, readings, arr, held, fams
+        plant_state, noise, x_meas, energy, isolation, monitor, readings, arr, held, fams, sens
     )
     return state, (_record(parts, names, x, sample, state) if names else None)
 
@@ -465,7 +478,10 @@ def simulate(
         monitor0 = parts.monitor.init(rd0, parts.batch, parts.dt.dtype, residuals=0)
     arr0 = None if parts.arr is None else parts.arr.init(sample0)
     fams0 = tuple(f.init(parts.batch, parts.dt.dtype) for f in parts.families)
-    c0 = LoopState(plant0, noise1, xm0, energy0, isolation0, monitor0, rd0, arr0, held0, fams0)
+    sens0 = None if parts.sensitivity is None else parts.sensitivity.init(sample0)
+    c0 = LoopState(
+        plant0, noise1, xm0, energy0, isolation0, monitor0, rd0, arr0, held0, fams0, sens0
+    )
     ks = jnp.arange(1, config.n_steps + 1, dtype=jnp.int32)
     c, recs = jax.lax.scan(lambda c, inp: _iteration(parts, names, c, *inp), c0, (ks, per_step))
     last = c.monitor  # the last sample is reduced after the loop

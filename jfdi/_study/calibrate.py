@@ -84,12 +84,12 @@ def _spreads(study: Study, model, cat, names) -> dict:
 
 def _family_scores(study, model, size, cat, runner, names, spreads) -> dict:
     """Each family's healthy scores in its threshold's units: the max and moving mean are
-    normalised afterwards (they scale with the residual), a normalised CUSUM needs a second
-    pass with the spreads in the loop."""
+    normalised afterwards (they scale with the residual), a normalised CUSUM (and a directed
+    statistic) needs a second pass with the spreads in the loop."""
     scores = {}
     for i, name in enumerate(names):
         f = study.family(name)
-        if f.statistic == "cusum" and f.normalised(name):
+        if f.statistic in ("cusum", "directed") and f.normalised(name):
             continue
         peaks = cat(lambda s, i=i: s.families[i].peaks)
         if f.normalised(name):

@@ -279,13 +279,14 @@ def study_families(study: Study, model, threshold: float) -> tuple:
     resolved threshold and healthy spreads (``"auto"``: no alarm, spreads of 1, as while
     calibrating); the energy family's threshold is ``threshold`` (the monitor's)."""
     sizes = family_sizes(model)
+    nominal = {k: float(v) for k, v in model.params.items()}
     out = []
     for name in available_families(model):
         f = study.family(name)
         thr = threshold if name == "energy" else f.threshold
         thr = np.inf if isinstance(thr, str) else float(thr)
         spread = f.spread if f.spread is not None else (1.0,) * sizes[name]
-        out.append(family_detector(name, f, thr, spread, study.dt, study.dtype))
+        out.append(family_detector(name, f, thr, spread, study.dt, study.dtype, nominal))
     return tuple(out)
 
 

@@ -164,7 +164,7 @@ def _sources(v):
 def _family(family: str):
     """A ``[detector.FAMILY]`` table (or :class:`FamilySettings`) as FamilySettings; the
     window against dt and the horizon is checked with the other fields."""
-    keys = ("statistic", "window", "drift", "spread")
+    keys = ("statistic", "window", "drift", "spread", "parameter", "magnitude")
     keys += ("threshold",) if family != "energy" else ()
 
     def run(v):
@@ -182,6 +182,8 @@ def _family(family: str):
             ("drift", lambda x: V.number(x, low=0)),
             ("threshold", _auto_or(V.threshold, "a positive number")),
             ("spread", _optional(V.thresholds)),
+            ("parameter", _optional(V.name)),
+            ("magnitude", _optional(V.number)),
         ):
             if k in v:
                 try:
@@ -354,11 +356,16 @@ class Study:
                 raise det.error("window", str(e)) from None
         for fam in FAMILIES:
             settings = getattr(self, fam)
-            table = {"statistic": settings.statistic, "drift": settings.drift}
+            table = {
+                "statistic": settings.statistic,
+                "drift": settings.drift,
+                "parameter": settings.parameter,
+                "magnitude": settings.magnitude,
+            }
             if settings.window is not None:
                 table["window"] = settings.window
             V.statistic_settings(
-                V.Where(self.source, f"[detector.{fam}]"), table, self.dt, self.t_end
+                V.Where(self.source, f"[detector.{fam}]"), table, self.dt, self.t_end, fam
             )
         if self.onset is not None and self.onset[1] > self.t_end:
             raise V.Where(self.source, "[faults]").error(
@@ -536,6 +543,8 @@ class Study:
                 t["threshold"] = f.threshold
             if f.spread is not None:
                 t["spread"] = list(f.spread)
+            if f.parameter is not None:
+                t["parameter"], t["magnitude"] = f.parameter, f.magnitude
             out[fam] = t
         return out
 
@@ -687,6 +696,17 @@ def _validate_families(study: Study, model) -> None:
             raise JfdiInputError(
                 f"{study.source}: [detector.{f}] spread: needs {sizes[f]} values, one per "
                 f"residual of model {model.name!r} (got {len(spread)})"
+            )
+    arr = study.family("arr")
+    if arr.statistic == "directed":
+        from .._bondgraph.arrs import derive_arrs
+
+        sig = derive_arrs(model).signatures() if why["arr"] is None else {}
+        seen = sorted({p for s in sig.values() for p in s})
+        if arr.parameter not in seen:
+            raise JfdiInputError(
+                f"{study.source}: [detector.arr] parameter: {arr.parameter!r} enters no ARR "
+                f"of model {model.name!r} (the ARRs' parameters: {', '.join(seen) or 'none'})"
             )
 
 
