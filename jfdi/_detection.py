@@ -172,7 +172,10 @@ def _study_thresholds(study, model, rec):
         )
     else:
         how = f"study {study.name!r}: its thresholds"
-    thr, iso = float(study.threshold), [float(v) for v in study.isolation_thresholds]
+    iso = [float(v) for v in study.isolation_thresholds]
+    # max|R_d|'s threshold (J); a study whose energy statistic is another has none (its
+    # threshold is that statistic's): calibrated by the single-run rule instead.
+    thr = float(study.threshold) if study.energy.statistic == "max" else None
     if abs(study.t_end - rec.horizon) > 1e-9 * rec.horizon:
         how += f" (its horizon {study.t_end:g} s, the data's {rec.horizon:.6g} s)"
     settings = {"window": study.window, "form": study.form, "bias": study.bias_correction}

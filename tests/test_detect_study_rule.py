@@ -123,3 +123,22 @@ def test_cli_prints_the_rule(tmp_path, capsys, monkeypatch):
     text = capsys.readouterr().out
     line = next(x for x in text.splitlines() if x.startswith("study rule, energy family (max)"))
     assert "threshold 0.1;" in line and f"alarm at t = {det['alarm']:.6g} s" in line
+
+
+def test_energy_cusum_rule(tmp_path):
+    """A study whose energy statistic is a CUSUM: the energy family's alarm, score and
+    threshold are that CUSUM's (the study's threshold, no J), max|R_d|'s J threshold comes
+    from the single-run calibration."""
+    run = jfdi.run_single(
+        jfdi.load_model("dc_motor"), [jfdi.FaultSpec("b", 1.0, 3.5)], t_end=6.0, dt=1e-3, seed=2
+    )
+    run.to_csv(tmp_path / "m.csv")
+    text = STUDY.replace("threshold = 0.1", "threshold = 30.0")
+    (tmp_path / "s.toml").write_text(
+        text + '[detector.energy]\nstatistic = "cusum"\nspread = [1e-3]\n'
+    )
+    det = jfdi.detect("dc_motor", tmp_path / "m.csv", study=tmp_path / "s.toml", identify=False)
+    e = det.families["energy"]
+    assert e["statistic"] == "cusum" and e["threshold"] == 30.0 and e["score"] > 30.0
+    assert det.alarm == e["alarm"] and 3.5 <= det.alarm <= 3.6 and det.isolated == "b"
+    assert 0 < det.calibration["energy"] < 1.0  # max|R_d|'s, in J

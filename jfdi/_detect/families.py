@@ -263,7 +263,7 @@ class FamilySummary(eqx.Module):
 
 
 def run_family(detector: FamilyDetector, values, dt: float, restart: int = 0, regressors=None):
-    """``(running score, alarm)`` of a family over a whole record: the loop's
+    """``(running score, alarm, peaks)`` of a family over a whole record: the loop's
     :class:`FamilyMonitor` fed sample by sample from k = 0 (``jfdi detect`` on recorded
     residuals; the same rule as the study kernel's, restarts and increments included).
 
@@ -278,7 +278,6 @@ def run_family(detector: FamilyDetector, values, dt: float, restart: int = 0, re
     values = jnp.asarray(values)
     dtype = values.dtype
     monitor = detector.monitor(dt, dtype, restart)
-
     if (regressors is None) != (detector.design is None):
         raise ValueError("a directed statistic, and only it, reads regressors")
     regs = values if regressors is None else jnp.asarray(regressors, dtype)
