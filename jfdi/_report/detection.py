@@ -69,7 +69,7 @@ def _rule_panel(ax, t, res, rule: dict):
         ax.plot(t, y, color=f"C{i}", lw=0.9, label=f"{name} ({stat}) / {thr:.3g}")
     ax.axhline(1, color="k", lw=0.6, ls=":")
     ax.set_yscale("symlog", linthresh=1.0)
-    ax.set_ylabel("score / threshold (symlog)")
+    ax.set_ylabel("score / thr. (symlog)")
     ax.legend(loc="best", fontsize=7)
     ax.set_title("the study's detection rule: running scores", fontsize=9, parse_math=False)
 
