@@ -226,8 +226,16 @@ def _study(dtype: str, chunk: int):
 
 
 def _run_all(dtype: str, chunks, out: Path) -> None:
-    for c in chunks:
-        jfdi.run_study(_study(dtype, c), out / f"{dtype}-{c}", progress=False, log=lambda *a: None)
+    from jfdi._report import figures
+
+    # The numbers are compared, not the figures (tested elsewhere): 40 % of each run's time.
+    keep, figures.study_figures = figures.study_figures, lambda *a, **k: None
+    try:
+        for c in chunks:
+            folder = out / f"{dtype}-{c}"
+            jfdi.run_study(_study(dtype, c), folder, progress=False, log=lambda *a: None)
+    finally:
+        figures.study_figures = keep
 
 
 def _frame_bytes(path: Path) -> dict:
