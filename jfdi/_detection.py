@@ -129,9 +129,7 @@ def parse_thresholds(model, given) -> dict:
     return out
 
 
-def _arr_names(model) -> tuple[str, ...]:
-    """A sensed model's ARR names (lane order); ``()`` without detectors."""
-    return model_arrs(model)
+_arr_names = model_arrs  # a sensed model's ARR names (lane order); () without detectors
 
 
 def _study_thresholds(study, model, rec):
@@ -151,10 +149,9 @@ def _study_thresholds(study, model, rec):
         raise JfdiInputError(
             f"--study {src}: its dt = {study.dt} is not the data's sampling period {rec.dt:.9g}"
         )
-    from ._simulate.families import available_families
-
-    # The detect rule's families (the others only isolate, with the per-residual maxima).
-    names = [f for f in study.detect if f in available_families(smodel)]
+    # The detect rule's families (the others only isolate, with the per-residual maxima);
+    # each runs on the model (prepare validated the study against it).
+    names = list(study.detect)
     unresolved = [
         n
         for n in names

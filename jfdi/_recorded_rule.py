@@ -13,8 +13,6 @@ import dataclasses
 
 import numpy as np
 
-from ._errors import JfdiInputError
-
 
 @dataclasses.dataclass(frozen=True)
 class StudyRule:
@@ -40,16 +38,10 @@ class StudyRule:
     def of(cls, study, model) -> StudyRule:
         """The rule of a resolved ``study`` (thresholds and the spreads of its ``detect``
         families given) on its ``model``."""
-        from ._simulate.families import available_families
         from ._study.executors import study_isolator
         from ._study.store import DetectRule
 
-        names = tuple(f for f in study.detect if f in available_families(model))
-        if not names:
-            raise JfdiInputError(
-                f"--study {study.source}: none of its detect families {list(study.detect)} "
-                f"runs on model {model.name!r}"
-            )
+        names = tuple(study.detect)  # each runs on the model (the study's validation)
         joint = DetectRule.of(study, model).joint
         joint = () if joint == ("state",) else joint
         return cls(
