@@ -41,7 +41,7 @@ def test_motor_without_field_current_takes_the_flux_from_the_field_circuit():
     by = {a.name: a for a in s.arrs}
     # φ_e is integrated from the field circuit's own relation, so R_e enters the 1a ARR.
     assert by["ia"].parameters == {"Ra", "La", "k", "Le", "Re"}
-    assert [str(v) for v, *_ in by["ia"].states] == ["phi_e"]
+    assert [str(v) for v, *_ in by["ia"].states] == ["x:phi_e"]  # kind-qualified (symbols.py)
     assert by["w"].parameters == {"k", "Le", "Re", "b", "J"}
     # Eliminating k·φ_e between 1a and 1m removes k exactly (the power balance).
     power = [a for a in s.arrs if a.name not in ("ia", "w")]
@@ -147,7 +147,7 @@ def test_accelerometer_reading_is_used_directly():
     by = {a.name: a for a in s.arrs}
     a = by["a"]  # the derivative detector's junction ARR: τ − J·a − b·w, nothing integrated
     assert a.parameters == {"J", "friction"} and a.states == () and a.smoothed == ()
-    assert str(a.potential) == "0" and "a" in {str(x) for x in a.integrand.free_symbols}
+    assert str(a.potential) == "0" and "y:a" in {str(x) for x in a.integrand.free_symbols}
     assert by["w"].parameters == {"J", "friction"}
     # Both see both parameters: one class (the sensor-consistency relation a − dw/dt = 0
     # reads no parameter and adds nothing to isolation).

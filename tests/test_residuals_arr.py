@@ -101,7 +101,7 @@ def test_smoothed_derivative_is_the_first_order_filtered_one():
         u: list
         u_dot: list
 
-    arr = CompiledARR("s", lambda env: env["S_y"], lambda env: 0.0, (), (), (), (), ("y",))
+    arr = CompiledARR("s", lambda env: env["S:y:y"], lambda env: 0.0, (), (), (), (), ("y",))
     dt, tau = 1e-3, 1e-2
     fam = ArrResidual((arr,), ("y",), (), {}, [[]], jnp.asarray(dt), jnp.asarray(tau), (), 0, False)
     t = np.arange(0, 2, dt)

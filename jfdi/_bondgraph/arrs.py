@@ -30,18 +30,12 @@ import itertools
 
 import sympy as sp
 
+from . import symbols as S
 from .graph import BondGraph
 from .structure import StructuralModel, mso_sets, structural_model
 
-
-def D(q: sp.Symbol) -> sp.Symbol:
-    """The symbol of a known signal's time derivative."""
-    return sp.Symbol(f"D_{q.name}")
-
-
-def smoothed(q: sp.Symbol) -> sp.Symbol:
-    """The symbol of a reading's smoothed derivative."""
-    return sp.Symbol(f"S_{q.name}")
+D = S.derivative
+smoothed = S.smoothed
 
 
 @dataclasses.dataclass(frozen=True)
@@ -237,7 +231,8 @@ def _realize_with(sm: StructuralModel, mso, r_idx, integrate: set):
         dsub[dx] = _total_derivative(sol[x], known, rates)
     rates = {s: sp.expand(h.subs(dsub)) for s, h in rates.items()}
     residual = sm.equations[r_idx].expr.subs(sol).subs(dsub)
-    if any(s.name.startswith("D_D_") for s in residual.free_symbols):
+    twice = S.key(S.DERIVATIVE, S.key(S.DERIVATIVE, ""))
+    if any(s.name.startswith(twice) for s in residual.free_symbols):
         return None
     return residual, rates
 
@@ -261,10 +256,10 @@ def _split(sm: StructuralModel, expr, params):
             shift += sp.integrate(c, q)
         elif q in sm.inputs.values():
             a += c * D(q)
-            urate.append(q.name[2:])
+            urate.append(S.split(q)[1])
         else:
             a += c * smoothed(q)
-            smooth.append(q.name)
+            smooth.append(S.split(q)[1])
     return sp.cancel(a), sp.cancel(shift), smooth, urate
 
 
@@ -298,10 +293,10 @@ def _integral_form(sm: StructuralModel, residual, rates):
                 potential += sp.integrate(c, q)
             elif q in sm.inputs.values():
                 integrand += c * D(q)
-                used_rate.append(q.name[2:])
+                used_rate.append(S.split(q)[1])
             else:
                 integrand += c * smoothed(q)
-                used_smooth.append(q.name)
+                used_smooth.append(S.split(q)[1])
     # An integrated variable driven by a derivative: s = w + Ψ(q) with Ψ the integral of
     # the derivative terms, w' the rest (the same integral form as the residual's).
     split = {}
@@ -347,12 +342,9 @@ def realize(sm: StructuralModel, mso, r_idx: int):
 
 
 def _text(sm: StructuralModel, where: str, expr) -> str:
-    names = {
-        D(q): sp.Symbol(f"d{q.name[2:] if q.name.startswith('u_') else q.name}/dt")
-        for q in [*sm.readings.values(), *sm.inputs.values()]
-    }
-    names |= {u: sp.Symbol(n) for n, u in sm.inputs.items()}
-    s = sp.sstr(sp.factor_terms(expr.subs(names)))
+    taken = frozenset([*sm.params, *sm.readings, *sm.inputs])
+    names = {q: sp.Symbol(S.display(q, taken)) for q in expr.free_symbols}
+    s = sp.sstr(sp.factor_terms(expr.xreplace(names)))
     return f"{where}: {s.replace('**', '^').replace('*', '·')} = 0"
 
 
@@ -369,7 +361,7 @@ def _make(sm, name, mso, r_idx, realised) -> ARR:
         equations=tuple(e.name for e in eq),
         residual_equation=sm.equations[r_idx].name,
         text=_text(sm, sm.equations[r_idx].name, r),
-        parameters=frozenset(p.name for p in used),
+        parameters=frozenset(S.split(p)[1] for p in used),
         structural=frozenset().union(*(e.params for e in eq)),
         integrand=integrand,
         potential=potential,
@@ -400,10 +392,10 @@ def _describe(sm: StructuralModel, bg: BondGraph, sym) -> str:
         return str(sym)
     if m[0] in ("x", "dx"):
         return f"state {m[1]!r}" if m[0] == "x" else f"the rate of state {m[1]!r}"
-    name = sym.name
-    if name.startswith(("f_", "e_")):
-        what = "flow" if name[0] == "f" else "effort"
-        return f"the {what} of junction {name[2:]!r}"
+    kind, name = S.split(sym)
+    if kind in (S.JUNCTION_EFFORT, S.JUNCTION_FLOW):
+        what = "flow" if kind == S.JUNCTION_FLOW else "effort"
+        return f"the {what} of junction {name!r}"
     power = [b for b in bg.bonds if not ({b.source, b.target} & set(bg.detectors))]
     b = power[m[1]]
     return f"the {'effort' if m[0] == 'e' else 'flow'} on bond [{b.source!r}, {b.target!r}]"
@@ -552,8 +544,11 @@ class CompiledARR:
 
 
 def _fn(expr):
-    names = sorted(s.name for s in expr.free_symbols)
-    f = sp.lambdify([sp.Symbol(n) for n in names], expr, modules="jax")
+    # The expression's own symbols (kind-qualified names: see ``symbols``), dummified in the
+    # generated code, since ``KIND:NAME`` is no Python identifier.
+    syms = sorted(expr.free_symbols, key=lambda s: s.name)
+    names = [s.name for s in syms]
+    f = sp.lambdify(syms, expr, modules="jax", dummify=True)
 
     def call(env, f=f, names=tuple(names), const=float(expr) if not names else None):
         if const is not None:
@@ -596,8 +591,9 @@ def numeric_arr_signatures(bg: BondGraph, n_samples: int = 5, seed: int = 0) -> 
     names = sorted(p for p, e in bg.elements.items() if e.value is not None)
     values_of = {p: float(bg.elements[p].value) for p in names}
     sm = derive_arrs(bg).model
-    signals = [*sm.readings, *(f"u_{n}" for n in sm.inputs), *(f"D_u_{n}" for n in sm.inputs)]
-    signals += [f"S_{n}" for n in sm.readings]
+    signals = [q.name for q in [*sm.readings.values(), *sm.inputs.values()]]
+    signals += [D(u).name for u in sm.inputs.values()]
+    signals += [smoothed(y).name for y in sm.readings.values()]
     rng = np.random.default_rng(seed)
     out = {}
     for a in arrs:
@@ -615,13 +611,13 @@ def numeric_arr_signatures(bg: BondGraph, n_samples: int = 5, seed: int = 0) -> 
                 env = {s: jnp.asarray(rng.standard_normal()) for s in [*signals, *a.variables]}
                 scale = np.exp(rng.uniform(-0.5, 0.5, len(names)))
                 p0 = {
-                    p: jnp.asarray((values_of[p] if around else 1.0) * scale[j])
+                    S.key(S.PARAMETER, p): jnp.asarray((values_of[p] if around else 1.0) * scale[j])
                     for j, p in enumerate(names)
                 }
                 jac = jac_fn(p0, env)
                 for key in parts:
                     for p in names:
-                        d = np.asarray(jac[key][p])
+                        d = np.asarray(jac[key][S.key(S.PARAMETER, p)])
                         if np.any((d != 0) & ~np.isnan(d)):
                             touched.setdefault(key, set()).add(p)
         deps = touched.get("g", set()) | touched.get("phi", set())

@@ -19,6 +19,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import symbols as S
+
 FAMILIES = ("energy", "state", "arr")
 
 
@@ -40,7 +42,7 @@ def _jacobian_sparsity(model, n_samples: int = 5, seed: int = 0):
 
 
 def _arr_reads(graph) -> dict[str, set[str]]:
-    """{ARR name: the signal names its expressions read} (readings, u_SOURCE, with their
+    """{ARR name: the signals its expressions read, ``(READING | INPUT, name)``} (their
     derivative and smoothed forms folded onto the signal)."""
     from .arrs import derive_arrs
 
@@ -52,10 +54,9 @@ def _arr_reads(graph) -> dict[str, set[str]]:
         names = set()
         for e in exprs:
             for s in getattr(e, "free_symbols", ()):
-                nm = s.name
-                while nm.startswith(("D_", "S_")):
-                    nm = nm[2:]
-                names.add(nm)
+                sig = S.signal(s)
+                if sig is not None:
+                    names.add(sig)
         out[a.name] = names
     return out
 
@@ -91,14 +92,14 @@ def fault_signatures(model) -> tuple[dict, dict]:
         sensors[name] = {
             "energy": ["R_d"] if energy else [],
             "state": state_set(set(js), through),
-            "arr": sorted(a for a, r in reads.items() if name in r),
+            "arr": sorted(a for a, r in reads.items() if (S.READING, name) in r),
         }
     actuators = {}
     for k, name in enumerate(model.input_names):
         actuators[name] = {
             "energy": ["R_d"] if families else [],
             "state": state_set(set(), su[:, k]),
-            "arr": sorted(a for a, r in reads.items() if f"u_{name}" in r),
+            "arr": sorted(a for a, r in reads.items() if (S.INPUT, name) in r),
         }
     return sensors, actuators
 

@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING
 
 import sympy as sp
 
+from . import symbols as S
 from .elements import DETECTORS, JUNCTIONS, SOURCES, STORAGES
 
 if TYPE_CHECKING:
@@ -93,8 +94,8 @@ def structural_model(bg: BondGraph) -> StructuralModel:
     index = {b.index: i for i, b in enumerate(power)}
     bonds_of = {n: [b for b in power if n in (b.source, b.target)] for n in bg.elements}
     m = _Merge()
-    e = {b.index: sp.Symbol(f"e{index[b.index]}") for b in power}
-    f = {b.index: sp.Symbol(f"f{index[b.index]}") for b in power}
+    e = {b.index: S.symbol(S.EFFORT, index[b.index]) for b in power}
+    f = {b.index: S.symbol(S.FLOW, index[b.index]) for b in power}
     meaning = {}
     for b in power:
         m.add(e[b.index], 4)
@@ -104,14 +105,14 @@ def structural_model(bg: BondGraph) -> StructuralModel:
     inputs, readings, params, states = {}, {}, {}, {}
     for n, el in bg.elements.items():
         if el.value is not None:
-            params[n] = sp.Symbol(n, positive=el.type not in ("TF", "GY"))
+            params[n] = S.symbol(S.PARAMETER, n, positive=el.type not in ("TF", "GY"))
         if el.type in SOURCES:
-            inputs[n] = sp.Symbol(f"u_{n}")
+            inputs[n] = S.symbol(S.INPUT, n)
             m.add(inputs[n], 0)
             (b,) = bonds_of[n]
             m.union(inputs[n], e[b.index] if el.type == "Se" else f[b.index])
         elif el.type in STORAGES:
-            x, dx = sp.Symbol(el.state), sp.Symbol(f"d_{el.state}")
+            x, dx = S.symbol(S.STATE, el.state), S.symbol(S.RATE, el.state)
             m.add(x, 1)
             m.add(dx, 1)
             meaning[x], meaning[dx] = ("x", el.state), ("dx", el.state)
@@ -119,10 +120,10 @@ def structural_model(bg: BondGraph) -> StructuralModel:
             (b,) = bonds_of[n]
             m.union(dx, e[b.index] if el.type == "I" else f[b.index])
         elif el.type in DETECTORS:
-            readings[n] = sp.Symbol(n)
+            readings[n] = S.symbol(S.READING, n)
         elif el.type in JUNCTIONS:
             common = f if el.type == "1" else e
-            c = sp.Symbol(f"{'f' if el.type == '1' else 'e'}_{n}")
+            c = S.symbol(S.JUNCTION_FLOW if el.type == "1" else S.JUNCTION_EFFORT, n)
             m.add(c, 2)
             for b in bonds_of[n]:
                 m.union(c, common[b.index])
@@ -193,13 +194,13 @@ def _sensor_equations(bg: BondGraph, ctx, s, eqs: list, add) -> None:
         var = s(f[b0.index] if bg.elements[junction].type == "1" else e[b0.index])
         if getattr(el, "derivative", False):
             if var not in derivative_of:
-                dv = sp.Symbol(f"d_{var}")
+                dv = S.symbol(S.READ_RATE, var.name)
                 m.add(dv, 3)
                 meaning[dv] = ("d",) + meaning.get(var, ("?",))
                 derivative_of[var] = dv
                 eqs.append(
                     Equation(
-                        f"d/dt {var}",
+                        f"d/dt {S.display(var)}",
                         "differential",
                         junction,
                         None,

@@ -19,6 +19,7 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
+from .._bondgraph import symbols as S
 from .protocol import AbstractResidual, Sample
 from .quadrature import Quadrature
 
@@ -31,6 +32,7 @@ class ArrState(eqx.Module):
     start: list  # Φ at the last restart
     variables: list  # per ARR: its integrated variables' lanes
     rates: list  # per ARR: their rates at the state's sample
+    drift: tuple  # per ARR: a Quadrature of each variable's rate (its end correction)
     filtered: dict  # per smoothed reading: the filter's output
     residual: list  # r at the state's sample (with the end correction)
     peak: list  # max |r| over the samples so far
@@ -57,14 +59,19 @@ class ArrResidual(AbstractResidual):
     corrected: bool = eqx.field(static=True)
 
     def _env(self, sample: Sample, filtered: dict) -> dict:
-        env = dict(self.nominal)
-        env |= dict(zip(self.detectors, sample.readings, strict=True))
-        env |= {f"u_{n}": u for n, u in zip(self.inputs, sample.u, strict=True)}
-        env |= {f"D_u_{n}": u for n, u in zip(self.inputs, sample.u_dot, strict=True)}
+        """The compiled ARRs' environment: every signal and parameter under its symbol's
+        kind-qualified name (``jfdi._bondgraph.symbols``), so no two kinds collide."""
+        env = {S.key(S.PARAMETER, p): v for p, v in self.nominal.items()}
+        readings = dict(zip(self.detectors, sample.readings, strict=True))
+        env |= {S.key(S.READING, n): y for n, y in readings.items()}
+        for n, u, du in zip(self.inputs, sample.u, sample.u_dot, strict=True):
+            env[S.key(S.INPUT, n)] = u
+            env[S.key(S.DERIVATIVE, S.key(S.INPUT, n))] = du
         # The discrete filter's lag: y − y_f = c·τ_d exactly on a ramp of slope c.
         a = jnp.exp(-self.dt / self.tau)
         lag = self.dt * a / (1 - a)
-        env |= {f"S_{n}": (env[n] - y) / lag for n, y in filtered.items()}
+        for n, y in filtered.items():
+            env[S.key(S.SMOOTHED, S.key(S.READING, n))] = (readings[n] - y) / lag
         return env
 
     def _lane(self, v):
@@ -99,8 +106,9 @@ class ArrResidual(AbstractResidual):
             for a, v in zip(self.arrs, values, strict=True)
         ]
         field = tuple(Quadrature.start(gi, self.corrected) for gi in g)
+        drift = tuple(tuple(Quadrature.start(h, self.corrected) for h in r) for r in rates)
         start = [self._lane(a.potential(env)) for a in self.arrs]
-        return ArrState(zl, field, start, values, rates, filtered, zl, zl)
+        return ArrState(zl, field, start, values, rates, drift, filtered, zl, zl)
 
     def step(self, state: ArrState, sample: Sample, k) -> ArrState:
         dt = self.dt
@@ -117,7 +125,7 @@ class ArrResidual(AbstractResidual):
             first2 = at2 * (k < self.window).astype(dt.dtype)
         else:
             restart, first2 = None, at2
-        total, field, start, variables, rates, r = [], [], [], [], [], []
+        total, field, start, variables, rates, drift, r = [], [], [], [], [], [], []
         for i, a in enumerate(self.arrs):
             # Heun: predict with the last rate, correct with the rate at the prediction.
             v0, h0 = state.variables[i], state.rates[i]
@@ -126,7 +134,18 @@ class ArrResidual(AbstractResidual):
             v1 = [v + dt / 2 * (p + q) for v, p, q in zip(v0, h0, h1, strict=True)]
             variables.append(v1)
             rates.append(self._rates(a, env, v1))
-            g = self._lane(a.integrand(self._with(a, env, v1)))
+            # A variable runs over the whole horizon, unrestarted: Heun's trapezoid error
+            # dt²/12·(h'(t) − h'(0)) is a lasting offset (a charge integrated from a
+            # current that starts with a slope), which the residual integrates into a
+            # drift. The end correction removes it; Heun carries its own values.
+            fixed, dq = list(v1), []
+            for j, (qv, h) in enumerate(zip(state.drift[i], rates[-1], strict=True)):
+                qv, correction = qv.advance(h, dt, at1, at2)
+                dq.append(qv)
+                if correction is not None:
+                    fixed[j] = fixed[j] - correction
+            drift.append(tuple(dq))
+            g = self._lane(a.integrand(self._with(a, env, fixed)))
             phi = self._lane(a.potential(env))
             q = state.field[i]
             ti = state.total[i] + q.increment(g, dt)
@@ -143,7 +162,9 @@ class ArrResidual(AbstractResidual):
             field.append(q)
             r.append(ri)
         peak = [jnp.maximum(p, jnp.abs(ri)) for p, ri in zip(state.peak, r, strict=True)]
-        return ArrState(total, tuple(field), start, variables, rates, filtered, r, peak)
+        return ArrState(
+            total, tuple(field), start, variables, rates, tuple(drift), filtered, r, peak
+        )
 
     def value(self, state: ArrState) -> list:
         return state.residual
