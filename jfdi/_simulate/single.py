@@ -238,8 +238,11 @@ def run_single(
         raise JfdiInputError(f"window: {e}") from None
     scenario = make_scenario(model, faults, noise=noise, seed=seed)
     if not states_measured(model):
-        # No R_d nor state residuals to calibrate or to alarm on: the readings alone.
-        detector = Detector(jnp.asarray(np.inf), jnp.zeros((0,)), window=0, form=form)
+        # No R_d nor state residuals to calibrate or to alarm on: the readings alone (the
+        # ARRs restart every window, as they do wherever they run).
+        detector = Detector(
+            jnp.asarray(np.inf), jnp.zeros((0,)), window=int(round(window / dt)), form=form
+        )
         summary, traj = _run_batch(model, stack_scenarios([scenario]), config, detector)
         nan = np.full(model.n_states, np.nan)
         return _single_run(model, faults, summary, traj, math.nan, nan)
