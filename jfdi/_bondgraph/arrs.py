@@ -220,21 +220,44 @@ def _realize_with(sm: StructuralModel, mso, r_idx, integrate: set):
     if sol is None:
         return None
     known = [*sm.readings.values(), *sm.inputs.values()]
+    if any(dx not in sol for x, dx in pairs if x in integrate):
+        return None  # an integrated state whose rate no other relation of the set gives
     rates = {x: sol[dx] for x, dx in pairs if x in integrate}
-    # Derived rates: d/dt of the solved state; a solution that itself needs another derived
-    # rate is substituted until none is left (a chain of derivatives).
+    # Derived rates: d/dt of the solved state. An integrated state's rate may itself hold a
+    # derived rate, so the substitution runs to its fixed point (a chain ends within one
+    # pass per derived rate; one that does not end is a cycle: no realisation).
     dsub = {}
     for x, dx in derived:
         # A solution that needs a derived rate would need its derivative: not supported.
         if x not in sol or sol[x].free_symbols & held:
             return None
         dsub[dx] = _total_derivative(sol[x], known, rates)
+    for _ in range(len(dsub)):
+        if not any(v.free_symbols & held for v in dsub.values()):
+            break
+        dsub = {k: sp.expand(v.subs(dsub)) for k, v in dsub.items()}
     rates = {s: sp.expand(h.subs(dsub)) for s, h in rates.items()}
     residual = sm.equations[r_idx].expr.subs(sol).subs(dsub)
-    twice = S.key(S.DERIVATIVE, S.key(S.DERIVATIVE, ""))
-    if any(s.name.startswith(twice) for s in residual.free_symbols):
+    # Only parameters, known signals and their first derivatives, and the integrated
+    # variables may remain: anything else is an unknown the realisation did not eliminate.
+    allowed = set(sm.params.values()) | set(known) | {D(q) for q in known} | set(rates)
+    if any(not (e.free_symbols <= allowed) for e in (residual, *rates.values())):
+        return None
+    if rates and _constant(residual, known, rates):
         return None
     return residual, rates
+
+
+def _constant(residual, known: list, rates: dict) -> bool:
+    """Whether the relation is constant along every trajectory of the readings: its time
+    derivative (through the readings, their derivatives and the integrated variables) is
+    identically zero. Integrating one reading twice (a speed and a momentum both from an
+    accelerometer) gives such a relation, whatever the faults: no ARR."""
+    dd = {D(q): sp.Symbol(f"{D(q).name}'") for q in known}
+    out = sum(sp.diff(residual, q) * D(q) for q in known if residual.has(q))
+    out += sum(sp.diff(residual, d) * dd[d] for d in dd if residual.has(d))
+    out += sum(sp.diff(residual, v) * h for v, h in rates.items() if residual.has(v))
+    return sp.cancel(sp.together(out)) == 0
 
 
 def _split(sm: StructuralModel, expr, params):
@@ -276,6 +299,8 @@ def _integral_form(sm: StructuralModel, residual, rates):
     # sensitive to that parameter's fault (J·(dw/dt − a) = 0 is a − dw/dt = 0): drop it.
     content, rest = sp.factor_terms(num).as_independent(*movable, as_Mul=True)
     num = sp.expand(rest if content.free_symbols else num)
+    if num == 0:
+        return None  # identically zero: the relation holds whatever the readings (no ARR)
     r = num / pden
     dsyms = [D(q) for q in signals if num.has(D(q))]
     integrand, potential = sp.cancel(num / pden), sp.Integer(0)

@@ -199,11 +199,15 @@ def arr_family(model, nominal: dict, dt, batch: tuple, window: int, corrected: b
         x0, [x / nominal[p] for x, p in zip(x0, model.energy_params, strict=True)], u0, nominal
     )
 
+    rate0 = model.vector_field(jnp.stack(x0), jnp.stack(u0), nominal) if x0 else []
+
     def initial(meaning):
         if meaning[0] == "x":
             return x0[model.state_names.index(meaning[1])]
         if meaning[0] in ("e", "f"):
             return env[2 * meaning[1] + (meaning[0] == "f")]
+        if meaning[0] == "dx":  # a storage's rate (a flow integrated from its rate's reading)
+            return rate0[model.state_names.index(meaning[1])]
         raise ValueError(f"no initial value for an integrated {meaning!r}")
 
     return ArrResidual(
