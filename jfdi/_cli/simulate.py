@@ -58,10 +58,10 @@ def simulate_command(args) -> int:
     if run.detected:
         print(f"alarm at t = {run.alarm:.6g} s")
         print("residual pattern: {" + ", ".join(sorted(run.pattern)) + "}")
-        print(
-            "isolated class: "
-            + ("unknown" if run.isolated is None else "{" + ", ".join(sorted(run.isolated)) + "}")
-        )
+        classes = run.isolated_classes
+        what = "isolated classes: " if len(classes) > 1 else "isolated class: "
+        sets = " + ".join("{" + ", ".join(sorted(c)) + "}" for c in classes)
+        print(what + (sets or "unknown"))
     else:
         print("no alarm")
     return 0

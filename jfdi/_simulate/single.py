@@ -19,7 +19,7 @@ from .._detect.calibration import (
     TARGET_FALSE_ALARM,
     calibrate_thresholds,
 )
-from .._detect.isolation import Isolator, class_label
+from .._detect.isolation import Isolator, hypothesis_label
 from .._errors import JfdiInputError
 from .._model.ph import AbstractPortHamiltonian
 from .._scenario.faults import FaultSpec, check_faults, make_faults
@@ -54,7 +54,9 @@ def _simulate_vmap(model, scenarios, config, detector):
 @dataclasses.dataclass
 class SingleRun:
     """The result of :func:`run_single`: trajectories (numpy, time first), the thresholds
-    used, the alarm time, the residual pattern and the isolated class."""
+    used, the alarm time, the residual pattern and the isolated class (``isolated``: a set
+    of faults, the union of ``isolated_classes``, which has one class for a single fault
+    and one per fault of a simultaneous-fault hypothesis; see :func:`single_isolator`)."""
 
     model: AbstractPortHamiltonian
     table: IsolationTable
@@ -66,6 +68,7 @@ class SingleRun:
     pattern: frozenset
     isolated: frozenset | None
     status: str
+    isolated_classes: tuple = ()
 
     @property
     def detected(self) -> bool:
@@ -96,7 +99,7 @@ class SingleRun:
     def isolated_label(self) -> str:
         if not self.detected:
             return ""
-        return "unknown" if self.isolated is None else class_label(self.isolated)
+        return "unknown" if self.isolated is None else hypothesis_label(self.isolated_classes)
 
     def columns(self) -> dict[str, np.ndarray]:
         """CSV columns: t, states, R_d, r_<state>, then the nominal computed states x_H_<state>,
@@ -280,20 +283,34 @@ def run_single(
     return _single_run(model, faults, summary, traj, float(threshold), iso_thresholds)
 
 
-def _single_run(model, faults, summary, traj, threshold: float, iso_thresholds) -> SingleRun:
-    """Lane 0 of a batch's summary and trajectories as a :class:`SingleRun`."""
-    traj = {k: np.asarray(v)[..., 0] for k, v in traj.items()}
-    table = isolation_table(model)
+def single_isolator(model, faults, table=None) -> Isolator:
+    """The isolation decision of a single run with ``faults``: over the parameters, or over
+    every fault kind where a sensor or actuator fault is among them; over hypotheses of up
+    to as many simultaneous faults as ``faults`` has distinct targets (the union rule of
+    :class:`~jfdi._detect.isolation.Isolator`, as a study with that largest fault count)."""
+    table = isolation_table(model) if table is None else table
     if all(f.parametric for f in faults):
         isolator = Isolator.of(table, model.parameter_names)
     else:  # a sensor or actuator fault: the classes over every fault kind
         isolator = Isolator.with_channels(table, model)
+    return isolator.up_to(len({(f.parametric, f.param) for f in faults}))
+
+
+def _single_run(model, faults, summary, traj, threshold: float, iso_thresholds) -> SingleRun:
+    """Lane 0 of a batch's summary and trajectories as a :class:`SingleRun`."""
+    traj = {k: np.asarray(v)[..., 0] for k, v in traj.items()}
+    table = isolation_table(model)
+    isolator = single_isolator(model, faults, table)
     iso = np.broadcast_to(np.asarray(iso_thresholds, float), (model.n_states,))
     alarm = float(summary.alarm[0])
     r_max = np.asarray(summary.r_max)[:, :1]
     hits = isolator.patterns(r_max, iso)[0]
     pattern = frozenset(s for s, hit in zip(model.state_names, hits, strict=True) if hit)
     cls = int(isolator.classify(r_max, iso)[0])
-    isolated = isolator.class_set(cls) if not math.isnan(alarm) else None
+    detected = not math.isnan(alarm)
+    isolated = isolator.class_set(cls) if detected else None
+    classes = isolator.class_sets(cls) if detected else ()
     status = STATUS[int(summary.status[0])]
-    return SingleRun(model, table, faults, traj, threshold, iso, alarm, pattern, isolated, status)
+    return SingleRun(
+        model, table, faults, traj, threshold, iso, alarm, pattern, isolated, status, classes
+    )
