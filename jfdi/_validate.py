@@ -23,9 +23,9 @@ Bounds (documented in the README's formats):
 - a float32 study: every number of the study and its model within ``MAX_ABS_FLOAT32`` (10¹⁸),
   parameters and the time step at least ``MIN_ABS_FLOAT32`` (10⁻¹⁸), thresholds (energies,
   only compared) up to float32's largest;
-- counts (scenarios, calibration, grid, chunk) and the work per scenario are bounded so that
-  a typo cannot allocate terabytes or hang (``MAX_SCENARIOS``, ``MAX_CALIBRATION``,
-  ``MAX_GRID``, ``MAX_CHUNK``, ``MAX_PLANT_STEPS``).
+- counts (scenarios, calibration, grid, chunk, faults per scenario) and the work per
+  scenario are bounded so that a typo cannot allocate terabytes or hang (``MAX_SCENARIOS``,
+  ``MAX_CALIBRATION``, ``MAX_GRID``, ``MAX_CHUNK``, ``MAX_FAULT_COUNT``, ``MAX_PLANT_STEPS``).
 
 Names: elements that carry a parameter, a port or a state (everything but junctions), states,
 faulted parameters and source overrides follow one rule, :data:`NAME_RULE`; a class label
@@ -65,6 +65,9 @@ MAX_GRID = 1_000
 MAX_CHUNK = 65_536
 # Plant steps per scenario (samples × RK4 substeps): 10⁸ is minutes per scenario already.
 MAX_PLANT_STEPS = 100_000_000
+# Simultaneous faults per scenario (a study's [faults] count): each is a fault slot of the
+# kernel, and the isolation decision weighs every set of up to that many classes.
+MAX_FAULT_COUNT = 4
 
 
 class Invalid(ValueError):
@@ -142,6 +145,62 @@ def integer(v: Any, *, low: int | None = None, high: int | None = None) -> int:
     if high is not None and n > high:
         raise Invalid(f"must be at most {high:,} {_got(v)}".replace(",", " "))
     return n
+
+
+def fault_count(v: Any) -> tuple[tuple[int, float], ...]:
+    """How many simultaneous faults a faulty scenario has: a count (``2``), a list of counts
+    drawn uniformly (``[1, 2]``) or a table count = probability (``{1 = 0.7, 2 = 0.3}``,
+    summing to 1); each count an integer in [1, ``MAX_FAULT_COUNT``]. Returns the sorted
+    (count, probability) pairs (which it also accepts)."""
+
+    def one(c, what=""):
+        if isinstance(c, str):
+            if not re.fullmatch(r"[0-9]+", c):
+                raise Invalid(f"{what} must be an integer (got {c!r})".strip())
+            c = int(c)
+        try:
+            return integer(c, low=1, high=MAX_FAULT_COUNT)
+        except Invalid as e:
+            raise Invalid(f"{what} {e}".strip()) from None
+
+    if isinstance(v, dict) or (
+        isinstance(v, list | tuple) and v and all(isinstance(x, list | tuple) for x in v)
+    ):
+        pairs = list(v.items()) if isinstance(v, dict) else list(v)
+        if not pairs:
+            raise Invalid("must list at least one count")
+        out: dict[int, float] = {}
+        for item in pairs:
+            if len(item) != 2:
+                raise Invalid(f"must be a table of count = probability {_got(v)}")
+            c = one(item[0], "count")
+            if c in out:
+                raise Invalid(f"lists count {c} twice")
+            try:
+                out[c] = number(item[1], low=0, high=1, low_open=True)
+            except Invalid as e:
+                raise Invalid(f"probability of {c} {e}") from None
+        total = math.fsum(out.values())
+        if abs(total - 1) > 1e-9:
+            raise Invalid(f"probabilities must sum to 1 (got {total:g})")
+        return tuple(sorted(out.items()))
+    if isinstance(v, list | tuple):
+        if not v:
+            raise Invalid(
+                "must be a count, a non-empty list of counts or a table count = probability"
+            )
+        counts = []
+        for i, c in enumerate(v):
+            c = one(c, f"item {i + 1}:")
+            if c in counts:
+                raise Invalid(f"lists {c} twice (a duplicate would weight the draws)")
+            counts.append(c)
+        return tuple((c, 1 / len(counts)) for c in sorted(counts))
+    if _is_bool(v) or not isinstance(v, _numbers.Integral):
+        raise Invalid(
+            "must be a count, a non-empty list of counts or a table count = probability " + _got(v)
+        )
+    return ((one(v), 1.0),)
 
 
 def boolean(v: Any) -> bool:

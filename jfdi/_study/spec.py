@@ -46,6 +46,7 @@ _PLACE = {
     "actuators": ("faults", "actuators"),
     "sensor_modes": ("faults", "sensor_modes"),
     "actuator_modes": ("faults", "actuator_modes"),
+    "count": ("faults", "count"),
     "noise": ("noise", "sigma"),
     "process": ("noise", "process"),
     "uncertainty": ("uncertainty", "relative"),
@@ -227,6 +228,7 @@ _CHECKS = {
     "actuators": _optional(_auto_or(V.names, "a list of source names", auto="all")),
     "sensor_modes": lambda v: V.choices(v, SENSOR_MODES),
     "actuator_modes": lambda v: V.choices(v, ACTUATOR_MODES),
+    "count": V.fault_count,
     "noise": _noise,
     "process": _noise,
     "uncertainty": lambda v: V.number(v, low=0, high=1, high_open=True),
@@ -296,6 +298,9 @@ class Study:
     actuators: tuple[str, ...] | None = None  # None: all
     sensor_modes: tuple[str, ...] = ("bias", "gain", "stuck")
     actuator_modes: tuple[str, ...] = ("gain", "stuck")
+    # Simultaneous faults per faulty scenario: (count, probability) pairs (see
+    # ``jfdi._validate.fault_count``); the default, one fault, draws as studies always have.
+    count: tuple[tuple[int, float], ...] = ((1, 1.0),)
     noise: tuple[float, ...] = (0.0,)
     uncertainty: float = 0.0
     uncertainty_distribution: str = "uniform"
@@ -487,6 +492,8 @@ class Study:
         if self.drift_duration is not None:
             f["drift_duration"] = list(self.drift_duration)
         f |= self._channel_faults_dict()
+        if self.count != ((1, 1.0),):  # a one-fault study's resolved file stays as it was
+            f["count"] = self._count_value()
         d["faults"] = f
         d["noise"] = {"sigma": list(self.noise)}
         if self.process != (0.0,):
@@ -547,6 +554,20 @@ class Study:
                 t["parameter"], t["magnitude"] = f.parameter, f.magnitude
             out[fam] = t
         return out
+
+    def _count_value(self):
+        """``count`` as a study file writes it: a count, a list (uniform) or a table."""
+        counts = [c for c, _ in self.count]
+        if len(counts) == 1:
+            return counts[0]
+        if all(abs(p - 1 / len(counts)) < 1e-12 for _, p in self.count):
+            return counts
+        return {str(c): p for c, p in self.count}
+
+    @property
+    def max_count(self) -> int:
+        """The largest number of simultaneous faults a scenario of the study has."""
+        return max(c for c, _ in self.count)
 
     def family(self, name: str) -> FamilySettings:
         """The settings of family ``name`` (``energy``, ``state``, ``arr``)."""
@@ -649,6 +670,7 @@ def validate_against_model(study: Study, model) -> None:
     from .._simulate.config import SimConfig
 
     _validate_channel_targets(study, model)
+    _validate_count(study, model)
     _validate_families(study, model)
     if study.dtype == "float32":
         _model_float32(study, model)
@@ -729,6 +751,39 @@ def _validate_channel_targets(study: Study, model) -> None:
             raise JfdiInputError(
                 f"{src}: faults.targets: model {model.name!r} has no {what} to fault"
             )
+
+
+def fault_targets(study: Study, model) -> int:
+    """How many distinct targets the study's faults draw from (its parameters, sensors and
+    actuators, where its targets name them)."""
+    from .._scenario.faults import sensor_names
+
+    pools = {
+        "parameters": study.parameters or model.parameter_names,
+        "sensors": study.sensors or sensor_names(model),
+        "actuators": study.actuators or model.input_names,
+    }
+    return sum(len(pools[t]) for t in study.targets)
+
+
+def _validate_count(study: Study, model) -> None:
+    """Every count of simultaneous faults finds that many distinct targets; no
+    identification of simultaneous faults (it fits one fault)."""
+    if study.max_count == 1:
+        return
+    where = V.Where(study.source, "[faults]")
+    n = fault_targets(study, model)
+    if study.max_count > n:
+        raise where.error(
+            "count",
+            f"{study.max_count} simultaneous faults need as many distinct targets; the study "
+            f"draws from {n} (model {model.name!r}, targets {', '.join(study.targets)})",
+        )
+    if study.identify_enabled:
+        raise V.Where(study.source, "[identify]").error(
+            "enabled",
+            f"identification fits one fault; [faults] count draws up to {study.max_count}",
+        )
 
 
 def _model_float32(study: Study, model) -> None:
