@@ -156,13 +156,36 @@ def _roc_figure(plt, path: Path, df, summary, study) -> Path:
     return path
 
 
-def _confusion_figure(plt, path: Path, summary) -> Path:
-    """The class-level confusion matrix: counts, coloured by row fraction."""
-    conf = summary["confusion"]
+def _grouped_confusion(conf) -> tuple[np.ndarray, list[str], list[str]]:
+    """The confusion matrix with the hypotheses of several classes (labels joined by ``+``)
+    merged into one row and column per size (``2 classes``), each merged row labelled with
+    its exact isolations (the diagonal it merges); ``(matrix, row labels, column labels)``."""
+    labels = list(conf["labels"])
     mat = np.asarray(conf["matrix"], float)
+    group = [lab if "+" not in lab else f"{lab.count('+') + 1} classes" for lab in labels]
+    names = list(dict.fromkeys(group))
+    if names == labels:
+        return mat, labels, labels
+    g = np.asarray([[gi == n for gi in group] for n in names], float)
+    merged = g @ mat @ g.T
+    rows = []
+    for i, n in enumerate(names):
+        if n in labels:
+            rows.append(n)
+            continue
+        inside = g[i] > 0
+        exact = int(np.diag(mat)[inside].sum())
+        rows.append(f"{n} (exact {exact}/{int(mat[inside].sum())})")
+    return merged, rows, names
+
+
+def _confusion_figure(plt, path: Path, summary) -> Path:
+    """The class-level confusion matrix: counts, coloured by row fraction (simultaneous
+    faults: one row and column per number of classes, :func:`_grouped_confusion`)."""
+    mat, rows_l, cols_l = _grouped_confusion(summary["confusion"])
     rows = mat.sum(axis=1, keepdims=True)
     frac = np.divide(mat, rows, out=np.zeros_like(mat), where=rows > 0)
-    fig, ax = plt.subplots(figsize=(1.1 * len(conf["labels"]) + 2, 0.9 * len(conf["labels"]) + 1.5))
+    fig, ax = plt.subplots(figsize=(1.1 * len(cols_l) + 2, 0.9 * len(rows_l) + 1.5))
     ax.imshow(frac, cmap="Blues", vmin=0, vmax=1)
     for i in range(mat.shape[0]):
         for j in range(mat.shape[1]):
@@ -176,8 +199,8 @@ def _confusion_figure(plt, path: Path, summary) -> Path:
                     fontsize=8,
                     color="w" if frac[i, j] > 0.6 else "k",
                 )
-    ax.set_xticks(range(len(conf["labels"])), conf["labels"], rotation=45, ha="right")
-    ax.set_yticks(range(len(conf["labels"])), conf["labels"])
+    ax.set_xticks(range(len(cols_l)), cols_l, rotation=45, ha="right")
+    ax.set_yticks(range(len(rows_l)), rows_l)
     ax.set_xlabel("isolated class")
     ax.set_ylabel("true class")
     ax.set_title("isolation confusion (counts; colour: row fraction)")

@@ -151,9 +151,45 @@ def _detection(c: Columns, study, model) -> dict:
     return s
 
 
+def _per_fault(df, f, dtype) -> np.ndarray:
+    """``f`` of each scenario's ``fault`` value, computed once per distinct value (the
+    report's columns are categorical)."""
+    col = df["fault"]
+    if hasattr(col, "cat"):
+        values, inv = np.asarray(col.cat.categories, object), col.cat.codes.to_numpy()
+    else:
+        values, inv = np.unique(col.to_numpy(object).astype(str), return_inverse=True)
+    out = np.asarray([f(str(v)) for v in values], dtype)
+    return out[np.asarray(inv).reshape(-1)] if len(col) else np.zeros(0, dtype)
+
+
+def _count(fault: str) -> int:
+    return 0 if fault == "none" else fault.count("+") + 1
+
+
+def fault_counts(df) -> np.ndarray:
+    """Each scenario's number of simultaneous faults (0: healthy) from its ``fault`` column
+    (the targets joined by ``+``; names never hold one)."""
+    return _per_fault(df, _count, int)
+
+
+def fault_groups(df) -> np.ndarray:
+    """Each scenario's ``fault``, with a scenario of several faults as ``"K faults"`` (the
+    breakdowns by fault: one group per count, not one per combination)."""
+    return _per_fault(df, lambda v: v if _count(v) <= 1 else f"{_count(v)} faults", object)
+
+
+def _multi_labels(*labels) -> list[str]:
+    """The labels of several-fault hypotheses (``+``) among ``labels``, by size, then name."""
+    found = {str(v) for ls in labels for v in ls if "+" in str(v)}
+    return sorted(found, key=lambda v: (v.count("+"), v))
+
+
 def _isolation(c: Columns, model, table, classes=None, channels: bool = False) -> dict:
     """Isolation accuracy and exact-class rate over detected faulty scenarios (the logic only
-    runs after an alarm), and the confusion matrices by class and by parameter."""
+    runs after an alarm), and the confusion matrices by class and by parameter (hypotheses of
+    several faults: their own rows and columns; a scenario of several faults by parameter:
+    the row ``K faults``)."""
     df, ok, faulty, det = c.df, c.ok, c.faulty, c.det
     dmask = ok & faulty & det
     ia = rate(df["isolation_correct"].to_numpy(bool)[dmask])
@@ -162,9 +198,10 @@ def _isolation(c: Columns, model, table, classes=None, channels: bool = False) -
     s["isolation_accuracy"], s["isolation_accuracy_ci95"] = ia["rate"], ia["ci95"]
     s["exact_class_rate"], s["exact_class_ci95"] = ex["rate"], ex["ci95"]
     classes = table.classes if classes is None else classes
-    labels = sorted(class_label(cl) for cl in classes) + ["unknown", "none"]
     true = np.where(faulty, df["true_class"].to_numpy(object), "none")[ok]
     pred = np.where(det, df["isolated"].to_numpy(object), "none")[ok]
+    labels = sorted(class_label(cl) for cl in classes) + _multi_labels(true, pred)
+    labels += ["unknown", "none"]
     s["confusion"] = {
         "labels": labels,
         "matrix": confusion(true, pred, labels, labels),
@@ -176,13 +213,41 @@ def _isolation(c: Columns, model, table, classes=None, channels: bool = False) -
         from .._scenario.faults import sensor_names
 
         params += [n for n in (*sensor_names(model), *model.input_names) if n not in params]
-    true_p = df["fault"].to_numpy(object)[ok]
+    counts = sorted(set(fault_counts(df)[ok & faulty]) - {1})
+    params += [f"{k} faults" for k in counts]
+    true_p = fault_groups(df)[ok]
     s["confusion_by_parameter"] = {
         "rows": params + ["none"],
         "columns": labels,
         "matrix": confusion(true_p, pred, params + ["none"], labels),
     }
     return s
+
+
+def _by_count(c: Columns) -> dict:
+    """Per number of simultaneous faults: count, detection rate, and over the detected ones
+    isolation accuracy (every true fault inside the isolated classes) and exact-class rate
+    (the isolated classes are the true faults' classes), with Wilson intervals."""
+    df, ok, faulty, det = c.df, c.ok, c.faulty, c.det
+    counts = fault_counts(df)
+    correct = df["isolation_correct"].to_numpy(bool)
+    exact = df["isolation_exact"].to_numpy(bool)
+    out = {}
+    for k in sorted(set(counts[ok & faulty])):
+        m = ok & faulty & (counts == k)
+        dr, ia, ex = rate(det[m]), rate(correct[m & det]), rate(exact[m & det])
+        out[str(k)] = {
+            "n": int(m.sum()),
+            "detected": int((m & det).sum()),
+            "detection_rate": dr["rate"],
+            "detection_ci95": dr["ci95"],
+            "isolation_accuracy": ia["rate"],
+            "isolation_accuracy_ci95": ia["ci95"],
+            "exact_class_rate": ex["rate"],
+            "exact_class_ci95": ex["ci95"],
+            "median_delay": _median_delay(c, m),
+        }
+    return {"by_count": out}
 
 
 def _delays(c: Columns) -> dict:
@@ -210,10 +275,11 @@ def _median_delay(c: Columns, m: np.ndarray) -> float | None:
 
 def _by(c: Columns, col: str) -> dict:
     """Count, AUC (against every healthy score), detection rate and median delay of the
-    finished faulty scenarios by the value of column ``col``."""
+    finished faulty scenarios by the value of column ``col`` (``fault``: by
+    :func:`fault_groups`)."""
     ok, faulty, score, det, neg = c.ok, c.faulty, c.score, c.det, c.neg
     out = {}
-    col_v = c.df[col].to_numpy()
+    col_v = fault_groups(c.df) if col == "fault" else c.df[col].to_numpy()
     for v in sorted(set(col_v[ok & faulty])):
         m = ok & faulty & (col_v == v)
         out[str(v)] = {
@@ -273,8 +339,9 @@ def _sensitivity(c: Columns, model, mb: np.ndarray, mlabels: list[str]) -> dict:
     levels = sorted(set(noise[ok]))
     grid, n = _grid(c, ok, mb, len(mlabels), levels)
     fault = c.df["fault"].to_numpy(object)
+    one = fault_counts(c.df) == 1  # per fault: one-fault scenarios (a magnitude is theirs)
     by_fault = {}
-    for p in sorted(set(fault[ok & faulty])):
+    for p in sorted(set(fault[ok & faulty & one])):
         g, k = _grid(c, fault == p, mb, len(mlabels), levels)
         by_fault[str(p)] = {"detection": g, "n": k}
     mdf = {}
@@ -364,6 +431,7 @@ def summarize(df, study, model, table, grid=None) -> dict:
     mb, mlabels = _magnitude_bins(df["magnitude"].to_numpy(float))
     s = _detection(c, study, model)
     s |= _isolation(c, model, table, _fault_classes(study, model, table), study.channel_targets)
+    s |= _by_count(c)
     s |= _delays(c)
     s |= _breakdowns(c, mb, mlabels)
     s |= _sensitivity(c, model, mb, mlabels)

@@ -68,13 +68,16 @@ def make_executor(work: StudyChunks, client=None, *, log=print, progress=None):
 def study_isolator(model, study=None) -> Isolator:
     """The isolation decision: over every fault kind where the study draws sensor or actuator
     faults, else over the parameters; with a detect rule other than the paper's, over the
-    joint patterns of the state residuals and the rule's ARR and energy families."""
+    joint patterns of the state residuals and the rule's ARR and energy families; over
+    hypotheses of up to the study's largest count of simultaneous faults (the union rule)."""
     joint = DetectRule.of(study, model).joint if study is not None else ()
     if joint and joint != ("state",):
-        return Isolator.joint(isolation_table(model), model, joint, study.channel_targets)
-    if study is not None and study.channel_targets:
-        return Isolator.with_channels(isolation_table(model), model)
-    return Isolator.of(isolation_table(model), model.parameter_names)
+        isolator = Isolator.joint(isolation_table(model), model, joint, study.channel_targets)
+    elif study is not None and study.channel_targets:
+        isolator = Isolator.with_channels(isolation_table(model), model)
+    else:
+        isolator = Isolator.of(isolation_table(model), model.parameter_names)
+    return isolator.up_to(study.max_count) if study is not None else isolator
 
 
 def chunk_estimates(study, runner, rule: DetectRule, table, lo, hi, summary, index_offset=0):

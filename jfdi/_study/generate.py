@@ -9,6 +9,16 @@ import numpy as np
 from .._scenario.faults import ABRUPT, KINDS, MODES, TARGET_LABELS, sensor_names
 from .spec import Study
 
+# A fault's columns in a scenario table (the first fault's are the table's own fields; the
+# second and further faults' are the rows of ``ScenarioTable.extra``).
+FAULT_FIELDS = ("param", "kind", "magnitude", "onset", "t1", "target", "mode", "channel", "value")
+EXTRA_DTYPE = np.dtype(
+    [
+        (f, np.int64 if f in ("param", "kind", "target", "mode", "channel") else np.float64)
+        for f in FAULT_FIELDS
+    ]
+)
+
 
 @dataclasses.dataclass
 class ScenarioTable:
@@ -34,12 +44,19 @@ class ScenarioTable:
     channel: np.ndarray | None = None
     value: np.ndarray | None = None
     process: np.ndarray | None = None  # process-noise σ (per √s; default 0)
+    # The second and further simultaneous faults ([faults] count): (slot, N) records of
+    # EXTRA_DTYPE, the first fault's columns for fault 2, 3, …; a slot without a fault has
+    # param, kind, target, mode and channel -1, onset and t1 NaN. A scenario's faults are
+    # numbered by onset (fault 1, the table's own fields, starts first). Default: no slot.
+    extra: np.ndarray | None = None
 
     def __post_init__(self):
         if self.target is None:
             self.target, self.mode, self.channel, self.value = _parametric_targets(self.param)
         if self.process is None:
             self.process = np.zeros(self.param.shape)
+        if self.extra is None:
+            self.extra = np.zeros((0, self.param.size), EXTRA_DTYPE)
 
     def __len__(self) -> int:
         return self.param.size
@@ -47,6 +64,18 @@ class ScenarioTable:
     @property
     def healthy(self) -> np.ndarray:
         return self.target < 0
+
+    @property
+    def count(self) -> np.ndarray:
+        """Each scenario's number of simultaneous faults (0: healthy)."""
+        more = (self.extra["target"] >= 0).sum(axis=0)
+        return np.where(self.healthy, 0, 1 + more)
+
+    def fault(self, j: int) -> dict:
+        """Fault ``j``'s columns (0: the first, the table's own fields) as {field: (N,)}."""
+        if j == 0:
+            return {f: getattr(self, f) for f in FAULT_FIELDS}
+        return {f: self.extra[j - 1][f] for f in FAULT_FIELDS}
 
 
 def generate_scenarios(
@@ -58,21 +87,8 @@ def generate_scenarios(
     names = model.parameter_names
     n = study.scenarios if n is None else n
     rng = np.random.default_rng([study.seed if seed is None else seed, 0x57D])
-    allowed = list(study.parameters) if study.parameters else list(names)
-    T = study.t_end
-    onset = study.onset or (0.2 * T, 0.6 * T)
-    dur = study.drift_duration or (0.05 * T, 0.3 * T)
     healthy = rng.random(n) < study.healthy_fraction
-    pidx = np.array([names.index(p) for p in allowed])[rng.integers(0, len(allowed), n)]
-    kinds = np.array([KINDS[k] for k in study.kinds])[rng.integers(0, len(study.kinds), n)]
-    if isinstance(study.magnitude, tuple):
-        mag = np.asarray(study.magnitude)[rng.integers(0, len(study.magnitude), n)]
-    else:
-        mag = rng.uniform(study.magnitude["low"], study.magnitude["high"], n)
-        if study.magnitude["symmetric"]:
-            mag = mag * rng.choice([-1.0, 1.0], n)
-    t0 = rng.uniform(onset[0], onset[1], n)
-    t1 = t0 + rng.uniform(dur[0], dur[1], n)  # may end after T: the ramp is then cut off
+    pidx, kinds, mag, t0, t1 = _draw_fault(rng, study, names, n)
     noise = np.asarray(study.noise)[rng.integers(0, len(study.noise), n)]
     if study.uncertainty_distribution == "uniform":
         eps = rng.uniform(-study.uncertainty, study.uncertainty, (len(names), n))
@@ -84,19 +100,47 @@ def generate_scenarios(
             4 * study.uncertainty,
         )
     scale = 1.0 + eps
-    pidx = np.where(healthy, -1, pidx)
-    kinds = np.where(healthy, -1, kinds)
-    mag = np.where(healthy, 0.0, mag)
-    t0 = np.where(healthy, np.nan, t0)
-    t1 = np.where(healthy | (kinds == ABRUPT), t0, t1)
-    table = ScenarioTable(pidx, kinds, mag, t0, t1, noise, scale)
+    table = ScenarioTable(*_masked(pidx, kinds, mag, t0, t1, healthy), noise, scale)
     if study.channel_targets and not healthy.all():
         table = _with_channel_targets(table, study, model, healthy, seed)
     if any(p > 0 for p in study.process):
         # An own stream of the seed: the other draws stay as they are.
         prng = np.random.default_rng([study.seed if seed is None else seed, 0x9C0])
         table.process = np.asarray(study.process)[prng.integers(0, len(study.process), n)]
+    if study.max_count > 1:
+        table = _with_more_faults(table, study, model, study.seed if seed is None else seed)
     return table
+
+
+def _draw_fault(rng, study: Study, names, n: int):
+    """One fault per scenario, drawn from ``rng``: its parameter index, profile code,
+    relative magnitude, onset and drift end (before the healthy lanes are masked)."""
+    allowed = list(study.parameters) if study.parameters else list(names)
+    T = study.t_end
+    onset = study.onset or (0.2 * T, 0.6 * T)
+    dur = study.drift_duration or (0.05 * T, 0.3 * T)
+    pidx = np.array([names.index(p) for p in allowed])[rng.integers(0, len(allowed), n)]
+    kinds = np.array([KINDS[k] for k in study.kinds])[rng.integers(0, len(study.kinds), n)]
+    if isinstance(study.magnitude, tuple):
+        mag = np.asarray(study.magnitude)[rng.integers(0, len(study.magnitude), n)]
+    else:
+        mag = rng.uniform(study.magnitude["low"], study.magnitude["high"], n)
+        if study.magnitude["symmetric"]:
+            mag = mag * rng.choice([-1.0, 1.0], n)
+    t0 = rng.uniform(onset[0], onset[1], n)
+    t1 = t0 + rng.uniform(dur[0], dur[1], n)  # may end after T: the ramp is then cut off
+    return pidx, kinds, mag, t0, t1
+
+
+def _masked(pidx, kinds, mag, t0, t1, healthy):
+    """A fault's draws with the lanes in ``healthy`` set to no fault (parameter and profile
+    -1, magnitude 0, onset NaN; an abrupt fault's drift end is its onset)."""
+    pidx = np.where(healthy, -1, pidx)
+    kinds = np.where(healthy, -1, kinds)
+    mag = np.where(healthy, 0.0, mag)
+    t0 = np.where(healthy, np.nan, t0)
+    t1 = np.where(healthy | (kinds == ABRUPT), t0, t1)
+    return pidx, kinds, mag, t0, t1
 
 
 def _parametric_targets(param: np.ndarray):
@@ -106,12 +150,12 @@ def _parametric_targets(param: np.ndarray):
     return code, code.copy(), np.full(param.shape, -1), np.zeros(param.shape)
 
 
-def _with_channel_targets(table: ScenarioTable, study: Study, model, healthy, seed):
+def _with_channel_targets(table: ScenarioTable, study: Study, model, healthy, seed, stream=()):
     """Draw each faulty scenario's target uniformly among the study's targets, then its name,
-    then its mode (an own stream of the seed: the parametric draws stay as they are); a
-    sensor or actuator scenario has no parametric fault (``param`` -1), a stuck one is
-    abrupt."""
-    rng = np.random.default_rng([study.seed if seed is None else seed, 0x5E7])
+    then its mode (an own stream of the seed, ``stream`` appended to its key: the parametric
+    draws stay as they are); a sensor or actuator scenario has no parametric fault (``param``
+    -1), a stuck one is abrupt."""
+    rng = np.random.default_rng([study.seed if seed is None else seed, 0x5E7, *stream])
     n = len(table)
     targets = [TARGET_LABELS.index(t[:-1]) for t in study.targets]
     target = np.asarray(targets)[rng.integers(0, len(targets), n)]
@@ -153,6 +197,59 @@ def _with_channel_targets(table: ScenarioTable, study: Study, model, healthy, se
         channel=channel,
         value=value,
     )
+
+
+def _with_more_faults(table: ScenarioTable, study: Study, model, seed: int) -> ScenarioTable:
+    """Each faulty scenario's number of faults drawn from ``study.count``, its second and
+    further faults each drawn as the first is (parameter or channel target, profile,
+    magnitude, onset, drift end, mode), in own streams of the seed (the first fault's draws
+    stay as they are), redrawn where a target repeats an earlier fault's; then the faults
+    numbered by onset (fault 1, the table's own fields, starts first)."""
+    n = len(table)
+    counts = np.asarray([c for c, _ in study.count])
+    probs = np.asarray([p for _, p in study.count])
+    pick = np.random.default_rng([seed, 0xC07]).choice(len(counts), n, p=probs / probs.sum())
+    count = np.where(table.healthy, 0, counts[pick])
+    faults = [table.fault(0)]
+    for j in range(1, study.max_count):
+        active = count > j
+        f = _extra_fault(table, study, model, seed, j, 0, active)
+        for attempt in range(1, 10_000):
+            clash = active & np.any([_same_target(f, g) for g in faults], axis=0)
+            if not clash.any():
+                break
+            again = _extra_fault(table, study, model, seed, j, attempt, active)
+            f = {k: np.where(clash, again[k], v) for k, v in f.items()}
+        faults.append(f)
+    onset = np.stack([np.where(np.isnan(f["onset"]), np.inf, f["onset"]) for f in faults])
+    order = np.argsort(onset, axis=0, kind="stable")
+    cols = {k: np.take_along_axis(np.stack([f[k] for f in faults]), order, 0) for k in faults[0]}
+    extra = np.zeros((len(faults) - 1, n), EXTRA_DTYPE)
+    for k, v in cols.items():
+        extra[k] = v[1:]
+    first = {k: v[0] for k, v in cols.items()}
+    return dataclasses.replace(table, **first, extra=extra)
+
+
+def _same_target(a: dict, b: dict) -> np.ndarray:
+    """Whether faults ``a`` and ``b`` hit the same target (lanes)."""
+    same_kind = (a["target"] == b["target"]) & (a["target"] >= 0)
+    return same_kind & np.where(
+        a["target"] == 0, a["param"] == b["param"], a["channel"] == b["channel"]
+    )
+
+
+def _extra_fault(table, study: Study, model, seed: int, j: int, attempt: int, active) -> dict:
+    """Fault ``j + 1`` of every scenario (inactive where not ``active``), drawn as the first
+    is, from the streams (seed, 0x57D, j, attempt) and, for channel targets, (seed, 0x5E7, j,
+    attempt)."""
+    n = len(table)
+    rng = np.random.default_rng([seed, 0x57D, j, attempt])
+    drawn = _masked(*_draw_fault(rng, study, model.parameter_names, n), ~active)
+    t = ScenarioTable(*drawn, np.zeros(n), np.ones((0, n)))
+    if study.channel_targets and active.any():
+        t = _with_channel_targets(t, study, model, ~active, seed, (j, attempt))
+    return t.fault(0)
 
 
 _RMS: dict = {}

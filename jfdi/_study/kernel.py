@@ -115,13 +115,18 @@ def _chunk_kernel(model, arrays, config, detector):
     dtype = jnp.dtype(config.dtype)
     plant = {p: model.params[p].astype(dtype) * arrays["scale"][i] for i, p in enumerate(names)}
     stacked = jnp.stack([plant[p] for p in names])
-    faults = Faults.relative(
-        stacked,
-        arrays["param"],
-        arrays["kind"],
-        arrays["magnitude"],
-        arrays["onset"],
-        arrays["t1"],
+    faults = _joined(
+        [
+            Faults.relative(
+                stacked,
+                arrays[f"param{x}"],
+                arrays[f"kind{x}"],
+                arrays[f"magnitude{x}"],
+                arrays[f"onset{x}"],
+                arrays[f"t1{x}"],
+            )
+            for x in _slots(arrays)
+        ]
     )
     level = arrays["noise"].astype(dtype)
     if getattr(model, "detector_names", ()):  # a sensed model: σ per detector, its factor
@@ -135,27 +140,45 @@ def _chunk_kernel(model, arrays, config, detector):
     return summary
 
 
+def _slots(arrays) -> list[str]:
+    """The key suffixes of a pass's fault slots: ``""`` (the first fault), then ``"_2"``, …
+    for the second and further simultaneous faults (a static choice: a study of one fault
+    per scenario runs one slot)."""
+    out = [""]
+    while f"param_{len(out) + 1}" in arrays:
+        out.append(f"_{len(out) + 1}")
+    return out
+
+
+def _joined(parts: list):
+    """Fault slots (each one slot per lane) as one fault axis (one part: itself)."""
+    if len(parts) == 1:
+        return parts[0]
+    return jax.tree.map(lambda *xs: jnp.concatenate(xs, axis=0), *parts)
+
+
 def _channel_faults(arrays) -> tuple:
     """``(sensor, actuator)`` of a pass's scenario: the sensor and actuator faults where the
     chunk's arrays carry them (a static choice: a study without such targets runs the
-    parametric kernel), one slot per lane."""
+    parametric kernel), one slot per lane and fault slot."""
     out = []
     for code, key in ((1, "sensor"), (2, "actuator")):
         if f"{key}_target" not in arrays:
             out.append(None)
             continue
-        target = arrays[f"{key}_target"]
-        out.append(
+        parts = [
             ChannelFaults.lanes(
-                arrays["channel"],
-                arrays["mode"],
-                arrays["kind"],
-                arrays["value"],
-                arrays["onset"],
-                arrays["t1"],
-                target == code,
+                arrays[f"channel{x}"],
+                arrays[f"mode{x}"],
+                arrays[f"kind{x}"],
+                arrays[f"value{x}"],
+                arrays[f"onset{x}"],
+                arrays[f"t1{x}"],
+                arrays[f"{key}_target{x}"] == code,
             )
-        )
+            for x in _slots(arrays)
+        ]
+        out.append(_joined(parts))
     return tuple(out)
 
 
@@ -242,35 +265,47 @@ class Runner:
 
         dt = self.config.dtype
         arrays = {
-            "param": jnp.asarray(take(table.param, -1), jnp.int32),
-            "kind": jnp.asarray(take(table.kind, -1), jnp.int32),
-            "magnitude": jnp.asarray(take(table.magnitude, 0.0), dt),
-            "onset": jnp.asarray(take(table.onset, np.nan), dt),
-            "t1": jnp.asarray(take(table.t1, np.nan), dt),
+            **self._fault_arrays(table.fault(0), take, ""),
             "noise": jnp.asarray(take(table.noise, 0.0), dt),
             "scale": jnp.asarray(take(table.plant_scale, 1.0), dt),
-            **self._channel_arrays(table, take),
             **({"process": jnp.asarray(take(table.process, 0.0), dt)} if self.process else {}),
             # Keys outside the kernel: the seed is data, not part of what is compiled.
             "key": scenario_keys(
                 self.seed, np.arange(lo, lo + padded, dtype=np.int64) + index_offset
             ),
         }
+        for j in range(1, 1 + table.extra.shape[0]):  # the second and further faults
+            arrays |= self._fault_arrays(table.fault(j), take, f"_{j + 1}")
         return _kernel(self.model, arrays, self.config, self.detector)
 
-    def _channel_arrays(self, table: ScenarioTable, take) -> dict:
-        """The sensor and actuator fault arrays of a study with such targets (else none)."""
+    def _fault_arrays(self, fault: dict, take, suffix: str) -> dict:
+        """One fault slot's arrays (keys with ``suffix``): its parameter fault, and its
+        sensor or actuator fault where the study has such targets."""
+        dt = self.config.dtype
+        out = {
+            "param": jnp.asarray(take(fault["param"], -1), jnp.int32),
+            "kind": jnp.asarray(take(fault["kind"], -1), jnp.int32),
+            "magnitude": jnp.asarray(take(fault["magnitude"], 0.0), dt),
+            "onset": jnp.asarray(take(fault["onset"], np.nan), dt),
+            "t1": jnp.asarray(take(fault["t1"], np.nan), dt),
+            **self._channel_arrays(fault, take),
+        }
+        return {f"{k}{suffix}": v for k, v in out.items()}
+
+    def _channel_arrays(self, fault: dict, take) -> dict:
+        """A fault slot's sensor and actuator arrays in a study with such targets (else
+        none)."""
         parts = [k for k in ("sensors", "actuators") if k in self.targets]
         if not parts:
             return {}
         dt = self.config.dtype
         out = {
-            "channel": jnp.asarray(take(table.channel, -1), jnp.int32),
-            "mode": jnp.asarray(take(table.mode, -1), jnp.int32),
-            "value": jnp.asarray(take(table.value, 0.0), dt),
+            "channel": jnp.asarray(take(fault["channel"], -1), jnp.int32),
+            "mode": jnp.asarray(take(fault["mode"], -1), jnp.int32),
+            "value": jnp.asarray(take(fault["value"], 0.0), dt),
         }
         for k in parts:  # the same target codes; the key says which part compiles
-            out[f"{k[:-1]}_target"] = jnp.asarray(take(table.target, -1), jnp.int32)
+            out[f"{k[:-1]}_target"] = jnp.asarray(take(fault["target"], -1), jnp.int32)
         return out
 
 

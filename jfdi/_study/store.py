@@ -115,10 +115,13 @@ def chunk_frame(
     import pandas as pd
 
     rule = DetectRule() if rule is None else rule
-    p = table.param[lo:hi]
     k = table.kind[lo:hi]
     healthy = table.healthy[lo:hi]
-    fault, target, mode = _fault_names(model, table, lo, hi)
+    slots = [_rows(table.fault(j), lo, hi) for j in range(1 + table.extra.shape[0])]
+    names = [_fault_names(model, f) for f in slots]
+    fault, target, mode = names[0]
+    for f, (more, _, _) in zip(slots[1:], names[1:], strict=True):
+        fault = np.where(f["target"] >= 0, fault + "+" + more, fault)  # faults by onset
     kind = np.where(healthy, "none", np.asarray(PROFILE_LABELS, object)[np.maximum(k, 0)])
     status = np.asarray(STATUS, object)[summary.status]
     ok = summary.status == 0
@@ -128,11 +131,14 @@ def chunk_frame(
     delay = np.where(detected & ~healthy, alarm - onset, np.nan)
     early = detected & ~healthy & (alarm < onset)  # a false alarm inside a faulty run
     cls = isolator.classify(*rule.features(summary, iso))
-    true_cls = isolator.true_class(p, table.target[lo:hi], table.channel[lo:hi])
+    true_cls = isolator.true_hypothesis(
+        [isolator.true_class(f["param"], f["target"], f["channel"]) for f in slots]
+    )
     isolated = isolator.label(cls, detected)
-    # The classes partition the parameters: the true parameter is in the isolated class
-    # exactly when the isolated class is the true class.
-    correct = detected & ~healthy & (cls == true_cls)
+    # The classes partition the faults: every true fault is in the isolated classes exactly
+    # when they hold the true ones (one fault: the isolated class is the true class).
+    correct = detected & ~healthy & isolator.covers(cls, true_cls)
+    exact = detected & ~healthy & (cls == true_cls)
     df = pd.DataFrame(
         {
             "scenario": np.arange(lo, hi, dtype=np.int64),
@@ -151,7 +157,7 @@ def chunk_frame(
             "early_alarm": early,
             "true_class": isolator.label(true_cls).astype(str),
             "isolation_correct": correct,
-            "isolation_exact": correct,
+            "isolation_exact": exact,
             "energy_in": summary.energy_in.astype(float),
             "rd_final": summary.rd_final.astype(float),
         }
@@ -170,15 +176,27 @@ def chunk_frame(
     for name, col in _family_columns(rule, summary, ok, healthy, onset).items():
         df[name] = col
     df["process_noise"] = table.process[lo:hi].astype(float)
+    for j, (f, (name, tg, md)) in enumerate(zip(slots[1:], names[1:], strict=True), start=2):
+        kind_j = np.asarray(PROFILE_LABELS, object)[np.maximum(f["kind"], 0)]
+        df[f"fault_{j}"] = name.astype(str)
+        df[f"kind_{j}"] = np.where(f["kind"] < 0, "none", kind_j).astype(str)
+        df[f"magnitude_{j}"] = f["magnitude"].astype(float)
+        df[f"onset_{j}"] = f["onset"].astype(float)
+        df[f"drift_end_{j}"] = np.where(f["kind"] == DRIFT, f["t1"], np.nan).astype(float)
+        df[f"target_{j}"] = tg.astype(str)
+        df[f"mode_{j}"] = md.astype(str)
     return df
 
 
-def _fault_names(model, table: ScenarioTable, lo: int, hi: int):
+def _rows(fault: dict, lo: int, hi: int) -> dict:
+    return {k: v[lo:hi] for k, v in fault.items()}
+
+
+def _fault_names(model, fault: dict):
     """Each scenario's ``fault`` (its parameter, sensor or source; ``none``), ``target``
     (``parameter``, ``sensor``, ``actuator``, ``none``) and ``mode`` (``parameter``, a sensor
-    or actuator mode, ``none``)."""
-    p, tg = table.param[lo:hi], table.target[lo:hi]
-    ch, md = table.channel[lo:hi], table.mode[lo:hi]
+    or actuator mode, ``none``), of one fault slot's rows (:meth:`ScenarioTable.fault`)."""
+    p, tg, ch, md = fault["param"], fault["target"], fault["channel"], fault["mode"]
     fault = np.where(tg < 0, "none", np.asarray(model.parameter_names, object)[np.maximum(p, 0)])
     for code, names in ((1, sensor_names(model)), (2, tuple(model.input_names))):
         if names:
