@@ -115,7 +115,7 @@ def test_a_boolean_is_true_or_false(change):
     "change, where",
     [
         ({"nme": "x"}, "unknown key 'nme'"),
-        ({"faults": {"count": 2}}, "unknown key 'count' in [faults]"),
+        ({"faults": {"counts": 2}}, "unknown key 'counts' in [faults]"),
         ({"noise": {"sigmas": [0.1]}}, "unknown key 'sigmas' in [noise]"),
         ({"uncertainty": {"rel": 0.1}}, "unknown key 'rel' in [uncertainty]"),
         ({"detector": {"thresold": 1.0}}, "unknown key 'thresold' in [detector]"),
