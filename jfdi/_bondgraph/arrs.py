@@ -27,9 +27,11 @@ from __future__ import annotations
 import dataclasses
 import functools
 import itertools
+import random
 
 import sympy as sp
 
+from .._errors import ModelError
 from . import symbols as S
 from .graph import BondGraph
 from .structure import StructuralModel, mso_sets, structural_model
@@ -91,31 +93,63 @@ class ArrSet:
 # -- realisation ------------------------------------------------------------------------
 
 
+class BudgetExceeded(Exception):
+    """The derivation tried more causalities than :data:`MAX_REALISATIONS`."""
+
+
+# Causality choices tried per derivation (each a sequence of linear solves): deterministic,
+# unlike a time limit. 12 storages and 6 detectors stay well within it (benchmarks/README.md).
+MAX_REALISATIONS = 4000
+# Up to this many storages in an MSO, every integrate/derive choice is tried; above, a greedy
+# descent from "integrate all" (each step derives one more state while that does no worse).
+EXHAUSTIVE_STATES = 6
+
+
+@dataclasses.dataclass
+class _Work:
+    """What one derivation has done: causalities tried, and the nonlinear blocks met (the
+    elements of each algebraic loop that only a nonlinear solve could realise)."""
+
+    tried: int = 0
+    nonlinear: list = dataclasses.field(default_factory=list)
+
+    def tick(self):
+        self.tried += 1
+        if self.tried > MAX_REALISATIONS:
+            raise BudgetExceeded
+
+
+_WORK = _Work()
+
+
 def _solve_one(x, v):
-    """The unique solution of ``x = 0`` for ``v`` (linear in v: fast), or ``None``."""
+    """The solution of ``x = 0`` for ``v`` where ``x``'s numerator is linear in ``v``, else
+    ``None`` (a nonlinear relation: no causal solution is taken from it)."""
     a = sp.diff(x, v)
     if not a.has(v):
         return None if a == 0 else -x.subs(v, 0) / a
-    res = sp.solve(x, v)
-    return res[0] if len(res) == 1 else None
+    num, _ = sp.fraction(sp.together(x))
+    a = sp.diff(num, v)
+    if a == 0 or a.has(v):
+        _WORK.nonlinear.append((v,))
+        return None
+    return -num.subs(v, 0) / a
 
 
 def _solve_block(exprs: list, unknowns: list):
-    """A block of equations solved jointly: by linear algebra where it is linear in the
-    unknowns (the bond graph's relations given the states), else by ``sympy.solve``."""
+    """A block of equations (an algebraic loop) solved jointly by linear algebra where it is
+    linear in its unknowns, else ``None``: a block made bilinear by a modulated TF/GY is
+    not handed to ``sympy.solve`` (its Gröbner-basis path does not return in minutes); the
+    causality that needs it is not taken, and another may realise the relation."""
     try:
         A, b = sp.linear_eq_to_matrix([sp.expand(x) for x in exprs], unknowns)
     except (sp.PolynomialError, ValueError):
-        A = None
-    if A is not None:
-        try:
-            return dict(zip(unknowns, A.LUsolve(b), strict=True))
-        except (ValueError, ZeroDivisionError):
-            return None
-    res = sp.solve(exprs, unknowns, dict=True)
-    if len(res) != 1 or set(res[0]) != set(unknowns):
+        _WORK.nonlinear.append(tuple(sorted(unknowns, key=str)))
         return None
-    return res[0]
+    try:
+        return dict(zip(unknowns, A.LUsolve(b), strict=True))
+    except (ValueError, ZeroDivisionError):
+        return None
 
 
 def _causal_order(eqs: list, unknowns: set):
@@ -254,10 +288,19 @@ def _constant(residual, known: list, rates: dict) -> bool:
     identically zero. Integrating one reading twice (a speed and a momentum both from an
     accelerometer) gives such a relation, whatever the faults: no ARR."""
     dd = {D(q): sp.Symbol(f"{D(q).name}'") for q in known}
-    out = sum(sp.diff(residual, q) * D(q) for q in known if residual.has(q))
-    out += sum(sp.diff(residual, d) * dd[d] for d in dd if residual.has(d))
-    out += sum(sp.diff(residual, v) * h for v, h in rates.items() if residual.has(v))
-    return sp.cancel(sp.together(out)) == 0
+    terms = [sp.diff(residual, q) * D(q) for q in known if residual.has(q)]
+    terms += [sp.diff(residual, d) * dd[d] for d in dd if residual.has(d)]
+    terms += [sp.diff(residual, v) * h for v, h in rates.items() if residual.has(v)]
+    # Zero at random points (a nonzero rational function vanishes on a set of measure
+    # zero): exact cancellation leaves rounding only, relative to the terms' sizes.
+    rng = random.Random(0)
+    symbols = set().union(*(t.free_symbols for t in terms)) if terms else set()
+    for _ in range(3):
+        point = {v: sp.Float(rng.uniform(0.5, 2.0)) for v in symbols}
+        values = [complex(t.xreplace(point).evalf()) for t in terms]
+        if abs(sum(values)) > 1e-9 * max(1.0, sum(abs(v) for v in values)):
+            return False
+    return True
 
 
 def _split(sm: StructuralModel, expr, params):
@@ -348,19 +391,47 @@ def realize(sm: StructuralModel, mso, r_idx: int):
     states; ``None`` when none does."""
     pairs = [sm.equations[i].pair for i in sorted(mso) if sm.equations[i].kind == "differential"]
     states = [x for x, _ in pairs]
+
+    def attempt(integrate):
+        _WORK.tick()
+        got = _realize_with(sm, mso, r_idx, set(integrate))
+        form = None if got is None else _integral_form(sm, *got)
+        return None if form is None else ((got, form), (len(form[2]), len(integrate)))
+
+    if len(states) > EXHAUSTIVE_STATES:
+        return _descend(states, attempt)
     best, best_cost = None, None
     for n in range(len(states) + 1):
         for integrate in itertools.combinations(states, n):
-            got = _realize_with(sm, mso, r_idx, set(integrate))
-            form = None if got is None else _integral_form(sm, *got)
-            if form is None:
-                continue
-            cost = (len(form[2]), n)
-            if best_cost is None or cost < best_cost:
-                best, best_cost = (got, form), cost
+            got = attempt(integrate)
+            if got is not None and (best_cost is None or got[1] < best_cost):
+                best, best_cost = got
         if best_cost is not None and best_cost[0] == 0:
             break  # nothing smoothed: more integrated states cannot do better
     return best
+
+
+def _descend(states: list, attempt):
+    """Greedy search over causalities: from every state integrated (integral causality, the
+    bond graph's own, realises most relations), derive one more state at a time while the
+    relation smooths no more; all states derived is tried too. O(k²) attempts for k states
+    instead of 2^k; the result smooths least among those seen, not necessarily overall."""
+    current = set(states)
+    found = attempt(sorted(current, key=str))
+    derived = attempt(())
+    if found is None:
+        return derived
+    improved = True
+    while improved and current:
+        improved = False
+        for x in sorted(current, key=str):
+            got = attempt(sorted(current - {x}, key=str))
+            if got is not None and got[1] <= found[1]:
+                found, current, improved = got, current - {x}, True
+                break
+    if derived is not None and derived[1] < found[1]:
+        found = derived
+    return found[0]
 
 
 # -- the ARR set ------------------------------------------------------------------------
@@ -471,6 +542,20 @@ def derive_arrs(model) -> ArrSet:
 
 @functools.lru_cache(maxsize=32)
 def _derive(bg: BondGraph) -> ArrSet:
+    global _WORK
+    _WORK = _Work()
+    try:
+        return _derive_set(bg)
+    except BudgetExceeded:
+        n = sum(e.type in ("I", "C") for e in bg.elements.values())
+        raise ModelError(
+            f"{bg.source}: deriving the ARRs of {len(bg.detectors)} detectors on {n} storages "
+            f"tried over {MAX_REALISATIONS} causalities without an end; remove detectors "
+            f"or split the model"
+        ) from None
+
+
+def _derive_set(bg: BondGraph) -> ArrSet:
     sm = structural_model(bg)
     msos = mso_sets(sm)
     names = sorted(p for p, e in bg.elements.items() if e.value is not None)
@@ -485,6 +570,7 @@ def _derive(bg: BondGraph) -> ArrSet:
         others = {sm.index(j) for j in sites.values() if j != junction}
         holding = [m for m in msos if sidx in m and jidx in m]
         best = None
+        _WORK.nonlinear.clear()
         for group in ([m for m in holding if not m & others], holding):
             for mso in group:
                 got = realize(sm, mso, jidx)
@@ -494,7 +580,14 @@ def _derive(bg: BondGraph) -> ArrSet:
                         best = arr
             if best is not None:
                 break
-        if best is None:
+        if best is None and _WORK.nonlinear:
+            loop = ", ".join(_describe(sm, bg, v) for v in _WORK.nonlinear[0])
+            unavailable[d] = (
+                f"every realisation of its junction relation needs an algebraic loop solved "
+                f"for {loop} jointly, and that loop is nonlinear (a modulated TF/GY): a "
+                f"detector on the modulating state, or one inside the loop, realises it"
+            )
+        elif best is None:
             unavailable[d] = _unavailable(sm, bg, d, msos)
         else:
             arrs.append(best)
