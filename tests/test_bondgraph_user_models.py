@@ -1,0 +1,187 @@
+"""Sensed bond graphs no one here designed (issue 21): default state names, states away from
+zero, random junction structures with detectors on random junctions.
+
+Oracles: scipy's DOP853 at tight tolerance for the plant (not the project's integrator); the
+ARR expressions' own symbols (every one must be a parameter, a reading, a source, a first
+derivative of one or an integrated variable); the classes as a partition of the parameters.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pandas as pd
+import pytest
+from helpers import run_cli, to_toml
+from hypothesis import given, note, settings
+from scipy.integrate import solve_ivp
+from strategies import sensed_models
+
+import jfdi
+from jfdi._bondgraph import arrs as A, symbols as S
+
+RANDOM = Path(__file__).parent / "models" / "random"
+
+
+def _three_tank_default_names() -> dict:
+    """The shipped three-tank model with level sensors on the first and last tank, every
+    storage without ``state`` (the state is named like its parameter)."""
+    j = ["t1", "p12", "t2", "p23", "t3"]
+    elements = {n: {"type": "0" if n.startswith("t") else "1"} for n in j}
+    elements |= {
+        "Q": {"type": "Sf", "value": 1.0},
+        "C1": {"type": "C", "value": 2.0, "initial": 0.5},
+        "C2": {"type": "C", "value": 1.5},
+        "C3": {"type": "C", "value": 1.0, "initial": 0.2},
+        "R12": {"type": "R", "value": 1.0},
+        "R23": {"type": "R", "value": 1.5},
+        "Rout": {"type": "R", "value": 2.0},
+        "h1": {"type": "De"},
+        "h3": {"type": "De"},
+    }
+    bonds = [["Q", "t1"], ["t1", "C1"], ["t1", "p12"], ["p12", "R12"], ["p12", "t2"]]
+    bonds += [["t2", "C2"], ["t2", "p23"], ["p23", "R23"], ["p23", "t3"], ["t3", "C3"]]
+    bonds += [["t3", "Rout"], ["t1", "h1"], ["t3", "h3"]]
+    return {"name": "three_tank_defaults", "bonds": bonds, "elements": elements}
+
+
+def _gyrator_loops() -> dict:
+    """Two electrical loops coupled by a gyrator, one current sensor, default state names."""
+    elements = {
+        "a": {"type": "1"},
+        "b": {"type": "1"},
+        "V": {"type": "Se", "signal": "sine", "value": 0.0, "amplitude": 1.0, "frequency": 1.0},
+        "L1": {"type": "I", "value": 0.5},
+        "R1": {"type": "R", "value": 1.0},
+        "GY": {"type": "GY", "value": 0.8},
+        "L2": {"type": "I", "value": 0.3, "initial": 0.1},
+        "R2": {"type": "R", "value": 2.0},
+        "i": {"type": "Df"},
+    }
+    bonds = [["V", "a"], ["a", "L1"], ["a", "R1"], ["a", "GY"], ["GY", "b"], ["b", "L2"]]
+    bonds += [["b", "R2"], ["a", "i"]]
+    return {"name": "gyrator_loops", "bonds": bonds, "elements": elements}
+
+
+def _rlc_charged() -> dict:
+    """A series RLC circuit with a current sensor and an initial capacitor charge."""
+    elements = {
+        "s": {"type": "1"},
+        "V": {"type": "Se", "signal": "sine", "value": 0.0, "amplitude": 1.0, "frequency": 2.0},
+        "R1": {"type": "R", "value": 2.0},
+        "L1": {"type": "I", "value": 0.1},
+        "C1": {"type": "C", "value": 0.01, "initial": 0.005},
+        "i": {"type": "Df"},
+    }
+    bonds = [["V", "s"], ["s", "R1"], ["s", "L1"], ["s", "C1"], ["s", "i"]]
+    return {"name": "rlc_charged", "bonds": bonds, "elements": elements}
+
+
+def _check_arrs(model) -> jfdi.IsolationTable:
+    """The table answers; every ARR reads only what a realised relation may read; the ARR
+    classes partition the parameters."""
+    table = jfdi.isolation_table(model)
+    sm = A.derive_arrs(model.graph).model
+    known = [*sm.readings.values(), *sm.inputs.values()]
+    for a in A.derive_arrs(model.graph).arrs:
+        allowed = set(sm.params.values()) | set(known) | {A.D(q) for q in known}
+        allowed |= {A.smoothed(q) for q in sm.readings.values()} | {s for s, *_ in a.states}
+        for expr in (a.integrand, a.potential, *(h for _, h, *_ in a.states)):
+            assert expr.free_symbols <= allowed, (a.name, expr)
+    flat = [p for c in table.arr_classes for p in c]
+    assert sorted(flat) == sorted(model.parameter_names)
+    return table
+
+
+@pytest.mark.parametrize("data", [_three_tank_default_names(), _gyrator_loops()])
+def test_default_state_names_give_a_table(data, tmp_path):
+    model = jfdi.BondGraph.from_dict(data).to_model()
+    table = _check_arrs(model)
+    assert table.arrs
+    path = tmp_path / "m.toml"
+    path.write_text(to_toml(data))
+    p = run_cli("table", path)
+    assert p.returncode == 0, p.stderr
+    if data["name"] == "three_tank_defaults":  # a state named like its parameter
+        assert "state(C2)" in p.stdout
+
+
+@pytest.mark.parametrize("path", sorted(RANDOM.glob("*.toml")), ids=lambda p: p.stem)
+def test_random_models_that_asked_for_unrealised_derivatives(path):
+    # Each asked, before, for the derivative of a state its ARR never realised (KeyError).
+    _check_arrs(jfdi.load_model(path))
+
+
+def test_derivation_budget_is_a_one_line_error(monkeypatch):
+    monkeypatch.setattr(A, "MAX_REALISATIONS", 3)
+    A._derive.cache_clear()
+    try:
+        with pytest.raises(jfdi.ModelError, match="tried over 3 causalities") as e:
+            jfdi.derive_arrs(jfdi.load_bond_graph("three_tank_sensed"))
+        assert "\n" not in str(e.value)
+    finally:
+        A._derive.cache_clear()
+
+
+def test_a_bilinear_block_is_not_handed_to_sympy():
+    x, y, a = (S.symbol(S.STATE, n) for n in "xya")
+    # x·y = a, x + y = 1: two solutions; a linear solve cannot, and nothing else is tried.
+    assert A._solve_block([x * y - a, x + y - 1], [x, y]) is None
+    assert A._solve_block([x + y - a, x - y], [x, y]) == {x: a / 2, y: a / 2}
+
+
+def _scipy_readings(model, params, t):
+    """The readings of ``model`` with ``params`` at times ``t``: the plant by scipy DOP853
+    (rtol 1e-11), the readings from the exact states."""
+    f = jax.jit(lambda x, u: model.vector_field(x, u, params))
+
+    def rhs(tt, x):
+        return np.asarray(f(jnp.asarray(x), model.inputs(jnp.asarray(tt))))
+
+    sol = solve_ivp(
+        rhs, (t[0], t[-1]), np.asarray(model.x0), "DOP853", t_eval=t, rtol=1e-11, atol=1e-13
+    )
+    assert sol.success
+    xs = [jnp.asarray(v) for v in sol.y]
+    us = [model.inputs(jnp.asarray(tt)) for tt in t]
+    us = [jnp.asarray([u[k] for u in us]) for k in range(model.n_inputs)]
+    rates = model.input_rates(jnp.asarray(t))
+    lanes = model.detector_lanes(xs, us, params, [jnp.asarray(r) for r in rates])
+    return {n: np.asarray(v) for n, v in zip(model.detector_names, lanes, strict=True)}
+
+
+def _arr_peaks(model, readings, t) -> dict:
+    frame = pd.DataFrame({"t": t, **readings})
+    det = jfdi.detect(model, frame, thresholds={"arr": 1e300}, identify=False)
+    cols = [c for c in det.residuals.columns if c.startswith("arr_") and "max" not in c]
+    return {c[4:]: float(np.max(np.abs(det.residuals[c]))) for c in cols}
+
+
+def test_charged_rlc_arr_stays_at_its_floor():
+    # A healthy run from a charged capacitor: the ARR integrates the charge from the
+    # current; it stayed at its floor only from rest before (a −0.01/s drift at dt = 0.01).
+    model = jfdi.BondGraph.from_dict(_rlc_charged()).to_model()
+    t = np.arange(0.0, 3.0 + 1e-9, 1e-3)
+    healthy = _arr_peaks(model, _scipy_readings(model, model.params, t), t)["i"]
+    faulty_params = dict(model.params) | {"C1": model.params["C1"] * 1.5}
+    faulty = _arr_peaks(model, _scipy_readings(model, faulty_params, t), t)["i"]
+    assert faulty > 1e-3
+    assert healthy < 1e-5 * faulty, (healthy, faulty)
+
+
+@settings(max_examples=6)
+@given(data=sensed_models(max_junctions=3, max_detectors=2))
+def test_random_sensed_models_answer_or_refuse(data):
+    note(to_toml(data))
+    try:
+        model = jfdi.BondGraph.from_dict(data).to_model()
+    except jfdi.JfdiInputError as e:
+        assert "\n" not in str(e)
+        return
+    try:
+        _check_arrs(model)
+    except jfdi.JfdiInputError as e:
+        assert "\n" not in str(e)
