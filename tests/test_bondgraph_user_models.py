@@ -185,3 +185,12 @@ def test_random_sensed_models_answer_or_refuse(data):
         _check_arrs(model)
     except jfdi.JfdiInputError as e:
         assert "\n" not in str(e)
+
+
+def test_arr_cancellation_names_the_parameter():
+    # The sensed motor's ia+w relation eliminates k·φ_e between 1a and 1m: k is in its
+    # equations, not in the relation.
+    table = jfdi.isolation_table(jfdi.load_model("dc_motor_sensed"))
+    assert set(table.arr_cancellations) == {"k"} and "ia+w" in table.arr_cancellations["k"]
+    assert table.to_json()["arr_cancellations"] == table.arr_cancellations
+    assert "cancellations" not in table.to_json()  # no state-table disagreement here

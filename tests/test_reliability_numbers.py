@@ -339,13 +339,19 @@ def test_isolation_table_of_extreme_values_is_the_structure(values, tmp_path):
     assert table.classes == nominal.classes
 
 
-def test_the_autodiff_cross_check_still_catches_a_wrong_structure(monkeypatch):
+def test_autodiff_cross_check_reports_cancellations_catches_a_missed_dependence(
+    monkeypatch,
+):
     model = jfdi.load_model("dc_motor")
     right = model.structural_signatures()
+    # A dependence the structure lists and autodiff finds identically zero (terms that
+    # cancel) is reported, the autodiff signature given; one the structure misses raises.
     wrong = {**right, "b": right["b"] | {"phi_e"}}
     monkeypatch.setattr(type(model), "structural_signatures", lambda self: wrong)
-    with pytest.raises(RuntimeError, match=r"disagree for \['b'\]"):
-        isolation_table(model)
+    table = isolation_table(model)
+    assert table.signatures == right and set(table.cancellations) == {"b"}
+    assert "dphi_e/dt" in table.cancellations["b"]
+    assert table.to_json()["cancellations"] == table.cancellations
     missing = {**right, "J": right["J"] - {"phi_a"}}
     monkeypatch.setattr(type(model), "structural_signatures", lambda self: missing)
     with pytest.raises(RuntimeError, match=r"disagree for \['J'\]"):

@@ -46,6 +46,10 @@ class IsolationTable:
     sensor_faults: dict = dataclasses.field(default_factory=dict)
     actuator_faults: dict = dataclasses.field(default_factory=dict)
     fault_classes: tuple[frozenset[str], ...] = ()
+    # Where the structure and jax.jacfwd disagree: {parameter: why} (the analytic answer is
+    # the signature given); ARRs: {parameter: the relations whose algebra removes it}.
+    cancellations: dict[str, str] = dataclasses.field(default_factory=dict)
+    arr_cancellations: dict[str, str] = dataclasses.field(default_factory=dict)
 
     def class_of(self, pattern) -> frozenset[str] | None:
         """The isolability class whose signature equals the set of states ``pattern``, or
@@ -86,6 +90,8 @@ class IsolationTable:
             "signatures": {p: sorted(self.signatures[p]) for p in sorted(self.parameters)},
             "classes": sorted(sorted(c) for c in self.classes),
         }
+        if self.cancellations:  # only where there is one: other models keep their keys
+            out["cancellations"] = dict(sorted(self.cancellations.items()))
         if self.sensors:
             out["sensors"] = sorted(self.sensors)
             out["arrs"] = {a: sorted(ps) for a, ps in self.arrs.items()}
@@ -96,6 +102,8 @@ class IsolationTable:
                 k: self.actuator_faults[k] for k in sorted(self.actuator_faults)
             }
             out["fault_classes"] = sorted(sorted(c) for c in self.fault_classes)
+            if self.arr_cancellations:
+                out["arr_cancellations"] = dict(sorted(self.arr_cancellations.items()))
         return out
 
     def _format_channel_faults(self) -> list[str]:
@@ -121,6 +129,8 @@ class IsolationTable:
             lines.append(f"  {'':<{w}}{self.arr_text[a]}")
         for d, why in sorted(self.arr_unavailable.items()):
             lines.append(f"  {d}: no ARR: {why}")
+        for p, why in sorted(self.arr_cancellations.items()):
+            lines.append(f"  {p} cancels: {why}")
         lines += ["", "ARR isolability classes:"]
         lines += ["  {" + ", ".join(c) + "}" for c in sorted(sorted(c) for c in self.arr_classes)]
         lines += ["", "R_d responds to: {" + ", ".join(sorted(self.energy)) + "}"]
@@ -149,6 +159,9 @@ class IsolationTable:
                         f"  {p}: rule gives {{{', '.join(sorted(rule))}}}, "
                         f"structure gives {{{', '.join(sorted(actual))}}}"
                     )
+        if self.cancellations:
+            lines += ["", "Structure and autodiff disagree (the autodiff signature is given):"]
+            lines += [f"  {p}: {why}" for p, why in sorted(self.cancellations.items())]
         if self.sensors:
             lines += self._format_arrs()
         return "\n".join(lines)
@@ -254,16 +267,28 @@ def isolation_table(
     cross-check.
 
     **Returns:** an :class:`IsolationTable`. For bond graph models the signatures come from
-    the derived structure and are checked against the autodiff sparsity (they must agree; a
-    mismatch raises ``RuntimeError``); for hand-written models the autodiff sparsity is used.
+    the derived structure, checked against the autodiff sparsity: where the structure lists
+    a dependence that ∂f/∂θ is identically zero for (terms that cancel), the autodiff
+    signature is given and the parameter is listed in ``cancellations``; a dependence the
+    structure misses is a derivation error (``RuntimeError``). Hand-written models: the
+    autodiff sparsity.
     """
     numeric = numeric_signatures(model, n_samples, seed)
     structural = model.structural_signatures()
+    cancellations = {}
     if structural is not None and structural != numeric:
-        bad = sorted(p for p in numeric if numeric[p] != structural[p])
-        raise RuntimeError(
-            f"model {model.name!r}: structural and autodiff signatures disagree for {bad}"
-        )
+        missed = sorted(p for p in numeric if numeric[p] - structural[p])
+        if missed:
+            raise RuntimeError(
+                f"model {model.name!r}: structural and autodiff signatures disagree for {missed}"
+            )
+        for p in sorted(p for p in numeric if numeric[p] != structural[p]):
+            gone = ", ".join(f"d{s}/dt" for s in sorted(structural[p] - numeric[p]))
+            cancellations[p] = (
+                f"enters {gone} structurally, but its terms there cancel "
+                f"(∂/∂{p} identically zero by jax.jacfwd at random states)"
+            )
+        structural = numeric
     signatures = structural if structural is not None else numeric
     graph = getattr(model, "graph", None)
     literal = literal_signatures(graph) if isinstance(graph, BondGraph) else None
@@ -279,6 +304,7 @@ def isolation_table(
         numeric,
         literal,
         classes,
+        cancellations=cancellations,
     )
     if isinstance(graph, BondGraph) and graph.detectors:
         table = _with_arrs(table, graph, n_samples, seed, model)
@@ -311,4 +337,20 @@ def _with_arrs(table: IsolationTable, graph: BondGraph, n_samples: int, seed: in
         arr_unavailable=dict(arrset.unavailable),
         arr_classes=arrset.classes,
         energy=energy_signature(graph),
+        arr_cancellations=_arr_cancellations(arrset),
     )
+
+
+def _arr_cancellations(arrset) -> dict[str, str]:
+    """{parameter: why}: a parameter in the equations of some ARR's MSO set that the
+    realised relation does not depend on (a product such as k·φ_e eliminated between two
+    relations or a common factor), with the ARRs it drops from."""
+    out: dict[str, list[str]] = {}
+    for a in arrset.arrs:
+        for p in sorted(a.structural - a.parameters):
+            out.setdefault(p, []).append(a.name)
+    return {
+        p: f"in the equations of {', '.join(names)}, but eliminated by their algebra "
+        f"(a product with an eliminated variable, or a common factor)"
+        for p, names in out.items()
+    }
