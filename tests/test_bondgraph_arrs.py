@@ -54,7 +54,7 @@ def test_three_tank_middle_level_eliminated():
     s = arrs("three_tank_sensed")
     by = {a.name: a for a in s.arrs}
     # Junction ARRs integrate the unmeasured middle tank...
-    assert [str(v) for v, *_ in by["h1"].states] == ["V2"]
+    assert [str(v) for v, *_ in by["h1"].states] == ["x:V2"]
     assert by["h1"].parameters == {"C1", "R12", "C2", "R23"}
     # ...and one ARR eliminates its level altogether: no C2, nothing integrated.
     elim = [a for a in s.arrs if "C2" not in a.parameters]

@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 import pytest
 from helpers import run_cli, to_toml
-from hypothesis import given, note, settings
+from hypothesis import event, given, note, settings, strategies as st
 from scipy.integrate import solve_ivp
 from strategies import sensed_models
 
@@ -162,14 +162,16 @@ def _arr_peaks(model, readings, t) -> dict:
 
 def test_charged_rlc_arr_stays_at_its_floor():
     # A healthy run from a charged capacitor: the ARR integrates the charge from the
-    # current; it stayed at its floor only from rest before (a −0.01/s drift at dt = 0.01).
+    # current, whose trapezoid error dt²/12·(i'(t) − i'(0)) was a lasting offset.
     model = jfdi.BondGraph.from_dict(_rlc_charged()).to_model()
     t = np.arange(0.0, 3.0 + 1e-9, 1e-3)
     healthy = _arr_peaks(model, _scipy_readings(model, model.params, t), t)["i"]
     faulty_params = dict(model.params) | {"C1": model.params["C1"] * 1.5}
     faulty = _arr_peaks(model, _scipy_readings(model, faulty_params, t), t)["i"]
     assert faulty > 1e-3
-    assert healthy < 1e-5 * faulty, (healthy, faulty)
+    # The floor is the plain trapezoid's O(dt²) at restart samples (≈2e-5 of the fault's
+    # response); the charge's lasting offset made it ≈2.3e-4 before (and a drift unrestarted).
+    assert healthy < 5e-5 * faulty, (healthy, faulty)
 
 
 @settings(max_examples=6)
@@ -194,3 +196,115 @@ def test_arr_cancellation_names_the_parameter():
     assert set(table.arr_cancellations) == {"k"} and "ia+w" in table.arr_cancellations["k"]
     assert table.to_json()["arr_cancellations"] == table.arr_cancellations
     assert "cancellations" not in table.to_json()  # no state-table disagreement here
+
+
+@st.composite
+def _smooth_sensed_models(draw):
+    """Random sensed models with smooth sources (constant, sine): a jump between samples
+    leaves dt·Δu·(θ − ½) in a residual per edge (README), which is no floor."""
+    data = draw(sensed_models(max_junctions=3, max_detectors=2))
+    for e in data["elements"].values():
+        if e["type"] in ("Se", "Sf") and e["signal"] in ("step", "square"):
+            e["signal"] = "sine"
+            e.setdefault("amplitude", 1.0)
+            e.setdefault("frequency", 1.0)
+            e.pop("before", None), e.pop("at", None)
+    return data
+
+
+@settings(max_examples=4)
+@given(data=_smooth_sensed_models(), grow=st.sampled_from([1.3, 1.5, 0.6]))
+def test_random_arrs_are_sound_and_sensitive(data, grow):
+    """On a noise-free healthy run from the model's (often nonzero) initial state, the plant
+    by scipy, every ARR without a smoothed derivative stays at its floor (1e-4 of its
+    response to a fault of one of its parameters); the ARRs that contain that parameter
+    leave the floor unless its sensitivity vanishes along the trajectory."""
+    note(to_toml(data))
+    try:
+        model = jfdi.BondGraph.from_dict(data).to_model()
+        arrs = A.derive_arrs(model.graph)
+    except jfdi.JfdiInputError:
+        return
+    exact = [a for a in arrs.arrs if not a.smoothed and a.parameters]
+    if not exact:
+        return
+    t = np.arange(0.0, 2.0 + 1e-9, 1e-3)
+    try:
+        healthy = _arr_peaks(model, _scipy_readings(model, model.params, t), t)
+    except jfdi.JfdiInputError as e:  # e.g. a state that leaves the finite range
+        note(f"refused: {e}")
+        return
+    p = sorted(exact[0].parameters)[0]
+    faulty_params = dict(model.params) | {p: model.params[p] * grow}
+    faulty = _arr_peaks(model, _scipy_readings(model, faulty_params, t), t)
+    scale = max(faulty[a.name] for a in exact if p in a.parameters)
+    note(f"fault {p}×{grow}: healthy {healthy}, faulty {faulty}")
+    if scale < 1e-8:
+        return  # the fault's effect vanishes along this trajectory (e.g. a state at rest)
+    event("soundness checked")
+    for a in exact:
+        assert healthy[a.name] <= 1e-4 * scale + 1e-12, (a.name, healthy, faulty)
+
+
+@settings(max_examples=8)
+@given(data=sensed_models(max_junctions=4, max_detectors=2))
+def test_random_arr_isolability_never_beats_the_toolbox(data):
+    """faultdiagnosistoolbox's structural analysis of the same equations (mixed causality) is
+    the reference: every parameter pair the ARRs isolate (an ARR reads one and not the
+    other), the toolbox isolates too, unless a cancellation the table names explains it; a
+    parameter an ARR reads is structurally detectable."""
+    from fdt_reference import fdt_detectable, fdt_reference
+
+    note(to_toml(data))
+    try:
+        table = jfdi.isolation_table(jfdi.BondGraph.from_dict(data).to_model())
+    except jfdi.JfdiInputError:
+        return
+    ref = fdt_reference(data)
+    names = [ref.faults[fv] for fv in ref.model.f]
+    not_isolable = np.asarray(ref.model.IsolabilityAnalysis(causality="mixed"), dtype=bool)
+    index = {p: k for k, p in enumerate(names)}
+    detectable = set(fdt_detectable(data))
+    for params in table.arrs.values():
+        assert set(params) <= detectable, (params, detectable)
+        for i in params:
+            for j in set(names) - set(params):
+                if not_isolable[index[i], index[j]]:
+                    named = set(table.arr_cancellations)
+                    assert {i, j} & named, (i, j, table.arrs, table.arr_cancellations)
+
+
+def _arr_trace_peaks(model, faults) -> np.ndarray:
+    run = jfdi.run_single(model, faults, t_end=1.0, dt=2e-3)
+    return np.max(np.abs(np.asarray(run.trajectory["arr"])), axis=0)
+
+
+@settings(max_examples=3)
+@given(data=_smooth_sensed_models(), bias=st.sampled_from([0.05, -0.2]))
+def test_random_sensor_bias_lights_exactly_the_arrs_that_read_it(data, bias):
+    note(to_toml(data))
+    try:
+        model = jfdi.BondGraph.from_dict(data).to_model()
+        table = jfdi.isolation_table(model)
+    except jfdi.JfdiInputError:
+        return
+    if not table.arrs:
+        return
+    names = list(table.arrs)
+    sensor = model.detector_names[0]
+    reads = set(table.sensor_faults[sensor]["arr"])
+    try:
+        healthy = _arr_trace_peaks(model, [])
+        faulty = _arr_trace_peaks(model, [jfdi.FaultSpec(sensor, bias, 0.5, mode="bias")])
+    except jfdi.JfdiInputError as e:
+        note(f"refused: {e}")
+        return
+    note(f"{sensor} reads {reads}: healthy {healthy}, biased {faulty}")
+    scale = max(1.0, float(np.max(faulty)))
+    event("bias checked")
+    for k, a in enumerate(names):
+        change = abs(faulty[k] - healthy[k])
+        if a in reads:
+            assert change > 1e-6 * scale, (a, healthy[k], faulty[k])
+        else:
+            assert change <= 1e-9 * scale, (a, healthy[k], faulty[k])

@@ -57,8 +57,7 @@ class Quadrature(eqx.Module):
         - ``first2``: 1 two samples after the start at 0, else 0 (the forward difference at
           the start is known from then on).
         - ``restart``: 1 where the integral restarts at sample k (``None``: never); the
-          correction at k is still the closing window's, the next window's start
-          derivative the backward one at k.
+          start derivative is then the backward one at k.
 
         The correction dt²/12·(g'(t) − g'(t_start)) is to be subtracted from the trapezoid
         sum; it is ``None`` for the plain trapezoid.
@@ -67,12 +66,9 @@ class Quadrature(eqx.Module):
             return Quadrature(v, None, None), None
         d = self._backward(v, dt)
         w = blend(first2, self._forward_start(v, dt), blend(at1, d, self.d_start))
-        # At a restart the value at sample k still closes the old window (its own start
-        # derivative); the new window starts from the backward difference at k.
-        correction = dt**2 / 12 * (d - w)
         if restart is not None:
             w = blend(restart, d, w)
-        return Quadrature(v, self.prev, w), correction
+        return Quadrature(v, self.prev, w), dt**2 / 12 * (d - w)
 
     def _backward(self, v, dt):
         # Backward difference at sample k from samples k, k − 1, k − 2. At k = 1 there is
