@@ -132,7 +132,7 @@ def test_bad_study_file_subprocess(case, tmp_path, env):
         {"chunk": -16},
         {"dt": 0.003},  # 1.0 is no whole number of 0.003
         {"faults": {"drift_duration": [0.0, 0.0]}},
-        {"faults": {"count": 2}},
+        {"faults": {"count": 0}},  # count is a key now (simultaneous faults): 0 is refused
         {"detector": {"isolation_quantile": 1.5}},
         {"detector": {"bias_correction": "false"}},
         {"examples": ["zz=1@0.5"]},
