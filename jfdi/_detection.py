@@ -10,6 +10,7 @@ figure), like :mod:`jfdi._run`.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import io
 import json
@@ -21,9 +22,11 @@ import numpy as np
 from ._errors import JfdiInputError
 from ._io import atomic_write_bytes, atomic_write_text, writable_folder
 from ._recorded_rule import StudyRule, model_arrs
+from ._timings import Clock, cache_report
 
 FAMILIES = ("energy", "state", "arr")
 REPLICATES = 16  # healthy calibration runs with noise (jfdi simulate's number)
+PHASES = ("calibration", "replay", "identification", "report")  # detection.json's timings
 
 
 @dataclasses.dataclass
@@ -540,6 +543,7 @@ def detect(
     from ._replay.recording import channel_names, read_recording
     from ._simulate.config import Detector
 
+    clock = Clock()
     model = _model(model)
     if out is not None:
         check_out(out)
@@ -551,9 +555,10 @@ def detect(
             raise JfdiInputError(f"window: {e}") from None
     sigma = lead_sigma(rec.channels)
     play = RecordedInputs.of(model, rec, x0=_initial_state(model, rec, sigma))
-    thr, iso, arr_thr, calibration, settings, rule = _thresholds(
-        play, rec, sigma, study, thresholds, window, form, bias_correction
-    )
+    with clock.phase("calibration"):
+        thr, iso, arr_thr, calibration, settings, rule = _thresholds(
+            play, rec, sigma, study, thresholds, window, form, bias_correction
+        )
     detector = Detector(
         jnp.asarray(thr, float),
         jnp.zeros((0,)),
@@ -562,7 +567,8 @@ def detect(
         bias_correction=settings["bias"],
         families=() if rule is None else rule.loop_families(model, rec.dt),
     )
-    summary, arr_max, traj = _replay_record(play, rec, detector, sigma)
+    with clock.phase("replay"):
+        summary, arr_max, traj = _replay_record(play, rec, detector, sigma)
     families = _families(model, rec, summary, traj, thr, iso, arr_max, arr_thr)
     running = {}
     if rule is not None:
@@ -579,9 +585,10 @@ def detect(
     isolated = None if alarm is None else ("unknown" if cls_set is None else class_label(cls_set))
     estimate, ident, fitted = ({}, {"skipped": "not asked"}, None)
     if identify:
-        estimate, ident, fitted = _identification(
-            model, rec, cls_set, pattern, alarm, sigma, onset_window, fit_window
-        )
+        with clock.phase("identification"):
+            estimate, ident, fitted = _identification(
+                model, rec, cls_set, pattern, alarm, sigma, onset_window, fit_window
+            )
     settings |= {"fit_window": fit_window, "onset_window": onset_window}
     det = Detection(
         model=model.name,
@@ -606,7 +613,7 @@ def detect(
         fitted=fitted,
     )
     if out is not None:
-        write_outputs(det, out)
+        write_outputs(det, out, clock)
     return det
 
 
@@ -654,15 +661,22 @@ def check_out(out) -> None:
     writable_folder(out, "--out")
 
 
-def write_outputs(det: Detection, out) -> None:
-    """The three files, each built in memory first and then written atomically."""
+def write_outputs(det: Detection, out, clock: Clock | None = None) -> None:
+    """The three files, each built in memory first and then written atomically;
+    ``detection.json`` with the run's ``compilation_cache`` and ``timings`` where a ``clock``
+    timed it (see ``jfdi._timings``)."""
     from ._report.detection import detection_png
 
     out = Path(out)
-    buf = io.BytesIO()
-    det.residuals.to_parquet(buf, index=False)
-    text = json.dumps(det.to_json(), indent=2, allow_nan=False) + "\n"
-    png = detection_png(det)
+    with contextlib.nullcontext() if clock is None else clock.phase("report"):
+        buf = io.BytesIO()
+        det.residuals.to_parquet(buf, index=False)
+        png = detection_png(det)
+    d = det.to_json()
+    if clock is not None:
+        d["compilation_cache"] = cache_report(clock)
+        d["timings"] = clock.timings(PHASES)
+    text = json.dumps(d, indent=2, allow_nan=False) + "\n"
     atomic_write_bytes(out / "residuals.parquet", buf.getvalue())
     atomic_write_text(out / "detection.json", text)
     atomic_write_bytes(out / "figures" / "detection.png", png)

@@ -23,6 +23,9 @@ from ._study.run import (
     spec_identity,
 )
 from ._study.spec import Study
+from ._timings import Clock, cache_report
+
+PHASES = ("calibration", "kernel", "report")  # manifest.json's timings, with startup, compile
 
 
 def run_study(
@@ -46,6 +49,7 @@ def run_study(
 
     **Returns:** the summary dict (also in ``out/summary.json``).
     """
+    clock = Clock()
     study, model = prepare(study, scenarios)
     out = Path(out)
     spec = spec_identity(study, model)
@@ -66,13 +70,16 @@ def run_study(
             new = NewFiles()
             try:
                 resolved, manifest = simulate_study(
-                    study, model, out, spec, size, progress, client, log, new
+                    study, model, out, spec, size, progress, client, log, new, clock
                 )
             except BaseException:
                 new.undo()  # failed before its first chunk: leave nothing that blocks a retry
                 raise
-            summary = report(out, study=resolved, model=model, log=log, lock=False)
-            _examples(study, model, out / "figures")
+            with clock.phase("report"):
+                summary = report(out, study=resolved, model=model, log=log, lock=False)
+                _examples(study, model, out / "figures")
+            manifest["compilation_cache"] = cache_report(clock)
+            manifest["timings"] = clock.timings(PHASES)
             atomic_write_text(out / "manifest.json", json.dumps(manifest, indent=2))
             return summary
     except BaseException:

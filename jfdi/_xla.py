@@ -7,7 +7,8 @@
   above the byte threshold it hoists the whole loop into one call instead, which saves the
   dispatch of every kernel at every step (measured gain: benchmarks/README.md).
 
-Both are ignored by other backends (GPU runs are unchanged).
+Both are ignored by other backends (GPU runs are unchanged). :func:`use_cpu_flags` also turns
+on the persistent compilation cache (``jfdi._cache``).
 """
 
 from __future__ import annotations
@@ -33,6 +34,12 @@ def cpu_flags(devices: int | None = None, flags: str | None = None) -> str:
     return " ".join(out)
 
 
-def use_cpu_flags(devices: int | None = None) -> None:
-    """Set ``XLA_FLAGS`` to :func:`cpu_flags` (call before JAX initialises its backend)."""
+def use_cpu_flags(devices: int | None = None, cache: bool = True) -> None:
+    """Set ``XLA_FLAGS`` to :func:`cpu_flags` and, with ``cache``, turn on JAX's persistent
+    compilation cache (``JFDI_CACHE_DIR``, else the user's cache folder; ``JFDI_CACHE_DIR=off``
+    leaves it off; see ``jfdi._cache``). Call before JAX initialises its backend."""
     os.environ["XLA_FLAGS"] = cpu_flags(devices)
+    if cache:
+        from ._cache import configure
+
+        configure()

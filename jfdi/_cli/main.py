@@ -40,7 +40,8 @@ def _cmd_simulate(args) -> int:
 
 
 def _use_all_cores() -> None:
-    # Before JAX starts: one XLA host device per core, the time loop as one function.
+    # Before JAX starts: one XLA host device per core, the time loop as one function, and the
+    # persistent compilation cache.
     from .._xla import use_cpu_flags
 
     use_cpu_flags()
@@ -220,6 +221,9 @@ def _fault(s: str) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from .._timings import process_started
+
+    process_started()  # a run's start-up phase (its timings) counts from here
     parser = _parser()
     try:
         args = parser.parse_args(argv)

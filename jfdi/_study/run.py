@@ -23,6 +23,7 @@ from .._io import (
     remove_stale_temporaries,
     writable_folder,
 )
+from .._timings import Clock
 from .calibrate import Calibration, calibrate as calibrate_study
 from .executors import StudyChunks, make_executor
 from .generate import generate_scenarios
@@ -208,13 +209,16 @@ def close_client(client):
         cluster.close()
 
 
-def simulate_study(study, model, out, spec, size, progress, client, log, new=None):
+def simulate_study(study, model, out, spec, size, progress, client, log, new=None, clock=None):
     """Inside the lock: calibrate (or read the resolved thresholds), write the resolved
     study, and run every chunk not yet stored (or stored badly). ``new``: a :class:`NewFiles`
-    recording what this run creates. Returns the resolved study and the manifest."""
+    recording what this run creates; ``clock``: a :class:`~jfdi._timings.Clock` timing the
+    calibration and kernel phases. Returns the resolved study and the manifest."""
     new = NewFiles() if new is None else new
+    clock = Clock() if clock is None else clock
     started = datetime.datetime.now(datetime.UTC).isoformat()
-    resolved = _setup(study, model, out, spec, size, new, log)
+    with clock.phase("calibration"):
+        resolved = _setup(study, model, out, spec, size, new, log)
     size = resolved["chunk"]
     thr = resolved["threshold"]
     iso = np.asarray(resolved["isolation_thresholds"])
@@ -237,7 +241,8 @@ def simulate_study(study, model, out, spec, size, progress, client, log, new=Non
     work = StudyChunks(res_study, model, table, size, len(chunks), thr, iso)
     executor = make_executor(work, client, log=log, progress=progress)
     t_start = time.perf_counter()
-    executor.run(todo, store)
+    with clock.phase("kernel"):
+        executor.run(todo, store)
     elapsed = time.perf_counter() - t_start
     manifest = {
         "study": study.name,
