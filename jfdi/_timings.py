@@ -32,10 +32,11 @@ _listening = False
 _process_start: list[float] = []  # set by the jfdi command (process_started)
 
 
-def process_started() -> None:
-    """Note the command's start (``jfdi``'s ``main``, first thing): a run's ``startup`` counts
-    from here (the interpreter's own start before it, a few tens of ms, is not counted)."""
-    _process_start[:] = [time.time()]
+def process_started(at: float | None) -> None:
+    """Note the command's start (``time.time()`` when ``jfdi``'s ``main`` began; ``None`` at
+    its end): the ``startup`` of the run it starts counts from there (the interpreter's own
+    start before it, a few tens of ms, is not counted)."""
+    _process_start[:] = [] if at is None else [at]
 
 
 def listen() -> None:
@@ -83,6 +84,7 @@ class Clock:
     def __init__(self):
         listen()
         self.t0 = time.time()
+        self.origin = _process_start.pop() if _process_start else None  # one run's start-up
         self.walls: dict[str, float] = {}
         self.counts = dict(_counts)
 
@@ -99,7 +101,7 @@ class Clock:
         """``{"startup", *names, "compile", "total", "compile_parts"}`` in seconds (a phase
         that did not run: 0; ``compile_parts``: ``compile``'s trace, lower and xla)."""
         end = time.time()
-        origin = _process_start[0] if _process_start else None
+        origin = self.origin
         out = {"startup": None if origin is None else max(self.t0 - origin, 0.0)}
         out |= {n: self.walls.get(n, 0.0) for n in names}
         out["compile"] = compile_seconds(self.t0, end)

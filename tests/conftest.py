@@ -1,13 +1,23 @@
-"""Test configuration: XLA flags and float64 before JAX starts, the hypothesis profiles, and
-the fixtures several test files share (a study run or a compile each; session scope builds
-it once for the whole suite)."""
+"""Test configuration: XLA flags, the compilation cache and float64 before JAX starts, the
+hypothesis profiles, and the fixtures several test files share (a study run or a compile
+each; session scope builds it once for the whole suite)."""
 
 import os
+from pathlib import Path
 
-from jfdi import cpu_flags
+from jfdi import _cache, cpu_flags
 
 # Before JAX starts: the loop compiled the way the CLI compiles it (one device in-process).
 os.environ["XLA_FLAGS"] = cpu_flags(devices=1)
+
+# One persistent compilation cache for the session, shared by both xdist workers and every
+# jfdi subprocess (they inherit JFDI_CACHE_DIR): in pytest's own ignored .pytest_cache/, kept
+# between sessions (JAX's keys hold the program and the versions), never the user's cache
+# folder. JFDI_TEST_CACHE_DIR overrides it (off: none).
+os.environ[_cache.ENV] = os.environ.get(
+    "JFDI_TEST_CACHE_DIR", str(Path(__file__).resolve().parents[1] / ".pytest_cache" / "jfdi-xla")
+)
+_cache.configure()
 
 import jax  # noqa: E402
 from hypothesis import HealthCheck, settings  # noqa: E402
@@ -80,10 +90,9 @@ def short(model):
 
 
 @pytest.fixture(scope="session")
-def env(tmp_path_factory):
-    """The environment of ``jfdi`` subprocesses: one persistent JAX compilation cache."""
+def env():
+    """The environment of ``jfdi`` subprocesses: the session's compilation cache (above)."""
     e = dict(os.environ)
-    e["JAX_COMPILATION_CACHE_DIR"] = str(tmp_path_factory.mktemp("jax-cache"))
     e.pop("JAX_PLATFORM_NAME", None)
     return e
 

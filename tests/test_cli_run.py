@@ -102,6 +102,11 @@ def test_cli_run_and_report(studies, env, tmp_path):
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["seed"] == 11 and manifest["scenarios"] == 48
     assert {"started", "finished", "versions"} <= set(manifest)
+    cache = manifest["compilation_cache"]  # the session's cache (conftest)
+    assert cache["enabled"] and cache["hits"] + cache["misses"] > 0
+    assert {"startup", "calibration", "compile", "kernel", "report", "total"} <= set(
+        manifest["timings"]
+    )
     assert not (out / ".lock").exists()
 
     # `jfdi report` rebuilds summary and figures from the stored chunks alone.

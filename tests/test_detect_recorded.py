@@ -95,6 +95,11 @@ def test_outputs_written(detections):
     d = json.loads((folder / "detection.json").read_text())
     for key in ("detected", "alarm", "isolated", "families", "estimate", "ignored_columns"):
         assert key in d
+    assert {"enabled", "dir", "hits", "misses"} <= set(d["compilation_cache"])
+    assert {"startup", "calibration", "replay", "identification", "report", "compile"} <= set(
+        d["timings"]
+    )
+    assert d["timings"]["startup"] is None  # not started by the jfdi command
     assert d["ignored_columns"] == sorted(d["ignored_columns"]) == list(det.ignored_columns)
     assert set(d["families"]) == {"energy", "state"}
     for fam in d["families"].values():

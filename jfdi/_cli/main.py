@@ -221,9 +221,9 @@ def _fault(s: str) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from .._timings import process_started
+    import time
 
-    process_started()  # a run's start-up phase (its timings) counts from here
+    started = time.time()  # a run's start-up phase (its timings) counts from here
     parser = _parser()
     try:
         args = parser.parse_args(argv)
@@ -234,7 +234,9 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 0
     from .._errors import JfdiInputError
+    from .._timings import process_started
 
+    process_started(started)
     try:
         status = args.func(args)
         sys.stdout.flush()  # here, not at exit: a closed pipe is handled below
@@ -255,6 +257,8 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("jfdi: interrupted", file=sys.stderr)
         return 130
+    finally:
+        process_started(None)  # an in-process call leaves no start for a later run
 
 
 def _detach_stdout() -> None:
