@@ -24,6 +24,7 @@ import numpy as np
 
 from .._bondgraph.library import load_bond_graph
 from .._bondgraph.signatures import isolation_table
+from .._cache import status
 from .._detect.isolation import Isolator
 from .._errors import JfdiInputError
 from .._xla import cpu_flags
@@ -196,10 +197,14 @@ def _env(**values):
                 os.environ[k] = v
 
 
-def _chunk_task(study, graph, table, lo, hi, size, threshold, iso):
-    """On a worker: run scenarios [lo, hi) (``table`` holds just that slice) → parquet bytes."""
+def _chunk_task(study, graph, table, lo, hi, size, threshold, iso, cache=False):
+    """On a worker: run scenarios [lo, hi) (``table`` holds just that slice) → parquet bytes.
+    ``cache``: the submitting run uses the persistent compilation cache, so the worker does
+    too (:func:`_worker_cache`)."""
     key = (repr(study.to_dict()), size, threshold)
     if key not in _CACHE:
+        if cache:
+            _worker_cache()
         model = apply_sources(study, graph.to_model())
         _CACHE.clear()  # one study at a time per worker
         runner = make_runner(study, model, threshold, size)
@@ -211,6 +216,19 @@ def _chunk_task(study, graph, table, lo, hi, size, threshold, iso):
     return chunk_parquet(
         model, isolator, table, 0, n, summary, np.asarray(iso), first=lo, rule=rule, extra=extra
     )
+
+
+def _worker_cache() -> None:
+    """Turn on the persistent compilation cache in a worker whose JAX has none (a worker
+    started by ``dask worker``; a local cluster's workers inherit the run's settings): the
+    worker's own ``JFDI_CACHE_DIR`` or user cache folder, or none where that is off or
+    unwritable. JAX opens its cache at the first compile that finds a folder set."""
+    import jax
+
+    if not jax.config.jax_compilation_cache_dir:
+        from .._cache import configure
+
+        configure()
 
 
 class DaskExecutor:
@@ -234,6 +252,7 @@ class DaskExecutor:
         tag = hashlib.sha256(repr((w.study.to_dict(), w.size, w.threshold, len(w.table))).encode())
         tag = f"{w.study.name}-{tag.hexdigest()[:16]}"
         futures = {}
+        cache = status()["enabled"]
         for c, lo, hi in todo:
             f = client.submit(
                 _chunk_task,
@@ -245,6 +264,7 @@ class DaskExecutor:
                 w.size,
                 w.threshold,
                 list(np.asarray(w.iso).tolist()),
+                cache,
                 key=f"jfdi-{tag}-{c}",
                 pure=False,
                 retries=2,

@@ -1,0 +1,118 @@
+"""The persistent compilation cache, cold against warm, whole processes side by side.
+
+Two commands: ``jfdi detect`` of one log of the paper motor (``jfdi simulate dc_motor
+--t-end 6 --dt 0.001 --fault b=1.0@3.5 --noise 0.001``, docs/detect.md's example) and ``jfdi
+run paper_dc_motor --scenarios 200``. Each repeat gives each command a fresh cache folder
+(``JFDI_CACHE_DIR``): a cold invocation (every program compiled and stored), then a warm one
+(the same command into another output folder: every program loaded). Whole-process wall
+time, and the phases the run wrote (``timings`` and ``compilation_cache`` of manifest.json
+and detection.json: where the warm time goes).
+
+    python benchmarks/cache.py [--repeats 3] [--scenarios 200] [--out benchmarks/cache.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+FAULT = ["--t-end", "6", "--dt", "0.001", "--fault", "b=1.0@3.5", "--noise", "0.001"]
+
+
+def _jfdi() -> list[str]:
+    script = Path(sys.executable).with_name("jfdi")
+    return [str(script)] if script.exists() else [sys.executable, "-m", "jfdi._cli"]
+
+
+def _timed(argv, cache: Path, result: Path) -> dict:
+    """One whole process: its wall time, and the JSON it wrote (``result``)."""
+    env = {**os.environ, "JFDI_CACHE_DIR": str(cache)}
+    t0 = time.perf_counter()
+    p = subprocess.run([*_jfdi(), *argv], capture_output=True, text=True, env=env)
+    wall = time.perf_counter() - t0
+    if p.returncode != 0:
+        raise SystemExit(f"{' '.join(argv)}: exit {p.returncode}\n{p.stderr[-2000:]}")
+    d = json.loads(result.read_text())
+    return {"wall": wall, "timings": d["timings"], "cache": d["compilation_cache"]}
+
+
+def _commands(tmp: Path, scenarios: int, log: Path) -> dict:
+    def detect(out):
+        return ["detect", "dc_motor", str(log), "--out", str(out)], out / "detection.json"
+
+    def run(out):
+        args = ["run", "paper_dc_motor", "--scenarios", str(scenarios), "--out", str(out)]
+        return args, out / "manifest.json"
+
+    return {"detect": detect, f"run --scenarios {scenarios}": run}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--scenarios", type=int, default=200)
+    ap.add_argument("--out", default="benchmarks/cache.json")
+    ap.add_argument("--table", action="store_true", help="only print the table of --out")
+    args = ap.parse_args()
+    if args.table:
+        _table(json.loads(Path(args.out).read_text())["results"])
+        return
+    tmp = Path(tempfile.mkdtemp(prefix="jfdi-cache-bench-"))
+    log = tmp / "log.csv"
+    off = {**os.environ, "JFDI_CACHE_DIR": "off"}
+    subprocess.run(
+        [*_jfdi(), "simulate", "dc_motor", *FAULT, "--out", str(log)],
+        env=off,
+        check=True,
+        capture_output=True,
+    )
+    results: dict = {}
+    for r in range(args.repeats):
+        for name, make in _commands(tmp, args.scenarios, log).items():
+            cache = tmp / f"cache-{r}-{name.split()[0]}"
+            for state in ("cold", "warm"):
+                argv, result = make(tmp / f"out-{r}-{name.split()[0]}-{state}")
+                rec = _timed(argv, cache, result)
+                results.setdefault(name, {}).setdefault(state, []).append(rec)
+                print(f"{name:24s} {state}: {rec['wall']:6.1f} s  cache {rec['cache']}", flush=True)
+            shutil.rmtree(cache)
+    Path(args.out).write_text(json.dumps({"repeats": args.repeats, "results": results}, indent=1))
+    shutil.rmtree(tmp)
+    _table(results)
+
+
+def _median(xs) -> float:
+    # (not the statistics module: benchmarks/statistics.py shadows it when run from here)
+    xs = sorted(xs)
+    return 0.5 * (xs[(len(xs) - 1) // 2] + xs[len(xs) // 2])
+
+
+def _table(results: dict) -> None:
+    print("\n| command | cold (s) | warm (s) | warm / cold |")
+    print("|---|---|---|---|")
+    for name, r in results.items():
+        cold = _median(x["wall"] for x in r["cold"])
+        warm = _median(x["wall"] for x in r["warm"])
+        print(f"| `jfdi {name}` | {cold:.1f} | {warm:.1f} | {warm / cold:.0%} |")
+    print("\nmedian phases (s), from the runs' timings:")
+    for name, r in results.items():
+        for state in ("cold", "warm"):
+            t = r[state]
+            keys = [k for k in t[0]["timings"] if k != "compile_parts"]
+            parts = {k: _median(x["timings"][k] or 0 for x in t) for k in keys}
+            parts |= {
+                f"compile.{k}": _median(x["timings"]["compile_parts"][k] for x in t)
+                for k in t[0]["timings"]["compile_parts"]
+            }
+            print(f"  {name} {state}: " + ", ".join(f"{k} {v:.2f}" for k, v in parts.items()))
+
+
+if __name__ == "__main__":
+    main()
