@@ -13,8 +13,9 @@ second run of the same model and settings loads its programs instead of compilin
   share it safely (without the bound, JAX writes entries unlocked and not atomically).
 - **Never fatal:** a folder that cannot be created or written (read-only, a file in the
   way), or a missing ``filelock``, leaves the cache off, with the reason in
-  :func:`status` (and the run's ``manifest.json``); a damaged entry is a warning and a
-  recompile (JAX's own handling).
+  :func:`status` (and the run's ``manifest.json``). A damaged entry (JAX writes entries in
+  place: a process killed while writing one leaves it short) is JAX's warning and a recompile
+  of that program in every run until the folder is removed.
 
 :func:`configure` runs before JAX starts (``jfdi.use_cpu_flags``, the ``jfdi`` command):
 it sets JAX's environment variables, which JAX reads when it is imported and which child
@@ -58,7 +59,7 @@ def resolve(environ=None) -> tuple[Path | None, str | None]:
         import filelock  # noqa: F401  (JAX's size bound needs it)
     except ImportError:
         return None, "the filelock package is not installed (the size bound needs it)"
-    path = Path(given).expanduser() if given else default_dir()
+    path = Path(given).expanduser().absolute() if given else default_dir()  # workers: any cwd
     problem = probe(path)
     if problem:
         return None, f"{path}: not writable ({problem}); running without it"
