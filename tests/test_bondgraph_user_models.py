@@ -8,6 +8,7 @@ derivative of one or an integrated variable); the classes as a partition of the 
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import jax
@@ -24,6 +25,12 @@ import jfdi
 from jfdi._bondgraph import arrs as A, symbols as S
 
 RANDOM = Path(__file__).parent / "models" / "random"
+# HYPOTHESIS_PROFILE=thorough: 40 times the suite's example counts (the long harness run).
+LONG = os.environ.get("HYPOTHESIS_PROFILE") == "thorough"
+
+
+def _examples(n: int) -> int:
+    return 40 * n if LONG else n
 
 
 def _three_tank_default_names() -> dict:
@@ -174,7 +181,7 @@ def test_charged_rlc_arr_stays_at_its_floor():
     assert healthy < 5e-5 * faulty, (healthy, faulty)
 
 
-@settings(max_examples=6)
+@settings(max_examples=_examples(6))
 @given(data=sensed_models(max_junctions=3, max_detectors=2))
 def test_random_sensed_models_answer_or_refuse(data):
     note(to_toml(data))
@@ -212,7 +219,7 @@ def _smooth_sensed_models(draw):
     return data
 
 
-@settings(max_examples=4)
+@settings(max_examples=_examples(4))
 @given(data=_smooth_sensed_models(), grow=st.sampled_from([1.3, 1.5, 0.6]))
 def test_random_arrs_are_sound_and_sensitive(data, grow):
     """On a noise-free healthy run from the model's (often nonzero) initial state, the plant
@@ -246,7 +253,7 @@ def test_random_arrs_are_sound_and_sensitive(data, grow):
         assert healthy[a.name] <= 1e-4 * scale + 1e-12, (a.name, healthy, faulty)
 
 
-@settings(max_examples=8)
+@settings(max_examples=_examples(8))
 @given(data=sensed_models(max_junctions=4, max_detectors=2))
 def test_random_arr_isolability_never_beats_the_toolbox(data):
     """faultdiagnosistoolbox's structural analysis of the same equations (mixed causality) is
@@ -279,7 +286,7 @@ def _arr_trace_peaks(model, faults) -> np.ndarray:
     return np.max(np.abs(np.asarray(run.trajectory["arr"])), axis=0)
 
 
-@settings(max_examples=3)
+@settings(max_examples=_examples(3))
 @given(data=_smooth_sensed_models(), bias=st.sampled_from([0.05, -0.2]))
 def test_random_sensor_bias_lights_exactly_the_arrs_that_read_it(data, bias):
     note(to_toml(data))
@@ -308,3 +315,34 @@ def test_random_sensor_bias_lights_exactly_the_arrs_that_read_it(data, bias):
             assert change > 1e-6 * scale, (a, healthy[k], faulty[k])
         else:
             assert change <= 1e-9 * scale, (a, healthy[k], faulty[k])
+
+
+@settings(max_examples=_examples(3))
+@given(data=_smooth_sensed_models(), grow=st.sampled_from([1.4, 0.6]))
+def test_random_simulate_then_detect_round_trip(data, grow, tmp_path_factory):
+    """jfdi simulate's CSV of a random sensed model, replayed by jfdi detect: the residuals
+    the simulation wrote, and its alarm (where its sensors determine every state)."""
+    note(to_toml(data))
+    try:
+        model = jfdi.BondGraph.from_dict(data).to_model()
+        jfdi.isolation_table(model)
+    except jfdi.JfdiInputError:
+        return
+    p = sorted(model.parameter_names)[0]
+    fault = jfdi.FaultSpec(p, float(model.params[p]) * grow, 0.5)
+    try:
+        run = jfdi.run_single(model, [fault], t_end=1.0, dt=2e-3)
+    except jfdi.JfdiInputError as e:
+        note(f"refused: {e}")
+        return
+    path = tmp_path_factory.mktemp("rt") / "run.csv"
+    run.to_csv(path)
+    det = jfdi.detect(model, path, identify=False)
+    data_ = pd.read_csv(path)
+    for c in [c for c in data_.columns if c.startswith("arr_")]:
+        scale = max(1.0, float(np.max(np.abs(data_[c]))))
+        got = det.residuals[c].to_numpy()
+        assert np.max(np.abs(got - data_[c].to_numpy())) < 1e-10 * scale, c
+    event("round trip checked")
+    if run.detected:
+        assert det.families["energy"]["alarm"] == pytest.approx(run.alarm, abs=1e-9)
