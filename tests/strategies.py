@@ -28,7 +28,7 @@ def _storage(draw, name, kind, junctions, initial_zero):
     elif naming == "junction":
         spec["state"] = f"{draw(st.sampled_from(junctions))}"
     if not initial_zero and draw(st.booleans()):
-        spec["initial"] = draw(st.floats(-2.0, 2.0).filter(lambda v: abs(v) > 0.05))
+        spec["initial"] = draw(st.sampled_from([-1.0, 1.0])) * draw(st.floats(0.05, 2.0))
     return spec
 
 

@@ -219,7 +219,7 @@ def _smooth_sensed_models(draw):
     return data
 
 
-@settings(max_examples=_examples(4))
+@settings(max_examples=_examples(10))
 @given(data=_smooth_sensed_models(), grow=st.sampled_from([1.3, 1.5, 0.6]))
 def test_random_arrs_are_sound_and_sensitive(data, grow):
     """On a noise-free healthy run from the model's (often nonzero) initial state, the plant
