@@ -26,9 +26,13 @@ jax.config.update("jax_enable_x64", True)
 
 # Modest example counts: the whole suite runs on a 2-core CPU. HYPOTHESIS_PROFILE=thorough for a
 # longer search.
+# The suite's profile is derandomized: CI on a clean checkout runs the same examples every
+# time (a new counterexample is found by the thorough profile, which stays random, and kept
+# as an @example or a regression file).
 settings.register_profile(
     "jfdi",
     max_examples=40,
+    derandomize=True,
     deadline=None,
     suppress_health_check=[HealthCheck.too_slow],
 )

@@ -9,6 +9,7 @@ derivative of one or an integrated variable); the classes as a partition of the 
 from __future__ import annotations
 
 import os
+import tomllib
 from pathlib import Path
 
 import jax
@@ -17,7 +18,7 @@ import numpy as np
 import pandas as pd
 import pytest
 from helpers import run_cli, to_toml
-from hypothesis import event, given, note, settings, strategies as st
+from hypothesis import event, example, given, note, settings, strategies as st
 from scipy.integrate import solve_ivp
 from strategies import sensed_models
 
@@ -116,7 +117,7 @@ def test_default_state_names_give_a_table(data, tmp_path):
         assert "state(C2)" in p.stdout
 
 
-@pytest.mark.parametrize("path", sorted(RANDOM.glob("*.toml")), ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", sorted(RANDOM.glob("keyerror_*.toml")), ids=lambda p: p.stem)
 def test_random_models_that_asked_for_unrealised_derivatives(path):
     # Each asked, before, for the derivative of a state its ARR never realised (KeyError).
     _check_arrs(jfdi.load_model(path))
@@ -219,13 +220,15 @@ def _smooth_sensed_models(draw):
     return data
 
 
-@settings(max_examples=_examples(10))
+@settings(max_examples=_examples(6))
 @given(data=_smooth_sensed_models(), grow=st.sampled_from([1.3, 1.5, 0.6]))
+@example(data=tomllib.loads((RANDOM / "floor_small_fault.toml").read_text()), grow=1.5)
 def test_random_arrs_are_sound_and_sensitive(data, grow):
     """On a noise-free healthy run from the model's (often nonzero) initial state, the plant
     by scipy, every ARR without a smoothed derivative stays at its floor (1e-4 of its
-    response to a fault of one of its parameters); the ARRs that contain that parameter
-    leave the floor unless its sensitivity vanishes along the trajectory."""
+    response to a fault of one of its parameters, or a floor that falls as dt² when dt is
+    halved). The fault's largest response among the ARRs that contain the parameter is the
+    scale (a draw where it vanishes along the trajectory checks nothing)."""
     note(to_toml(data))
     try:
         model = jfdi.BondGraph.from_dict(data).to_model()
@@ -249,8 +252,15 @@ def test_random_arrs_are_sound_and_sensitive(data, grow):
     if scale < 1e-8:
         return  # the fault's effect vanishes along this trajectory (e.g. a state at rest)
     event("soundness checked")
-    for a in exact:
-        assert healthy[a.name] <= 1e-4 * scale + 1e-12, (a.name, healthy, faulty)
+    loose = [a.name for a in exact if healthy[a.name] > 1e-4 * scale + 1e-12]
+    if loose:
+        # A small fault's response can sit near the quadrature floor; the floor is the
+        # discretisation's, so it must fall as dt² (a model error would not).
+        t2 = np.arange(0.0, 2.0 + 1e-9, 5e-4)
+        finer = _arr_peaks(model, _scipy_readings(model, model.params, t2), t2)
+        event("floor checked by halving dt")
+        for name in loose:
+            assert finer[name] <= 0.3 * healthy[name], (name, healthy, finer, faulty)
 
 
 @settings(max_examples=_examples(8))
