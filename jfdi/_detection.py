@@ -63,6 +63,7 @@ class Detection:
     residuals: object = dataclasses.field(repr=False)
     measured: dict = dataclasses.field(repr=False)
     fitted: dict | None = dataclasses.field(default=None, repr=False)
+    units: dict = dataclasses.field(default_factory=dict, repr=False)  # state -> its unit
 
     def to_json(self) -> dict:
         """The ``detection.json`` object (NaN as ``null``)."""
@@ -611,6 +612,7 @@ def detect(
         residuals=_residual_frame(model, rec, traj, running),
         measured=_measured(model, rec, traj),
         fitted=fitted,
+        units=dict(zip(model.state_names, model.state_units(), strict=True)),
     )
     if out is not None:
         write_outputs(det, out, clock)

@@ -232,6 +232,12 @@ class BondGraphModel(AbstractPortHamiltonian):
     def process_noise_factors(self) -> tuple[float, ...]:
         return tuple(self.graph.elements[e].process_noise for e in self.energy_params)
 
+    def state_units(self) -> tuple[str, ...]:
+        """Per state, its element's declared ``unit``, else the energy variable's SI default:
+        effort·s for an I element's momentum, flow·s for a C element's displacement."""
+        els = [self.graph.elements[e] for e in self.energy_params]
+        return tuple(e.unit or ("effort·s" if e.type == "I" else "flow·s") for e in els)
+
     def evaluate(
         self,
         x: Float[Array, " state *batch"],

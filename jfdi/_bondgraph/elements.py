@@ -15,7 +15,7 @@ SIGNALS = ("constant", "step", "sine", "square")
 
 KEYS = {
     "Se": {"type", "value", "signal", "before", "at", "amplitude", "frequency", "phase", "duty"},
-    "I": {"type", "value", "state", "initial", "process_noise"},
+    "I": {"type", "value", "state", "initial", "process_noise", "unit"},
     "R": {"type", "value"},
     "TF": {"type", "value", "modulated_by"},
     "0": {"type"},
@@ -62,6 +62,9 @@ class Element:
     noise: float = 1.0
     derivative: bool = False
     process_noise: float = 1.0  # I, C: the factor on its state's process-noise σ (0: none)
+    # I, C: its state's unit, as figures print it (None: undeclared). Presentation only: out
+    # of equality and repr, so a model's digest (results' model_sha256) does not change.
+    unit: str | None = dataclasses.field(default=None, compare=False, repr=False)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -171,7 +171,7 @@ class BondGraph:
             )
         value = state = modulated_by = signal = None
         initial, noise, derivative = 0.0, 1.0, False
-        process_noise = 1.0
+        process_noise, unit = 1.0, None
         if etype in DETECTORS:
             noise = where.check("noise", spec.get("noise", 1.0), V.number, low=0)
             derivative = where.check("derivative", spec.get("derivative", False), V.boolean)
@@ -191,6 +191,8 @@ class BondGraph:
                 process_noise = where.check(
                     "process_noise", spec.get("process_noise", 1.0), V.number, low=0
                 )
+                if "unit" in spec:
+                    unit = where.check("unit", spec["unit"], V.text, nonempty=True)
         elif etype in TWO_PORTS:
             value = _required(where, spec, "value", V.number)
             if value == 0:
@@ -210,6 +212,7 @@ class BondGraph:
             noise,
             derivative,
             process_noise,
+            unit,
         )
 
     # -- file format -----------------------------------------------------------------------

@@ -83,6 +83,10 @@ class AbstractPortHamiltonian(eqx.Module):
         """Per state, the factor on the process-noise σ (0: the state gets none)."""
         return (1.0,) * self.n_states
 
+    def state_units(self) -> tuple[str, ...]:
+        """Per state, its unit as figures print it (undeclared: "SI")."""
+        return ("SI",) * self.n_states
+
     def evaluate(self, x, u, params=None):
         """(ẋ, y, {name: dissipated power}) in one call; ``u=None`` means zero inputs."""
         if u is None:

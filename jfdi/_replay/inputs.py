@@ -152,6 +152,9 @@ class RecordedInputs(AbstractPortHamiltonian):
     def structural_signatures(self):
         return self.base.structural_signatures()
 
+    def state_units(self) -> tuple[str, ...]:
+        return self.base.state_units()
+
     # -- a sensed model's detectors (the base model's; the inputs' rates are this model's) --
 
     @property

@@ -10,6 +10,7 @@ from __future__ import annotations
 import io
 
 from .plotting import _plt
+from .style import greek, interval_text, legend_outside, state_label, symlog_axis
 
 
 def plot_detection(det, path=None):
@@ -23,7 +24,9 @@ def plot_detection(det, path=None):
     energy = "energy" in det.families
     rule = _rule_thresholds(det, res)
     rows = len(names) + 2 * energy + arr + bool(rule)
-    fig, axes = plt.subplots(rows, 1, figsize=(7.5, 1.9 * rows), sharex=True, squeeze=False)
+    fig, axes = plt.subplots(
+        rows, 1, figsize=(9, 2.0 * rows), sharex=True, squeeze=False, layout="constrained"
+    )
     axes = list(axes[:, 0])
     k = 2 * energy  # the panels: R_d and the state residuals, the ARRs, the states
     if energy:
@@ -35,11 +38,11 @@ def plot_detection(det, path=None):
     _state_panels(det, axes[k + arr + bool(rule) :], t, res, names)
     if det.alarm is not None:
         for ax in axes:
-            ax.axvline(det.alarm, color="C3", lw=0.8, ls="--")
+            ax.axvline(det.alarm, color="C3", lw=0.8, ls="--", zorder=0)
     best = next(iter(det.estimate.values()), None)
     if best is not None:
         for ax in axes:
-            ax.axvline(best.onset, color="0.5", lw=0.8, ls="-.")
+            ax.axvline(best.onset, color="0.5", lw=0.8, ls="-.", zorder=0)
     axes[-1].set_xlabel("t (s)")
     fig.suptitle(_title(det, best), fontsize=10, parse_math=False)
     if path is None:
@@ -68,9 +71,9 @@ def _rule_panel(ax, t, res, rule: dict):
         y = res[f"statistic_{name}"] / thr
         ax.plot(t, y, color=f"C{i}", lw=0.9, label=f"{name} ({stat}) / {thr:.3g}")
     ax.axhline(1, color="k", lw=0.6, ls=":")
-    ax.set_yscale("symlog", linthresh=1.0)
-    ax.set_ylabel("score / thr. (symlog)")
-    ax.legend(loc="best", fontsize=7)
+    symlog_axis(ax, 1.0, [res[f"statistic_{n}"] / thr for n, (_, thr) in rule.items()])
+    ax.set_ylabel("score / threshold\n(ratio, symlog)", fontsize=8)
+    legend_outside(ax)
     ax.set_title("the study's detection rule: running scores", fontsize=9, parse_math=False)
 
 
@@ -79,9 +82,9 @@ def _arr_panel(ax, t, res, thr: dict):
         ax.plot(t, res[f"arr_{a}"] / v, color=f"C{i}", lw=0.9, label=f"arr_{a} / {v:.3g}")
     for s in (1, -1):
         ax.axhline(s, color="k", lw=0.6, ls=":")
-    ax.set_yscale("symlog", linthresh=1.0)
-    ax.set_ylabel("ARR / threshold (symlog)")
-    ax.legend(loc="best", fontsize=7)
+    symlog_axis(ax, 1.0, [res[f"arr_{a}"] / v for a, v in thr.items()])
+    ax.set_ylabel("ARR / threshold\n(ratio, symlog)", fontsize=8)
+    legend_outside(ax)
     ax.set_title("ARR residuals over their thresholds", fontsize=9, parse_math=False)
 
 
@@ -91,27 +94,29 @@ def _energy_panels(det, axes, t, res, names):
     ax.plot(t, res["R_d"], color="C3", lw=1.0)
     for s in (1, -1):
         ax.axhline(s * thr, color="k", lw=0.6, ls=":")
-    ax.set_yscale("symlog", linthresh=thr)  # the threshold and a large R_d on one axis
-    ax.set_ylabel("R_d (J, symlog)")
+    symlog_axis(ax, thr, res["R_d"])  # the threshold and a large R_d on one axis
+    ax.set_ylabel("R_d (J, symlog)", fontsize=8)
     title = f"a) detection residual R_d (threshold ±{thr:.3g} J)"
     ax.set_title(title, fontsize=9, parse_math=False)
     ax = axes[1]
     iso = det.families["state"]["threshold"]
     for i, s in enumerate(names):
-        ax.plot(t, res[f"r_{s}"] / iso[s], color=f"C{i}", lw=0.9, label=f"r_{s} / {iso[s]:.3g}")
+        label = f"r_{greek(s)} / {iso[s]:.3g} {det.units.get(s, 'SI')}"
+        ax.plot(t, res[f"r_{s}"] / iso[s], color=f"C{i}", lw=0.9, label=label)
     for s in (1, -1):
         ax.axhline(s, color="k", lw=0.6, ls=":")
-    ax.set_yscale("symlog", linthresh=1.0)
-    ax.set_ylabel("r_i / threshold_i (symlog)")
-    ax.legend(loc="best", fontsize=7)
-    ax.set_title("b) isolation residuals over their thresholds", fontsize=9)
+    symlog_axis(ax, 1.0, [res[f"r_{s}"] / iso[s] for s in names])
+    ax.set_ylabel("r_i / threshold_i\n(ratio, symlog)", fontsize=8)
+    legend_outside(ax)
+    ax.set_title("b) isolation residuals over their thresholds", fontsize=9, parse_math=False)
 
 
 def _state_panels(det, axes, t, res, names):
     fit = det.fitted
     for i, (ax, s) in enumerate(zip(axes, names, strict=True)):
-        ax.plot(det.measured["t"], det.measured[s], lw=1.0, label=f"{s} (measured)")
-        ax.plot(t, res[f"x_H_{s}"], ls="--", lw=1.0, label=f"{s} (nominal model, computed online)")
+        g = greek(s)
+        ax.plot(det.measured["t"], det.measured[s], lw=1.0, label=f"{g} (measured)")
+        ax.plot(t, res[f"x_H_{s}"], ls="--", lw=1.0, label=f"{g} (nominal model, computed online)")
         if fit is not None:
             ax.plot(
                 fit["t"],
@@ -119,11 +124,11 @@ def _state_panels(det, axes, t, res, names):
                 ls=":",
                 lw=1.4,
                 color="k",
-                label=f"{s} (fitted {fit['parameter']} fault)",
+                label=f"{g} (fitted {fit['parameter']} fault)",
             )
-        ax.set_ylabel(s)
-        ax.legend(loc="best", fontsize=7)
-        ax.set_title(f"{chr(ord('c') + i)}) {s}", fontsize=9, parse_math=False)
+        ax.set_ylabel(state_label(s, det.units.get(s)), fontsize=8)
+        legend_outside(ax)
+        ax.set_title(f"{chr(ord('c') + i)}) {g}", fontsize=9, parse_math=False)
 
 
 def _title(det, best) -> str:
@@ -131,9 +136,11 @@ def _title(det, best) -> str:
         return f"{det.model}: no alarm"
     text = f"{det.model}: alarm at {det.alarm:.6g} s (dashed), isolated {{{det.isolated}}}"
     if best is not None:
-        text += f"\nidentified {best.parameter} = {best.value:.6g}"
         if best.ci95 is not None:
-            text += f" (95 %: {best.ci95[0]:.6g} to {best.ci95[1]:.6g})"
+            value = interval_text(best.value, *best.ci95)
+        else:
+            value = f"{best.value:.6g}"
+        text += f"\nidentified {best.parameter} = {value}"
         text += f" from {best.onset:.6g} s (dash-dot)"
     return text
 

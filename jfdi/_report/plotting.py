@@ -9,13 +9,17 @@ from .._io import atomic_write_bytes
 
 
 def _plt():
+    import os
     import sys
 
     import matplotlib
 
-    # Headless by default (the CLI, servers); a program that imported pyplot first (a notebook
-    # with inline figures) keeps its backend: study figures are saved and closed either way.
-    if "matplotlib.pyplot" not in sys.modules:
+    # Headless by default (the CLI, servers). A program that imported pyplot first, chose a
+    # backend (MPLBACKEND), or runs in a Jupyter kernel keeps its own: a notebook that runs
+    # a study before importing pyplot still shows its figures inline. Study figures are saved
+    # and closed either way.
+    chosen = "matplotlib.pyplot" in sys.modules or os.environ.get("MPLBACKEND")
+    if not chosen and "ipykernel" not in sys.modules:
         matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 

@@ -273,6 +273,12 @@ def _median_delay(c: Columns, m: np.ndarray) -> float | None:
     return float(np.median(d)) if d.size else None
 
 
+def _delay_count(c: Columns, m: np.ndarray) -> int:
+    """How many delays the median of :func:`_median_delay` is taken over."""
+    d = c.delay[m & c.det]
+    return int((np.isfinite(d) & (d >= 0)).sum())
+
+
 def _by(c: Columns, col: str) -> dict:
     """Count, AUC (against every healthy score), detection rate and median delay of the
     finished faulty scenarios by the value of column ``col`` (``fault``: by
@@ -287,6 +293,7 @@ def _by(c: Columns, col: str) -> dict:
             "auc": roc_auc(score[m], neg),
             "detection_rate": rate(det[m])["rate"],
             "median_delay": _median_delay(c, m),
+            "delays": _delay_count(c, m),
         }
     return out
 
@@ -440,7 +447,7 @@ def summarize(df, study, model, table, grid=None) -> dict:
     energy_thr = None if isinstance(study.threshold, str) or not energy_max else study.threshold
     s |= _sweep(c, energy_thr, study.target_false_alarm, grid_t)
     s["sweep_family"] = "energy (max|R_d|)"
-    s |= _by_target_mode(c)
+    s |= _by_target_mode(c, study, model, table)
     s["families_unavailable"] = _unavailable(model)
     s["families"] = {f: _family(df, study, f) for f in family_names(df)}
     if "estimate_value" in df.columns:  # [identify] enabled
@@ -467,21 +474,79 @@ def _fault_classes(study, model, table):
     return None if classes == tuple(table.classes) else classes
 
 
-def _by_target_mode(c: Columns) -> dict:
-    """Detection rate, median delay and count by fault target (parameter, sensor, actuator)
-    and by mode (parameter, bias, gain, stuck, noise, offset), over faulty scenarios that
-    finished (results without these columns: every fault a parameter)."""
-    df, ok, faulty, det = c.df, c.ok, c.faulty, c.det
+def _by_target_mode(c: Columns, study=None, model=None, table=None) -> dict:
+    """Count, detection rate and median delay (with its number of delays) by fault target
+    (parameter, sensor, actuator) and by mode (parameter, bias, gain, stuck, noise, offset),
+    over faulty scenarios that finished (results without these columns: every fault a
+    parameter). Per target also isolation accuracy and exact-class rate over its detected
+    scenarios, its modes apart (``by_mode``: a sensor's and an actuator's stuck are not
+    pooled) and, for parameters, the same over the faults the detect rule can see
+    (``visible``, with the ``excluded`` ones)."""
+    df, ok, faulty = c.df, c.ok, c.faulty
     out: dict = {}
+    values = {
+        col: df[col].to_numpy(object) if col in df else np.where(faulty, "parameter", "none")
+        for col in ("target", "mode")
+    }
     for col in ("target", "mode"):
-        values = df[col].to_numpy(object) if col in df else np.where(faulty, "parameter", "none")
-        groups = {}
-        for v in sorted(set(values[ok & faulty])):
-            m = ok & faulty & (values == v)
-            groups[str(v)] = {
-                "n": int(m.sum()),
-                "detection_rate": rate(det[m])["rate"],
-                "median_delay": _median_delay(c, m),
-            }
-        out[f"by_{col}"] = groups
+        out[f"by_{col}"] = {
+            str(v): _group(c, ok & faulty & (values[col] == v), isolation=col == "target")
+            for v in sorted(set(values[col][ok & faulty]))
+        }
+    for v, entry in out["by_target"].items():
+        m = ok & faulty & (values["target"] == v)
+        entry["by_mode"] = {
+            str(k): _group(c, m & (values["mode"] == k), isolation=True)
+            for k in sorted(set(values["mode"][m]))
+        }
+    param = out["by_target"].get("parameter")
+    if param is not None and model is not None:
+        blind = rule_blind_parameters(study, model, table)
+        seen = ~np.isin(df["fault"].to_numpy(object).astype(str), blind)
+        m = ok & faulty & (values["target"] == "parameter") & seen
+        param["visible"] = _group(c, m, isolation=True) | {"excluded": blind}
     return out
+
+
+def _group(c: Columns, m: np.ndarray, isolation: bool) -> dict:
+    """Count, detection rate, median delay and its count of delays of the scenarios in ``m``
+    (``isolation``: also the isolation accuracy and exact-class rate of the detected ones)."""
+    out = {
+        "n": int(m.sum()),
+        "detection_rate": rate(c.det[m])["rate"],
+        "median_delay": _median_delay(c, m),
+        "delays": _delay_count(c, m),
+    }
+    if isolation:
+        dm = m & c.det
+        ia = rate(c.df["isolation_correct"].to_numpy(bool)[dm])
+        ex = rate(c.df["isolation_exact"].to_numpy(bool)[dm])
+        out |= {
+            "detected": int(dm.sum()),
+            "isolation_accuracy": ia["rate"],
+            "isolation_accuracy_ci95": ia["ci95"],
+            "exact_class_rate": ex["rate"],
+            "exact_class_ci95": ex["ci95"],
+        }
+    return out
+
+
+def rule_blind_parameters(study, model, table) -> list[str]:
+    """The parameters no family of the study's detect rule responds to (sorted): R_d none
+    whose element conserves power (TF, GY moduli), the state residuals none outside every
+    state's signature, the ARRs none outside every relation."""
+    params = set(model.parameter_names)
+    seen: set[str] = set()
+    for f in getattr(study, "detect", DEFAULT_DETECT):
+        if f == "energy":
+            graph = getattr(model, "graph", None)
+            if graph is None:  # a hand-written model: no structure to tell
+                return []
+            from .._bondgraph.arrs import energy_signature
+
+            seen |= energy_signature(graph)
+        elif f == "state":
+            seen |= {p for p in params if table.signatures.get(p)}
+        elif f == "arr":
+            seen |= {p for ps in table.arrs.values() for p in ps}
+    return sorted(params - seen)
