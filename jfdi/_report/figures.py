@@ -83,7 +83,7 @@ def plot_table(table, path=None):
     rows = [
         [
             p,
-            ", ".join(s for s in table.states if s in table.signatures[p]) or "(none)",
+            ", ".join(greek(s) for s in table.states if s in table.signatures[p]) or "(none)",
             "{" + ", ".join(sorted(table.class_of_parameter(p))) + "}",
         ]
         for p in table.parameters

@@ -66,10 +66,8 @@ def bars(ax, x, values, n, width, colour, label=None, fmt="{:.2f}"):
             patch.set_gid("few")
         text = f"{fmt.format(v)}\nn={k}" if np.isfinite(v) else f"none\nn={k}"
         y = v if np.isfinite(v) else _floor(ax)
-        ax.annotate(
-            text, (xv, y), xytext=(0, 2), textcoords="offset points", ha="center", va="bottom",
-            fontsize=6, linespacing=0.95,
-        )  # fmt: skip
+        at = {"xytext": (0, 2), "textcoords": "offset points", "ha": "center", "va": "bottom"}
+        ax.annotate(text, (xv, y), fontsize=6, linespacing=0.95, **at)
     return drawn
 
 
