@@ -254,3 +254,29 @@ def test_by_target_isolation_recount():
     assert vis["excluded"] == ["k"]
     m = ok & faulty & (df.target == "parameter") & (df.fault != "k")
     assert vis["n"] == m.sum() and vis["detection_rate"] == pytest.approx(df.detected[m].mean())
+
+
+def test_units_from_the_model_file():
+    """A storage element's ``unit`` labels its state; undeclared: the SI default of its energy
+    variable. A unit is presentation only: the model's digest (results' model_sha256) and
+    equality do not change."""
+    import tomllib
+
+    import jfdi
+    from jfdi._bondgraph.graph import BondGraph
+    from jfdi._errors import ModelError
+    from jfdi._resources import read_builtin
+    from jfdi._study.store import model_digest
+
+    assert jfdi.load_model("three_tank").state_units() == ("flow·s",) * 3
+    data = tomllib.loads(read_builtin("jfdi.models", "dc_motor"))
+    bare = {**data, "elements": {k: dict(v) for k, v in data["elements"].items()}}
+    for spec in bare["elements"].values():
+        spec.pop("unit", None)
+    with_units, without = BondGraph.from_dict(data), BondGraph.from_dict(bare)
+    assert with_units == without
+    assert model_digest(with_units.to_model()) == model_digest(without.to_model())
+    assert without.to_model().state_units() == ("effort·s",) * 3
+    bad = {**bare, "elements": {**bare["elements"], "J": {**bare["elements"]["J"], "unit": 3}}}
+    with pytest.raises(ModelError, match="unit"):
+        BondGraph.from_dict(bad)
