@@ -71,9 +71,11 @@ def detect_command(args) -> int:
         print("residual pattern: {" + ", ".join(det.pattern) + "}")
         print(f"isolated class: {{{det.isolated}}}")
         for name, est in det.estimate.items():
-            ci = "" if est.ci95 is None else f" (95 % [{est.ci95[0]:.6g}, {est.ci95[1]:.6g}])"
+            from .._report.style import interval_text  # digits that keep the bounds apart
+
+            value = f"{est.value:.6g}" if est.ci95 is None else interval_text(est.value, *est.ci95)
             print(
-                f"estimate {name} = {est.value:.6g}{ci} from t = {est.onset:.6g} s "
+                f"estimate {name} = {value} from t = {est.onset:.6g} s "
                 f"(± {est.onset_resolution:g} s), cost {est.cost:.6g}"
             )
     if det.ignored_columns:
