@@ -169,7 +169,9 @@ def symlog_axis(ax, linthresh: float, values, axis: str = "y"):
 def _tick(x: float) -> str:
     if x == 0:
         return "0"
-    if 1e-4 <= abs(x) < 1e5:
+    if 1 <= abs(x) < 1e5:
+        return f"{x:.0f}"
+    if 1e-4 <= abs(x) < 1:
         return f"{x:.2g}"
     return f"{x:.0e}".replace("e+0", "e").replace("e-0", "e-")
 
