@@ -69,7 +69,9 @@ def test_notebook_stored_with_outputs(path):
     nb = nbformat.read(path, as_version=4)
     printing = printing_functions(nb)
     first = nb.cells[0]
-    assert first.cell_type == "markdown" and "**Claim.**" in first.source, "no claim up front"
+    # The claim up front: a title and at least a paragraph under it (ours open "**Claim.**").
+    title, _, text = first.source.partition("\n")
+    assert first.cell_type == "markdown" and title.startswith("# ") and text.strip(), "no claim"
     for i, cell in enumerate(nb.cells):
         if cell.cell_type == "markdown":
             assert not any(ln.startswith("# #") for ln in cell.source.splitlines()), i
