@@ -135,8 +135,48 @@ def failing_run(studies, tmp_path_factory):
     return out, summary, traces
 
 
+# Scheduling (``-n 2 --dist loadfile``): a test file is one unit of work, given to the workers
+# in collection order, except the notebooks (one unit each: together they are minutes on one
+# worker). The longest units go first, so that the two workers finish together.
+LONG_FIRST = (
+    "test_notebooks.py",
+    "test_reliability_numbers.py",
+    "test_fuzz.py",
+    "test_cli_cache.py",
+    "test_detect_sensed.py",
+    "test_detect_recorded.py",
+    "test_detect_channel_candidates.py",
+    "test_scenario_channel_faults.py",
+    "test_detect_study_rule.py",
+    "test_bondgraph_user_models.py",
+)
+
+
 def pytest_collection_modifyitems(session, config, items):
-    """The notebooks first: they are the longest test file, and a worker that starts with them
-    finishes with the rest of the suite (``-n 2 --dist loadfile``: files go to the workers in
-    this order)."""
-    items.sort(key=lambda item: item.nodeid.split("::")[0] != "tests/test_notebooks.py")
+    rank = {name: i for i, name in enumerate(LONG_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
+
+
+def pytest_xdist_make_scheduler(config, log):
+    if config.getoption("dist") != "loadfile":
+        return None
+    from xdist.scheduler import LoadFileScheduling
+
+    class LongFirst(LoadFileScheduling):
+        def _split_scope(self, nodeid):
+            if nodeid.split("::")[0].endswith("/test_notebooks.py"):
+                return nodeid
+            return super()._split_scope(nodeid)
+
+    # xdist would reorder the units by their test counts; the order above is by duration.
+    config.option.loadscopereorder = False
+    return LongFirst(config, log)
+
+
+def pytest_runtest_logreport(report):
+    """JFDI_TEST_DURATIONS=FILE: each test's phase durations appended to FILE (tab-separated
+    node id, phase, seconds), to keep LONG_FIRST current."""
+    path = os.environ.get("JFDI_TEST_DURATIONS")
+    if path and not hasattr(report, "node"):  # a worker's (the controller's copy has .node)
+        with open(path, "a") as f:
+            f.write(f"{report.nodeid}\t{report.when}\t{report.duration:.3f}\n")
