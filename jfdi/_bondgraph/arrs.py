@@ -112,6 +112,9 @@ class _Work:
 
     tried: int = 0
     nonlinear: list = dataclasses.field(default_factory=list)
+    # realize() per (MSO, residual equation): the junction ARRs and the pool ask for the
+    # same pairs, each an exhaustive causality search.
+    realized: dict = dataclasses.field(default_factory=dict)
 
     def tick(self):
         self.tried += 1
@@ -127,13 +130,13 @@ def _solve_one(x, v):
     ``None`` (a nonlinear relation: no causal solution is taken from it)."""
     a = sp.diff(x, v)
     if not a.has(v):
-        return None if a == 0 else -x.subs(v, 0) / a
+        return None if a == 0 else -x.xreplace({v: 0}) / a
     num, _ = sp.fraction(sp.together(x))
     a = sp.diff(num, v)
     if a == 0 or a.has(v):
         _WORK.nonlinear.append((v,))
         return None
-    return -num.subs(v, 0) / a
+    return -num.xreplace({v: 0}) / a
 
 
 def _solve_block(exprs: list, unknowns: list):
@@ -216,7 +219,7 @@ def _solve_sequence(eqs: list, unknowns: set, held: set, derived: set):
     del pos
     sol: dict = {}
     for beqs, bvars in blocks:
-        exprs = [e.expr.subs(sol) for e in beqs]
+        exprs = [e.expr.xreplace(sol) for e in beqs]
         if len(bvars) == 1:
             val = _solve_one(exprs[0], bvars[0])
             if val is None:
@@ -269,9 +272,9 @@ def _realize_with(sm: StructuralModel, mso, r_idx, integrate: set):
     for _ in range(len(dsub)):
         if not any(v.free_symbols & held for v in dsub.values()):
             break
-        dsub = {k: sp.expand(v.subs(dsub)) for k, v in dsub.items()}
-    rates = {s: sp.expand(h.subs(dsub)) for s, h in rates.items()}
-    residual = sm.equations[r_idx].expr.subs(sol).subs(dsub)
+        dsub = {k: sp.expand(v.xreplace(dsub)) for k, v in dsub.items()}
+    rates = {s: sp.expand(h.xreplace(dsub)) for s, h in rates.items()}
+    residual = sm.equations[r_idx].expr.xreplace(sol).xreplace(dsub)
     # Only parameters, known signals and their first derivatives, and the integrated
     # variables may remain: anything else is an unknown the realisation did not eliminate.
     allowed = set(sm.params.values()) | set(known) | {D(q) for q in known} | set(rates)
@@ -385,10 +388,25 @@ def _candidates(sm: StructuralModel, mso):
     return sorted(idx, key=lambda i: (order[sm.equations[i].kind], sm.equations[i].name))
 
 
-def realize(sm: StructuralModel, mso, r_idx: int):
+def realize(sm: StructuralModel, mso, r_idx: int, most: int | None = None):
     """The ARR of MSO ``mso`` with residual equation ``r_idx``: of the causalities that
     realise it, one with the fewest smoothed derivatives, then the fewest integrated
-    states; ``None`` when none does."""
+    states; ``None`` when none does. With ``most``, a caller that already holds a relation
+    smoothing nothing with ``most`` integrated states: causalities integrating more are not
+    tried (the result is then that best one, or one the caller will not prefer)."""
+    key = (frozenset(mso), r_idx)
+    cached = _WORK.realized.get(key)
+    if cached is not None and (cached[2] is None or (most is not None and most <= cached[2])):
+        got, met, _ = cached  # the nonlinear blocks it met are met again (a caller clears)
+        _WORK.nonlinear.extend(met)
+        return got
+    before = len(_WORK.nonlinear)
+    got = _search(sm, mso, r_idx, most)
+    _WORK.realized[key] = got, _WORK.nonlinear[before:], most
+    return got
+
+
+def _search(sm: StructuralModel, mso, r_idx: int, most: int | None):
     pairs = [sm.equations[i].pair for i in sorted(mso) if sm.equations[i].kind == "differential"]
     states = [x for x, _ in pairs]
 
@@ -401,13 +419,14 @@ def realize(sm: StructuralModel, mso, r_idx: int):
     if len(states) > EXHAUSTIVE_STATES:
         return _descend(states, attempt)
     best, best_cost = None, None
-    for n in range(len(states) + 1):
+    top = len(states) if most is None else min(most, len(states))
+    for n in range(top + 1):
         for integrate in itertools.combinations(states, n):
             got = attempt(integrate)
             if got is not None and (best_cost is None or got[1] < best_cost):
                 best, best_cost = got
-        if best_cost is not None and best_cost[0] == 0:
-            break  # nothing smoothed: more integrated states cannot do better
+                if best_cost[0] == 0:
+                    return best  # nothing smoothed, fewest integrated: none does better
     return best
 
 
@@ -444,12 +463,25 @@ def _text(sm: StructuralModel, where: str, expr) -> str:
     return f"{where}: {s.replace('**', '^').replace('*', '·')} = 0"
 
 
-def _make(sm, name, mso, r_idx, realised) -> ARR:
-    (residual, rates), (integrand, potential, smooth, urates, r, split) = realised
+def _used(sm, realised) -> set:
+    """The parameter symbols a realised relation reads."""
+    _, (integrand, potential, _, _, _, split) = realised
     params = set(sm.params.values())
     used = set()
     for ex in (integrand, potential, *(x for pair in split.values() for x in pair)):
         used |= ex.free_symbols & params
+    return used
+
+
+def _rank(sm, realised) -> tuple[int, int, int]:
+    """(smoothed, integrated, parameters read): a pool relation's preference, lowest first."""
+    (_, rates), (_, _, smooth, _, _, _) = realised
+    return len(smooth), len(rates), len(_used(sm, realised))
+
+
+def _make(sm, name, mso, r_idx, realised) -> ARR:
+    (residual, rates), (integrand, potential, smooth, urates, r, split) = realised
+    used = _used(sm, realised)
     eq = [sm.equations[i] for i in sorted(mso)]
     states = tuple((s, *split[s], sm.meaning.get(s, ("?",))) for s in sorted(rates, key=str))
     return ARR(
@@ -598,15 +630,17 @@ def _derive_set(bg: BondGraph) -> ArrSet:
         # would make the residual that parameter times a parameter-free relation, in which
         # a fault of it cancels (an accelerometer against an encoder: a − dw/dt = 0).
         dets = sorted(sm.equations[i].name for i in mso if sm.equations[i].kind == "sensor")
-        options = []
+        options = []  # (rank, residual equation, realisation)
         for r_idx in _candidates(sm, mso):
-            got = realize(sm, mso, r_idx)
+            lead = min((o[0] for o in options), default=(1, 0, 0))
+            got = realize(sm, mso, r_idx, most=lead[1] if lead[0] == 0 else None)
             if got is not None:
-                options.append(_make(sm, "+".join(dets), mso, r_idx, got))
-                if _cost(options[-1])[:2] == (0, 0):
+                options.append((_rank(sm, got), r_idx, got))
+                if options[-1][0][:2] == (0, 0):
                     break  # nothing smoothed or integrated: the relation itself
         if options:
-            pool.append(min(options, key=lambda a: (*_cost(a)[:2], len(a.parameters))))
+            _, r_idx, got = min(options, key=lambda o: o[0])
+            pool.append(_make(sm, "+".join(dets), mso, r_idx, got))
     target = _isolable([a.parameters for a in [*arrs, *pool]], names)
     have = _isolable([a.parameters for a in arrs], names)
     used_names = {a.name for a in arrs}
