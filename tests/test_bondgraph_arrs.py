@@ -171,7 +171,7 @@ def test_a_redundant_relation_that_cannot_be_realised_says_so(monkeypatch):
     import jfdi._bondgraph.arrs as A
 
     graph = jfdi.BondGraph.from_file(MODELS / "dc_motor_no_ie.toml")
-    monkeypatch.setattr(A, "realize", lambda *a: None)
+    monkeypatch.setattr(A, "realize", lambda *a, **k: None)
     A._derive.cache_clear()
     try:
         s = A.derive_arrs(graph)
