@@ -42,9 +42,10 @@ def _source(draw, kind):
     return spec
 
 
-@st.composite
-def sensed_models(draw, max_junctions: int = 5, max_detectors: int = 3, initial_zero=False):
-    """A model-file dict (``name``, ``bonds``, ``elements``) with detectors."""
+def junction_tree(draw, max_junctions: int):
+    """A tree or chain of 1 to ``max_junctions`` junctions: (count, parent of each, what joins
+    it to its parent: bond, TF or GY, its type "0" or "1"), mostly the type that keeps
+    integral causality across the join (alternating across a bond or TF, equal across a GY)."""
     n = draw(st.integers(1, max_junctions))
     chain = draw(st.booleans())
     parents = [None] + [i - 1 if chain else draw(st.integers(0, i - 1)) for i in range(1, n)]
@@ -54,6 +55,13 @@ def sensed_models(draw, max_junctions: int = 5, max_detectors: int = 3, initial_
         pt = jtypes[parents[i]]
         natural = pt if vias[i] == "GY" else ("1" if pt == "0" else "0")
         jtypes.append(draw(st.sampled_from([natural, natural, natural, "0", "1"])))
+    return n, parents, vias, jtypes
+
+
+@st.composite
+def sensed_models(draw, max_junctions: int = 5, max_detectors: int = 3, initial_zero=False):
+    """A model-file dict (``name``, ``bonds``, ``elements``) with detectors."""
+    n, parents, vias, jtypes = junction_tree(draw, max_junctions)
     junctions = [f"j{i}" for i in range(n)]
     elements: dict[str, dict] = {j: {"type": t} for j, t in zip(junctions, jtypes, strict=True)}
     bonds: list[list[str]] = []

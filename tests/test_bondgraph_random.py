@@ -20,10 +20,9 @@ from helpers import (
     tree_allclose,
 )
 from hypothesis import Phase, given, note, settings, strategies as st
+from strategies import POSITIVE, junction_tree
 
 import jfdi
-
-POSITIVE = st.floats(0.2, 5.0, allow_nan=False, allow_infinity=False)
 
 
 @st.composite
@@ -35,15 +34,7 @@ def bond_graphs(draw):
     a bond or TF, equal types across a GY, the junction's natural storage first, a source of
     the junction's kind) so that a good share compiles; the rest must give a CausalityError.
     """
-    n = draw(st.integers(1, 5))
-    chain = draw(st.booleans())
-    parents = [None] + [i - 1 if chain else draw(st.integers(0, i - 1)) for i in range(1, n)]
-    vias = [None] + [draw(st.sampled_from(["bond", "bond", "TF", "GY"])) for _ in range(1, n)]
-    jtypes = [draw(st.sampled_from("01"))]
-    for i in range(1, n):
-        pt = jtypes[parents[i]]
-        natural = pt if vias[i] == "GY" else ("1" if pt == "0" else "0")
-        jtypes.append(draw(st.sampled_from([natural, natural, natural, "0", "1"])))
+    n, parents, vias, jtypes = junction_tree(draw, 5)
     junctions = [f"j{i}" for i in range(n)]
     elements: list[tuple[str, str, float | None, dict]] = [
         (j, t, None, {}) for j, t in zip(junctions, jtypes, strict=True)
