@@ -137,8 +137,8 @@ def test_derivation_budget_is_a_one_line_error(monkeypatch):
 def test_a_bilinear_block_is_not_handed_to_sympy():
     x, y, a = (S.symbol(S.STATE, n) for n in "xya")
     # x·y = a, x + y = 1: two solutions; a linear solve cannot, and nothing else is tried.
-    assert A._solve_block([x * y - a, x + y - 1], [x, y]) is None
-    assert A._solve_block([x + y - a, x - y], [x, y]) == {x: a / 2, y: a / 2}
+    assert A._solve_block([x * y - a, x + y - 1], [x, y], A._Work()) is None
+    assert A._solve_block([x + y - a, x - y], [x, y], A._Work()) == {x: a / 2, y: a / 2}
 
 
 def _scipy_readings(model, params, t):

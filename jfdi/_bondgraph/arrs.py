@@ -108,7 +108,8 @@ EXHAUSTIVE_STATES = 6
 @dataclasses.dataclass
 class _Work:
     """What one derivation has done: causalities tried, and the nonlinear blocks met (the
-    elements of each algebraic loop that only a nonlinear solve could realise)."""
+    elements of each algebraic loop that only a nonlinear solve could realise). Handed down
+    the derivation, not module state: derivations may run at once in threads (Dask)."""
 
     tried: int = 0
     nonlinear: list = dataclasses.field(default_factory=list)
@@ -122,10 +123,7 @@ class _Work:
             raise BudgetExceeded
 
 
-_WORK = _Work()
-
-
-def _solve_one(x, v):
+def _solve_one(x, v, work: _Work):
     """The solution of ``x = 0`` for ``v`` where ``x``'s numerator is linear in ``v``, else
     ``None`` (a nonlinear relation: no causal solution is taken from it)."""
     a = sp.diff(x, v)
@@ -134,12 +132,12 @@ def _solve_one(x, v):
     num, _ = sp.fraction(sp.together(x))
     a = sp.diff(num, v)
     if a == 0 or a.has(v):
-        _WORK.nonlinear.append((v,))
+        work.nonlinear.append((v,))
         return None
     return -num.xreplace({v: 0}) / a
 
 
-def _solve_block(exprs: list, unknowns: list):
+def _solve_block(exprs: list, unknowns: list, work: _Work):
     """A block of equations (an algebraic loop) solved jointly by linear algebra where it is
     linear in its unknowns, else ``None``: a block made bilinear by a modulated TF/GY is
     not handed to ``sympy.solve`` (its Gröbner-basis path does not return in minutes); the
@@ -147,7 +145,7 @@ def _solve_block(exprs: list, unknowns: list):
     try:
         A, b = sp.linear_eq_to_matrix([sp.expand(x) for x in exprs], unknowns)
     except (sp.PolynomialError, ValueError):
-        _WORK.nonlinear.append(tuple(sorted(unknowns, key=str)))
+        work.nonlinear.append(tuple(sorted(unknowns, key=str)))
         return None
     try:
         return dict(zip(unknowns, A.LUsolve(b), strict=True))
@@ -195,7 +193,7 @@ def _causal_order(eqs: list, unknowns: set):
     return [([eqs[i] for i in blk], [var_of[i] for i in blk]) for blk in blocks], deps, var_of
 
 
-def _solve_sequence(eqs: list, unknowns: set, held: set, derived: set):
+def _solve_sequence(eqs: list, unknowns: set, held: set, derived: set, work: _Work):
     """Solve the just-determined ``eqs`` for ``unknowns`` in causal order. ``None`` when
     structurally singular, not unique, or a ``derived`` state's solution would need a
     ``held`` rate (its derivative would need a derivative of that rate)."""
@@ -221,12 +219,12 @@ def _solve_sequence(eqs: list, unknowns: set, held: set, derived: set):
     for beqs, bvars in blocks:
         exprs = [e.expr.xreplace(sol) for e in beqs]
         if len(bvars) == 1:
-            val = _solve_one(exprs[0], bvars[0])
+            val = _solve_one(exprs[0], bvars[0], work)
             if val is None:
                 return None
             sol[bvars[0]] = val
         else:
-            block = _solve_block(exprs, bvars)
+            block = _solve_block(exprs, bvars, work)
             if block is None:
                 return None
             sol |= block
@@ -240,7 +238,7 @@ def _total_derivative(F, known: list, rates: dict):
     return sp.expand(out)
 
 
-def _realize_with(sm: StructuralModel, mso, r_idx, integrate: set):
+def _realize_with(sm: StructuralModel, mso, r_idx, integrate: set, work: _Work):
     """One causality choice: the pairs in ``integrate`` integrated, the others derived.
     Returns (residual expr, {integrated symbol: rate}) or None."""
     eqs = [sm.equations[i] for i in sorted(mso) if i != r_idx]
@@ -253,7 +251,7 @@ def _realize_with(sm: StructuralModel, mso, r_idx, integrate: set):
     solve_for = unknowns - integrated - held
     if len(alg) != len(solve_for):
         return None
-    sol = _solve_sequence(alg, solve_for, held, {x for x, _ in derived})
+    sol = _solve_sequence(alg, solve_for, held, {x for x, _ in derived}, work)
     if sol is None:
         return None
     known = [*sm.readings.values(), *sm.inputs.values()]
@@ -388,31 +386,31 @@ def _candidates(sm: StructuralModel, mso):
     return sorted(idx, key=lambda i: (order[sm.equations[i].kind], sm.equations[i].name))
 
 
-def realize(sm: StructuralModel, mso, r_idx: int, most: int | None = None):
+def realize(sm: StructuralModel, mso, r_idx: int, work: _Work, most: int | None = None):
     """The ARR of MSO ``mso`` with residual equation ``r_idx``: of the causalities that
     realise it, one with the fewest smoothed derivatives, then the fewest integrated
     states; ``None`` when none does. With ``most``, a caller that already holds a relation
     smoothing nothing with ``most`` integrated states: causalities integrating more are not
     tried (the result is then that best one, or one the caller will not prefer)."""
     key = (frozenset(mso), r_idx)
-    cached = _WORK.realized.get(key)
+    cached = work.realized.get(key)
     if cached is not None and (cached[2] is None or (most is not None and most <= cached[2])):
         got, met, _ = cached  # the nonlinear blocks it met are met again (a caller clears)
-        _WORK.nonlinear.extend(met)
+        work.nonlinear.extend(met)
         return got
-    before = len(_WORK.nonlinear)
-    got = _search(sm, mso, r_idx, most)
-    _WORK.realized[key] = got, _WORK.nonlinear[before:], most
+    before = len(work.nonlinear)
+    got = _search(sm, mso, r_idx, work, most)
+    work.realized[key] = got, work.nonlinear[before:], most
     return got
 
 
-def _search(sm: StructuralModel, mso, r_idx: int, most: int | None):
+def _search(sm: StructuralModel, mso, r_idx: int, work: _Work, most: int | None):
     pairs = [sm.equations[i].pair for i in sorted(mso) if sm.equations[i].kind == "differential"]
     states = [x for x, _ in pairs]
 
     def attempt(integrate):
-        _WORK.tick()
-        got = _realize_with(sm, mso, r_idx, set(integrate))
+        work.tick()
+        got = _realize_with(sm, mso, r_idx, set(integrate), work)
         form = None if got is None else _integral_form(sm, *got)
         return None if form is None else ((got, form), (len(form[2]), len(integrate)))
 
@@ -574,10 +572,8 @@ def derive_arrs(model) -> ArrSet:
 
 @functools.lru_cache(maxsize=32)
 def _derive(bg: BondGraph) -> ArrSet:
-    global _WORK
-    _WORK = _Work()
     try:
-        return _derive_set(bg)
+        return _derive_set(bg, _Work())
     except BudgetExceeded:
         n = sum(e.type in ("I", "C") for e in bg.elements.values())
         raise ModelError(
@@ -587,7 +583,7 @@ def _derive(bg: BondGraph) -> ArrSet:
         ) from None
 
 
-def _derive_set(bg: BondGraph) -> ArrSet:
+def _derive_set(bg: BondGraph, work: _Work) -> ArrSet:
     sm = structural_model(bg)
     msos = mso_sets(sm)
     names = sorted(p for p, e in bg.elements.items() if e.value is not None)
@@ -602,18 +598,18 @@ def _derive_set(bg: BondGraph) -> ArrSet:
         others = {sm.index(j) for j in sites.values() if j != junction}
         holding = [m for m in msos if sidx in m and jidx in m]
         best = None
-        _WORK.nonlinear.clear()
+        work.nonlinear.clear()
         for group in ([m for m in holding if not m & others], holding):
             for mso in group:
-                got = realize(sm, mso, jidx)
+                got = realize(sm, mso, jidx, work)
                 if got is not None:
                     arr = _make(sm, d, mso, jidx, got)
                     if best is None or _cost(arr) < _cost(best):
                         best = arr
             if best is not None:
                 break
-        if best is None and _WORK.nonlinear:
-            loop = ", ".join(_describe(sm, bg, v) for v in _WORK.nonlinear[0])
+        if best is None and work.nonlinear:
+            loop = ", ".join(_describe(sm, bg, v) for v in work.nonlinear[0])
             unavailable[d] = (
                 f"every realisation of its junction relation needs an algebraic loop solved "
                 f"for {loop} jointly, and that loop is nonlinear (a modulated TF/GY): a "
@@ -633,7 +629,7 @@ def _derive_set(bg: BondGraph) -> ArrSet:
         options = []  # (rank, residual equation, realisation)
         for r_idx in _candidates(sm, mso):
             lead = min((o[0] for o in options), default=(1, 0, 0))
-            got = realize(sm, mso, r_idx, most=lead[1] if lead[0] == 0 else None)
+            got = realize(sm, mso, r_idx, work, most=lead[1] if lead[0] == 0 else None)
             if got is not None:
                 options.append((_rank(sm, got), r_idx, got))
                 if options[-1][0][:2] == (0, 0):
