@@ -86,8 +86,7 @@ def calibrate_thresholds(
             )
     thr = threshold_for_far(score, target_false_alarm)
     with np.errstate(over="ignore", invalid="ignore"):  # an overflow is refused below
-        floor = energy_floor * float(np.median(np.asarray(energy_in, float)))
-        thr = max(thr, THRESHOLD_FLOOR, floor)
+        thr = max(thr, detection_floor(energy_in, energy_floor))
         iso = isolation_margin * np.quantile(
             np.asarray(r_max, float), isolation_quantile, axis=1
         ) + STATE_SCALE * np.median(np.asarray(x_max, float), axis=1)
@@ -100,6 +99,13 @@ def calibrate_thresholds(
                 f"{where}: the {what} overflows ({v}); the healthy runs are too large"
             )
     return Thresholds(float(thr), iso)
+
+
+def detection_floor(energy_in, energy_floor: float = ENERGY_FLOOR) -> float:
+    """The smallest detection threshold on max|R_d|: ``energy_floor`` × the median supplied
+    energy, at least ``THRESHOLD_FLOOR`` (see the module)."""
+    floor = energy_floor * float(np.median(np.asarray(energy_in, float)))
+    return max(THRESHOLD_FLOOR, floor)
 
 
 # -- residual families ---------------------------------------------------------------------------
@@ -135,14 +141,19 @@ def combined_score(scores: dict, thresholds: dict):
     return np.max(np.stack([np.asarray(scores[f]) / thresholds[f] for f in scores]), axis=0)
 
 
-def joint_thresholds(scores: dict, thresholds: dict, target_false_alarm: float, fixed=()) -> dict:
+def joint_thresholds(
+    scores: dict, thresholds: dict, target_false_alarm: float, fixed=(), factor=None
+) -> dict:
     """Family thresholds for a rule of several families (an alarm of any counts): each
     family's own threshold times one common factor c, the smallest whose combined
     false-alarm rate on the healthy runs, ``max_f score_f / (c·threshold_f) > 1``, is at
     most the target. Families in ``fixed`` (given by the user) keep theirs and bound c from
     below through the combined rate only.
 
-    - ``scores``: {family: healthy scores (run,)}; ``thresholds``: each family's own."""
+    - ``scores``: {family: healthy scores (run,)}; ``thresholds``: each family's own.
+    - ``factor``: ``factor(scores, target)``, c from the combined scores of the runs the
+      fixed families leave silent at the rate left to them, in place of the order
+      statistic (a tail fit)."""
     free = [f for f in scores if f not in fixed]
     if not free:
         return dict(thresholds)
@@ -157,6 +168,8 @@ def joint_thresholds(scores: dict, thresholds: dict, target_false_alarm: float, 
     rest = np.sort(free_score[~fixed_alarm])[::-1]
     if allowed < 0:  # the fixed families alone exceed the target: the free ones stay silent
         c = float(rest[0]) if rest.size else 1.0
+    elif factor is not None:  # another rule (a tail fit) at the rate the fixed ones leave
+        c = float(factor(rest, (target_false_alarm * n - fixed_alarm.sum()) / max(rest.size, 1)))
     else:
         c = float(rest[allowed]) if allowed < rest.size else 0.0
     # A few ulps above the order statistic: score_f / (c·threshold_f) rounds differently

@@ -276,11 +276,16 @@ def _report(out: Path, study, model, log) -> dict:
     del results
     df, grid = _frame_and_grid(holder)
     table = isolation_table(model)
-    s = summarize(df, study, model, table, grid)
+    resolved = read_json(out / "resolved.json") if (out / "resolved.json").exists() else {}
+    s = summarize(df, study, model, table, grid, resolved)
     atomic_write_text(out / "summary.json", json.dumps(s, indent=2))
     from .figures import study_figures
 
     study_figures(out / "figures", df, s, study, model)
+    if resolved.get("tail"):
+        from .tail import tail_figure
+
+        tail_figure(out / "figures" / "tail.png", s, resolved)
     _print_table(s, log)
     return s
 

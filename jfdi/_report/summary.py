@@ -411,13 +411,35 @@ def _family(df, study, family: str) -> dict:
     }
 
 
-def summarize(df, study, model, table, grid=None) -> dict:
+def _threshold_method(study, calibration: dict | None) -> dict:
+    """How the detect rule's threshold was set (``jfdi._study.calibrate``'s record in
+    resolved.json): the method, the threshold's 95 % interval and the false-alarm rate the
+    tail fit predicts at it (null for the empirical rule), the fallbacks' warnings and each
+    fit (``tail``: {family or "joint": shape, scale, level, exceedances, ...})."""
+    cal = calibration or {}
+    tail = {
+        name: {k: v for k, v in fit.items() if k != "scores"}
+        for name, fit in (cal.get("tail") or {}).items()
+    }
+    return {
+        "threshold_method": cal.get("threshold_method", getattr(study, "threshold_method", "auto")),
+        "threshold_ci95": cal.get("threshold_ci95"),
+        "false_alarm_rate_predicted": cal.get("false_alarm_rate_predicted"),
+        "false_alarm_predicted_ci95": cal.get("false_alarm_predicted_ci95"),
+        "threshold_warnings": list(cal.get("threshold_warnings") or []),
+        "tail": tail,
+    }
+
+
+def summarize(df, study, model, table, grid=None, calibration=None) -> dict:
     """The summary dict of a study's per-scenario results.
 
     - ``df``: the per-scenario table (``scenarios.parquet`` columns).
     - ``study``, ``model``, ``table``: the resolved study, its model and isolation table.
     - ``grid``: the alarm-grid crossing times as a (scenario, grid) array (default: from
       ``df["alarm_grid"]``).
+    - ``calibration``: resolved.json's record of the threshold method (``threshold_method``
+      and the tail fits); without it the study's method and no fits.
 
     The top-level numbers are the detect rule's (``score``, ``detected``, ``delay``);
     ``families`` has each family the table holds (empty for results from before families);
@@ -430,6 +452,7 @@ def summarize(df, study, model, table, grid=None) -> dict:
         grid_t = np.stack(df["alarm_grid"].to_numpy()) if len(df) else np.zeros((0, 0))
     mb, mlabels = _magnitude_bins(df["magnitude"].to_numpy(float))
     s = _detection(c, study, model)
+    s |= _threshold_method(study, calibration)
     s |= _isolation(c, model, table, _fault_classes(study, model, table), study.channel_targets)
     s |= _by_count(c)
     s |= _delays(c)

@@ -12,9 +12,20 @@ import numpy as np
 from .._detect import calibration as C
 from .._errors import JfdiInputError
 from .._simulate.status import STATUS
+from .._stats import tail as T
 from .generate import generate_scenarios
 from .kernel import CALIBRATION_OFFSET, make_runner
 from .spec import Study
+
+# resolved.json's keys of the threshold method (``_method_record``).
+METHOD_KEYS = (
+    "threshold_method",
+    "threshold_ci95",
+    "false_alarm_rate_predicted",
+    "false_alarm_predicted_ci95",
+    "threshold_warnings",
+    "tail",
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -25,10 +36,15 @@ class Calibration:
     threshold: float
     isolation: list[float]
     families: dict
+    # How the detect rule's thresholds were set (``_method_record``'s keys; empty for a
+    # results folder calibrated before threshold methods).
+    method: dict = dataclasses.field(default_factory=dict)
 
     def resolve(self, study: Study) -> Study:
-        """``study`` with these thresholds and spreads."""
+        """``study`` with these thresholds and spreads (and the method that set them)."""
         kw = {"threshold": self.threshold, "isolation_thresholds": tuple(self.isolation)}
+        if self.method.get("threshold_method") in ("empirical", "tail"):
+            kw["threshold_method"] = self.method["threshold_method"]
         for name, f in self.families.items():
             settings = study.family(name)
             new = {"spread": tuple(f["spread"])}
@@ -108,11 +124,51 @@ def _family_scores(study, model, size, cat, runner, names, spreads) -> dict:
     return scores
 
 
-def _family_thresholds(study: Study, scores: dict, energy_threshold) -> dict:
+class _Rule:
+    """The threshold method of one calibration: which rule sets each threshold of the
+    detect rule (``jfdi._stats.tail``), the tail fits made and the fallbacks taken."""
+
+    def __init__(self, study: Study, runs: int):
+        self.study, self.runs = study, runs
+        self.method = T.resolve_method(
+            study.threshold_method, study.calibration, study.target_false_alarm
+        )
+        self.fits: dict = {}
+        self.warnings: list[str] = []
+        self.factor = 1.0  # the joint rule's common factor c
+
+    def fit(self, what: str, scores, target: float | None = None):
+        """The tail fit of ``scores`` (``what``: the family, or "joint"), or None where the
+        empirical rule sets the threshold: by the method, or as a fallback from a bad fit
+        (an error where the study asked for the tail method)."""
+        if self.method != "tail":
+            return None
+        target = self.study.target_false_alarm if target is None else target
+        try:
+            fit = T.fit_tail(scores, target)
+        except T.BadFit as e:
+            if self.study.threshold_method == "tail":
+                raise JfdiInputError(
+                    f"{self.study.source}: [detector] threshold_method = 'tail': the {what} "
+                    f"tail fit is refused: {e}"
+                ) from None
+            self.warnings.append(
+                f"{what}: the tail fit is refused ({e}); the empirical threshold is used, "
+                f"whose false-alarm rate may reach 1/(calibration + 1) = "
+                f"{1 / (self.runs + 1):.2g}, above the target {self.study.target_false_alarm:g}"
+            )
+            return None
+        self.fits[what] = fit
+        return fit
+
+
+def _family_thresholds(study: Study, scores: dict, energy_threshold, rule: _Rule, floor) -> dict:
     """Each family's own threshold at the target false-alarm rate (the energy family's max:
-    the study rule's, energy floor included), then the detect rule's common factor."""
+    the study rule's, energy floor ``floor`` included), then the detect rule's common
+    factor; a tail fit (``rule``) sets those of the detect rule where its method says so."""
     target = study.target_false_alarm
     out, fixed = {}, []
+    detect = [f for f in study.detect if f in scores]
     for name, sc in scores.items():
         f = study.family(name)
         bad = ~np.isfinite(sc)
@@ -122,18 +178,73 @@ def _family_thresholds(study: Study, scores: dict, energy_threshold) -> dict:
                 f"have a non-finite {name} family score"
             )
         given = study.threshold if name == "energy" else f.threshold
+        fit = rule.fit(name, sc) if isinstance(given, str) and name in detect else None
         if not isinstance(given, str):
             out[name] = float(given)
             fixed.append(name)
         elif name == "energy" and f.statistic == "max":
-            out[name] = energy_threshold
+            out[name] = energy_threshold if fit is None else max(fit.threshold, floor)
+        elif fit is not None:
+            out[name] = max(fit.threshold, C.THRESHOLD_FLOOR)
         else:
             out[name] = C.family_threshold(sc, target)
-    rule = [f for f in study.detect if f in out]
-    if len(rule) > 1:
-        joint = C.joint_thresholds({f: scores[f] for f in rule}, out, target, fixed)
+    if len(detect) > 1:
+
+        def factor(combined, rate):
+            fit = rule.fit("joint", combined, rate) if 0 < rate else None
+            return fit.threshold if fit is not None else C.threshold_for_far(combined, rate)
+
+        tail = rule.method == "tail" and len(fixed) < len(detect)
+        joint = C.joint_thresholds(
+            {f: scores[f] for f in detect}, out, target, fixed, factor if tail else None
+        )
+        free = [f for f in detect if f not in fixed]
+        if free:
+            rule.factor = joint[free[0]] / out[free[0]]
         out |= joint
     return out
+
+
+def _method_record(study: Study, rule: _Rule, thresholds: dict) -> dict:
+    """resolved.json's record of the method: ``threshold_method`` of the detect rule
+    ("tail", "empirical", or "given" where the study gives its thresholds), its
+    ``threshold_ci95`` and predicted false-alarm rate (tail only), the warnings of fits
+    that fell back, and each fit (``tail``: {family or "joint": fit})."""
+    detect = [f for f in study.detect if f in thresholds]
+    given = [study.threshold if f == "energy" else study.family(f).threshold for f in detect]
+    key = detect[0] if len(detect) == 1 else "joint"
+    fit = rule.fits.get(key)
+    rec = {
+        "threshold_method": "given" if not any(isinstance(t, str) for t in given) else "empirical",
+        "threshold_ci95": None,
+        "false_alarm_rate_predicted": None,
+        "false_alarm_predicted_ci95": None,
+        "threshold_warnings": list(rule.warnings),
+    }
+    if fit is not None:
+        # The rule's threshold: the family's own, or the joint rule's 1 at c.
+        z = thresholds[key] if key != "joint" else rule.factor
+        scale = 1.0 if key != "joint" else 1 / rule.factor
+        rec["threshold_method"] = "tail"
+        rec["threshold_ci95"] = _finite([v * scale for v in fit.threshold_ci95])
+        rec["false_alarm_rate_predicted"] = fit.rate(z)
+        rec["false_alarm_predicted_ci95"] = list(fit.rate_ci95(z))
+    rec["tail"] = {
+        name: f.to_dict()
+        | {
+            "target": f.target,
+            "threshold": f.threshold,
+            "threshold_ci95": _finite(f.threshold_ci95),
+            "scores": list(f.scores),
+        }
+        for name, f in rule.fits.items()
+    }
+    return rec
+
+
+def _finite(values) -> list:
+    """JSON-ready bounds: an unbounded one (a profile that never falls far enough) as null."""
+    return [float(v) if math.isfinite(v) else None for v in values]
 
 
 def calibrate(study: Study, model, size: int) -> Calibration:
@@ -163,7 +274,10 @@ def calibrate(study: Study, model, size: int) -> Calibration:
     )
     spreads = _spreads(study, model, cat, names)
     scores = _family_scores(study, model, size, cat, runner, names, spreads)
-    fam_thr = _family_thresholds(study, scores, cal.detection)
+    rule = _Rule(study, ein.size)
+    with np.errstate(over="ignore", invalid="ignore"):  # an overflow is refused below
+        floor = C.detection_floor(ein)
+    fam_thr = _family_thresholds(study, scores, cal.detection, rule, floor)
     thr = fam_thr["energy"] if "energy" in fam_thr else cal.detection
     if study.threshold != "auto":
         thr = study.threshold
@@ -182,4 +296,4 @@ def calibrate(study: Study, model, size: int) -> Calibration:
             "check the noise, "
             "uncertainty and dt"
         )
-    return Calibration(thr, iso, families)
+    return Calibration(thr, iso, families, _method_record(study, rule, fam_thr))

@@ -24,7 +24,7 @@ from .._io import (
     writable_folder,
 )
 from .._timings import Clock
-from .calibrate import Calibration, calibrate as calibrate_study
+from .calibrate import METHOD_KEYS, Calibration, calibrate as calibrate_study
 from .executors import StudyChunks, make_executor
 from .generate import generate_scenarios
 from .spec import Study, apply_sources, load_study, validate_against_model
@@ -179,6 +179,7 @@ def _setup(study, model, out: Path, spec: dict, size: int, new: NewFiles, log) -
         "families": cal.families,
         "chunk": size,
         "calibration_seconds": time.perf_counter() - t0,
+        **cal.method,
     }
     new.write(spec_path, json.dumps(spec, indent=2))
     new.write(resolved_path, json.dumps(resolved, indent=2))
@@ -222,7 +223,8 @@ def simulate_study(study, model, out, spec, size, progress, client, log, new=Non
     size = resolved["chunk"]
     thr = resolved["threshold"]
     iso = np.asarray(resolved["isolation_thresholds"])
-    cal = Calibration(thr, iso.tolist(), resolved["families"])
+    method = {k: resolved[k] for k in METHOD_KEYS if k in resolved}
+    cal = Calibration(thr, iso.tolist(), resolved["families"], method)
     res_study = cal.resolve(study).replace(chunk=size)
     new.write(out / "study.toml", res_study.to_toml())
     table = generate_scenarios(study, model)

@@ -18,6 +18,11 @@ from .._errors import JfdiInputError
 from .._io import to_toml
 from .._resources import builtin_names, looks_like_path, read_builtin
 from .._simulate.defaults import default_max_step
+from .._stats.tail import (
+    METHODS as THRESHOLD_METHODS,
+    MIN_TARGET as MIN_TARGET_FALSE_ALARM,
+    runs_needed,
+)
 
 __all__ = ["Study", "apply_sources", "builtin_studies", "load_study", "to_toml"]
 
@@ -53,6 +58,7 @@ _PLACE = {
     "uncertainty_distribution": ("uncertainty", "distribution"),
     "threshold": ("detector", "threshold"),
     "target_false_alarm": ("detector", "target_false_alarm"),
+    "threshold_method": ("detector", "threshold_method"),
     "window": ("detector", "window"),
     "form": ("detector", "form"),
     "bias_correction": ("detector", "bias_correction"),
@@ -234,7 +240,8 @@ _CHECKS = {
     "uncertainty": lambda v: V.number(v, low=0, high=1, high_open=True),
     "uncertainty_distribution": lambda v: V.choice(v, DISTRIBUTIONS),
     "threshold": _auto_or(V.threshold, "a positive number"),
-    "target_false_alarm": lambda v: V.number(v, low=0, high=1, low_open=True, high_open=True),
+    "target_false_alarm": lambda v: V.number(v, low=MIN_TARGET_FALSE_ALARM, high=1, high_open=True),
+    "threshold_method": lambda v: V.choice(v, THRESHOLD_METHODS),
     "window": _optional(lambda v: V.number(v, low=0)),
     "form": lambda v: V.choice(v, FORMS),
     "bias_correction": V.boolean,
@@ -306,6 +313,7 @@ class Study:
     uncertainty_distribution: str = "uniform"
     threshold: float | str = "auto"
     target_false_alarm: float = 0.01
+    threshold_method: str = "auto"  # "empirical", "tail" or "auto" (jfdi._stats.tail)
     window: float | None = None
     form: str = "measured"
     bias_correction: bool = False
@@ -354,6 +362,7 @@ class Study:
                 f"{samples * substeps:.3g} steps per scenario; at most {V.MAX_PLANT_STEPS:.0e}",
             )
         det = V.Where(self.source, "[detector]")
+        self._check_threshold_method(det)
         if self.window is not None:
             try:
                 V.window(self.window, self.dt, self.t_end)
@@ -378,6 +387,22 @@ class Study:
             )
         if self.dtype == "float32":
             self._check_float32()
+
+    def _check_threshold_method(self, det: V.Where) -> None:
+        """The empirical rule with too few calibration runs for the target, where it sets a
+        threshold of the detect rule, is refused: it would deliver a higher rate."""
+        need = runs_needed(self.target_false_alarm)
+        if self.threshold_method != "empirical" or self.calibration >= need:
+            return
+        given = [self.threshold if f == "energy" else self.family(f).threshold for f in self.detect]
+        if all(not isinstance(t, str) for t in given):
+            return
+        raise det.error(
+            "threshold_method",
+            f"'empirical' needs calibration >= {need} runs for target_false_alarm = "
+            f"{self.target_false_alarm:g} (calibration x target >= 2; got "
+            f"{self.calibration}); raise calibration or use threshold_method = 'tail'",
+        )
 
     def _check_float32(self) -> None:
         """A float32 study: every number within float32's safe range (``MAX_ABS_FLOAT32``;
@@ -519,6 +544,8 @@ class Study:
         }
         if self.window is not None:
             det["window"] = self.window
+        if self.threshold_method != "auto":  # a default study's resolved file stays as it was
+            det["threshold_method"] = self.threshold_method
         det |= self._families_dict()
         d["detector"] = det
         default = (False, None, 4)
