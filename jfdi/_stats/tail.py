@@ -109,9 +109,16 @@ def _quantile(q_over_zeta, shape, scale) -> float:
 def _maximise(f, x0) -> tuple[float, np.ndarray]:
     from scipy import optimize  # here: a study file's checks import this module
 
+    def cost(x):
+        try:
+            v = f(x)
+        except (OverflowError, ZeroDivisionError, ValueError):  # far outside: no likelihood
+            return math.inf
+        return -v if math.isfinite(v) else math.inf
+
     with np.errstate(all="ignore"):  # -inf outside the support: Nelder-Mead steps back
         r = optimize.minimize(
-            lambda x: -f(x), x0, method="Nelder-Mead", options={"xatol": 1e-7, "fatol": 1e-9}
+            cost, x0, method="Nelder-Mead", options={"xatol": 1e-7, "fatol": 1e-9}
         )
     return -float(r.fun), r.x
 
@@ -126,6 +133,8 @@ def _interval(profile, best: float, v_hat: float, lo_edge: float, log: bool) -> 
         v = math.exp(u) if log else u
         return 2 * (best - profile(v)) - CHI2_95
 
+    # The profile at its own estimate is the maximum (up to the optimiser's tolerance).
+    best = max(best, profile(v_hat))
     u_hat = math.log(v_hat) if log else v_hat
     out = []
     for side in (-1, 1):
@@ -212,8 +221,13 @@ def _fit_excesses(y: np.ndarray) -> tuple[float, float]:
     samples)."""
     from scipy import stats
 
-    with np.errstate(all="ignore"):
-        shape, _, scale = stats.genpareto.fit(y, floc=0)
+    try:
+        with np.errstate(all="ignore"):
+            shape, _, scale = stats.genpareto.fit(y, floc=0)
+    except (ValueError, RuntimeError, stats.FitError) as e:
+        raise BadFit(f"the maximum-likelihood fit failed ({e})") from None
+    if not (math.isfinite(shape) and math.isfinite(scale) and scale > 0):
+        raise BadFit(f"the maximum-likelihood fit gave shape {shape}, scale {scale}")
     best, x = _maximise(lambda v: _gpd_loglik(y, v[0], math.exp(v[1])), [shape, math.log(scale)])
     if best >= _gpd_loglik(y, shape, scale):
         shape, scale = float(x[0]), math.exp(x[1])
