@@ -166,11 +166,20 @@ def main():
     ap.add_argument("--cal", type=int, default=1000)
     ap.add_argument("--targets", type=float, nargs="+", default=[1e-3, 1e-4, 1e-5])
     ap.add_argument("--out", default=str(HERE / "tail.json"))
+    ap.add_argument("--scores", help="a .npy file: the pool's scores, read if there, else saved")
     a = ap.parse_args()
     study, model = prepare(a.study)
-    study = fixed_spreads(study, model, a.cal)
     n = a.sets * a.cal + a.fresh
-    scores, seconds = pool(study, model, n, study.seed + 101)
+    cached = Path(a.scores) if a.scores else None
+    if cached is not None and cached.exists():
+        saved = np.load(cached, allow_pickle=False)
+        scores, seconds = saved[:n], float(saved[-1])
+        assert scores.size == n and saved.size == n + 1, "the saved pool has another size"
+    else:
+        study = fixed_spreads(study, model, a.cal)
+        scores, seconds = pool(study, model, n, study.seed + 101)
+        if cached is not None:
+            np.save(cached, np.r_[scores, seconds])
     res = evaluate(scores, a.sets, a.cal, a.targets)
     res |= {"pool": int(scores.size), "pool_seconds": seconds, "detect": list(study.detect)}
     path = Path(a.out)

@@ -72,6 +72,9 @@ _EXPORTS = {
     "rate": "._stats.metrics",
     "threshold_for_far": "._stats.metrics",
     "confusion": "._stats.metrics",
+    "fit_tail": "._stats.tail",
+    "TailFit": "._stats.tail",
+    "BadFit": "._stats.tail",
     "cpu_flags": "._xla",
     "use_cpu_flags": "._xla",
     # Recorded data (jfdi detect): detection, isolation, identification.
@@ -152,6 +155,7 @@ if TYPE_CHECKING:
         threshold_for_far as threshold_for_far,
         wilson as wilson,
     )
+    from ._stats.tail import BadFit as BadFit, TailFit as TailFit, fit_tail as fit_tail
     from ._study.generate import (
         ScenarioTable as ScenarioTable,
         generate_scenarios as generate_scenarios,

@@ -18,18 +18,24 @@ from jfdi._errors import JfdiInputError
 from jfdi._stats import tail as T
 
 
-@pytest.mark.parametrize("shape", [-0.2, 0.0, 0.2])
+@pytest.mark.parametrize("shape", [-0.3, 0.0, 0.3])
 def test_the_fit_matches_scipy_and_the_known_quantile(shape):
-    """GPD samples: the shape and scale are scipy's maximum-likelihood estimates on the
-    same excesses, and the 95 % interval of the threshold holds the true quantile."""
+    """GPD samples: the unrestricted shape and scale are scipy's maximum-likelihood
+    estimates on the same excesses; the model is the exponential (shape 0) unless the
+    likelihood ratio rejects it; the 95 % interval of the threshold holds the true quantile."""
     rng = np.random.default_rng(3)
     x = stats.genpareto(shape, 0, 1).rvs(size=3000, random_state=rng)
     for q in (1e-4, 1e-5):
         fit = T.fit_tail(x, q)
         y = np.sort(x)[::-1][: fit.exceedances] - fit.level
         c, _, scale = stats.genpareto.fit(y, floc=0)
-        assert fit.shape == pytest.approx(c, abs=0.02)
-        assert fit.scale == pytest.approx(scale, rel=0.02)
+        gof = fit.goodness_of_fit
+        assert gof["shape_mle"] == pytest.approx(c, abs=0.02)
+        if gof["likelihood_ratio_shape_0"] < T.CHI2_95:
+            assert fit.shape == 0.0 and fit.scale == pytest.approx(y.mean(), rel=1e-12)
+        else:
+            assert fit.shape == gof["shape_mle"] and fit.scale == pytest.approx(scale, rel=0.02)
+        assert (fit.shape == 0.0) == (shape == 0.0)  # 300 excesses tell ±0.3 from 0
         # The level is an order statistic: above it the GPD holds with the same shape, and
         # the sample's rate over it times the excesses' survival is the population's.
         true = stats.genpareto(shape, 0, 1).isf(q)
@@ -41,10 +47,14 @@ def test_the_fit_matches_scipy_and_the_known_quantile(shape):
         assert rlo < q < rhi
 
 
-def test_gaussian_maxima_give_the_known_quantile():
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_gaussian_maxima_give_the_known_quantile(seed):
     """The maximum of 200 standard normals (a residual's max over a horizon): 1 000 runs
-    give thresholds for 10⁻⁴ and 10⁻⁵ whose intervals hold the exact quantiles."""
-    rng = np.random.default_rng(0)
+    give thresholds for 10⁻³…10⁻⁵ whose intervals hold the exact quantiles, and the Gumbel
+    domain's shape 0 unless the data reject it. At finite m the tail is slightly lighter
+    than the exponential (a penultimate shape near −0.1): the threshold errs high, its rate
+    low (the safe side)."""
+    rng = np.random.default_rng(seed)
     m = 200
     x = rng.standard_normal((1000, m)).max(axis=1)
     for q in (1e-3, 1e-4, 1e-5):
@@ -52,8 +62,9 @@ def test_gaussian_maxima_give_the_known_quantile():
         true = stats.norm.isf(1 - (1 - q) ** (1 / m))
         lo, hi = fit.threshold_ci95
         assert lo < true < hi, (q, fit.threshold_ci95, true)
-        assert abs(fit.threshold - true) < 0.1 * true
-        assert -0.5 < fit.shape < 0.1  # Gumbel domain: γ ≈ 0 (slightly negative at finite m)
+        assert lo < fit.threshold < hi
+        assert abs(fit.threshold - true) < 0.2 * true
+        assert -0.5 < fit.shape <= 0.0
 
 
 def test_the_method_rule():

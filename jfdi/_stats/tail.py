@@ -11,11 +11,12 @@ deliver the target, else tail.
 **The fit.** With n healthy scores sorted, the level t is the (k+1)-th largest, k =
 ``TOP_FRACTION`` × n (the top 10 %); the N_t scores above t give excesses y = score − t,
 fitted by maximum likelihood (``scipy.stats.genpareto``, location 0, polished on the full
-likelihood below). The exceedance probability ζ = N_t/n is binomial; together they give
+likelihood below); the threshold uses the exponential tail (γ = 0) unless a
+likelihood-ratio test rejects γ = 0 at 5 % (``_fit_model`` says why). The exceedance probability ζ = N_t/n is binomial; together they give
 P(score > z) = ζ·(1 + γ(z − t)/σ)^(−1/γ), and the threshold for rate q is
 z_q = t + (σ/γ)[(q/ζ)^(−γ) − 1] (γ → 0: t − σ·ln(q/ζ)).
 
-**Intervals** are profile likelihood (χ²₁, 95 %) on the full likelihood
+**Intervals** are profile likelihood (χ²₁, 95 %, γ free) on the full likelihood
 N_t·ln ζ + (n − N_t)·ln(1 − ζ) + Σ ln gpd(y; γ, σ): for the threshold z_q, and for the
 rate the fit predicts at a given threshold.
 
@@ -234,6 +235,21 @@ def _fit_excesses(y: np.ndarray) -> tuple[float, float]:
     return float(shape), float(scale)
 
 
+def _fit_model(y: np.ndarray) -> tuple[float, float, float, float, float]:
+    """The tail model of excesses ``y``: (shape, scale) of the exponential (shape 0) unless a
+    likelihood-ratio test against the unrestricted GPD rejects shape 0 at 5 %, then the
+    GPD's; with the unrestricted (shape, scale) and the test statistic. The maxima of
+    Gaussian noise lie in the Gumbel domain (shape 0); from ~100 excesses the unrestricted
+    shape's spread (±0.1) and small-sample bias (about −0.03) put far thresholds too low
+    (benchmarks/README.md, "Tail thresholds")."""
+    mle, mle_scale = _fit_excesses(y)
+    scale0 = float(y.mean())
+    lr = max(2 * (_gpd_loglik(y, mle, mle_scale) - _gpd_loglik(y, 0.0, scale0)), 0.0)
+    if lr < CHI2_95:
+        return 0.0, scale0, mle, mle_scale, lr
+    return mle, mle_scale, mle, mle_scale, lr
+
+
 def _level(s: np.ndarray, fraction: float, minimum: int) -> tuple[float, np.ndarray]:
     """The level (the (k+1)-th largest of the descending ``s``, k = fraction·n) and the
     excesses above it; :class:`BadFit` with fewer than ``minimum``."""
@@ -263,20 +279,20 @@ def fit_tail(scores, target: float) -> TailFit:
     zeta = y.size / n
     if not target < zeta:
         raise BadFit(f"the target {target:g} is not below the level's rate {zeta:g}")
-    shape, scale = _fit_excesses(y)
+    shape, scale, mle, mle_scale, lr = _fit_model(y)
     lo, hi = SHAPE_RANGE
     if not lo <= shape <= hi:
         raise BadFit(f"the fitted shape {shape:.3g} lies outside [{lo}, {hi}]")
     ks = stats.kstest(y, stats.genpareto(shape, 0, scale).cdf)
     gof = {"test": "Kolmogorov-Smirnov", "statistic": float(ks.statistic)}
-    gof["p_value"] = float(ks.pvalue)
+    gof |= {"p_value": float(ks.pvalue), "shape_mle": mle, "likelihood_ratio_shape_0": lr}
     if ks.pvalue < GOF_P_MIN:
         raise BadFit(
             f"the excesses fail the goodness-of-fit test (Kolmogorov-Smirnov p = "
             f"{ks.pvalue:.2g} < {GOF_P_MIN})"
         )
     z = level + _quantile(target / zeta, shape, scale)
-    best = _loglik(y, n, shape, scale, zeta)
+    best = _loglik(y, n, mle, mle_scale, zeta)  # the unrestricted maximum: the intervals'
     ci = _threshold_ci(y, n, level, target, shape, zeta, best, z)
     _check_stable(s, target, ci)
     if not (math.isfinite(z) and z > level):
@@ -311,7 +327,7 @@ def _check_stable(s: np.ndarray, target: float, ci: tuple[float, float]) -> None
     zeta = y.size / s.size
     if not target < zeta:
         return
-    shape, scale = _fit_excesses(y)
+    shape, scale = _fit_model(y)[:2]
     z = level + _quantile(target / zeta, shape, scale)
     if not ci[0] <= z <= ci[1]:
         raise BadFit(
