@@ -12,9 +12,10 @@ deliver the target, else tail.
 ``TOP_FRACTION`` × n (the top 10 %); the N_t scores above t give excesses y = score − t,
 fitted by maximum likelihood (``scipy.stats.genpareto``, location 0, polished on the full
 likelihood below); the threshold uses the exponential tail (γ = 0) unless a
-likelihood-ratio test rejects γ = 0 at 5 % (``_fit_model`` says why). The exceedance probability ζ = N_t/n is binomial; together they give
-P(score > z) = ζ·(1 + γ(z − t)/σ)^(−1/γ), and the threshold for rate q is
-z_q = t + (σ/γ)[(q/ζ)^(−γ) − 1] (γ → 0: t − σ·ln(q/ζ)).
+likelihood-ratio test rejects γ = 0 at 5 % (``_fit_model`` says why). The exceedance
+probability ζ = N_t/n is binomial; together they give P(score > z) =
+ζ·(1 + γ(z − t)/σ)^(−1/γ), and the threshold for rate q is z_q = t + (σ/γ)[(q/ζ)^(−γ) − 1]
+(γ → 0: t − σ·ln(q/ζ)).
 
 **Intervals** are profile likelihood (χ²₁, 95 %, γ free) on the full likelihood
 N_t·ln ζ + (n − N_t)·ln(1 − ζ) + Σ ln gpd(y; γ, σ): for the threshold z_q, and for the

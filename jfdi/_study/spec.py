@@ -544,7 +544,7 @@ class Study:
         }
         if self.window is not None:
             det["window"] = self.window
-        if self.threshold_method != "auto":  # a default study's resolved file stays as it was
+        if self.threshold_method != "auto":  # an "auto" study's spec.json (resume identity) stays
             det["threshold_method"] = self.threshold_method
         det |= self._families_dict()
         d["detector"] = det
