@@ -158,8 +158,8 @@ def _small(**kw):
     return s.replace(scenarios=8, t_end=4.0, onset=(2.0, 2.0), examples=(), **kw)
 
 
-def _run(study, out):
-    jfdi.run_study(study, out, progress=False, log=lambda *a: None)
+def _run(study, out, log=lambda *a: None):
+    jfdi.run_study(study, out, progress=False, log=log)
     return json.loads((out / "summary.json").read_text())
 
 
@@ -196,11 +196,13 @@ def test_a_bad_fit_falls_back_to_the_empirical_rule_with_a_warning(tmp_path):
     """auto at 10⁻³ on 100 runs: tail, whose fit has too few excesses; the empirical
     threshold (the largest healthy score) and a warning in summary.json. Asked for by name
     (``"tail"``), the same fit is a one-line error."""
-    s = _run(_small(calibration=100, target_false_alarm=1e-3), tmp_path / "auto")
+    lines = []
+    s = _run(_small(calibration=100, target_false_alarm=1e-3), tmp_path / "auto", lines.append)
     assert s["threshold_method"] == "empirical" and s["tail"] == {}
     assert s["threshold_ci95"] is None and s["false_alarm_rate_predicted"] is None
     (w,) = s["threshold_warnings"]
     assert w.startswith("arr: the tail fit is refused") and "empirical" in w
+    assert f"warning: {w}" in lines  # and said while the study runs
     assert not (tmp_path / "auto" / "figures" / "tail.png").exists()
     with pytest.raises(JfdiInputError) as e:
         _run(_small(calibration=100, threshold_method="tail"), tmp_path / "tail")

@@ -173,6 +173,8 @@ def _setup(study, model, out: Path, spec: dict, size: int, new: NewFiles, log) -
             return d
     t0 = time.perf_counter()
     cal = calibrate_study(study, model, size)
+    for w in cal.method.get("threshold_warnings", []):  # a fallback is said, not only stored
+        log(f"warning: {w}")
     resolved = {
         "threshold": cal.threshold,
         "isolation_thresholds": cal.isolation,
