@@ -204,8 +204,19 @@ def test_a_bad_fit_falls_back_to_the_empirical_rule_with_a_warning(tmp_path):
     assert w.startswith("arr: the tail fit is refused") and "empirical" in w
     assert f"warning: {w}" in lines  # and said while the study runs
     assert not (tmp_path / "auto" / "figures" / "tail.png").exists()
-    with pytest.raises(JfdiInputError) as e:
-        _run(_small(calibration=100, threshold_method="tail"), tmp_path / "tail")
+    with pytest.raises(JfdiInputError) as e:  # refused before any run: too few for a fit
+        _small(calibration=100, threshold_method="tail")
     msg = str(e.value)
-    assert "threshold_method = 'tail'" in msg and "needs at least 30" in msg
+    assert "[detector] threshold_method: 'tail' needs calibration >= 300" in msg
     assert "\n" not in msg
+    # With enough runs, a fit that is refused all the same (here: ties at the top, as a
+    # noise-free statistic gives) is a one-line error naming the family.
+    from jfdi._study import calibrate as cal_module
+
+    study = _small(calibration=300, threshold_method="tail")
+    tied = {"arr": np.r_[np.zeros(250), np.ones(50)]}
+    rule = cal_module._Rule(study, 300)
+    with pytest.raises(JfdiInputError) as e:
+        cal_module._family_thresholds(study, tied | {"energy": np.ones(300)}, 1.0, rule, 0.0)
+    msg = str(e.value)
+    assert "threshold_method = 'tail': the arr tail fit is refused" in msg and "\n" not in msg

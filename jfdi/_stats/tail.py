@@ -58,6 +58,11 @@ def runs_needed(target: float) -> int:
     return int(math.ceil(EMPIRICAL_ABOVE / target * (1 - 1e-12)))
 
 
+def tail_runs_needed() -> int:
+    """The calibration runs a tail fit needs: ``MIN_EXCEEDANCES`` above the top-10 % level."""
+    return int(math.ceil(MIN_EXCEEDANCES / TOP_FRACTION - 1e-9))
+
+
 def resolve_method(method: str, runs: int, target: float) -> str:
     """``"empirical"`` or ``"tail"``: ``method`` itself, or for ``"auto"`` empirical where
     ``runs`` × ``target`` ≥ 2 (at least two calibration runs above the threshold), else tail."""

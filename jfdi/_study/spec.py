@@ -22,6 +22,7 @@ from .._stats.tail import (
     METHODS as THRESHOLD_METHODS,
     MIN_TARGET as MIN_TARGET_FALSE_ALARM,
     runs_needed,
+    tail_runs_needed,
 )
 
 __all__ = ["Study", "apply_sources", "builtin_studies", "load_study", "to_toml"]
@@ -389,20 +390,27 @@ class Study:
             self._check_float32()
 
     def _check_threshold_method(self, det: V.Where) -> None:
-        """The empirical rule with too few calibration runs for the target, where it sets a
-        threshold of the detect rule, is refused: it would deliver a higher rate."""
-        need = runs_needed(self.target_false_alarm)
-        if self.threshold_method != "empirical" or self.calibration >= need:
-            return
+        """A method with too few calibration runs, where it sets a threshold of the detect
+        rule, is refused: the empirical rule would deliver a higher rate than the target,
+        the tail fit would be refused after the calibration runs."""
         given = [self.threshold if f == "energy" else self.family(f).threshold for f in self.detect]
         if all(not isinstance(t, str) for t in given):
             return
-        raise det.error(
-            "threshold_method",
-            f"'empirical' needs calibration >= {need} runs for target_false_alarm = "
-            f"{self.target_false_alarm:g} (calibration x target >= 2; got "
-            f"{self.calibration}); raise calibration or use threshold_method = 'tail'",
-        )
+        if self.threshold_method == "empirical":
+            need = runs_needed(self.target_false_alarm)
+            if self.calibration < need:
+                raise det.error(
+                    "threshold_method",
+                    f"'empirical' needs calibration >= {need} runs for target_false_alarm = "
+                    f"{self.target_false_alarm:g} (calibration x target >= 2; got "
+                    f"{self.calibration}); raise calibration or use threshold_method = 'tail'",
+                )
+        elif self.threshold_method == "tail" and self.calibration < tail_runs_needed():
+            raise det.error(
+                "threshold_method",
+                f"'tail' needs calibration >= {tail_runs_needed()} runs (30 scores above the "
+                f"top-10 % level; got {self.calibration})",
+            )
 
     def _check_float32(self) -> None:
         """A float32 study: every number within float32's safe range (``MAX_ABS_FLOAT32``;
