@@ -108,10 +108,14 @@ EXHAUSTIVE_STATES = 6
 @dataclasses.dataclass
 class _Work:
     """What one derivation has done: causalities tried, and the nonlinear blocks met (the
-    elements of each algebraic loop that only a nonlinear solve could realise)."""
+    elements of each algebraic loop that only a nonlinear solve could realise). Handed down
+    the derivation, not module state: derivations may run at once in threads (Dask)."""
 
     tried: int = 0
     nonlinear: list = dataclasses.field(default_factory=list)
+    # realize() per (MSO, residual equation): the junction ARRs and the pool ask for the
+    # same pairs, each an exhaustive causality search.
+    realized: dict = dataclasses.field(default_factory=dict)
 
     def tick(self):
         self.tried += 1
@@ -119,24 +123,21 @@ class _Work:
             raise BudgetExceeded
 
 
-_WORK = _Work()
-
-
-def _solve_one(x, v):
+def _solve_one(x, v, work: _Work):
     """The solution of ``x = 0`` for ``v`` where ``x``'s numerator is linear in ``v``, else
     ``None`` (a nonlinear relation: no causal solution is taken from it)."""
     a = sp.diff(x, v)
     if not a.has(v):
-        return None if a == 0 else -x.subs(v, 0) / a
+        return None if a == 0 else -x.xreplace({v: 0}) / a
     num, _ = sp.fraction(sp.together(x))
     a = sp.diff(num, v)
     if a == 0 or a.has(v):
-        _WORK.nonlinear.append((v,))
+        work.nonlinear.append((v,))
         return None
-    return -num.subs(v, 0) / a
+    return -num.xreplace({v: 0}) / a
 
 
-def _solve_block(exprs: list, unknowns: list):
+def _solve_block(exprs: list, unknowns: list, work: _Work):
     """A block of equations (an algebraic loop) solved jointly by linear algebra where it is
     linear in its unknowns, else ``None``: a block made bilinear by a modulated TF/GY is
     not handed to ``sympy.solve`` (its Gröbner-basis path does not return in minutes); the
@@ -144,7 +145,7 @@ def _solve_block(exprs: list, unknowns: list):
     try:
         A, b = sp.linear_eq_to_matrix([sp.expand(x) for x in exprs], unknowns)
     except (sp.PolynomialError, ValueError):
-        _WORK.nonlinear.append(tuple(sorted(unknowns, key=str)))
+        work.nonlinear.append(tuple(sorted(unknowns, key=str)))
         return None
     try:
         return dict(zip(unknowns, A.LUsolve(b), strict=True))
@@ -192,7 +193,7 @@ def _causal_order(eqs: list, unknowns: set):
     return [([eqs[i] for i in blk], [var_of[i] for i in blk]) for blk in blocks], deps, var_of
 
 
-def _solve_sequence(eqs: list, unknowns: set, held: set, derived: set):
+def _solve_sequence(eqs: list, unknowns: set, held: set, derived: set, work: _Work):
     """Solve the just-determined ``eqs`` for ``unknowns`` in causal order. ``None`` when
     structurally singular, not unique, or a ``derived`` state's solution would need a
     ``held`` rate (its derivative would need a derivative of that rate)."""
@@ -216,14 +217,14 @@ def _solve_sequence(eqs: list, unknowns: set, held: set, derived: set):
     del pos
     sol: dict = {}
     for beqs, bvars in blocks:
-        exprs = [e.expr.subs(sol) for e in beqs]
+        exprs = [e.expr.xreplace(sol) for e in beqs]
         if len(bvars) == 1:
-            val = _solve_one(exprs[0], bvars[0])
+            val = _solve_one(exprs[0], bvars[0], work)
             if val is None:
                 return None
             sol[bvars[0]] = val
         else:
-            block = _solve_block(exprs, bvars)
+            block = _solve_block(exprs, bvars, work)
             if block is None:
                 return None
             sol |= block
@@ -237,7 +238,7 @@ def _total_derivative(F, known: list, rates: dict):
     return sp.expand(out)
 
 
-def _realize_with(sm: StructuralModel, mso, r_idx, integrate: set):
+def _realize_with(sm: StructuralModel, mso, r_idx, integrate: set, work: _Work):
     """One causality choice: the pairs in ``integrate`` integrated, the others derived.
     Returns (residual expr, {integrated symbol: rate}) or None."""
     eqs = [sm.equations[i] for i in sorted(mso) if i != r_idx]
@@ -250,7 +251,7 @@ def _realize_with(sm: StructuralModel, mso, r_idx, integrate: set):
     solve_for = unknowns - integrated - held
     if len(alg) != len(solve_for):
         return None
-    sol = _solve_sequence(alg, solve_for, held, {x for x, _ in derived})
+    sol = _solve_sequence(alg, solve_for, held, {x for x, _ in derived}, work)
     if sol is None:
         return None
     known = [*sm.readings.values(), *sm.inputs.values()]
@@ -269,9 +270,9 @@ def _realize_with(sm: StructuralModel, mso, r_idx, integrate: set):
     for _ in range(len(dsub)):
         if not any(v.free_symbols & held for v in dsub.values()):
             break
-        dsub = {k: sp.expand(v.subs(dsub)) for k, v in dsub.items()}
-    rates = {s: sp.expand(h.subs(dsub)) for s, h in rates.items()}
-    residual = sm.equations[r_idx].expr.subs(sol).subs(dsub)
+        dsub = {k: sp.expand(v.xreplace(dsub)) for k, v in dsub.items()}
+    rates = {s: sp.expand(h.xreplace(dsub)) for s, h in rates.items()}
+    residual = sm.equations[r_idx].expr.xreplace(sol).xreplace(dsub)
     # Only parameters, known signals and their first derivatives, and the integrated
     # variables may remain: anything else is an unknown the realisation did not eliminate.
     allowed = set(sm.params.values()) | set(known) | {D(q) for q in known} | set(rates)
@@ -385,29 +386,45 @@ def _candidates(sm: StructuralModel, mso):
     return sorted(idx, key=lambda i: (order[sm.equations[i].kind], sm.equations[i].name))
 
 
-def realize(sm: StructuralModel, mso, r_idx: int):
+def realize(sm: StructuralModel, mso, r_idx: int, work: _Work, most: int | None = None):
     """The ARR of MSO ``mso`` with residual equation ``r_idx``: of the causalities that
     realise it, one with the fewest smoothed derivatives, then the fewest integrated
-    states; ``None`` when none does."""
+    states; ``None`` when none does. With ``most``, a caller that already holds a relation
+    smoothing nothing with ``most`` integrated states: causalities integrating more are not
+    tried (the result is then that best one, or one the caller will not prefer)."""
+    key = (frozenset(mso), r_idx)
+    cached = work.realized.get(key)
+    if cached is not None and (cached[2] is None or (most is not None and most <= cached[2])):
+        got, met, _ = cached  # the nonlinear blocks it met are met again (a caller clears)
+        work.nonlinear.extend(met)
+        return got
+    before = len(work.nonlinear)
+    got = _search(sm, mso, r_idx, work, most)
+    work.realized[key] = got, work.nonlinear[before:], most
+    return got
+
+
+def _search(sm: StructuralModel, mso, r_idx: int, work: _Work, most: int | None):
     pairs = [sm.equations[i].pair for i in sorted(mso) if sm.equations[i].kind == "differential"]
     states = [x for x, _ in pairs]
 
     def attempt(integrate):
-        _WORK.tick()
-        got = _realize_with(sm, mso, r_idx, set(integrate))
+        work.tick()
+        got = _realize_with(sm, mso, r_idx, set(integrate), work)
         form = None if got is None else _integral_form(sm, *got)
         return None if form is None else ((got, form), (len(form[2]), len(integrate)))
 
     if len(states) > EXHAUSTIVE_STATES:
         return _descend(states, attempt)
     best, best_cost = None, None
-    for n in range(len(states) + 1):
+    top = len(states) if most is None else min(most, len(states))
+    for n in range(top + 1):
         for integrate in itertools.combinations(states, n):
             got = attempt(integrate)
             if got is not None and (best_cost is None or got[1] < best_cost):
                 best, best_cost = got
-        if best_cost is not None and best_cost[0] == 0:
-            break  # nothing smoothed: more integrated states cannot do better
+                if best_cost[0] == 0:
+                    return best  # nothing smoothed, fewest integrated: none does better
     return best
 
 
@@ -444,12 +461,25 @@ def _text(sm: StructuralModel, where: str, expr) -> str:
     return f"{where}: {s.replace('**', '^').replace('*', '·')} = 0"
 
 
-def _make(sm, name, mso, r_idx, realised) -> ARR:
-    (residual, rates), (integrand, potential, smooth, urates, r, split) = realised
+def _used(sm, realised) -> set:
+    """The parameter symbols a realised relation reads."""
+    _, (integrand, potential, _, _, _, split) = realised
     params = set(sm.params.values())
     used = set()
     for ex in (integrand, potential, *(x for pair in split.values() for x in pair)):
         used |= ex.free_symbols & params
+    return used
+
+
+def _rank(sm, realised) -> tuple[int, int, int]:
+    """(smoothed, integrated, parameters read): a pool relation's preference, lowest first."""
+    (_, rates), (_, _, smooth, _, _, _) = realised
+    return len(smooth), len(rates), len(_used(sm, realised))
+
+
+def _make(sm, name, mso, r_idx, realised) -> ARR:
+    (residual, rates), (integrand, potential, smooth, urates, r, split) = realised
+    used = _used(sm, realised)
     eq = [sm.equations[i] for i in sorted(mso)]
     states = tuple((s, *split[s], sm.meaning.get(s, ("?",))) for s in sorted(rates, key=str))
     return ARR(
@@ -542,10 +572,8 @@ def derive_arrs(model) -> ArrSet:
 
 @functools.lru_cache(maxsize=32)
 def _derive(bg: BondGraph) -> ArrSet:
-    global _WORK
-    _WORK = _Work()
     try:
-        return _derive_set(bg)
+        return _derive_set(bg, _Work())
     except BudgetExceeded:
         n = sum(e.type in ("I", "C") for e in bg.elements.values())
         raise ModelError(
@@ -555,7 +583,7 @@ def _derive(bg: BondGraph) -> ArrSet:
         ) from None
 
 
-def _derive_set(bg: BondGraph) -> ArrSet:
+def _derive_set(bg: BondGraph, work: _Work) -> ArrSet:
     sm = structural_model(bg)
     msos = mso_sets(sm)
     names = sorted(p for p, e in bg.elements.items() if e.value is not None)
@@ -570,18 +598,18 @@ def _derive_set(bg: BondGraph) -> ArrSet:
         others = {sm.index(j) for j in sites.values() if j != junction}
         holding = [m for m in msos if sidx in m and jidx in m]
         best = None
-        _WORK.nonlinear.clear()
+        work.nonlinear.clear()
         for group in ([m for m in holding if not m & others], holding):
             for mso in group:
-                got = realize(sm, mso, jidx)
+                got = realize(sm, mso, jidx, work)
                 if got is not None:
                     arr = _make(sm, d, mso, jidx, got)
                     if best is None or _cost(arr) < _cost(best):
                         best = arr
             if best is not None:
                 break
-        if best is None and _WORK.nonlinear:
-            loop = ", ".join(_describe(sm, bg, v) for v in _WORK.nonlinear[0])
+        if best is None and work.nonlinear:
+            loop = ", ".join(_describe(sm, bg, v) for v in work.nonlinear[0])
             unavailable[d] = (
                 f"every realisation of its junction relation needs an algebraic loop solved "
                 f"for {loop} jointly, and that loop is nonlinear (a modulated TF/GY): a "
@@ -598,15 +626,17 @@ def _derive_set(bg: BondGraph) -> ArrSet:
         # would make the residual that parameter times a parameter-free relation, in which
         # a fault of it cancels (an accelerometer against an encoder: a − dw/dt = 0).
         dets = sorted(sm.equations[i].name for i in mso if sm.equations[i].kind == "sensor")
-        options = []
+        options = []  # (rank, residual equation, realisation)
         for r_idx in _candidates(sm, mso):
-            got = realize(sm, mso, r_idx)
+            lead = min((o[0] for o in options), default=(1, 0, 0))
+            got = realize(sm, mso, r_idx, work, most=lead[1] if lead[0] == 0 else None)
             if got is not None:
-                options.append(_make(sm, "+".join(dets), mso, r_idx, got))
-                if _cost(options[-1])[:2] == (0, 0):
+                options.append((_rank(sm, got), r_idx, got))
+                if options[-1][0][:2] == (0, 0):
                     break  # nothing smoothed or integrated: the relation itself
         if options:
-            pool.append(min(options, key=lambda a: (*_cost(a)[:2], len(a.parameters))))
+            _, r_idx, got = min(options, key=lambda o: o[0])
+            pool.append(_make(sm, "+".join(dets), mso, r_idx, got))
     target = _isolable([a.parameters for a in [*arrs, *pool]], names)
     have = _isolable([a.parameters for a in arrs], names)
     used_names = {a.name for a in arrs}
