@@ -20,7 +20,9 @@ from .._resources import builtin_names, looks_like_path, read_builtin
 from .._simulate.defaults import default_max_step
 from .._stats.tail import (
     METHODS as THRESHOLD_METHODS,
+    MIN_EXCEEDANCES,
     MIN_TARGET as MIN_TARGET_FALSE_ALARM,
+    TOP_FRACTION,
     runs_needed,
     tail_runs_needed,
 )
@@ -408,8 +410,8 @@ class Study:
         elif self.threshold_method == "tail" and self.calibration < tail_runs_needed():
             raise det.error(
                 "threshold_method",
-                f"'tail' needs calibration >= {tail_runs_needed()} runs (30 scores above the "
-                f"top-10 % level; got {self.calibration})",
+                f"'tail' needs calibration >= {tail_runs_needed()} runs ({MIN_EXCEEDANCES} "
+                f"scores above the top-{TOP_FRACTION:.0%} level; got {self.calibration})",
             )
 
     def _check_float32(self) -> None:
