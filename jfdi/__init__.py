@@ -83,6 +83,10 @@ _EXPORTS = {
     "identify": "._detection",
     "Estimate": "._identify.recorded",
     "plot_detection": "._report.detection",
+    # Sensor placement (jfdi place).
+    "place": "._place.place",
+    "Placement": "._place.place",
+    "Candidate": "._place.candidates",
 }
 
 __all__ = sorted(_EXPORTS)
@@ -117,6 +121,8 @@ if TYPE_CHECKING:
     from ._identify.recorded import Estimate as Estimate
     from ._model.ph import AbstractPortHamiltonian as AbstractPortHamiltonian
     from ._model.sources import Sources as Sources
+    from ._place.candidates import Candidate as Candidate
+    from ._place.place import Placement as Placement, place as place
     from ._report.detection import plot_detection as plot_detection
     from ._report.figures import (
         plot_scenario as plot_scenario,

@@ -239,6 +239,37 @@ class BondGraph:
             bg.bond(b[0], b[1])
         return bg
 
+    def to_dict(self) -> dict[str, Any]:
+        """The model file's contents (``from_dict`` reads it back as an equal graph): each
+        element's keys where they differ from their defaults."""
+        elements: dict[str, dict[str, Any]] = {}
+        for name, e in self.elements.items():
+            spec: dict[str, Any] = {"type": e.type}
+            if e.type in SOURCES:
+                sig = e.signal
+                spec |= {"signal": sig.kind, "value": sig.value}
+                for key in sorted(_SIGNAL_KEYS[sig.kind] - {"value"}):
+                    spec[key] = getattr(sig, key)
+            elif e.value is not None:
+                spec["value"] = e.value
+            if e.type in STORAGES:
+                spec |= {"state": e.state, "initial": e.initial}
+                if e.process_noise != 1.0:
+                    spec["process_noise"] = e.process_noise
+                if e.unit is not None:
+                    spec["unit"] = e.unit
+            if e.modulated_by is not None:
+                spec["modulated_by"] = e.modulated_by
+            if e.type in DETECTORS:
+                spec |= {"noise": e.noise, "derivative": e.derivative}
+            elements[name] = spec
+        out: dict[str, Any] = {"name": self.name}
+        if self.description:
+            out["description"] = self.description
+        out["bonds"] = [[b.source, b.target] for b in self.bonds]
+        out["elements"] = elements
+        return out
+
     @classmethod
     def from_file(cls, path: str | Path) -> BondGraph:
         """Read a TOML model file."""

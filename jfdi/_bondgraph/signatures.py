@@ -337,11 +337,11 @@ def _with_arrs(table: IsolationTable, graph: BondGraph, n_samples: int, seed: in
         arr_unavailable=dict(arrset.unavailable),
         arr_classes=arrset.classes,
         energy=energy_signature(graph),
-        arr_cancellations=_arr_cancellations(arrset),
+        arr_cancellations=arr_cancellations(arrset),
     )
 
 
-def _arr_cancellations(arrset) -> dict[str, str]:
+def arr_cancellations(arrset) -> dict[str, str]:
     """{parameter: why}: a parameter in the equations of some ARR's MSO set that the
     realised relation does not depend on (a product such as k·φ_e eliminated between two
     relations or a common factor), with the ARRs it drops from."""

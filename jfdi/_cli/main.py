@@ -61,6 +61,13 @@ def _cmd_detect(args) -> int:
     return detect_command(args)
 
 
+def _cmd_place(args) -> int:
+    _use_all_cores()
+    from .place import place_command
+
+    return place_command(args)
+
+
 def _cmd_report(args) -> int:
     from .study import report_command
 
@@ -159,11 +166,49 @@ def _parser() -> argparse.ArgumentParser:
     r.set_defaults(func=_cmd_run)
 
     _detect_parser(sub)
+    _place_parser(sub)
 
     rep = sub.add_parser("report", help="rebuild a study's summary and figures from its results")
     rep.add_argument("dir", metavar="DIR")
     rep.set_defaults(func=_cmd_report)
     return p
+
+
+def _place_parser(sub) -> None:
+    pl = sub.add_parser(
+        "place", help="find the smallest sensor sets that isolate every isolable fault"
+    )
+    pl.add_argument("model", metavar="MODEL", help="model file (.toml) or built-in model name")
+    pl.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    pl.add_argument(
+        "--candidates",
+        default=None,
+        metavar="SPEC",
+        help="NAME=De@JUNCTION or NAME=Df@JUNCTION[:cost=C][:noise=F][:derivative], "
+        "comma-separated, or a .toml file of [candidates.NAME] tables (default: a De on "
+        "every 0-junction, a Df on every 1-junction)",
+    )
+    pl.add_argument(
+        "--max-sensors",
+        type=V.arg(V.integer, int, low=1),
+        default=None,
+        metavar="K",
+        help="the largest candidate set considered (default: all)",
+    )
+    pl.add_argument(
+        "--study",
+        default=None,
+        metavar="STUDY",
+        help="rank the minimal sets by running this study (file or built-in name) with each",
+    )
+    pl.add_argument(
+        "--top",
+        type=V.arg(V.integer, int, low=1),
+        default=8,
+        metavar="N",
+        help="minimal sets ranked with --study (default 8)",
+    )
+    pl.set_defaults(func=_cmd_place)
 
 
 def _detect_parser(sub) -> None:

@@ -31,10 +31,12 @@ METHOD_KEYS = (
 @dataclasses.dataclass(frozen=True)
 class Calibration:
     """``threshold`` (the energy family's, J for max), ``isolation`` (one per state) and
-    ``families`` {family: {"threshold": float, "spread": [s_i]}} for every family that runs."""
+    ``families`` {family: {"threshold": float, "spread": [s_i]}} for every family that runs.
+    A sensed model whose sensors do not determine every state runs neither the energy nor the
+    state family: ``threshold`` and ``isolation`` are then ``None`` (the study's "auto")."""
 
-    threshold: float
-    isolation: list[float]
+    threshold: float | None
+    isolation: list[float] | None
     families: dict
     # How the detect rule's thresholds were set (``_method_record``'s keys; empty for a
     # results folder calibrated before threshold methods).
@@ -42,7 +44,9 @@ class Calibration:
 
     def resolve(self, study: Study) -> Study:
         """``study`` with these thresholds and spreads (and the method that set them)."""
-        kw = {"threshold": self.threshold, "isolation_thresholds": tuple(self.isolation)}
+        kw = {}
+        if self.threshold is not None:
+            kw = {"threshold": self.threshold, "isolation_thresholds": tuple(self.isolation)}
         if self.method.get("threshold_method") in ("empirical", "tail"):
             kw["threshold_method"] = self.method["threshold_method"]
         for name, f in self.families.items():
@@ -251,42 +255,43 @@ def calibrate(study: Study, model, size: int) -> Calibration:
     """The study's thresholds: its own where given, else calibrated on ``study.calibration``
     healthy scenarios with their own seeds and the study's noise and uncertainty; failed
     runs are left out (``jfdi._detect.calibration`` has the rules)."""
-    from .._simulate.families import available_families, family_availability
+    from .._simulate.families import available_families
 
     names = available_families(model)
-    if "energy" not in names:  # the isolation decision and the resolved study need them
-        why = family_availability(model)["energy"]
-        raise JfdiInputError(
-            f"{study.source}: model {model.name!r}: studies need the energy and state "
-            f"families, which do not run: {why}"
-        )
     cat, runner = _healthy_runs(study, model, size)
     ein = cat(lambda s: s.energy_in)
-    cal = C.calibrate_thresholds(
-        cat(lambda s: s.score),
-        cat(lambda s: s.r_max),
-        cat(lambda s: s.x_max),
-        ein,
-        target_false_alarm=study.target_false_alarm,
-        isolation_quantile=study.isolation_quantile,
-        isolation_margin=study.isolation_margin,
-        source=study.source,
-    )
+    if "energy" in names:
+        cal = C.calibrate_thresholds(
+            cat(lambda s: s.score),
+            cat(lambda s: s.r_max),
+            cat(lambda s: s.x_max),
+            ein,
+            target_false_alarm=study.target_false_alarm,
+            isolation_quantile=study.isolation_quantile,
+            isolation_margin=study.isolation_margin,
+            source=study.source,
+        )
+    else:  # the sensors do not determine every state: no energy or state thresholds
+        cal = None
+
     spreads = _spreads(study, model, cat, names)
     scores = _family_scores(study, model, size, cat, runner, names, spreads)
     rule = _Rule(study, ein.size)
     with np.errstate(over="ignore", invalid="ignore"):  # an overflow is refused below
-        floor = C.detection_floor(ein)
-    fam_thr = _family_thresholds(study, scores, cal.detection, rule, floor)
-    thr = fam_thr["energy"] if "energy" in fam_thr else cal.detection
-    if study.threshold != "auto":
-        thr = study.threshold
-    iso = cal.isolation if study.isolation_thresholds == "auto" else study.isolation_thresholds
-    thr, iso = float(thr), [float(v) for v in iso]
+        floor = C.detection_floor(ein) if cal is not None else math.nan
+    fam_thr = _family_thresholds(study, scores, None if cal is None else cal.detection, rule, floor)
     families = {
         n: {"threshold": float(fam_thr[n]), "spread": [float(v) for v in spreads[n]]} for n in names
     }
-    values = [thr, *iso, *(f["threshold"] for f in families.values())]
+    values = [f["threshold"] for f in families.values()]
+    thr = iso = None
+    if cal is not None:
+        thr = fam_thr["energy"] if "energy" in fam_thr else cal.detection
+        if study.threshold != "auto":
+            thr = study.threshold
+        iso = cal.isolation if study.isolation_thresholds == "auto" else study.isolation_thresholds
+        thr, iso = float(thr), [float(v) for v in iso]
+        values += [thr, *iso]
     values += [v for f in families.values() for v in f["spread"]]
     if not all(math.isfinite(v) and v > 0 for v in values):
         raise JfdiInputError(

@@ -23,6 +23,7 @@ from .._io import (
     remove_stale_temporaries,
     writable_folder,
 )
+from .._simulate.loop import states_measured
 from .._timings import Clock
 from .calibrate import METHOD_KEYS, Calibration, calibrate as calibrate_study
 from .executors import StudyChunks, make_executor
@@ -132,11 +133,11 @@ def read_resolved(path: Path, model) -> dict:
         return isinstance(v, int | float) and not isinstance(v, bool) and 0 < v < math.inf
 
     iso = d.get("isolation_thresholds")
+    states = states_measured(model)  # else no energy or state thresholds (null)
     ok = (
-        positive(d.get("threshold"))
-        and isinstance(iso, list)
-        and len(iso) == model.n_states
-        and all(positive(v) for v in iso)
+        (positive(d.get("threshold")) if states else d.get("threshold") is None)
+        and (isinstance(iso, list) if states else iso is None)
+        and (len(iso) == model.n_states and all(positive(v) for v in iso) if states else True)
         and isinstance(d.get("chunk"), int)
         and positive(d["chunk"])
     )
@@ -224,9 +225,14 @@ def simulate_study(study, model, out, spec, size, progress, client, log, new=Non
         resolved = _setup(study, model, out, spec, size, new, log)
     size = resolved["chunk"]
     thr = resolved["threshold"]
-    iso = np.asarray(resolved["isolation_thresholds"])
+    iso = resolved["isolation_thresholds"]
+    if thr is None:  # no energy or state family (the sensors do not determine the states)
+        thr, iso = math.nan, [math.nan] * model.n_states
+    iso = np.asarray(iso, float)
     method = {k: resolved[k] for k in METHOD_KEYS if k in resolved}
-    cal = Calibration(thr, iso.tolist(), resolved["families"], method)
+    cal = Calibration(
+        resolved["threshold"], resolved["isolation_thresholds"], resolved["families"], method
+    )
     res_study = cal.resolve(study).replace(chunk=size)
     new.write(out / "study.toml", res_study.to_toml())
     table = generate_scenarios(study, model)
