@@ -26,10 +26,17 @@ element, into the toolbox's symbolic ``DiagnosisModel``:
 and, per MSO, the parameters that cancel from it analytically (a modulus θ of a TF/GY whose
 modulating state enters the MSO only as θ·x): there the toolbox's structural view is
 optimistic, and ``analytic=True`` in :func:`fdt_mso_classes` gives the exact classes.
+
+:func:`fdt_sensor_placement` is the structural sensor placement (which candidate De/Df
+detectors to add for the isolability, resp. detectability, all of them reach), by brute force
+over the candidate subsets; :func:`fdt_sensor_placement_toolbox` is the toolbox's own
+algorithm (``SensorPlacementIsolability``), with switches for the two flaws found in it; the
+first one's docstring says where and why the two differ.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 from typing import Any
 
@@ -295,3 +302,251 @@ def load(path) -> dict:
 
     with open(path, "rb") as fh:
         return tomllib.load(fh)
+
+
+# -- sensor placement -----------------------------------------------------------------------------
+
+
+def with_detectors(data: dict, chosen: dict[str, tuple[str, str]]) -> dict:
+    """A copy of the model dict with the detectors ``chosen`` ({name: (type, junction)}) added:
+    an element ``{"type": type}`` and a bond ``[junction, name]`` each."""
+    out = {**data, "elements": dict(data["elements"]), "bonds": list(data["bonds"])}
+    for name, (kind, junction) in chosen.items():
+        out["elements"][name] = {"type": kind}
+        out["bonds"].append([junction, name])
+    return out
+
+
+def candidate_variables(
+    data: dict, candidates: dict[str, tuple[str, str]], bond: int = 0
+) -> dict[str, str]:
+    """The toolbox variable each candidate measures ({candidate: variable}): a De on 0-junction
+    j the effort ``e<i>``, a Df on 1-junction j the flow ``f<i>``, ``i`` the junction's power
+    bond ``bonds[bond]`` (its bonds in, then out, in file order; ``bond=0`` is the variable
+    the reference's own detector equation reads; every bond of j carries the same value).
+    Refused (ValueError): a name the model already has, a type other than De/Df, a De off a
+    0-junction or a Df off a 1-junction, two candidates on the same variable."""
+    elements = data["elements"]
+    kind = {name: spec["type"] for name, spec in elements.items()}
+    power = [
+        (s, d) for s, d in data["bonds"] if kind[s] not in DETECTORS and kind[d] not in DETECTORS
+    ]
+    out: dict[str, str] = {}
+    for name, (det, junction) in candidates.items():
+        if name in elements:
+            raise ValueError(f"candidate {name!r}: the model already has an element of that name")
+        want = {"De": "0", "Df": "1"}.get(det)
+        if want is None:
+            raise ValueError(f"candidate {name!r}: type {det!r} is not De or Df")
+        if kind.get(junction) != want:
+            raise ValueError(f"candidate {name!r}: a {det} needs a {want}-junction: {junction!r}")
+        ins = [i for i, b in enumerate(power) if b[1] == junction]
+        outs = [i for i, b in enumerate(power) if b[0] == junction]
+        bonds = ins + outs
+        out[name] = f"{'e' if det == 'De' else 'f'}{bonds[bond]}"
+    by_var: dict[str, list[str]] = {}
+    for name, var in out.items():
+        by_var.setdefault(var, []).append(name)
+    for var, names in by_var.items():
+        if len(names) > 1:
+            raise ValueError(f"candidates {sorted(names)} both measure {var}")
+    return out
+
+
+def _minimal(sets) -> list[list[str]]:
+    """The inclusion-minimal ones of ``sets`` (duplicates dropped), as sorted lists sorted by
+    (size, names)."""
+    distinct = {frozenset(s) for s in sets}
+    keep = [s for s in distinct if not any(t < s for t in distinct)]
+    return sorted((sorted(s) for s in keep), key=lambda s: (len(s), s))
+
+
+def fdt_sensor_placement(
+    data: dict, candidates: dict[str, tuple[str, str]], *, toolbox_reading: bool = False
+) -> dict:
+    """Structural sensor placement: which of the ``candidates`` to install.
+
+    ``candidates``: {sensor name: ("De" | "Df", junction name)}. The model's own detectors in
+    ``data`` stay installed; new sensors are fault-free. **Returns** ``{"isolation": [...],
+    "detection": [...], "max_classes": [...]}``: ``max_classes`` the :func:`fdt_isolability`
+    classes with every candidate installed (a sorted list of sorted parameter lists);
+    ``detection`` every inclusion-minimal candidate set (a sorted list of names) with the
+    :func:`fdt_detectable` set of every candidate; ``isolation`` every minimal set with the
+    classes *and* the detectable set of every candidate; both sorted by (size, names).
+    ``[[]]``: nothing to install (the model's own detectors reach it already, or no candidate
+    adds anything). Adding a fault-free sensor never takes an equation out of M+, so all the
+    candidates together reach the most that can be reached.
+
+    Computed by brute force: every subset of the candidates added to the model dict
+    (:func:`with_detectors`). *Isolation includes detection*: classes alone do not tell a
+    group of undetectable parameters from a detected class of non-isolable ones (the series
+    RLC circuit is one class {C1, L1, R1} with and without its current sensor: by classes
+    alone, the empty set would do); the toolbox too builds every isolation solution on a
+    detection solution.
+
+    **The toolbox's own algorithm** (:func:`fdt_sensor_placement_toolbox`, Krysander & Frisk
+    2008), read in ``SensorPlacement.py`` and ``MHS.py`` (0.12.5), disagrees with this in
+    three ways. The first two are flaws, fixed there by switches (both on by default):
+
+    * ``SensPlaceM0`` keeps, in the just-determined part, the detectability sets (a fault's
+      block and the blocks computed from it) of the *maximal* fault blocks only (no other
+      fault block computed from them): a lower fault's set is a subset of the upper one's, so
+      hitting it detects both. ``DetectabilitySets`` then intersects the kept sets with the
+      possible locations P and drops the empty ones as unreachable. Where the kept lower set
+      misses P, the dropped upper set, which may meet P, is lost. The DC motor (candidates
+      ia, w, ie): decoupling Ra with w installed, La's set {e1, e2, φ_a, dφ_a} misses P and
+      J's, which holds the armature current, was dropped, so the toolbox finds {w, ie}
+      enough; but {w, ie} leaves {J, La, Ra, b, k} one class and only {ia, w, ie} gives
+      {J, b}, {La, Ra}, {k}. Switch ``every_fault_block``.
+    * It reads each fault from one equation (``np.where(F[:, fi])[0][0]``, here the first);
+      a TF or GY modulus enters both port relations. A flow source on a TF (Sf → TF → 1
+      with I, R and a Df): only the flow relation is redundant; the effort relation, always
+      just-determined, is the one read, so the modulus is found undetectable by any sensor.
+      Switch ``split_faults``: a fault in several equations becomes an unknown ``d_<fault>``
+      there and one equation ``d_<fault> = fault``; exact for detectability (the new
+      equation is in M+ iff one of the fault's equations is).
+    * Its isolability, even so fixed, is another reading. (a) It asks every pair one way
+      (fault i isolable from j: i detectable without j's equation), and the isolability
+      matrix of :func:`fdt_isolability` can grow, one way, after the classes are reached.
+      (b) It decouples a split fault by leaving ``d_<fault>`` free in its port relations,
+      where ``IsolabilityAnalysis`` and :func:`fdt_isolability` remove them: a free ``d``
+      leaves their power balance e1·f1 = e2·f2, whatever the modulus, which no MSO of the
+      reference's structure (the fault in both relations) shows decoupled. A chain Sf → 0
+      (C0, De) → TF m1 → 1 (I1) → TF m2 → 0 (C2) with candidates q1 (Df on the 1) and h2
+      (De on the last 0): the toolbox finds {h2} enough, m1 isolable from m2 through m2's
+      power balance (a valid residual: m2 cancels from it); here every MSO with m1 has m2
+      ({C0}, {C2}, {I1}, {m1, m2}), q1 alone leaves {C2, I1, m2}, and only {q1, h2} gives
+      five classes. Both differences need a TF or GY: without one, both readings gave the
+      same sets on every random model tried (some 600 of ``tests/strategies.py``, up to four
+      junctions, a candidate on each junction without a detector).
+
+    ``toolbox_reading=True`` is the brute force in the toolbox's reading: a candidate set
+    reaches the isolation of all candidates when the toolbox's ``IsolabilityAnalysis`` of
+    the model with every fault in one equation (``d_<fault>``, as above) and
+    :func:`fdt_detectable` are those of all candidates. It equals
+    :func:`fdt_sensor_placement_toolbox` (fixed) on every random model tried: the three
+    differences are all there is. The default, which this reference defends, is the
+    reading of :func:`fdt_isolability` and :func:`fdt_mso_classes`, the classes jfdi's ARR
+    classes are held to: a placement reference for ``jfdi place`` must reach those.
+
+    A model with an underdetermined part (which the toolbox's placement refuses) is answered
+    all the same: M+ and the classes are defined there too.
+    """
+    candidate_variables(data, candidates)  # the same refusals as the toolbox way
+    names = sorted(candidates)
+    reached = {}
+    for mask in range(1 << len(names)):
+        chosen = {n: candidates[n] for k, n in enumerate(names) if mask >> k & 1}
+        model = with_detectors(data, chosen)
+        if toolbox_reading:
+            split = _one_equation_per_fault(fdt_model(model))
+            isolation = np.asarray(split.IsolabilityAnalysis(), dtype=bool).tobytes()
+        else:
+            isolation = fdt_isolability(model)[2]
+        reached[frozenset(chosen)] = (isolation, fdt_detectable(model))
+    full = reached[frozenset(names)]
+    return {
+        "isolation": _minimal(s for s, got in reached.items() if got == full),
+        "detection": _minimal(s for s, (_, d) in reached.items() if d == full[1]),
+        "max_classes": fdt_isolability(with_detectors(data, candidates))[2],
+    }
+
+
+def _one_equation_per_fault(model):
+    """The structural model with each fault in one equation: a fault ``f`` in several
+    equations is replaced there by a new unknown ``d_<f>``, and one equation ``d_<f> = f``
+    added (the toolbox's sensor placement reads a fault from its first equation only)."""
+    fdt = _fdt()
+    X, F, Z, x = model.X.copy(), model.F.copy(), model.Z.copy(), list(model.x)
+    for j, fv in enumerate(model.f):
+        rows = np.flatnonzero(F[:, j])
+        if len(rows) < 2:
+            continue
+        col = np.zeros((X.shape[0], 1), dtype=X.dtype)
+        col[rows, 0] = 1
+        X = np.hstack((X, col))
+        x.append(f"d_{fv}")
+        F[rows, j] = 0
+        X = np.vstack((X, np.eye(1, X.shape[1], X.shape[1] - 1, dtype=X.dtype)))
+        F = np.vstack((F, np.eye(1, F.shape[1], j, dtype=F.dtype)))
+        Z = np.vstack((Z, np.zeros((1, Z.shape[1]), dtype=Z.dtype)))
+    return fdt.DiagnosisModel(
+        {"type": "MatrixStruc", "X": X, "F": F, "Z": Z, "x": x, "f": model.f, "z": model.z},
+        name=model.name,
+    )
+
+
+@contextlib.contextmanager
+def _every_fault_block():
+    """The toolbox's ``SensPlaceM0`` with the detectability set of every fault block of the
+    just-determined part, not of the maximal ones only (see :func:`fdt_sensor_placement`)."""
+    import faultdiagnosistoolbox.SensorPlacement as sp
+
+    def every(X, F):
+        dm = sp.GetDMParts(X)
+        order = sp.BlockAndFaultOrder(X, F, dm)["blockorder"]
+        first = {int(np.flatnonzero(F[:, j])[0]) for j in range(F.shape[1])}
+        blocks = [b for b, blk in enumerate(dm.M0) if first & {int(e) for e in blk.row}]
+        return [sp.FbDetectability(order, b, dm) for b in blocks]
+
+    shipped = sp.SensPlaceM0
+    sp.SensPlaceM0 = every
+    try:
+        yield
+    finally:
+        sp.SensPlaceM0 = shipped
+
+
+def fdt_sensor_placement_toolbox(
+    data: dict,
+    candidates: dict[str, tuple[str, str]],
+    *,
+    every_fault_block: bool = True,
+    split_faults: bool = True,
+    bond: int = 0,
+) -> dict:
+    """:func:`fdt_sensor_placement` by the toolbox's own algorithm: the candidates' variables
+    (:func:`candidate_variables`, ``bond`` picks which of the junction's bonds) as
+    ``PossibleSensorLocations``, ``SensorLocationsWithFaults()`` (new sensors fault-free),
+    then ``SensorPlacementIsolability()`` (full isolability asked for: the toolbox drops the
+    pairs no sensor in P can separate, so its sets reach the maximal isolability within P)
+    and ``SensorPlacementDetectability()``; ``max_classes`` is :func:`fdt_isolability` with
+    every candidate installed. The returned sets are indices into ``model.x``, mapped back to
+    candidate names. An empty detectability answer means every fault is detected already,
+    an empty hitting set (``[[]]``) that nothing is needed or nothing helps: ``[[]]`` both.
+    The isolability answer (one hitting-set run per detectability solution, only duplicates
+    removed) is reduced to its minimal sets.
+
+    ``every_fault_block`` and ``split_faults`` fix the two flaws of the shipped algorithm;
+    both off: the toolbox as shipped. Fixed, it still reads isolability its own way (see
+    :func:`fdt_sensor_placement`, and its ``toolbox_reading``). Refused
+    (ValueError) like :func:`candidate_variables`, and where the model has an underdetermined
+    part (the toolbox prints and returns None there).
+    """
+    var_of = candidate_variables(data, candidates, bond)
+    name_of = {v: n for n, v in var_of.items()}
+    model = fdt_model(data)
+    if split_faults:
+        model = _one_equation_per_fault(model)
+    if model.IsUnderdetermined():
+        raise ValueError(f"model {data.get('name', '')!r} has an underdetermined part")
+    if var_of:
+        model.PossibleSensorLocations(list(var_of.values()))
+    else:  # the toolbox reads x[0] to tell names from indices
+        model.P = np.array([], dtype=np.int64)
+    # Every candidate maps to a variable and back (PossibleSensorLocations drops unknown names).
+    if sorted(model.x[int(k)] for k in model.P) != sorted(var_of.values()):
+        raise AssertionError(f"sensor locations {list(model.P)}: not the candidates' {var_of}")
+    model.SensorLocationsWithFaults()
+
+    def names(idx_sets):
+        return [[name_of[model.x[int(k)]] for k in s] for s in idx_sets]
+
+    with _every_fault_block() if every_fault_block else contextlib.nullcontext():
+        _, detection = model.SensorPlacementDetectability()
+        _, isolation = model.SensorPlacementIsolability()
+    return {
+        "isolation": _minimal(names(isolation)) if len(isolation) else [[]],
+        "detection": _minimal(names(detection)) if len(detection) else [[]],
+        "max_classes": fdt_isolability(with_detectors(data, candidates))[2],
+    }
