@@ -404,7 +404,8 @@ def fdt_sensor_placement(
       just-determined, is the one read, so the modulus is found undetectable by any sensor.
       Switch ``split_faults``: a fault in several equations becomes an unknown ``d_<fault>``
       there and one equation ``d_<fault> = fault``; exact for detectability (the new
-      equation is in M+ iff one of the fault's equations is).
+      equation is in M+ iff one of the fault's equations is). The TF needs both switches:
+      split alone, the new equation's set is dropped the first way (below R's and L's).
     * Its isolability, even so fixed, is another reading. (a) It asks every pair one way
       (fault i isolable from j: i detectable without j's equation), and the isolability
       matrix of :func:`fdt_isolability` can grow, one way, after the classes are reached.

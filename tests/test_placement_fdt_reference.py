@@ -32,6 +32,7 @@ pytest.importorskip("faultdiagnosistoolbox")
 from fdt_reference import (  # noqa: E402
     DETECTORS,
     candidate_variables,
+    fdt_detectable,
     fdt_isolability,
     fdt_model,
     fdt_mso_classes,
@@ -247,9 +248,12 @@ def test_toolbox_as_shipped(name):
 
 
 def test_each_switch_alone():
-    """dc_motor: either switch alone gives {ia, ie, w} (splitting k's fault changes the block
-    order, so the lost set is not lost there); sf_tf: both are needed (split alone, the
-    modulus's one equation is still in a maximal block whose set misses y)."""
+    """dc_motor: either switch alone gives {ia, ie, w}: with k's fault split (d_k in both
+    port relations), the subproblems decoupling k, J and b (w installed) ask for ia, though
+    the one decoupling Ra still loses it. sf_tf: both are needed: split alone, g's new
+    equation lies below the maximal blocks of R and L, whose sets miss y's flow, and g's own
+    set, which has it, is dropped; the other switch alone still reads g from the effort
+    relation."""
     for every, split in ((True, False), (False, True)):
         assert toolbox("dc_motor", every, split)["isolation"] == [["ia", "ie", "w"]]
         got = toolbox("sf_tf", every, split)
@@ -336,8 +340,11 @@ def test_underdetermined_model_is_refused_by_the_toolbox_way():
     assert fdt_model(data).IsUnderdetermined()
     with pytest.raises(ValueError, match="underdetermined"):
         fdt_sensor_placement_toolbox(data, {"h": ("De", "t")})
-    # The brute force has an answer: the two sources disagree, so C is detected already.
-    assert fdt_sensor_placement(data, {"h": ("De", "t")})["detection"] == [[]]
+    # The brute force answers: the efforts are overdetermined already (two sources), h adds
+    # nothing there, and C stays undetected whatever is installed.
+    got = fdt_sensor_placement(data, {"h": ("De", "t")})
+    assert got == {"isolation": [[]], "detection": [[]], "max_classes": [["C"]]}
+    assert fdt_detectable(with_detectors(data, {"h": ("De", "t")})) == []
 
 
 def _candidates(data: dict) -> dict[str, tuple[str, str]]:
