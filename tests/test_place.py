@@ -14,6 +14,8 @@ from pathlib import Path
 
 import pytest
 from helpers import run_cli
+from hypothesis import HealthCheck, assume, example, given, settings, strategies as st
+from strategies import sensed_models
 
 import jfdi
 from jfdi._bondgraph.library import load_bond_graph
@@ -250,3 +252,146 @@ def test_ranking_equals_jfdi_run(tmp_path):
     # Resumed, not rerun: the same placement again reads every set's finished study.
     again = jfdi.place("dc_motor", DC, study=str(study), top=1, out=out, log=lambda *a: None)
     assert again.to_json() == p.to_json()
+
+
+# -- against faultdiagnosistoolbox's structural placement (tests/fdt_reference.py) ----------
+
+
+def _ours(data: dict, candidates: dict) -> dict:
+    """jfdi's answer in the reference's shape (sets as sorted name lists)."""
+    graph = jfdi.BondGraph.from_dict(data)
+    chosen = [jfdi.Candidate(n, t, j) for n, (t, j) in candidates.items()]
+    d = jfdi.place(graph, chosen).to_json()
+    sets = lambda key: sorted(sorted(m["sensors"]) for m in d[key])  # noqa: E731
+    out = {
+        "isolation": sets("minimal_sets"),
+        "detection": sets("minimal_detection_sets"),
+        "max_classes": _classes(d["max_isolation"]),
+    }
+    return out | {"cancellations": d["max_cancellations"]}
+
+
+def _agrees(ours: dict, ref: dict, products: bool = False) -> None:
+    """Equal where no product cancels. Where one does (``cancellations``, or ``products``: a
+    modulated TF/GY, θ·x, whose relations may cancel or need a nonlinear solve), jfdi claims
+    no more than the structure: its best classes are unions of the structural ones, and each
+    set it says detects every fault holds a set the structure says does."""
+    cancelled = ours.pop("cancellations")
+    sort = lambda d: {k: sorted(v, key=lambda s: (len(s), s)) for k, v in d.items()}  # noqa: E731
+    if not cancelled and not products:
+        assert sort(ours) == sort(ref)
+        return
+    from jfdi._place.search import _refines
+
+    coarse = [frozenset(c) for c in ours["max_classes"]]
+    assert _refines([frozenset(c) for c in ref["max_classes"]], coarse)
+    for d in ours["detection"]:
+        assert any(set(r) <= set(d) for r in ref["detection"]), d
+
+
+@pytest.mark.parametrize(
+    "name",
+    ["three_tank", "dc_motor", "three_tank_sensed", "rlc", "rlc_ladder", "sf_tf", "tf_chain"],
+)
+def test_minimal_sets_equal_the_structural_reference(name):
+    """The issue's two cases (three tanks: a level sensor on each tank and a flow sensor on
+    each pipe; the DC motor: its current and speed sensors) and the reference's other cases:
+    jfdi's minimal sets and classes are faultdiagnosistoolbox's structural answer."""
+    pytest.importorskip("faultdiagnosistoolbox")
+    from test_placement_fdt_reference import CASES
+
+    data, candidates, expected = CASES[name]
+    _agrees(_ours(data, candidates), expected)
+
+
+def test_a_duplicate_of_an_installed_sensor_is_refused():
+    """The reference's dc_motor_sensed case (a second current sensor on 1a) is bad input."""
+    with pytest.raises(JfdiInputError, match="duplicates the installed sensor 'ia'"):
+        jfdi.place("dc_motor_sensed", "ia2=Df@1a")
+
+
+# Found by this property: a modulated TF (jfdi needs a second sensor to detect what the
+# structure says the installed one does) and a modulated GY read by an accelerometer.
+MODULATED_TF = {
+    "name": "random_sensed",
+    "bonds": [
+        ["j0", "I0a"],
+        ["j0", "I0b"],
+        ["j1", "R1a"],
+        ["j1", "TF1"],
+        ["TF1", "j0"],
+        ["Sf0", "j1"],
+        ["j1", "y0"],
+    ],
+    "elements": {
+        "j0": {"type": "1"},
+        "j1": {"type": "0"},
+        "I0a": {"type": "I", "value": 1.199956017566893},
+        "I0b": {"type": "I", "value": 2.9332098378073193, "initial": -1.2720193206825314},
+        "R1a": {"type": "R", "value": 1.7396739102795868},
+        "TF1": {"type": "TF", "value": -4.489443537111833, "modulated_by": "I0b"},
+        "Sf0": {
+            "type": "Sf",
+            "signal": "square",
+            "value": 0.56,
+            "amplitude": 1.556,
+            "frequency": 1.556,
+        },
+        "y0": {"type": "De"},
+    },
+}
+MODULATED_GY = {
+    "name": "random_sensed",
+    "bonds": [
+        ["j0", "I0a"],
+        ["j0", "I0b"],
+        ["j1", "R1a"],
+        ["j1", "GY1"],
+        ["GY1", "j0"],
+        ["Se0", "j0"],
+        ["j0", "y0"],
+    ],
+    "elements": {
+        "j0": {"type": "1"},
+        "j1": {"type": "1"},
+        "I0a": {"type": "I", "value": 1.199956017566893},
+        "I0b": {"type": "I", "value": 2.9332098378073193, "initial": -1.2720193206825314},
+        "R1a": {"type": "R", "value": 1.7396739102795868},
+        "GY1": {"type": "GY", "value": 4.489443537111833, "modulated_by": "I0a"},
+        "Se0": {"type": "Se", "value": 1.0},
+        "y0": {"type": "Df", "derivative": True},
+    },
+}
+
+
+@settings(max_examples=4, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# Up to 2 junctions: with 3, a draw can put 3 sensors on 4 storages, whose ARR derivation
+# spends its causality budget (a minute) before it refuses.
+@given(data=sensed_models(max_junctions=2, max_detectors=1), strip=st.booleans())
+@example(data=MODULATED_TF, strip=False)
+@example(data=MODULATED_GY, strip=True)
+def test_random_models_equal_the_structural_reference(data, strip):
+    """On random sensed bond graphs (their detectors sometimes removed), a candidate on every
+    other junction: jfdi's minimal sets are the structural reference's where nothing
+    cancels."""
+    pytest.importorskip("faultdiagnosistoolbox")
+    from fdt_reference import DETECTORS, fdt_model, fdt_sensor_placement
+
+    if strip:
+        kind = {n: s["type"] for n, s in data["elements"].items()}
+        data = {
+            **data,
+            "elements": {n: s for n, s in data["elements"].items() if s["type"] not in DETECTORS},
+            "bonds": [b for b in data["bonds"] if not {kind[b[0]], kind[b[1]]} & set(DETECTORS)],
+        }
+    assume(not fdt_model(data).IsUnderdetermined())
+    kind = {n: s["type"] for n, s in data["elements"].items()}
+    read = {j for b in data["bonds"] for j in b if {kind[b[0]], kind[b[1]]} & set(DETECTORS)}
+    candidates = {
+        f"c_{j}": ("De" if k == "0" else "Df", j)
+        for j, k in kind.items()
+        if k in ("0", "1") and j not in read
+    }
+    assume(candidates)
+    products = any("modulated_by" in e for e in data["elements"].values())
+    _agrees(_ours(data, candidates), fdt_sensor_placement(data, candidates), products)

@@ -570,7 +570,9 @@ def derive_arrs(model) -> ArrSet:
     return _derive(model)
 
 
-@functools.lru_cache(maxsize=32)
+# Sensor placement derives one graph per candidate set (up to its budget of 256) and asks
+# for the same sets again when it ranks them.
+@functools.lru_cache(maxsize=256)
 def _derive(bg: BondGraph) -> ArrSet:
     try:
         return _derive_set(bg, _Work())
