@@ -23,8 +23,8 @@ from ._errors import JfdiInputError
 from ._io import atomic_write_bytes, atomic_write_text, writable_folder
 from ._recorded_rule import StudyRule, model_arrs
 from ._timings import Clock, cache_report
+from ._validate import FAMILIES
 
-FAMILIES = ("energy", "state", "arr")
 REPLICATES = 16  # healthy calibration runs with noise (jfdi simulate's number)
 PHASES = ("calibration", "replay", "identification", "report")  # detection.json's timings
 
@@ -451,7 +451,7 @@ def channel_candidates(model, pattern) -> list[str]:
     signature is ``pattern``: the states whose isolation residual crossed, or a sensed
     model's ARRs (``jfdi._bondgraph.fault_signatures``)."""
     from ._bondgraph.fault_signatures import fault_signatures
-    from ._identify.recorded import ACTUATOR_MODES, SENSOR_MODES
+    from ._identify.recorded import IDENTIFIED_ACTUATOR_MODES, IDENTIFIED_SENSOR_MODES
 
     if not pattern:
         return []
@@ -459,7 +459,8 @@ def channel_candidates(model, pattern) -> list[str]:
     family, want = ("arr", set(pattern)) if sensed else ("state", {f"r_{s}" for s in pattern})
     sensors, actuators = fault_signatures(model)
     out = []
-    for faults, modes in ((sensors, SENSOR_MODES), (actuators, ACTUATOR_MODES)):
+    identified = ((sensors, IDENTIFIED_SENSOR_MODES), (actuators, IDENTIFIED_ACTUATOR_MODES))
+    for faults, modes in identified:
         out += [f"{n}:{m}" for n, sig in faults.items() if set(sig[family]) == want for m in modes]
     return out
 

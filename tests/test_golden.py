@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 from golden_cases import SIMULATE, STUDIES, run_simulate_case, run_study_case
 
-from jfdi._detect.families import FAMILIES
+from jfdi._validate import FAMILIES
 
 GOLDEN = Path(__file__).parent / "golden"
 

@@ -16,11 +16,14 @@ import pytest
 from helpers import auc_rank
 
 import jfdi
-from jfdi._detect.families import DEFAULT_DETECT, FAMILIES, FamilySettings
+from jfdi import _validate
+from jfdi._detect import families as families_mod
+from jfdi._detect.families import FamilySettings
 from jfdi._detect.isolation import Isolator
 from jfdi._report import summary as summary_mod
 from jfdi._report.figures import study_figures
 from jfdi._report.summary import summarize
+from jfdi._validate import FAMILIES
 
 MODEL = jfdi.load_model("dc_motor")
 TABLE = jfdi.isolation_table(MODEL)
@@ -302,9 +305,10 @@ def test_report_reads_family_columns(tmp_path, monkeypatch):
         assert json.loads((out / "summary.json").read_text()) == s
 
 
-def test_family_constants_match_the_engine():
-    # summary.py keeps its own copies so that it needs no JAX.
-    assert summary_mod.FAMILIES == FAMILIES and summary_mod.DEFAULT_DETECT == DEFAULT_DETECT
+def test_family_constants_are_defined_once():
+    # One definition in the JAX-free validation layer: the summary and the engine read it.
+    assert summary_mod.FAMILIES is _validate.FAMILIES is families_mod.FAMILIES
+    assert summary_mod.DEFAULT_DETECT is _validate.DEFAULT_DETECT
 
 
 PNG = b"\x89PNG\r\n\x1a\n"

@@ -21,8 +21,6 @@ import numpy as np
 
 from . import symbols as S
 
-FAMILIES = ("energy", "state", "arr")
-
 
 def _jacobian_sparsity(model, n_samples: int = 5, seed: int = 0):
     """(∂f/∂x, ∂f/∂u) sparsity as booleans (state, state), (state, input)."""

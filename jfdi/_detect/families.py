@@ -42,11 +42,8 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from .._validate import DEFAULT_DRIFT, STATISTICS
+from .._validate import DEFAULT_DRIFT, FAMILIES, STATISTICS
 from .statistics import AbstractStatistic, make_statistic
-
-FAMILIES = ("energy", "state", "arr")
-DEFAULT_DETECT = ("energy",)
 
 
 @dataclasses.dataclass(frozen=True)

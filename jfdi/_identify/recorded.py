@@ -31,8 +31,8 @@ BUCKET = 128  # fit windows are padded to a multiple of this many samples
 MAX_FIT_SAMPLES = 20_000  # the default fit window: to the end, at most this many samples
 # The sensor and actuator modes whose size a fit estimates (stuck has no size; a noise fault
 # changes no mean).
-SENSOR_MODES = ("bias", "gain")
-ACTUATOR_MODES = ("gain", "offset")
+IDENTIFIED_SENSOR_MODES = ("bias", "gain")
+IDENTIFIED_ACTUATOR_MODES = ("gain", "offset")
 
 
 def channel_candidate(model, name: str) -> tuple[int, int, int] | None:
@@ -43,9 +43,9 @@ def channel_candidate(model, name: str) -> tuple[int, int, int] | None:
     what, _, mode = name.partition(":")
     sensors, sources = sensor_names(model), tuple(model.input_names)
     if what in sensors:
-        target, index, modes = F.SENSOR, sensors.index(what), SENSOR_MODES
+        target, index, modes = F.SENSOR, sensors.index(what), IDENTIFIED_SENSOR_MODES
     elif what in sources:
-        target, index, modes = F.ACTUATOR, sources.index(what), ACTUATOR_MODES
+        target, index, modes = F.ACTUATOR, sources.index(what), IDENTIFIED_ACTUATOR_MODES
     else:
         raise JfdiInputError(
             f"identification: {name!r}: no sensor or source {what!r} in model {model.name!r} "

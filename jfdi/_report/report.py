@@ -17,7 +17,8 @@ from .._io import (
     remove_stale_temporaries,
     writable_folder,
 )
-from .summary import FAMILIES, summarize
+from .._validate import FAMILIES
+from .summary import summarize
 
 __all__ = ["load_results", "report", "summarize"]
 

@@ -13,12 +13,9 @@ import numpy as np
 from .._detect.grid import grid_factors
 from .._detect.isolation import class_label
 from .._stats.metrics import confusion, rate, roc_auc, roc_curve, threshold_for_far
+from .._validate import DEFAULT_DETECT, FAMILIES
 
 ROC_POINTS = 400  # the summary's ROC is thinned to about this many points (the parquet has all)
-# jfdi._detect.families' FAMILIES and DEFAULT_DETECT (tested equal): that module imports JAX,
-# and the summary is numpy over a results table.
-FAMILIES = ("energy", "state", "arr")
-DEFAULT_DETECT = ("energy",)
 
 
 @dataclasses.dataclass

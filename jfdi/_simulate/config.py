@@ -14,7 +14,7 @@ from .._errors import JfdiInputError
 PLANTS = ("rk4", "diffrax")
 FORMS = ("measured", "parallel")
 QUADRATURES = ("auto", "corrected", "trapezoid")
-DTYPES = ("float32", "float64")
+DTYPES = ("float64", "float32")  # the study file's order (README, its messages)
 
 
 def _choice(owner: str, name: str, value, allowed: tuple) -> None:
@@ -82,7 +82,8 @@ class SimConfig(eqx.Module):
         _count("SimConfig", "substeps", self.substeps, 1)
         _choice("SimConfig", "plant", self.plant, PLANTS)
         _flag("SimConfig", "noise", self.noise)
-        _choice("SimConfig", "dtype", self.dtype, DTYPES)
+        # SimConfig's message has always listed them sorted (float32, float64).
+        _choice("SimConfig", "dtype", self.dtype, tuple(sorted(DTYPES)))
         _number("SimConfig", "rtol", self.rtol, positive=True)
         _number("SimConfig", "atol", self.atol, positive=True)
         _flag("SimConfig", "process", self.process)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from .._detect.families import FAMILIES
+from .._validate import FAMILIES
 from .loop import undetermined_states
 
 

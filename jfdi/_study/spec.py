@@ -13,10 +13,12 @@ from pathlib import Path
 from typing import Any
 
 from .. import _validate as V
-from .._detect.families import DEFAULT_DETECT, FAMILIES, FamilySettings
+from .._detect.families import FamilySettings
 from .._errors import JfdiInputError
 from .._io import to_toml
 from .._resources import builtin_names, looks_like_path, read_builtin
+from .._scenario.faults import ACTUATOR_MODES, SENSOR_MODES
+from .._simulate.config import DTYPES, FORMS
 from .._simulate.defaults import default_max_step
 from .._stats.tail import (
     METHODS as THRESHOLD_METHODS,
@@ -26,6 +28,7 @@ from .._stats.tail import (
     runs_needed,
     tail_runs_needed,
 )
+from .._validate import DEFAULT_DETECT, FAMILIES
 
 __all__ = ["Study", "apply_sources", "builtin_studies", "load_study", "to_toml"]
 
@@ -81,12 +84,8 @@ _PLACE = {
 _SECTIONS = {s: {k for s2, k in _PLACE.values() if s2 == s} for s, _ in _PLACE.values() if s}
 _TOP = {k for s, k in _PLACE.values() if not s} | set(_SECTIONS) | {"sources"}
 _REQUIRED = ("name", "model", "t_end", "dt")
-FORMS = ("measured", "parallel")
 KINDS = ("abrupt", "drift")
 TARGETS = ("parameters", "sensors", "actuators")
-SENSOR_MODES = ("bias", "gain", "stuck", "noise")
-ACTUATOR_MODES = ("gain", "offset", "stuck")
-DTYPES = ("float64", "float32")
 DISTRIBUTIONS = ("uniform", "normal")
 
 
