@@ -48,7 +48,7 @@ def _runners(study, model, lanes):
         "families, max": base,
         "families, mean/cusum": kernel.make_runner(cusum, model, 1.0, lanes),
     }
-    if getattr(model, "detector_names", ()):
+    if model.detector_names:
         directed = study.replace(arr=FamilySettings("directed", parameter="b", magnitude=1.0))
         out["families, arr directed"] = kernel.make_runner(directed, model, 1.0, lanes)
     return out

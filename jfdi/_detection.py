@@ -308,7 +308,7 @@ def _isolate(model, summary, arr_max, iso, arr_thr):
     """(pattern, isolated class as a set or ``None``): a sensed model's ARRs over their
     thresholds against the ARR signatures, else the isolation residuals' states against the
     isolation table."""
-    if getattr(model, "detector_names", ()):
+    if model.detector_names:
         from ._replay.sensed import arr_isolator
 
         isolator, names = arr_isolator(model)
@@ -455,7 +455,7 @@ def channel_candidates(model, pattern) -> list[str]:
 
     if not pattern:
         return []
-    sensed = bool(getattr(model, "detector_names", ()))
+    sensed = bool(model.detector_names)
     family, want = ("arr", set(pattern)) if sensed else ("state", {f"r_{s}" for s in pattern})
     sensors, actuators = fault_signatures(model)
     out = []

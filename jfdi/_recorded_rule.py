@@ -157,7 +157,7 @@ class StudyRule:
             names.append("R_d")
         cls = int(self.isolator.classify(np.asarray(values)[:, None], np.asarray(thr))[0])
         crossed = {n for n, v, t in zip(names, values, thr, strict=True) if v > t}
-        order = arr_names if getattr(model, "detector_names", ()) else model.state_names
+        order = arr_names if model.detector_names else model.state_names
         return tuple(n for n in order if n in crossed), self.isolator.class_set(cls)
 
 
@@ -167,7 +167,7 @@ def _nominal(model) -> dict:
 
 def model_arrs(model) -> tuple[str, ...]:
     """A sensed model's ARR names (``()`` without detectors)."""
-    if not getattr(model, "detector_names", ()):
+    if not model.detector_names:
         return ()
     from ._bondgraph.arrs import derive_arrs
 

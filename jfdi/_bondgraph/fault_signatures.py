@@ -70,7 +70,7 @@ def fault_signatures(model) -> tuple[dict, dict]:
     states = tuple(model.state_names)
     n = len(states)
     sx, su = _jacobian_sparsity(model)
-    detectors = tuple(getattr(model, "detector_names", ()))
+    detectors = tuple(model.detector_names)
     families = not detectors or all(model.reconstructable)
     graph = getattr(model, "graph", None)
     reads = _arr_reads(graph) if detectors and graph is not None else {}

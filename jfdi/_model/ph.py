@@ -106,6 +106,12 @@ class AbstractPortHamiltonian(eqx.Module):
         return tuple(sorted(self.params))
 
     @property
+    def detector_names(self) -> tuple[str, ...]:
+        """The model's sensors (De/Df elements), in reading order; ``()``: none (a hand-written
+        model, or a bond graph without detectors: its measured states are the readings)."""
+        return ()
+
+    @property
     def n_states(self) -> int:
         return len(self.state_names)
 

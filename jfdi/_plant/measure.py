@@ -37,7 +37,7 @@ class Sensors(eqx.Module):
     @property
     def sensed(self) -> bool:
         """Whether the measured channels are the model's detectors."""
-        return bool(getattr(self.dynamics.model, "detector_names", ()))
+        return bool(self.dynamics.model.detector_names)
 
     @property
     def channels(self) -> int:

@@ -159,7 +159,7 @@ class RecordedInputs(AbstractPortHamiltonian):
 
     @property
     def detector_names(self) -> tuple[str, ...]:
-        return getattr(self.base, "detector_names", ())
+        return self.base.detector_names
 
     @property
     def detector_noise(self) -> tuple[float, ...]:

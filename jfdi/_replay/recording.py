@@ -73,7 +73,7 @@ class Recording:
 def channel_names(model) -> list[str]:
     """The measured channels' column names: the states, then ``y_<source>``; a sensed
     model's detectors."""
-    if getattr(model, "detector_names", ()):
+    if model.detector_names:
         return list(model.detector_names)
     return list(model.state_names) + [f"y_{s}" for s in model.input_names]
 
@@ -231,7 +231,7 @@ def read_recording(model, data) -> Recording:
     t = values["t"]
     dt = _check_time(t, source, csv_file)
     chans = channel_names(model)
-    if getattr(model, "detector_names", ()):
+    if model.detector_names:
         readings = np.stack([values[c] for c in chans])
         empty = np.zeros((0, t.size))
         ignored = tuple(sorted(c for c in cols if c not in used))

@@ -187,7 +187,7 @@ def arr_family(model, nominal: dict, dt, batch: tuple, window: int, corrected: b
     from .._bondgraph.arrs import compiled_arrs
 
     graph = getattr(model, "graph", None)
-    if not getattr(model, "detector_names", ()) or graph is None:
+    if not model.detector_names or graph is None:
         return None
     arrs = compiled_arrs(graph)
     if not arrs:

@@ -107,7 +107,7 @@ def absolute_value(plant_value, magnitude):
 def sensor_names(model) -> tuple[str, ...]:
     """The sensors a fault can hit, in measured-channel order: a sensed model's detectors;
     otherwise the measured states, then the port outputs ``y_SOURCE``."""
-    detectors = tuple(getattr(model, "detector_names", ()))
+    detectors = tuple(model.detector_names)
     if detectors:
         return detectors
     return tuple(model.state_names) + tuple(f"y_{s}" for s in model.input_names)

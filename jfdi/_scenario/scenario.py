@@ -19,7 +19,7 @@ def channel_sigma(model, noise):
     without detectors a scalar level for every channel or one σ per channel (states, then
     port outputs); for a sensed model a scalar level times each detector's ``noise``
     factor, or one σ per detector (in ``detector_names`` order, factors not applied)."""
-    names = getattr(model, "detector_names", ())
+    names = model.detector_names
     if not names:
         nch = model.n_states + model.n_inputs
         return jnp.broadcast_to(jnp.asarray(noise, float), (nch,))

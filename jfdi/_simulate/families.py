@@ -16,7 +16,7 @@ def family_availability(model) -> dict[str, str | None]:
     if missing:
         states = f"its detectors do not determine the state(s) {', '.join(missing)}"
     out = {"energy": states, "state": states}
-    detectors = tuple(getattr(model, "detector_names", ()))
+    detectors = tuple(model.detector_names)
     graph = getattr(model, "graph", None)
     if not detectors or graph is None:
         out["arr"] = "the model has no detectors (ARRs relate sensor readings)"

@@ -50,12 +50,12 @@ TRAJECTORY = ("t", "x", "x_meas", "u", "y_meas", "R_d", "r", "x_H", "readings", 
 def states_measured(model) -> bool:
     """Whether the measurements determine every state: always for a model without
     detectors; for a sensed model, when each state is rebuilt from a reading."""
-    return not getattr(model, "detector_names", ()) or all(model.reconstructable)
+    return not model.detector_names or all(model.reconstructable)
 
 
 def undetermined_states(model) -> tuple[str, ...]:
     """The states a sensed model's detectors do not determine (``()`` without detectors)."""
-    if not getattr(model, "detector_names", ()):
+    if not model.detector_names:
         return ()
     pairs = zip(model.state_names, model.reconstructable, strict=True)
     return tuple(s for s, ok in pairs if not ok)
@@ -167,7 +167,7 @@ def _pipeline(model, scenario: Scenario, config: SimConfig, detector: Detector):
         (faults.value.astype(dtype), faults.t0.astype(dtype), faults.t1.astype(dtype)),
     )
     n, m = model.n_states, model.n_inputs
-    sensed = bool(getattr(model, "detector_names", ()))
+    sensed = bool(model.detector_names)
     families = states_measured(model)
     dt = jnp.asarray(config.dt, dtype)
     batch = jnp.broadcast_shapes(

@@ -77,7 +77,7 @@ class SingleRun:
     @property
     def sensed(self) -> bool:
         """Whether the model's measured channels are its detectors."""
-        return bool(getattr(self.model, "detector_names", ()))
+        return bool(self.model.detector_names)
 
     @property
     def families(self) -> bool:

@@ -266,7 +266,7 @@ def channel_rms(study: Study, model) -> dict:
             model, (), t_end=study.t_end, dt=study.dt, threshold=np.inf, iso_thresholds=np.inf
         )
         tr = run.trajectory
-        if getattr(model, "detector_names", ()):
+        if model.detector_names:
             sensed = tr["readings"]
         else:
             sensed = np.concatenate([tr["x_meas"], tr["y_meas"]], axis=1)

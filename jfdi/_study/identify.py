@@ -141,7 +141,7 @@ def _truth(model, arrays) -> Truth:
         stacked, arrays["param"], arrays["kind"], arrays["magnitude"], arrays["onset"], arrays["t1"]
     )
     level = arrays["noise"]
-    if getattr(model, "detector_names", ()):
+    if model.detector_names:
         sigma = jnp.asarray(model.detector_noise, float)[:, None] * level[None, :]
     else:
         sigma = jnp.broadcast_to(level, (model.n_states + model.n_inputs, level.shape[0]))
@@ -181,7 +181,7 @@ def _measured(model, config: SimConfig, truth: Truth, buf, starts, length: int):
     dyn = Dynamics(model, truth.faults.profile(truth.plant, model.parameter_names).at, dtype)
     dt = jnp.asarray(config.dt, dtype)
     sigma = list(truth.sigma)
-    if getattr(model, "detector_names", ()):
+    if model.detector_names:
         sensors = Sensors(dyn, [], [], truth.key, dt, config.noise, sigma, nominal)
     else:
         sensors = Sensors(dyn, sigma[:n], sigma[n:], truth.key, dt, config.noise)
@@ -194,7 +194,7 @@ def _measured(model, config: SimConfig, truth: Truth, buf, starts, length: int):
 def _lanes(model, meas, sigma, starts, arrays) -> J.Lane:
     """The fit's lanes of windows ``meas`` (lane, channel, sample)."""
     n = model.n_states
-    if getattr(model, "detector_names", ()):
+    if model.detector_names:
         nominal = {k: jnp.asarray(v, jnp.float64) for k, v in model.params.items()}
         rebuilt = model.reconstruct_lanes(list(jnp.moveaxis(meas, 1, 0)), nominal)
         states = jnp.moveaxis(jnp.stack(rebuilt), 0, 1)  # (lane, state, sample)
@@ -277,7 +277,7 @@ def _lanes_group(model, config: SimConfig, arrays, geo: Geometry, steps: int) ->
         s2 = jnp.floor(onset).astype(jnp.int32) - PAD
         return lanes(jnp.clip(s2, base, base + geo.span))
 
-    sensed = bool(getattr(model, "detector_names", ()))
+    sensed = bool(model.detector_names)
     plan = J.Plan(model, dt, config.substeps, length, sensed)
     schedule = J.Schedule.of(geo.span, model.n_states)
     end = (alarm - s1).astype(plan.dtype)  # the search ends at the alarm
@@ -409,7 +409,7 @@ def _prepared(runner):
 def parameter_flags(model) -> dict[str, np.ndarray]:
     """Per parameter: ``direct`` (the channels read it: :func:`~jfdi._identify.joint.direct`)
     and ``reciprocal`` (a storage element's: fitted as θ_nom/θ)."""
-    sensed = bool(getattr(model, "detector_names", ()))
+    sensed = bool(model.detector_names)
     storage = set(getattr(model, "energy_params", ()))
     return {
         "direct": np.asarray(J.direct(model, sensed)),

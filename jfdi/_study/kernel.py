@@ -129,7 +129,7 @@ def _chunk_kernel(model, arrays, config, detector):
         ]
     )
     level = arrays["noise"].astype(dtype)
-    if getattr(model, "detector_names", ()):  # a sensed model: σ per detector, its factor
+    if model.detector_names:  # a sensed model: σ per detector, its factor
         sigma = jnp.asarray(model.detector_noise, dtype)[:, None] * level[None, :]
     else:
         nch = model.n_states + model.n_inputs
