@@ -21,7 +21,7 @@ from jaxtyping import Array, Float
 
 from .._bondgraph import symbols as S
 from .protocol import AbstractResidual, Sample
-from .quadrature import Quadrature
+from .quadrature import Quadrature, schedule
 
 
 class ArrState(eqx.Module):
@@ -118,13 +118,7 @@ class ArrResidual(AbstractResidual):
             for n, y in state.filtered.items()
         }
         env = self._env(sample, filtered)
-        at1 = (k == 1).astype(dt.dtype)
-        at2 = (k == 2).astype(dt.dtype)
-        if self.window:
-            restart = (k % self.window == 0).astype(dt.dtype)
-            first2 = at2 * (k < self.window).astype(dt.dtype)
-        else:
-            restart, first2 = None, at2
+        at1, at2, first2, restart = schedule(k, self.window, dt.dtype)
         total, field, start, variables, rates, drift, r = [], [], [], [], [], [], []
         for i, a in enumerate(self.arrs):
             # Heun: predict with the last rate, correct with the rate at the prediction.

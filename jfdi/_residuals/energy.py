@@ -12,7 +12,7 @@ from jaxtyping import Array, Float
 
 from .._model.ph import AbstractPortHamiltonian
 from .protocol import AbstractResidual, Sample
-from .quadrature import Quadrature
+from .quadrature import Quadrature, schedule
 
 Lane = Float[Array, " *batch"]
 
@@ -82,8 +82,7 @@ class EnergyResidual(AbstractResidual):
         rd = e - (self.model.hamiltonian_lanes(sample.x_meas, self.nominal) - state.h0)
         if self.bias is not None:
             rd = rd + self.bias * sample.t
-        at1 = (k == 1).astype(dt.dtype)
-        at2 = (k == 2).astype(dt.dtype)
+        at1, at2, _, _ = schedule(k, 0, dt.dtype)  # R_d never restarts
         power, correction = state.power.advance(g, dt, at1, at2)
         if correction is not None:
             rd = rd - correction

@@ -9,6 +9,8 @@ with the horizon (a rectangle rule drifts by O(dt) per unit time); the correctio
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float
@@ -20,6 +22,32 @@ def blend(w, a, b):
     """``w ? a : b`` for a 0/1 weight ``w``, as arithmetic: a select on a scalar predicate
     keeps XLA's CPU loops from vectorising."""
     return w * a + (1 - w) * b
+
+
+class Schedule(NamedTuple):
+    """Sample k's place in the restart schedule, as the 0/1 weights of
+    :meth:`Quadrature.advance`: ``at1`` and ``at2`` (k = 1, k = 2), ``first2`` (two samples
+    after the start at 0, in the first window only) and ``restart`` (k a multiple of the
+    window; ``None``: never restarts)."""
+
+    at1: Lane
+    at2: Lane
+    first2: Lane
+    restart: Lane | None
+
+
+def schedule(k, window: int, dtype) -> Schedule:
+    """The restart schedule at sample ``k`` of residuals that restart every ``window``
+    samples (0: never), the weights in ``dtype``: the one rule of every residual family."""
+    at1 = (k == 1).astype(dtype)
+    at2 = (k == 2).astype(dtype)
+    if not window:
+        return Schedule(at1, at2, at2, None)
+    restart = (k % window == 0).astype(dtype)
+    # The forward start derivative belongs to the first window only; later windows start
+    # from the backward derivative at their restart sample.
+    first2 = at2 * (k < window).astype(dtype)
+    return Schedule(at1, at2, first2, restart)
 
 
 class Quadrature(eqx.Module):

@@ -16,7 +16,7 @@ from jaxtyping import Array, Float
 
 from .._plant.dynamics import Dynamics, rk4_step
 from .protocol import AbstractResidual, Sample
-from .quadrature import Quadrature
+from .quadrature import Quadrature, schedule
 
 
 class MeasuredState(eqx.Module):
@@ -42,15 +42,7 @@ class MeasuredResidual(AbstractResidual):
 
     def step(self, state: MeasuredState, sample: Sample, k) -> MeasuredState:
         dt = self.dt
-        at1 = (k == 1).astype(dt.dtype)
-        at2 = (k == 2).astype(dt.dtype)
-        if self.window:
-            restart = (k % self.window == 0).astype(dt.dtype)
-            # The forward start derivative belongs to the first window only; later windows
-            # start from the backward derivative at their restart sample.
-            first2 = at2 * (k < self.window).astype(dt.dtype)
-        else:
-            restart, first2 = None, at2
+        at1, _, first2, restart = schedule(k, self.window, dt.dtype)
         total, field, r = [], [], []
         xm, f = sample.x_meas, sample.xdot
         for i, q in enumerate(state.field):
