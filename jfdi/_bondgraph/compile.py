@@ -199,16 +199,6 @@ class BondGraphModel(AbstractPortHamiltonian):
             for j, d in enumerate(self.state_detectors or (None,) * self.n_states)
         ]
 
-    def input_rates(self, t) -> list:
-        """The inputs' time derivatives at ``t`` (lanes), by ``jax.jvp`` of the sources."""
-        if not self.n_inputs:
-            return []
-        t = jnp.asarray(t)
-        if not jnp.issubdtype(t.dtype, jnp.floating):
-            t = t.astype(self.x0.dtype)
-        _, du = jax.jvp(lambda s: self.inputs(s), (t,), (jnp.ones_like(t),))
-        return list(du)
-
     # -- the port-Hamiltonian functions ---------------------------------------------------
 
     @property

@@ -70,6 +70,17 @@ class AbstractPortHamiltonian(eqx.Module):
     def inputs(self, t: Float[Array, ""], t_side=None) -> Float[Array, " input"]:
         """The sources' values u(t); jumps switch at ``t_side`` (default ``t``)."""
 
+    def input_rates(self, t) -> list:
+        """The inputs' time derivatives at ``t`` (lanes), by ``jax.jvp`` of :meth:`inputs`
+        (a recorded source played back: the slope of its linear interpolation)."""
+        if not self.n_inputs:
+            return []
+        t = jnp.asarray(t)
+        if not jnp.issubdtype(t.dtype, jnp.floating):
+            t = t.astype(self.x0.dtype)
+        _, du = jax.jvp(lambda s: self.inputs(s), (t,), (jnp.ones_like(t),))
+        return list(du)
+
     def input_jump_times(self) -> list:
         """Instants where u jumps; the plant integration steps onto them."""
         return []

@@ -155,7 +155,7 @@ class RecordedInputs(AbstractPortHamiltonian):
     def state_units(self) -> tuple[str, ...]:
         return self.base.state_units()
 
-    # -- a sensed model's detectors (the base model's; the inputs' rates are this model's) --
+    # -- a sensed model's detectors (the base model's; input_rates, inherited, reads these inputs) -
 
     @property
     def detector_names(self) -> tuple[str, ...]:
@@ -194,14 +194,3 @@ class RecordedInputs(AbstractPortHamiltonian):
 
     def reconstruct_lanes(self, readings, params=None) -> list:
         return self.base.reconstruct_lanes(readings, self._p(params))
-
-    def input_rates(self, t) -> list:
-        """The played inputs' time derivatives at ``t`` (a recorded source: the slope of its
-        linear interpolation), by ``jax.jvp``."""
-        if not self.input_names:
-            return []
-        t = jnp.asarray(t)
-        if not jnp.issubdtype(t.dtype, jnp.floating):
-            t = t.astype(self.x0.dtype)
-        _, du = jax.jvp(lambda s: self.inputs(s), (t,), (jnp.ones_like(t),))
-        return list(du)
