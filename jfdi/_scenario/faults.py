@@ -182,15 +182,7 @@ def check_faults(model, faults, t_end: float, where: str = "fault") -> None:
                 f"{label}: unknown parameter {f.param!r} (model "
                 f"{model.name!r} has {', '.join(model.parameter_names)})"
             )
-        for name, v in (("value", f.value), ("t0", f.t0), ("t1", f.t1)):
-            if v is None:
-                continue
-            if V._is_bool(v) or not isinstance(v, int | float) or not math.isfinite(v):
-                raise JfdiInputError(f"{label}: {name} must be finite (got {v!r})")
-            if abs(v) > V.MAX_ABS:
-                raise JfdiInputError(
-                    f"{label}: {name} must be at most {V.MAX_ABS:g} in magnitude (got {v!r})"
-                )
+        _check_numbers(f, label)
         nominal = float(model.params[f.param])
         if f.value <= 0 and _positive(model, f.param):
             raise JfdiInputError(f"{label}: {f.param} must stay positive (got {f.value})")
@@ -203,10 +195,7 @@ def check_faults(model, faults, t_end: float, where: str = "fault") -> None:
             raise JfdiInputError(
                 f"{label}: {f.param} must be at least {V.MIN_ABS:g} in magnitude (got {f.value})"
             )
-        if not 0 <= f.t0 <= t_end:
-            raise JfdiInputError(f"{label}: onset {f.t0} outside [0, {t_end}]")
-        if f.t1 is not None and not f.t1 > f.t0:
-            raise JfdiInputError(f"{label}: drift end t1 = {f.t1} must be after t0 = {f.t0}")
+        _check_times(f, t_end, label)
 
 
 def _check_channel_fault(model, f: FaultSpec, t_end: float, label: str) -> None:
@@ -229,6 +218,15 @@ def _check_channel_fault(model, f: FaultSpec, t_end: float, label: str) -> None:
         )
     if f.mode == "stuck" and f.t1 is not None:
         raise JfdiInputError(f"{label}: stuck has no drift form")
+    _check_numbers(f, label)
+    if f.mode in ("gain", "noise") and f.value < -1:
+        raise JfdiInputError(f"{label}: a {f.mode} change must be >= -1 (got {f.value})")
+    _check_times(f, t_end, label)
+
+
+def _check_numbers(f: FaultSpec, label: str) -> None:
+    """A fault spec's numbers (value, t0, t1 where given): finite and at most
+    :data:`~jfdi._validate.MAX_ABS` in magnitude."""
     for name, v in (("value", f.value), ("t0", f.t0), ("t1", f.t1)):
         if v is None:
             continue
@@ -238,8 +236,10 @@ def _check_channel_fault(model, f: FaultSpec, t_end: float, label: str) -> None:
             raise JfdiInputError(
                 f"{label}: {name} must be at most {V.MAX_ABS:g} in magnitude (got {v!r})"
             )
-    if f.mode in ("gain", "noise") and f.value < -1:
-        raise JfdiInputError(f"{label}: a {f.mode} change must be >= -1 (got {f.value})")
+
+
+def _check_times(f: FaultSpec, t_end: float, label: str) -> None:
+    """The onset in [0, t_end]; a drift's end after its onset."""
     if not 0 <= f.t0 <= t_end:
         raise JfdiInputError(f"{label}: onset {f.t0} outside [0, {t_end}]")
     if f.t1 is not None and not f.t1 > f.t0:
