@@ -204,6 +204,24 @@ def _family(family: str):
     return run
 
 
+def _family_table(family: str, f: FamilySettings) -> dict:
+    """A family's settings as its ``[detector.FAMILY]`` table: the resolved file writes it and
+    the statistic's checks read it (:func:`jfdi._validate.statistic_settings`). ``window``,
+    ``spread``, ``parameter`` and ``magnitude`` where given (a study that validates gives
+    ``magnitude`` only with ``parameter``); ``threshold`` but for the energy family, whose
+    threshold is ``[detector] threshold``."""
+    t: dict[str, Any] = {"statistic": f.statistic, "drift": f.drift}
+    if f.window is not None:
+        t["window"] = f.window
+    if family != "energy":
+        t["threshold"] = f.threshold
+    if f.spread is not None:
+        t["spread"] = list(f.spread)
+    if f.parameter is not None or f.magnitude is not None:
+        t["parameter"], t["magnitude"] = f.parameter, f.magnitude
+    return t
+
+
 def _detect(v):
     return V.choices(v, FAMILIES)
 
@@ -371,15 +389,7 @@ class Study:
             except V.Invalid as e:
                 raise det.error("window", str(e)) from None
         for fam in FAMILIES:
-            settings = getattr(self, fam)
-            table = {
-                "statistic": settings.statistic,
-                "drift": settings.drift,
-                "parameter": settings.parameter,
-                "magnitude": settings.magnitude,
-            }
-            if settings.window is not None:
-                table["window"] = settings.window
+            table = _family_table(fam, getattr(self, fam))
             V.statistic_settings(
                 V.Where(self.source, f"[detector.{fam}]"), table, self.dt, self.t_end, fam
             )
@@ -577,18 +587,8 @@ class Study:
             out["detect"] = list(self.detect)
         for fam in FAMILIES:
             f = getattr(self, fam)
-            if f == FamilySettings():
-                continue
-            t: dict[str, Any] = {"statistic": f.statistic, "drift": f.drift}
-            if f.window is not None:
-                t["window"] = f.window
-            if fam != "energy":
-                t["threshold"] = f.threshold
-            if f.spread is not None:
-                t["spread"] = list(f.spread)
-            if f.parameter is not None:
-                t["parameter"], t["magnitude"] = f.parameter, f.magnitude
-            out[fam] = t
+            if f != FamilySettings():
+                out[fam] = _family_table(fam, f)
         return out
 
     def _count_value(self):
