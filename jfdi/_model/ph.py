@@ -70,6 +70,17 @@ class AbstractPortHamiltonian(eqx.Module):
     def inputs(self, t: Float[Array, ""], t_side=None) -> Float[Array, " input"]:
         """The sources' values u(t); jumps switch at ``t_side`` (default ``t``)."""
 
+    def input_rates(self, t) -> list:
+        """The inputs' time derivatives at ``t`` (lanes), by ``jax.jvp`` of :meth:`inputs`
+        (a recorded source played back: the slope of its linear interpolation)."""
+        if not self.n_inputs:
+            return []
+        t = jnp.asarray(t)
+        if not jnp.issubdtype(t.dtype, jnp.floating):
+            t = t.astype(self.x0.dtype)
+        _, du = jax.jvp(lambda s: self.inputs(s), (t,), (jnp.ones_like(t),))
+        return list(du)
+
     def input_jump_times(self) -> list:
         """Instants where u jumps; the plant integration steps onto them."""
         return []
@@ -104,6 +115,12 @@ class AbstractPortHamiltonian(eqx.Module):
         """Parameter names in a fixed order (fault ``param`` indices refer to it). JAX
         flattens dicts by sorted key, so the order cannot be the dict's own."""
         return tuple(sorted(self.params))
+
+    @property
+    def detector_names(self) -> tuple[str, ...]:
+        """The model's sensors (De/Df elements), in reading order; ``()``: none (a hand-written
+        model, or a bond graph without detectors: its measured states are the readings)."""
+        return ()
 
     @property
     def n_states(self) -> int:

@@ -21,7 +21,7 @@ from jaxtyping import Array, Float
 
 from .._bondgraph import symbols as S
 from .protocol import AbstractResidual, Sample
-from .quadrature import Quadrature
+from .quadrature import Quadrature, schedule
 
 
 class ArrState(eqx.Module):
@@ -118,13 +118,7 @@ class ArrResidual(AbstractResidual):
             for n, y in state.filtered.items()
         }
         env = self._env(sample, filtered)
-        at1 = (k == 1).astype(dt.dtype)
-        at2 = (k == 2).astype(dt.dtype)
-        if self.window:
-            restart = (k % self.window == 0).astype(dt.dtype)
-            first2 = at2 * (k < self.window).astype(dt.dtype)
-        else:
-            restart, first2 = None, at2
+        at1, at2, first2, restart = schedule(k, self.window, dt.dtype)
         total, field, start, variables, rates, drift, r = [], [], [], [], [], [], []
         for i, a in enumerate(self.arrs):
             # Heun: predict with the last rate, correct with the rate at the prediction.
@@ -187,7 +181,7 @@ def arr_family(model, nominal: dict, dt, batch: tuple, window: int, corrected: b
     from .._bondgraph.arrs import compiled_arrs
 
     graph = getattr(model, "graph", None)
-    if not getattr(model, "detector_names", ()) or graph is None:
+    if not model.detector_names or graph is None:
         return None
     arrs = compiled_arrs(graph)
     if not arrs:

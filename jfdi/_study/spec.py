@@ -13,10 +13,12 @@ from pathlib import Path
 from typing import Any
 
 from .. import _validate as V
-from .._detect.families import DEFAULT_DETECT, FAMILIES, FamilySettings
+from .._detect.families import FamilySettings
 from .._errors import JfdiInputError
 from .._io import to_toml
 from .._resources import builtin_names, looks_like_path, read_builtin
+from .._scenario.faults import ACTUATOR_MODES, SENSOR_MODES
+from .._simulate.config import DTYPES, FORMS
 from .._simulate.defaults import default_max_step
 from .._stats.tail import (
     METHODS as THRESHOLD_METHODS,
@@ -26,6 +28,7 @@ from .._stats.tail import (
     runs_needed,
     tail_runs_needed,
 )
+from .._validate import DEFAULT_DETECT, FAMILIES
 
 __all__ = ["Study", "apply_sources", "builtin_studies", "load_study", "to_toml"]
 
@@ -81,12 +84,8 @@ _PLACE = {
 _SECTIONS = {s: {k for s2, k in _PLACE.values() if s2 == s} for s, _ in _PLACE.values() if s}
 _TOP = {k for s, k in _PLACE.values() if not s} | set(_SECTIONS) | {"sources"}
 _REQUIRED = ("name", "model", "t_end", "dt")
-FORMS = ("measured", "parallel")
 KINDS = ("abrupt", "drift")
 TARGETS = ("parameters", "sensors", "actuators")
-SENSOR_MODES = ("bias", "gain", "stuck", "noise")
-ACTUATOR_MODES = ("gain", "offset", "stuck")
-DTYPES = ("float64", "float32")
 DISTRIBUTIONS = ("uniform", "normal")
 
 
@@ -203,6 +202,24 @@ def _family(family: str):
         return FamilySettings(**out)
 
     return run
+
+
+def _family_table(family: str, f: FamilySettings) -> dict:
+    """A family's settings as its ``[detector.FAMILY]`` table: the resolved file writes it and
+    the statistic's checks read it (:func:`jfdi._validate.statistic_settings`). ``window``,
+    ``spread``, ``parameter`` and ``magnitude`` where given (a study that validates gives
+    ``magnitude`` only with ``parameter``); ``threshold`` but for the energy family, whose
+    threshold is ``[detector] threshold``."""
+    t: dict[str, Any] = {"statistic": f.statistic, "drift": f.drift}
+    if f.window is not None:
+        t["window"] = f.window
+    if family != "energy":
+        t["threshold"] = f.threshold
+    if f.spread is not None:
+        t["spread"] = list(f.spread)
+    if f.parameter is not None or f.magnitude is not None:
+        t["parameter"], t["magnitude"] = f.parameter, f.magnitude
+    return t
 
 
 def _detect(v):
@@ -372,15 +389,7 @@ class Study:
             except V.Invalid as e:
                 raise det.error("window", str(e)) from None
         for fam in FAMILIES:
-            settings = getattr(self, fam)
-            table = {
-                "statistic": settings.statistic,
-                "drift": settings.drift,
-                "parameter": settings.parameter,
-                "magnitude": settings.magnitude,
-            }
-            if settings.window is not None:
-                table["window"] = settings.window
+            table = _family_table(fam, getattr(self, fam))
             V.statistic_settings(
                 V.Where(self.source, f"[detector.{fam}]"), table, self.dt, self.t_end, fam
             )
@@ -578,18 +587,8 @@ class Study:
             out["detect"] = list(self.detect)
         for fam in FAMILIES:
             f = getattr(self, fam)
-            if f == FamilySettings():
-                continue
-            t: dict[str, Any] = {"statistic": f.statistic, "drift": f.drift}
-            if f.window is not None:
-                t["window"] = f.window
-            if fam != "energy":
-                t["threshold"] = f.threshold
-            if f.spread is not None:
-                t["spread"] = list(f.spread)
-            if f.parameter is not None:
-                t["parameter"], t["magnitude"] = f.parameter, f.magnitude
-            out[fam] = t
+            if f != FamilySettings():
+                out[fam] = _family_table(fam, f)
         return out
 
     def _count_value(self):
