@@ -12,13 +12,33 @@ from .style import FEW_LABEL, few, log_delay_axis
 
 
 def _spread(costs) -> np.ndarray:
-    """x positions: sets of equal cost side by side around their cost."""
+    """x positions: sets of equal cost side by side around their cost, within ±0.3 of the
+    smallest gap between costs (1 where all are equal)."""
     x = np.asarray(costs, float)
+    levels = np.unique(x)
+    gap = float(np.min(np.diff(levels))) if levels.size > 1 else 1.0
     out = x.copy()
-    for c in np.unique(x):
+    for c in levels:
         idx = np.flatnonzero(x == c)
-        out[idx] = c + 0.12 * (np.arange(idx.size) - (idx.size - 1) / 2)
+        step = 0.6 * gap / max(idx.size, 2)
+        out[idx] = c + step * (np.arange(idx.size) - (idx.size - 1) / 2)
     return out
+
+
+def _key_text(ranking) -> str:
+    """The legend of the set numbers: each ranked set, its cost, rate and delay."""
+    lines = ["#rank sensors (cost): detection rate (n), median delay (n)"]
+    for e in sorted(ranking, key=lambda e: e["rank"]):
+        names = "+".join(e["sensors"]) or "(installed only)"
+        d, n = e["delay"]["median"], e["delay"]["n"]
+        delay = "none" if d is None else f"{d:.3g} s (n={n}{', ' + FEW_LABEL if few(n) else ''})"
+        mark = "*" if e["pareto"] else " "
+        lines.append(
+            f"#{e['rank']}{mark} {names} ({e['cost']:g}): {e['detection_rate']:.3f} "
+            f"(n={e.get('faulty')}), {delay}"
+        )
+    lines.append("* on the Pareto front")
+    return "\n".join(lines)
 
 
 def placement_figure(path, placement: dict) -> Path:
@@ -26,7 +46,7 @@ def placement_figure(path, placement: dict) -> Path:
     plt = _plt()
     ranking = placement["ranking"]
     x = _spread([e["cost"] for e in ranking])
-    fig, (ax_d, ax_t) = plt.subplots(1, 2, figsize=(11.5, 4.4))
+    fig, (ax_d, ax_t) = plt.subplots(1, 2, figsize=(15.0, 4.4))
     delays = [e["delay"]["median"] for e in ranking]
     log_delay_axis(ax_t, delays, label="median detection delay (s)")
     for xi, e in zip(x, ranking, strict=True):
@@ -38,17 +58,16 @@ def placement_figure(path, placement: dict) -> Path:
             mfc="C3" if front else "white",
             zorder=3,
         )
-        label = f"#{e['rank']} " + ("+".join(e["sensors"]) or "(installed only)")
+        label = f"#{e['rank']}"
         lo, hi = e["detection_ci95"] or (e["detection_rate"], e["detection_rate"])
         rate = e["detection_rate"] or 0.0
         ax_d.errorbar([xi], [rate], yerr=[[rate - lo], [hi - rate]], capsize=3, **style)
-        ax_d.annotate(label, (xi, rate), xytext=(6, 4), textcoords="offset points", fontsize=7)
+        up = 6 if e["rank"] % 2 else -11  # neighbours' numbers alternate above and below
+        ax_d.annotate(label, (xi, rate), xytext=(-4, up), textcoords="offset points", fontsize=7)
         d = e["delay"]["median"]
         if d is not None and d > 0:
             ax_t.plot([xi], [d], **style)
-            n = e["delay"]["n"]
-            text = label + (f" (n={n}, {FEW_LABEL})" if few(n) else f" (n={n})")
-            ax_t.annotate(text, (xi, d), xytext=(6, 4), textcoords="offset points", fontsize=7)
+            ax_t.annotate(label, (xi, d), xytext=(5, 3), textcoords="offset points", fontsize=7)
     order = np.argsort(x)
     front = [i for i in order if ranking[i]["pareto"]]
     ax_d.plot(x[front], [ranking[i]["detection_rate"] or 0 for i in front], "--", color="C3")
@@ -69,6 +88,8 @@ def placement_figure(path, placement: dict) -> Path:
         fontsize=10,
     )
     ax_d.set_title("a) detection rate (95 % interval)", fontsize=9, loc="left")
+    fig.subplots_adjust(right=0.74, wspace=0.25)
+    fig.text(0.755, 0.5, _key_text(ranking), fontsize=7, va="center", family="monospace")
     ax_t.set_title("b) median delay of the detected faults", fontsize=9, loc="left")
     path = Path(path)
     _save(fig, path)
