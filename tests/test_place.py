@@ -21,7 +21,6 @@ import jfdi
 from jfdi._bondgraph.library import load_bond_graph
 from jfdi._errors import JfdiInputError
 from jfdi._place.candidates import parse_candidates, with_sensors
-from jfdi._place.search import MAX_SETS
 
 MODELS = Path(jfdi.__file__).parent / "models"
 DC = "ia=Df@1a,w=Df@1m,ie=Df@1e"
@@ -163,22 +162,22 @@ def test_refusals_are_one_line_exit_2(tmp_path):
         assert not out.exists(), args
 
 
-def test_budget_is_refused_up_front():
-    """Too many sets is refused with the count, before anything is derived."""
-    graph = jfdi.BondGraph("chain")
-    graph.add("S", "Sf", value=1.0)
-    prev = "S"
-    for i in range(5):  # a ladder of 5 tanks: 9 junctions, 2^9 sets
-        graph.add(f"t{i}", "0").add(f"C{i}", "C", value=1.0 + i, state=f"q{i}")
-        graph.bond(prev, f"t{i}").bond(f"t{i}", f"C{i}")
-        if i < 4:
-            graph.add(f"p{i}", "1").add(f"R{i}", "R", value=1.0)
-            graph.bond(f"t{i}", f"p{i}").bond(f"p{i}", f"R{i}")
-            prev = f"p{i}"
-    with pytest.raises(
-        JfdiInputError, match=f"are 512 sets to derive, over the placement budget of {MAX_SETS}"
-    ):
-        jfdi.place(graph)  # refused before any derivation
+def test_beyond_the_budget_a_descent(monkeypatch, tanks):
+    """Over the budget, every size that fits is searched, then a descent finds a set from
+    which no sensor can be dropped: here the exhaustive search's one minimal set."""
+    import jfdi._place.search as S
+
+    monkeypatch.setattr(S, "MAX_SETS", 18)  # 32 sets: sizes 0 and 1 fit, then the descents
+    p = jfdi.place("three_tank", TANKS)
+    d, full = p.to_json(), tanks.to_json()
+    assert d["search"]["method"] == "descent" and d["search"]["complete_to"] == 1
+    assert d["search"]["examined"] <= 18
+    assert full["search"]["method"] == "exhaustive"
+    assert d["minimal_sets"] == full["minimal_sets"]
+    assert d["minimal_detection_sets"] == full["minimal_detection_sets"]  # size 1: complete
+    monkeypatch.setattr(S, "MAX_SETS", 10)
+    with pytest.raises(JfdiInputError, match="even a descent needs 11 derivations"):
+        jfdi.place("three_tank", TANKS)
 
 
 def _hand_written(tmp_path, sensors: list[str]) -> Path:

@@ -51,7 +51,8 @@ class Placement:
             "minimal_sets": [m.to_json() for m in s.isolation],
             "minimal_detection_sets": [m.to_json() for m in s.detection],
             "search": {
-                "method": "exhaustive",
+                "method": s.method,
+                "complete_to": s.complete_to,
                 "examined": s.examined,
                 "sets": count_sets(len(self.candidates), s.max_sensors),
                 "budget": MAX_SETS,

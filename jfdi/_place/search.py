@@ -1,11 +1,10 @@
 """The analytic answer: for candidate sets, the ARR classes ``jfdi table`` reports with those
 sensors installed, and the minimal sets that reach what every candidate together reaches.
 
-The search is exhaustive: every set of at most ``max_sensors`` candidates, by size, then cost,
-is derived (:func:`jfdi.derive_arrs`, the relations realised and their cancellations by the
-derivation), except supersets of a set already found to reach the best isolation (they cannot
-be minimal). The derivations are bounded by :data:`MAX_SETS`; a search that would need more is
-refused up front with the count, before anything is derived.
+Each set examined is derived (:func:`jfdi.derive_arrs`, the relations realised and their
+cancellations by the derivation). The derivations are bounded by :data:`MAX_SETS`: within it
+the search is exhaustive, beyond it complete up to a size and then a descent
+(:func:`search`).
 """
 
 from __future__ import annotations
@@ -76,13 +75,16 @@ def _refines(fine, coarse) -> bool:
 class Search:
     """``best``: every candidate installed; ``isolation``/``detection``: the minimal sets
     reaching its classes/its detectable parameters (by size, then cost); ``examined``: the
-    sets derived."""
+    sets derived; ``complete_to``: the largest size searched completely; ``method``:
+    ``"exhaustive"`` or ``"descent"`` (see :func:`search`)."""
 
     best: SetResult
     isolation: tuple[SetResult, ...]
     detection: tuple[SetResult, ...]
     examined: int
     max_sensors: int
+    complete_to: int = 0
+    method: str = "exhaustive"
 
 
 def count_sets(n: int, k: int) -> int:
@@ -90,39 +92,100 @@ def count_sets(n: int, k: int) -> int:
     return sum(math.comb(n, i) for i in range(min(n, k) + 1)) + (1 if k < n else 0)
 
 
+class _Sets:
+    """The search's state: what is derived (each set once), what was found."""
+
+    def __init__(self, graph: BondGraph, candidates: list[Candidate]):
+        self.graph, self.candidates = graph, candidates
+        self.best = evaluate(graph, candidates)
+        self.examined = 1
+        self.isolation: list[SetResult] = []
+        self.detection: list[SetResult] = []
+
+    def get(self, chosen) -> SetResult:
+        if len(chosen) == len(self.candidates):
+            return self.best
+        self.examined += 1
+        return evaluate(self.graph, list(chosen))
+
+    def reaches(self, got: SetResult) -> tuple[bool, bool]:
+        """(detection, isolation): whether ``got`` reaches the best of each."""
+        det = got.problem is None and got.detectable >= self.best.detectable
+        return det, det and _refines(got.classes, self.best.classes)
+
+    def consider(self, chosen) -> None:
+        names = {c.name for c in chosen}
+        if any(set(m.sensors) <= names for m in self.isolation):
+            return  # a superset of a sufficient set is not minimal
+        got = self.get(chosen)
+        det, iso = self.reaches(got)
+        if det and not any(set(m.sensors) <= names for m in self.detection):
+            self.detection.append(got)
+        if iso:
+            self.isolation.append(got)
+
+    def descend(self, which: int, k: int) -> None:
+        """From every candidate installed, drop one sensor at a time (the dearest first)
+        while the rest still reaches the best answer (``which``: 0 detection, 1 isolation):
+        a set none of whose sensors can be dropped, at most ``n`` derivations."""
+        found = (self.detection, self.isolation)[which]
+        if found:
+            return
+        current, kept = list(self.candidates), self.best
+        for c in sorted(self.candidates, key=lambda c: (-c.cost, c.name)):
+            trial = [x for x in current if x is not c]
+            got = self.get(trial)
+            if self.reaches(got)[which]:
+                current, kept = trial, got
+        if len(current) <= k:
+            found.append(kept)
+
+
 def search(
     graph: BondGraph, candidates: list[Candidate], max_sensors: int | None, source: str
 ) -> Search:
-    """Every minimal candidate set (see the module docstring)."""
+    """The minimal candidate sets.
+
+    Where every set of at most ``max_sensors`` fits the budget :data:`MAX_SETS`, the search
+    is exhaustive: all of them, by size, then cost, supersets of a set already reaching the
+    best isolation skipped. Otherwise every size that fits the budget is searched completely
+    (``complete_to``); where that finds no set reaching the best answer, a descent from every
+    candidate installed (dropping one sensor at a time, the dearest first, while the rest
+    still reaches it) gives one set from which no sensor can be dropped (``method``
+    "descent"): minimal, but not necessarily the cheapest, nor the only one.
+    """
     n = len(candidates)
     k = n if max_sensors is None else min(max_sensors, n)
-    need = count_sets(n, k)
-    if need > MAX_SETS:
+    exhaustive = count_sets(n, k) <= MAX_SETS
+    if not exhaustive and 2 * n + 1 > MAX_SETS:
         raise JfdiInputError(
-            f"{source}: {n} candidates up to {k} sensors are {need} sets to derive, over "
-            f"the placement budget of {MAX_SETS}; give --max-sensors or fewer candidates"
+            f"{source}: {n} candidates: even a descent needs {2 * n + 1} derivations, over the "
+            f"placement budget of {MAX_SETS}; give fewer candidates"
         )
-    best = evaluate(graph, candidates)
-    if best.problem is not None:
-        raise JfdiInputError(f"{source}: with every candidate installed: {best.problem}")
-    examined = 1
-    isolation: list[SetResult] = []
-    detection: list[SetResult] = []
+    work = _Sets(graph, candidates)
+    if work.best.problem is not None:
+        raise JfdiInputError(f"{source}: with every candidate installed: {work.best.problem}")
+    complete = -1
     for size in range(k + 1):
         sets = sorted(
             itertools.combinations(candidates, size),
             key=lambda s: (math.fsum(c.cost for c in s), [c.name for c in s]),
         )
+        if not exhaustive and work.examined + len(sets) > MAX_SETS - 2 * n:
+            break  # keep 2n derivations for the descents
         for chosen in sets:
-            names = {c.name for c in chosen}
-            if any(set(m.sensors) <= names for m in isolation):
-                continue  # a superset of a sufficient set is not minimal
-            got = best if size == n else evaluate(graph, list(chosen))
-            examined += size != n
-            if got.problem is not None or not got.detectable >= best.detectable:
-                continue
-            if not any(set(m.sensors) <= names for m in detection):
-                detection.append(got)
-            if _refines(got.classes, best.classes):
-                isolation.append(got)
-    return Search(best, tuple(isolation), tuple(detection), examined, k)
+            work.consider(chosen)
+        complete = size
+    if not exhaustive:
+        work.descend(1, k)
+        work.descend(0, k)
+    method = "exhaustive" if exhaustive else "descent"
+    return Search(
+        work.best,
+        tuple(work.isolation),
+        tuple(work.detection),
+        work.examined,
+        k,
+        complete,
+        method,
+    )
