@@ -230,6 +230,14 @@ def test_ranking_equals_jfdi_run(tmp_path):
         ["ia", "w", "ie"],
     ]
     assert sorted(e["rank"] for e in d["ranking"]) == [1, 2]
+    # The pinned keys (issue 24), as the contract check holds them.
+    assert {"candidates", "max_isolation", "minimal_sets", "ranking"} <= set(d)
+    for m in d["minimal_sets"]:
+        assert {"sensors", "cost", "classes", "detectable", "cancellations"} <= set(m)
+    pinned = {"sensors", "cost", "detection_rate", "false_alarm_rate", "delay"}
+    pinned |= {"isolation_accuracy", "exact_class_rate", "by_fault"}
+    for e in d["ranking"]:
+        assert pinned <= set(e) and {"median", "p90"} <= set(e["delay"])
     assert (out / "figures" / "placement.png").stat().st_size > 10_000
     for e in d["ranking"]:
         # An ordinary study folder: jfdi report works on it.
