@@ -191,15 +191,13 @@ def _calibrated(model, rec, sigma, window, form, bias):
     import jax.numpy as jnp
 
     from ._detect.calibration import calibrate_thresholds
-    from ._scenario.scenario import stack_scenarios
     from ._simulate.config import Detector, SimConfig
     from ._simulate.defaults import default_max_step
-    from ._simulate.single import _healthy_replicates, _simulate_jit
+    from ._simulate.single import healthy_summary
 
     noisy = bool(np.any(sigma > 0))
     n = REPLICATES if noisy else 1
     config = SimConfig.make(rec.horizon, rec.dt, max_step=default_max_step(rec.dt), noise=noisy)
-    batch = stack_scenarios(_healthy_replicates(model, sigma, 0, n, 1))
     detector = Detector(
         jnp.asarray(np.inf),
         jnp.zeros((0,)),
@@ -207,7 +205,7 @@ def _calibrated(model, rec, sigma, window, form, bias):
         form=form,
         bias_correction=bias,
     )
-    healthy, _ = _simulate_jit(model, batch, config, detector)
+    healthy = healthy_summary(model, sigma, n, config, detector)
     ok = np.asarray(healthy.status) == 0
     if not ok.any():
         raise JfdiInputError(f"{rec.source}: every healthy calibration run failed; check dt")

@@ -172,6 +172,14 @@ def _healthy_replicates(model, noise, seed: int, n: int, like) -> list:
     return out
 
 
+def healthy_summary(model, noise, n: int, config: SimConfig, detector: Detector, seed: int = 0):
+    """The summary of ``n`` healthy scenarios with noise σ ``noise`` (seeds seed + 1, index i;
+    one parametric fault slot), one batch without trajectories: what a calibration reads."""
+    batch = stack_scenarios(_healthy_replicates(model, noise, seed, n, 1))
+    summary, _ = _simulate_jit(model, batch, config, detector)
+    return summary
+
+
 def _run_batch(model, batch, config: SimConfig, detector: Detector):
     """Summary and trajectories of a batch of scenarios (lanes last)."""
     if config.plant == "diffrax":  # an adaptive solve per lane: vmap over the lanes
