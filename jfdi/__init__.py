@@ -78,9 +78,9 @@ _EXPORTS = {
     "cpu_flags": "._xla",
     "use_cpu_flags": "._xla",
     # Recorded data (jfdi detect): detection, isolation, identification.
-    "Detection": "._detection",
-    "detect": "._detection",
-    "identify": "._detection",
+    "Detection": "._recorded.result",
+    "detect": "._recorded.pipeline",
+    "identify": "._recorded.pipeline",
     "Estimate": "._identify.recorded",
     "plot_detection": "._report.detection",
     # Sensor placement (jfdi place).
@@ -112,7 +112,6 @@ if TYPE_CHECKING:
         numeric_signatures as numeric_signatures,
     )
     from ._detect.families import FamilySettings as FamilySettings
-    from ._detection import Detection as Detection, detect as detect, identify as identify
     from ._errors import (
         CausalityError as CausalityError,
         JfdiInputError as JfdiInputError,
@@ -123,6 +122,8 @@ if TYPE_CHECKING:
     from ._model.sources import Sources as Sources
     from ._place.candidates import Candidate as Candidate
     from ._place.place import Placement as Placement, place as place
+    from ._recorded.pipeline import detect as detect, identify as identify
+    from ._recorded.result import Detection as Detection
     from ._report.detection import plot_detection as plot_detection
     from ._report.figures import (
         plot_scenario as plot_scenario,

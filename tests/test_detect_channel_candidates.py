@@ -1,7 +1,7 @@
 """Sensor and actuator faults as identification candidates (jfdi._identify.recorded,
-jfdi._detection.channel_candidates): a sensor's bias or gain and a source's gain or offset
-fitted like a parameter's value, and chosen by cost against the parameters of the same
-residual pattern.
+jfdi._recorded.identification.channel_candidates): a sensor's bias or gain and a source's
+gain or offset fitted like a parameter's value, and chosen by cost against the parameters of
+the same residual pattern.
 
 References: the faults' true sizes and onsets (exact to the fit's tolerance noise-free,
 within a few sd at σ = 10⁻³); the candidates' residual signatures, derived by hand from the
@@ -15,8 +15,8 @@ import pandas as pd
 import pytest
 
 import jfdi
-from jfdi._detection import channel_candidates
 from jfdi._errors import JfdiInputError
+from jfdi._recorded.identification import channel_candidates
 
 DT = 1e-3
 

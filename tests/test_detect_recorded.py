@@ -1,5 +1,5 @@
 """``jfdi detect`` and ``jfdi.detect`` / ``jfdi.identify`` on recorded data (jfdi._replay,
-jfdi._identify, jfdi._detection): the round trip from ``jfdi simulate``'s CSV, the
+jfdi._identify, jfdi._recorded): the round trip from ``jfdi simulate``'s CSV, the
 identification of the paper's damper fault, the fit's gradient, the noise estimator, recorded
 inputs, and every bad-data case refused with one line and nothing written.
 
@@ -21,9 +21,9 @@ import pytest
 from helpers import run_cli
 
 import jfdi
-from jfdi._detection import channel_candidates
 from jfdi._identify import fit as F
 from jfdi._identify.recorded import window_of
+from jfdi._recorded.identification import channel_candidates
 from jfdi._replay.noise import difference_sigma, lead_sigma
 from jfdi._replay.recording import read_recording
 

@@ -1,6 +1,6 @@
 """``jfdi detect --study``: the study's detection rule on recorded data — its ``detect``
 families, each with its statistic, threshold and healthy spreads as ``jfdi run`` resolves them
-(jfdi._detection.StudyRule, jfdi._detect.families.run_family).
+(jfdi._recorded.study_rule.StudyRule, jfdi._detect.families.run_family).
 
 References: a numpy two-sided CUSUM of the ARR increments (restarted with the residuals)
 over their spreads, written independently of the loop's statistics; the paper rule's
@@ -107,10 +107,10 @@ def test_paper_rule_is_max_rd(tmp_path):
 def test_cli_prints_the_rule(tmp_path, capsys, monkeypatch):
     """``jfdi detect --study`` names the rule's family, statistic and alarm (identification,
     tested elsewhere, skipped)."""
-    from jfdi import _detection
     from jfdi._cli import main
+    from jfdi._recorded import pipeline
 
-    monkeypatch.setattr(_detection, "_identification", lambda *a: ({}, {"skipped": "test"}, None))
+    monkeypatch.setattr(pipeline, "identify_isolated", lambda *a: ({}, {"skipped": "test"}, None))
 
     run = jfdi.run_single(
         jfdi.load_model("dc_motor"), [jfdi.FaultSpec("b", 1.0, 3.5)], t_end=6.0, dt=1e-3, seed=2

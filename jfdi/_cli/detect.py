@@ -23,7 +23,8 @@ def threshold_arg(s: str) -> tuple[str, tuple[float, ...]]:
 
 
 def detect_command(args) -> int:
-    from .._detection import check_out, detect
+    from .._recorded.pipeline import detect
+    from .._recorded.result import check_out
     from .._validate import FAMILIES
 
     given = {}

@@ -14,7 +14,7 @@ from .style import greek, interval_text, legend_outside, state_label, symlog_axi
 
 
 def plot_detection(det, path=None):
-    """The figure of a :class:`~jfdi._detection.Detection`; a PNG at ``path`` if given, else
+    """The figure of a :class:`~jfdi._recorded.result.Detection`; a PNG at ``path`` if given, else
     the figure is returned."""
     plt = _plt()
     res = det.residuals

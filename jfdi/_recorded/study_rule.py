@@ -3,8 +3,6 @@ families, each with its statistic, threshold and healthy spreads as ``jfdi run``
 run over the replayed residuals by the study kernel's own loop part
 (:func:`jfdi._detect.families.run_family`), and its isolation decision (the joint patterns of
 a rule other than the paper's: :class:`jfdi._study.store.DetectRule`).
-
-It sits with :mod:`jfdi._detection` above the study stage, whose calibration it uses.
 """
 
 from __future__ import annotations
@@ -12,6 +10,8 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+
+from .replay import model_arrs
 
 
 @dataclasses.dataclass(frozen=True)
@@ -38,8 +38,8 @@ class StudyRule:
     def of(cls, study, model) -> StudyRule:
         """The rule of a resolved ``study`` (thresholds and the spreads of its ``detect``
         families given) on its ``model``."""
-        from ._study.executors import study_isolator
-        from ._study.store import DetectRule
+        from .._study.executors import study_isolator
+        from .._study.store import DetectRule
 
         names = tuple(study.detect)  # each runs on the model (the study's validation)
         joint = DetectRule.of(study, model).joint
@@ -77,7 +77,7 @@ class StudyRule:
     def loop_families(self, model, dt: float) -> tuple:
         """The rule's directed family as a loop part for the replay, which then records
         the ARRs' sensitivities (``()`` without one)."""
-        from ._detect.families import family_detector
+        from .._detect.families import family_detector
 
         f = self.settings.get("arr")
         if f is None or f.statistic != "directed":
@@ -96,7 +96,7 @@ class StudyRule:
 
         **Returns:** each family's running score (sample,) and its residuals' statistics
         (component,)."""
-        from ._detect.families import family_detector, run_family
+        from .._detect.families import family_detector, run_family
 
         residuals = {"energy": traj.get("R_d"), "state": traj.get("r"), "arr": traj.get("arr")}
         running, peaks = {}, {}
@@ -163,12 +163,3 @@ class StudyRule:
 
 def _nominal(model) -> dict:
     return {k: float(v) for k, v in model.params.items()}
-
-
-def model_arrs(model) -> tuple[str, ...]:
-    """A sensed model's ARR names (``()`` without detectors)."""
-    if not model.detector_names:
-        return ()
-    from ._bondgraph.arrs import derive_arrs
-
-    return derive_arrs(model).names
