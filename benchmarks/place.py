@@ -14,10 +14,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import statistics
 import tempfile
 import time
 from pathlib import Path
+
+import numpy as np
 
 import jfdi
 
@@ -59,7 +60,7 @@ def search_times(model: str, spec: str) -> dict:
         "examined": p.search.examined,
         "wall_s": round(wall, 2),
         "derivation_s_by_sensors": {
-            k: {"n": len(v), "median": round(statistics.median(v), 3), "max": round(max(v), 3)}
+            k: {"n": len(v), "median": round(float(np.median(v)), 3), "max": round(max(v), 3)}
             for k, v in sorted(by_size.items())
         },
     }
