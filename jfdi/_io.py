@@ -9,11 +9,28 @@ import json
 import math
 import os
 import tempfile
+import tomllib
 from pathlib import Path
 
 from ._errors import JfdiInputError
 
 TMP_SUFFIX = ".tmp"
+
+
+def read_toml(path, what: str, error=JfdiInputError) -> dict:
+    """A TOML file's contents; a missing, unreadable or malformed file is a one-line
+    ``error`` naming it (``what``: "model", "study", "candidates")."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise error(f"{path}: no such {what} file") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise error(f"{path}: cannot read {what} file ({e})") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise error(f"{path}: malformed TOML: {e}") from None
 
 
 def to_toml(d: dict) -> str:

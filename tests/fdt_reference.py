@@ -307,6 +307,28 @@ def load(path) -> dict:
 # -- sensor placement -----------------------------------------------------------------------------
 
 
+def without_detectors(data: dict) -> dict:
+    """The model file with its detectors and their bonds taken away."""
+    kind = {n: s["type"] for n, s in data["elements"].items()}
+    return {
+        **data,
+        "elements": {n: s for n, s in data["elements"].items() if s["type"] not in DETECTORS},
+        "bonds": [b for b in data["bonds"] if not {kind[b[0]], kind[b[1]]} & set(DETECTORS)],
+    }
+
+
+def junction_candidates(data: dict) -> dict[str, tuple[str, str]]:
+    """One candidate ``c_J`` on each junction J no detector reads (a De on a 0-junction, a
+    Df on a 1-junction)."""
+    kind = {n: s["type"] for n, s in data["elements"].items()}
+    read = {j for b in data["bonds"] for j in b if {kind[b[0]], kind[b[1]]} & set(DETECTORS)}
+    return {
+        f"c_{j}": ("De" if k == "0" else "Df", j)
+        for j, k in kind.items()
+        if k in ("0", "1") and j not in read
+    }
+
+
 def with_detectors(data: dict, chosen: dict[str, tuple[str, str]]) -> dict:
     """A copy of the model dict with the detectors ``chosen`` ({name: (type, junction)}) added:
     an element ``{"type": type}`` and a bond ``[junction, name]`` each."""

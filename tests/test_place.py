@@ -382,23 +382,17 @@ def test_random_models_equal_the_structural_reference(data, strip):
     other junction: jfdi's minimal sets are the structural reference's where nothing
     cancels."""
     pytest.importorskip("faultdiagnosistoolbox")
-    from fdt_reference import DETECTORS, fdt_model, fdt_sensor_placement
+    from fdt_reference import (
+        fdt_model,
+        fdt_sensor_placement,
+        junction_candidates,
+        without_detectors,
+    )
 
     if strip:
-        kind = {n: s["type"] for n, s in data["elements"].items()}
-        data = {
-            **data,
-            "elements": {n: s for n, s in data["elements"].items() if s["type"] not in DETECTORS},
-            "bonds": [b for b in data["bonds"] if not {kind[b[0]], kind[b[1]]} & set(DETECTORS)],
-        }
+        data = without_detectors(data)
     assume(not fdt_model(data).IsUnderdetermined())
-    kind = {n: s["type"] for n, s in data["elements"].items()}
-    read = {j for b in data["bonds"] for j in b if {kind[b[0]], kind[b[1]]} & set(DETECTORS)}
-    candidates = {
-        f"c_{j}": ("De" if k == "0" else "Df", j)
-        for j, k in kind.items()
-        if k in ("0", "1") and j not in read
-    }
+    candidates = junction_candidates(data)
     assume(candidates)
     products = any("modulated_by" in e for e in data["elements"].values())
     _agrees(_ours(data, candidates), fdt_sensor_placement(data, candidates), products)

@@ -30,7 +30,6 @@ import pytest
 pytest.importorskip("faultdiagnosistoolbox")
 
 from fdt_reference import (  # noqa: E402
-    DETECTORS,
     candidate_variables,
     fdt_detectable,
     fdt_isolability,
@@ -38,8 +37,10 @@ from fdt_reference import (  # noqa: E402
     fdt_mso_classes,
     fdt_sensor_placement,
     fdt_sensor_placement_toolbox,
+    junction_candidates,
     load,
     with_detectors,
+    without_detectors,
 )
 from hypothesis import HealthCheck, assume, given, settings, strategies as st  # noqa: E402
 from strategies import sensed_models  # noqa: E402
@@ -347,18 +348,6 @@ def test_underdetermined_model_is_refused_by_the_toolbox_way():
     assert fdt_detectable(with_detectors(data, {"h": ("De", "t")})) == []
 
 
-def _candidates(data: dict) -> dict[str, tuple[str, str]]:
-    """One candidate on each junction without a detector."""
-    kind = {n: s["type"] for n, s in data["elements"].items()}
-    measured = {b for a, b in data["bonds"] if kind[a] in DETECTORS}
-    measured |= {a for a, b in data["bonds"] if kind[b] in DETECTORS}
-    return {
-        f"c_{j}": ("De" if k == "0" else "Df", j)
-        for j, k in kind.items()
-        if k in ("0", "1") and j not in measured
-    }
-
-
 @settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(data=sensed_models(max_junctions=3, max_detectors=1), strip=st.booleans())
 def test_random_models(data, strip):
@@ -366,14 +355,9 @@ def test_random_models(data, strip):
     other junction): the fixed toolbox is the brute force in its reading, detection always
     agrees, and isolation too without a TF or GY."""
     if strip:
-        kind = {n: s["type"] for n, s in data["elements"].items()}
-        data = {
-            **data,
-            "elements": {n: s for n, s in data["elements"].items() if s["type"] not in DETECTORS},
-            "bonds": [b for b in data["bonds"] if not {kind[b[0]], kind[b[1]]} & set(DETECTORS)],
-        }
+        data = without_detectors(data)
     assume(not fdt_model(data).IsUnderdetermined())
-    candidates = _candidates(data)
+    candidates = junction_candidates(data)
     toolbox = fdt_sensor_placement_toolbox(data, candidates)
     assert fdt_sensor_placement(data, candidates, toolbox_reading=True) == toolbox
     ours = fdt_sensor_placement(data, candidates)

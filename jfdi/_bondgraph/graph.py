@@ -7,12 +7,12 @@ compiled model in ``compile.py``).
 
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
 from typing import Any
 
 from .. import _validate as V
 from .._errors import ModelError
+from .._io import read_toml
 from .elements import (
     DETECTORS,
     ELEMENT_TYPES,
@@ -273,18 +273,7 @@ class BondGraph:
     @classmethod
     def from_file(cls, path: str | Path) -> BondGraph:
         """Read a TOML model file."""
-        path = Path(path)
-        try:
-            text = path.read_text(encoding="utf-8")
-        except FileNotFoundError:
-            raise ModelError(f"{path}: no such model file") from None
-        except (OSError, UnicodeDecodeError) as e:
-            raise ModelError(f"{path}: cannot read model file ({e})") from None
-        try:
-            data = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as e:
-            raise ModelError(f"{path}: malformed TOML: {e}") from None
-        return cls.from_dict(data, source=str(path))
+        return cls.from_dict(read_toml(path, "model", ModelError), source=str(path))
 
     # -- validation ------------------------------------------------------------------------
 

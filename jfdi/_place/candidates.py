@@ -5,12 +5,11 @@ by default one per junction. A model's own detectors stay installed (cost 0)."""
 from __future__ import annotations
 
 import dataclasses
-import tomllib
-from pathlib import Path
 
 from .. import _validate as V
 from .._bondgraph.graph import BondGraph
 from .._errors import JfdiInputError
+from .._io import read_toml
 
 KINDS = {"De": "0", "Df": "1"}  # sensor type -> the junction type it reads
 KEYS = ("type", "junction", "cost", "noise", "derivative")  # a candidate's table
@@ -82,15 +81,7 @@ def parse_candidates(text: str) -> list[Candidate]:
 def read_candidates(path) -> list[Candidate]:
     """A TOML file with one ``[candidates.NAME]`` table per candidate (keys ``type``,
     ``junction``, ``cost``, ``noise``, ``derivative``)."""
-    path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise JfdiInputError(f"{path}: no such candidates file") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise JfdiInputError(f"{path}: cannot read the candidates file ({e})") from None
-    except tomllib.TOMLDecodeError as e:
-        raise JfdiInputError(f"{path}: malformed TOML: {e}") from None
+    data = read_toml(path, "candidates")
     V.Where(str(path)).table(data, ("candidates",))
     table = data.get("candidates")
     if not isinstance(table, dict) or not table:

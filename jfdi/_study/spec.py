@@ -15,7 +15,7 @@ from typing import Any
 from .. import _validate as V
 from .._detect.families import FamilySettings
 from .._errors import JfdiInputError
-from .._io import to_toml
+from .._io import read_toml, to_toml
 from .._resources import builtin_names, looks_like_path, read_builtin
 from .._scenario.faults import ACTUATOR_MODES, SENSOR_MODES
 from .._simulate.config import DTYPES, FORMS
@@ -496,15 +496,7 @@ class Study:
     @classmethod
     def from_file(cls, path) -> Study:
         path = Path(path)
-        try:
-            data = tomllib.loads(path.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise JfdiInputError(f"{path}: no such study file") from None
-        except (OSError, UnicodeDecodeError) as e:
-            raise JfdiInputError(f"{path}: cannot read study file ({e})") from None
-        except tomllib.TOMLDecodeError as e:
-            raise JfdiInputError(f"{path}: malformed TOML: {e}") from None
-        return cls.from_dict(data, source=str(path), base=path.parent)
+        return cls.from_dict(read_toml(path, "study"), source=str(path), base=path.parent)
 
     # -- writing ---------------------------------------------------------------------------
 
