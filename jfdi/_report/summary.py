@@ -465,13 +465,14 @@ def summarize(df, study, model, table, grid=None, calibration=None) -> dict:
     # The stored crossings are the monitor's: max|R_d| around the energy threshold.
     energy_max = getattr(study, "energy", None) is None or study.energy.statistic == "max"
     energy_thr = None if isinstance(study.threshold, str) or not energy_max else study.threshold
-    if _unavailable(model).get("energy") is None:
+    unavailable = _unavailable(model)
+    if "energy" not in unavailable:
         s |= _sweep(c, energy_thr, study.target_false_alarm, grid_t)
         s["sweep_family"] = "energy (max|R_d|)"
     else:  # no R_d: the sensors do not determine the states
         s |= {"sweep": [], "threshold_at_target_far": None, "sweep_family": None}
     s |= _by_target_mode(c, study, model, table)
-    s["families_unavailable"] = _unavailable(model)
+    s["families_unavailable"] = unavailable
     s["families"] = {f: _family(df, study, f) for f in family_names(df)}
     if "estimate_value" in df.columns:  # [identify] enabled
         from .._study.identify import identification_summary
