@@ -79,6 +79,23 @@ def run_cli(*args: str, timeout: float = 300):
     )
 
 
+def run_cli_here(*args: str):
+    """``jfdi ARGS`` in this process (``main``'s exit code, its stdout and stderr), for the
+    refusals a test checks by the dozen: the same entry point as :func:`run_cli` without a
+    fresh interpreter's start-up. An exception ``main`` lets through fails the test, as a
+    traceback would."""
+    import contextlib
+    import io
+    import types
+
+    from jfdi._cli.main import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main([str(a) for a in args])
+    return types.SimpleNamespace(returncode=code, stdout=out.getvalue(), stderr=err.getvalue())
+
+
 # -- port-Hamiltonian checks: built-in models, hand-written models and random bond graphs ------
 
 

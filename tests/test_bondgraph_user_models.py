@@ -144,18 +144,19 @@ def test_a_bilinear_block_is_not_handed_to_sympy():
 def _scipy_readings(model, params, t):
     """The readings of ``model`` with ``params`` at times ``t``: the plant by scipy DOP853
     (rtol 1e-11), the readings from the exact states."""
-    f = jax.jit(lambda x, u: model.vector_field(x, u, params))
+    # One compiled right-hand side (inputs inside): scipy calls it thousands of times.
+    f = jax.jit(lambda tt, x: model.vector_field(x, model.inputs(tt), params))
 
     def rhs(tt, x):
-        return np.asarray(f(jnp.asarray(x), model.inputs(jnp.asarray(tt))))
+        return np.asarray(f(tt, x))
 
     sol = solve_ivp(
         rhs, (t[0], t[-1]), np.asarray(model.x0), "DOP853", t_eval=t, rtol=1e-11, atol=1e-13
     )
     assert sol.success
     xs = [jnp.asarray(v) for v in sol.y]
-    us = [model.inputs(jnp.asarray(tt)) for tt in t]
-    us = [jnp.asarray([u[k] for u in us]) for k in range(model.n_inputs)]
+    us = jax.vmap(model.inputs, out_axes=1)(jnp.asarray(t))  # (input, sample)
+    us = [us[k] for k in range(model.n_inputs)]
     rates = model.input_rates(jnp.asarray(t))
     lanes = model.detector_lanes(xs, us, params, [jnp.asarray(r) for r in rates])
     return {n: np.asarray(v) for n, v in zip(model.detector_names, lanes, strict=True)}

@@ -155,8 +155,9 @@ def test_identification_with_noise(detections):
 def test_identify_api_orders_candidates_by_cost(model, records):
     """The true parameter fits best; another one of the table (a wrong class) fits worse."""
     _, path = records[1e-3]
-    # 2 candidates × 8 onsets: the detections' compiled fit (16 lanes, same window length).
-    est = jfdi.identify(model, path, ["Ra", "b"], alarm=3.502, grid=8)
+    # The default grid and the same window length: the detections' compiled fit (one
+    # program per model and window length, whatever the candidates).
+    est = jfdi.identify(model, path, ["Ra", "b"], alarm=3.502)
     assert [e.parameter for e in est] == ["b", "Ra"]
     assert est[0].cost < est[1].cost
     assert est[0].value == pytest.approx(1.0, rel=0.05)

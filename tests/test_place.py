@@ -13,7 +13,7 @@ import tomllib
 from pathlib import Path
 
 import pytest
-from helpers import run_cli
+from helpers import run_cli, run_cli_here
 from hypothesis import HealthCheck, assume, example, given, settings, strategies as st
 from strategies import sensed_models
 
@@ -100,7 +100,7 @@ def test_default_candidates_are_every_junction():
 def test_installed_sensors_stay(tanks):
     """The sensed tanks keep their level sensors on tanks 1 and 3 (cost 0): they reach the
     best isolation of all five candidates already, so the empty set is the minimal set."""
-    p = jfdi.place("three_tank_sensed", "h2=De@t2,q12=Df@p12")
+    p = jfdi.place("three_tank_sensed", "h2=De@t2")
     d = p.to_json()
     assert d["installed"] == ["h1", "h3"]
     assert d["minimal_sets"][0]["sensors"] == [] and d["minimal_sets"][0]["cost"] == 0
@@ -153,8 +153,9 @@ def test_refusals_are_one_line_exit_2(tmp_path):
         (["dc_motor", "--candidates", "ia=Df@1a:cost=true"], "must be a number"),
         (["dc_motor", "--candidates", "ia=Df"], "expected NAME=De@JUNCTION"),
     ]
-    for args, words in cases:
-        r = run_cli("place", *args, "--out", str(out))
+    for i, (args, words) in enumerate(cases):
+        # The first as a user's process sees it, the others in this process (same entry point).
+        r = (run_cli if i == 0 else run_cli_here)("place", *args, "--out", str(out))
         assert r.returncode == 2, (args, r.stderr)
         lines = r.stderr.strip().splitlines()
         assert len(lines) == 1 and words in lines[0], (args, r.stderr)

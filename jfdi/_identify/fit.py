@@ -26,9 +26,9 @@ residuals' derivative is their forward-mode Jacobian, materialised in one batche
 the plant.
 
 **Onset.** The cost is not smooth in τ: it is profiled on the samples of [lo, hi] — a grid of
-``grid`` onsets fitted side by side (vmapped; each candidate parameter too), then a grid over
-the best one's neighbours, down to single samples (resolution dt). Each level starts from the
-previous level's best fit.
+``grid`` onsets fitted side by side (vmapped; one compiled call per candidate, so the program
+does not depend on how many there are), then a grid over the best one's neighbours, down to
+single samples (resolution dt). Each level starts from the previous level's best fit.
 
 **Interval.** cov = (JᵀJ)⁻¹·σ̂², σ̂² = cost/(n − p) (n residuals, p unknowns); ci95 = value ±
 1.96·sd.
@@ -121,6 +121,11 @@ def _channel_faults(w: Window, index, value, onset, target: int):
     )
 
 
+# Jitted on its own: the fit calls it at five places (the solver's residuals, their
+# linearisation, the solver's loop, the polish's Jacobian and prediction), and each call of a
+# plain function traces the whole RK4 window again in Python; a jitted one is traced once per
+# shape and the others transform its stored program.
+@eqx.filter_jit
 def predict(w: Window, index: Int[Array, ""], value, onset, x0) -> Float[Array, "channel sample"]:
     """The channels the plant gives with candidate ``index`` (a parameter, or a sensor or
     actuator fault: ``Window.channels``) stepping to ``value`` at ``onset`` (window time, s)
@@ -317,14 +322,19 @@ def profile(
     done = [False] * c
     while not all(done):
         pts = np.stack([_grid(a, b, grid) for a, b in ranges])  # (cand, grid)
-        fits = fit_lanes(
-            w,
-            jnp.asarray(np.repeat(indices, grid)),
-            jnp.asarray(pts.reshape(-1) * w.dt),
-            jnp.asarray(np.repeat(y_best, grid, axis=0)),
-            max_steps,
-        )
-        fits = jax.tree.map(lambda a: np.asarray(a).reshape(c, grid, *a.shape[1:]), fits)
+        # One candidate per call (``grid`` lanes): one compiled program whatever the number
+        # of candidates; the lanes are independent, so the fits are those of one batch.
+        per = [
+            fit_lanes(
+                w,
+                jnp.full((grid,), indices[k]),
+                jnp.asarray(pts[k] * w.dt),
+                jnp.asarray(np.repeat(y_best[k : k + 1], grid, axis=0)),
+                max_steps,
+            )
+            for k in range(c)
+        ]
+        fits = jax.tree.map(lambda *a: np.stack([np.asarray(v) for v in a]), *per)
         costs = np.where(np.isfinite(fits.cost), fits.cost, np.inf)
         for k in range(c):
             a, b = ranges[k]

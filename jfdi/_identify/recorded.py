@@ -58,6 +58,22 @@ def channel_candidate(model, name: str) -> tuple[int, int, int] | None:
     return target, index, int(Mode[mode.upper()])
 
 
+def all_channel_rows(model) -> list[tuple[int, int, int]]:
+    """``(target, index, mode)`` of every sensor and actuator candidate of ``model``: each
+    sensor in the fitted sensor modes, then each source in the fitted actuator modes."""
+    rows = [
+        (F.SENSOR, i, int(Mode[m.upper()]))
+        for i in range(len(sensor_names(model)))
+        for m in IDENTIFIED_SENSOR_MODES
+    ]
+    rows += [
+        (F.ACTUATOR, k, int(Mode[m.upper()]))
+        for k in range(len(model.input_names))
+        for m in IDENTIFIED_ACTUATOR_MODES
+    ]
+    return rows
+
+
 @dataclasses.dataclass(frozen=True)
 class Estimate:
     """One candidate's identified fault.
@@ -215,12 +231,15 @@ def identify_recording(
     """
     names = model.parameter_names
     candidates = list(candidates)
-    rows, index = [], []
+    # Every channel candidate the model has, whichever are asked for: the fit's program then
+    # depends on the model and the window's length only, so one compile serves every
+    # candidate set (another log's class, an identify() of one parameter).
+    rows = all_channel_rows(model)
+    index = []
     for c in candidates:
         row = channel_candidate(model, c)
         if row is not None:
-            index.append(len(names) + len(rows))
-            rows.append(row)
+            index.append(len(names) + rows.index(row))
         elif c in names:
             index.append(names.index(c))
         else:
