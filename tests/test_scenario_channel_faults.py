@@ -212,7 +212,7 @@ def test_rd_stuck_actuator_eq8(drive):
 def test_rd_frozen_speed_sensor_eq8(drive):
     """The speed reading frozen at t0 = 1 s (the rotor still accelerating): H computed on the
     rebuilt states sees a constant p, so dR_d/dt = w(t0)·ṗ(t0) (> 0 while it speeds up)."""
-    tr = run(drive, "w:stuck@1", t_end=1.2)
+    tr = run(drive, "w:stuck@1")  # the horizon of the other sensor-fault runs: one program
     k0 = round(1.0 / DT)
     J = float(drive.params["J"])
     p = tr["x"][:, 1]
