@@ -1,0 +1,146 @@
+"""Where the test suite's time goes: each test's wall time beside the JAX work it caused
+(tracing, lowering, XLA compile, and which programs), in the test process and in every
+process it starts (CLI runs, notebook kernels), from JAX's own monitoring events.
+
+    python benchmarks/suite_profile.py [PYTEST ARGS...] [--out benchmarks/suite_profile.json]
+
+Runs ``python -m pytest -q PYTEST ARGS`` (default: the whole suite) with a ``sitecustomize``
+on ``PYTHONPATH`` that records, in every Python process, each compile request (program name,
+seconds, persistent-cache hit or miss) and each trace/lowering duration, tagged with the
+test running (``PYTEST_CURRENT_TEST``, which child processes inherit). Prints the files by
+wall time with their JAX share, then the programs by compile time; writes the JSON. A
+trace inside another jitted function's trace counts in both (JAX's events nest).
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+HOOK = r"""
+import os, time
+_LOG = os.environ["JFDI_SUITE_PROFILE_LOG"]
+try:
+    import jax.monitoring as _m
+    from jax._src import compiler as _c
+
+    def _test():
+        return os.environ.get("PYTEST_CURRENT_TEST", "-").split(" ")[0]
+
+    def _write(*fields):
+        with open(_LOG, "a") as f:  # one short line per write: appends do not interleave
+            f.write("\t".join(map(str, fields)) + "\n")
+
+    _hits = [0]
+
+    def _event(event, **kw):
+        if event.endswith("cache_hits"):
+            _hits[0] += 1
+
+    def _duration(event, secs, **kw):
+        if event.endswith(("jaxpr_trace_duration", "jaxpr_to_mlir_module_duration")):
+            _write("phase", _test(), event.rsplit("/", 1)[-1], f"{secs:.4f}")
+
+    _m.register_event_listener(_event)
+    _m.register_event_duration_secs_listener(_duration)
+    _compile = _c.compile_or_get_cached
+
+    def _timed(backend, computation, *a, **k):
+        h, t = _hits[0], time.perf_counter()
+        try:
+            return _compile(backend, computation, *a, **k)
+        finally:
+            try:
+                name = str(computation.operation.attributes["sym_name"]).strip('"')
+            except Exception:
+                name = "?"
+            hit = "hit" if _hits[0] > h else "miss"
+            _write("compile", _test(), name, f"{time.perf_counter() - t:.4f}", hit)
+
+    _c.compile_or_get_cached = _timed
+except Exception:
+    pass
+"""
+
+
+def _walls(junit: Path) -> dict[str, float]:
+    out = {}
+    for tc in ET.parse(junit).iter("testcase"):
+        path = tc.get("classname", "").replace(".", "/") + ".py"
+        out[f"{path}::{tc.get('name')}"] = float(tc.get("time", 0.0))
+    return out
+
+
+def summarise(log: Path, junit: Path) -> dict:
+    walls = _walls(junit)
+    jax_s = collections.Counter()  # per test: trace + lowering + compile
+    phases = collections.Counter()
+    programs = collections.defaultdict(lambda: {"seconds": 0.0, "compiles": 0, "misses": 0})
+    for line in log.read_text().splitlines():
+        kind, test, name, secs, *rest = line.split("\t")
+        s = float(secs)
+        jax_s[test] += s
+        if kind == "phase":
+            phases[name] += s
+        else:
+            phases["compile (or load from the cache)"] += s
+            p = programs[name]
+            p["seconds"] += s
+            p["compiles"] += 1
+            p["misses"] += rest[0] == "miss"
+    files = collections.defaultdict(lambda: {"wall": 0.0, "jax": 0.0, "tests": 0})
+    for test, w in walls.items():
+        f = files[test.split("::")[0]]
+        f["wall"] += w
+        f["jax"] += jax_s.get(test, 0.0)
+        f["tests"] += 1
+    slowest = sorted(walls.items(), key=lambda kv: -kv[1])[:10]
+    return {
+        "tests": len(walls),
+        "test_seconds": sum(walls.values()),
+        "phases": dict(phases),
+        "files": dict(sorted(files.items(), key=lambda kv: -kv[1]["wall"])),
+        "programs": dict(sorted(programs.items(), key=lambda kv: -kv[1]["seconds"])[:30]),
+        "slowest": [{"test": t, "seconds": s} for t, s in slowest],
+    }
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "suite_profile.json")
+    args, pytest_args = ap.parse_known_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        hook, log, junit = Path(tmp) / "hook", Path(tmp) / "events.log", Path(tmp) / "junit.xml"
+        hook.mkdir()
+        (hook / "sitecustomize.py").write_text(HOOK)
+        log.touch()
+        env = dict(os.environ, JFDI_SUITE_PROFILE_LOG=str(log))
+        env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(hook), env.get("PYTHONPATH")]))
+        cmd = [sys.executable, "-m", "pytest", "-q", f"--junitxml={junit}", *pytest_args]
+        rc = subprocess.run(cmd, cwd=ROOT, env=env).returncode
+        result = summarise(log, junit) | {"pytest_args": pytest_args, "returncode": rc}
+    args.out.write_text(json.dumps(result, indent=1) + "\n")
+    total = result["test_seconds"]
+    print(f"\n{result['tests']} tests, {total:.0f} test-seconds; JAX phases (s):")
+    for k, v in result["phases"].items():
+        print(f"  {k:>34} {v:8.1f} ({100 * v / max(total, 1e-9):.0f} %)")
+    print("\nfiles by wall time (s): wall, of it JAX")
+    for f, d in list(result["files"].items())[:15]:
+        print(f"  {d['wall']:7.1f} {d['jax']:7.1f}  {f}")
+    print("\nprograms by compile time (s): seconds, compiles, cache misses")
+    for name, p in list(result["programs"].items())[:10]:
+        print(f"  {p['seconds']:7.1f} {p['compiles']:5d} {p['misses']:5d}  {name}")
+    return rc
+
+
+if __name__ == "__main__":
+    sys.exit(main())
