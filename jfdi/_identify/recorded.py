@@ -59,19 +59,11 @@ def channel_candidate(model, name: str) -> tuple[int, int, int] | None:
 
 
 def all_channel_rows(model) -> list[tuple[int, int, int]]:
-    """``(target, index, mode)`` of every sensor and actuator candidate of ``model``: each
+    """:func:`channel_candidate` of every sensor and actuator candidate of ``model``: each
     sensor in the fitted sensor modes, then each source in the fitted actuator modes."""
-    rows = [
-        (F.SENSOR, i, int(Mode[m.upper()]))
-        for i in range(len(sensor_names(model)))
-        for m in IDENTIFIED_SENSOR_MODES
-    ]
-    rows += [
-        (F.ACTUATOR, k, int(Mode[m.upper()]))
-        for k in range(len(model.input_names))
-        for m in IDENTIFIED_ACTUATOR_MODES
-    ]
-    return rows
+    names = [f"{s}:{m}" for s in sensor_names(model) for m in IDENTIFIED_SENSOR_MODES]
+    names += [f"{u}:{m}" for u in model.input_names for m in IDENTIFIED_ACTUATOR_MODES]
+    return [channel_candidate(model, n) for n in names]
 
 
 @dataclasses.dataclass(frozen=True)
