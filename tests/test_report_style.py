@@ -280,3 +280,30 @@ def test_units_from_the_model_file():
     bad = {**bare, "elements": {**bare["elements"], "J": {**bare["elements"]["J"], "unit": 3}}}
     with pytest.raises(ModelError, match="unit"):
         BondGraph.from_dict(bad)
+
+
+def test_tail_axis_names_the_score_and_its_unit(monkeypatch):
+    """tail.png's x axis says what each fit's score measures, with its unit (the summary's
+    families.NAME.score; the joint score is a ratio to the thresholds)."""
+    from jfdi._report import tail as tail_mod
+    from jfdi._stats.tail import fit_tail
+
+    drawn = {}
+    monkeypatch.setattr(tail_mod, "_save", lambda fig, path: drawn.setdefault("fig", fig))
+    scores = np.random.default_rng(0).standard_normal((1000, 64)).max(axis=1)
+    fit = fit_tail(scores, 1e-4)
+    record = fit.to_dict() | {
+        "target": fit.target,
+        "threshold": fit.threshold,
+        "threshold_ci95": list(fit.threshold_ci95),
+        "scores": list(fit.scores),
+    }
+    score = "CUSUM of ΔARR_i/s (s: healthy spread)"
+    summary = {"study": "s", "families": {"arr": {"score": score}}}
+    tail_mod.tail_figure("tail.png", summary, {"tail": {"arr": record, "joint": record}})
+    arr, joint = drawn["fig"].axes
+    assert arr.get_xlabel() == f"arr score: {score}" and arr.get_yscale() == "log"
+    assert "threshold" in joint.get_xlabel()
+    import matplotlib.pyplot as plt
+
+    plt.close(drawn["fig"])

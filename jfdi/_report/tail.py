@@ -11,6 +11,15 @@ from .._stats.tail import exceedance
 from .plotting import _plt, _save
 
 
+def score_label(name: str, summary: dict) -> str:
+    """The x axis of fit ``name``: what its score measures, with its unit (the summary's
+    ``families.NAME.score``; the joint score is dimensionless)."""
+    if name == "joint":
+        return "joint score: max_f score_f / threshold_f (1: a family's threshold)"
+    what = summary.get("families", {}).get(name, {}).get("score")
+    return f"{name} score: {what}" if what else f"{name} score"
+
+
 def tail_figure(path, summary: dict, resolved: dict) -> Path:
     """Write ``figures/tail.png`` from resolved.json's fits (one panel per fit)."""
     plt = _plt()
@@ -43,7 +52,7 @@ def tail_figure(path, summary: dict, resolved: dict) -> Path:
         ax.axvspan(lo, top, color="C2", alpha=0.15, label="its 95 % interval")
         ax.axvline(fit["level"], color="0.6", ls=":", lw=1, label="level")
         ax.set_yscale("log")
-        ax.set_xlabel(f"{name} score" if name != "joint" else "max_f score_f / threshold_f")
+        ax.set_xlabel(score_label(name, summary))
         ax.set_ylabel("P(score > x)")
         ax.set_ylim(min(fit["target"], 1 / (n + 1)) / 10, 1.5)
         ax.set_title(f"{summary.get('study', '')}: {name} tail", parse_math=False)
