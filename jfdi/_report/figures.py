@@ -354,9 +354,11 @@ def _sensitivity_figure(plt, path: Path, summary) -> Path | None:
     bins, levels = sens["magnitude_bins"], sens["noise"]
     if not (by and bins and levels) or len(bins) * len(levels) == 1:  # one number per fault
         return None
-    cols = min(4, len(by))
+    # Three panels a row at most, cells sized to their two-line text: the figure stays about a
+    # page wide, so the counts are readable where a notebook shows it scaled to its column.
+    cols = min(3, len(by))
     rows = -(-len(by) // cols)
-    w, h = 0.9 * len(levels) + 1.0, 0.42 * len(bins) + 1.0
+    w, h = 0.62 * len(levels) + 0.9, 0.36 * len(bins) + 0.9
     fig, axes = plt.subplots(
         rows,
         cols,
@@ -377,7 +379,7 @@ def _sensitivity_figure(plt, path: Path, summary) -> Path | None:
                 ax.add_patch(_few_cell(j, i))
             text = f"{g[i, j]:.2f}\nn={cnt}" if cnt else "–"
             dark = cnt and g[i, j] < 0.6
-            ax.text(j, i, text, ha="center", va="center", fontsize=6.5, color="w" if dark else "k")
+            ax.text(j, i, text, ha="center", va="center", fontsize=7, color="w" if dark else "k")
         ax.set_title(f"{fault} (n={int(k.sum())})", fontsize=9, parse_math=False)
         ax.set_xticks(range(len(levels)), [f"{v:g}" for v in levels], fontsize=7)
         if idx + cols >= len(by):  # the lowest panel of its column
