@@ -5,6 +5,7 @@ one sample ahead and carried packed by the loop)."""
 from __future__ import annotations
 
 import equinox as eqx
+import jax.numpy as jnp
 from jaxtyping import Array, Float, UInt32
 
 from .._scenario.noise import packed_normals, unpack_normals
@@ -52,6 +53,16 @@ class Sensors(eqx.Module):
         """
         dtype = self.dynamics.dtype
         return packed_normals(self.key, k, self.channels, dtype) if self.noise else []
+
+    def normals_pair(self, k) -> tuple[list, list]:
+        """The normals of samples ``k`` and ``k + 1`` (each as :meth:`normals`), from one
+        hash over both counters: the loop's start needs both, and one copy of the generator
+        compiles in about half the time of two (the values are those of two calls)."""
+        if not self.noise:
+            return [], []
+        steps = jnp.stack([k, k + 1]).reshape((2,) + (1,) * (self.key.ndim - 1))
+        z = packed_normals(self.key, steps, self.channels, self.dynamics.dtype)
+        return [v[0] for v in z], [v[1] for v in z]
 
     def measure(self, x: list, k, z: list):
         """``(x_meas, y_meas, u)`` at sample ``k`` (lists of lanes).

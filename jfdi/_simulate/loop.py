@@ -463,13 +463,13 @@ def simulate(
     plant0, per_step, ok = parts.plant.init(x0)
     k0 = jnp.asarray(0, jnp.int32)
     held0 = None
+    noise0, noise1 = parts.sensors.normals_pair(k0)
     if parts.sensors.faults is None:
-        xm0, ym0, u0, rd0, ud0 = parts.sensors.observe(x0, k0, parts.sensors.normals(k0))
+        xm0, ym0, u0, rd0, ud0 = parts.sensors.observe(x0, k0, noise0)
     else:
-        obs, held0 = parts.sensors.observe_faulty(x0, k0, parts.sensors.normals(k0), None)
+        obs, held0 = parts.sensors.observe_faulty(x0, k0, noise0, None)
         xm0, ym0, u0, rd0, ud0 = obs
     sample0 = parts.sample(k0, xm0, ym0, u0, None, rd0, ud0)
-    noise1 = parts.sensors.normals(jnp.asarray(1, jnp.int32))
     energy0 = None if parts.energy is None else parts.energy.init(sample0)
     isolation0 = None if parts.isolation is None else parts.isolation.init(sample0)
     if parts.states:
