@@ -754,22 +754,27 @@ def numeric_arr_signatures(bg: BondGraph, n_samples: int = 5, seed: int = 0) -> 
         def values(p, env, parts=parts):
             return {k: jnp.asarray(fn(env | p), float) for k, fn in parts.items()}
 
-        jac_fn = jax.jit(jax.jacfwd(values))  # one trace per ARR, every sample reuses it
-        touched: dict[str, set] = {}
+        # Every sample in one vmapped Jacobian, run op by op: its small programs are shared
+        # by every ARR and model (a jitted Jacobian per ARR was a compile each).
+        envs, p0s = [], []
         for around in (True, False):
             for _ in range(n_samples):
-                env = {s: jnp.asarray(rng.standard_normal()) for s in [*signals, *a.variables]}
+                envs.append({s: rng.standard_normal() for s in [*signals, *a.variables]})
                 scale = np.exp(rng.uniform(-0.5, 0.5, len(names)))
-                p0 = {
-                    S.key(S.PARAMETER, p): jnp.asarray((values_of[p] if around else 1.0) * scale[j])
-                    for j, p in enumerate(names)
-                }
-                jac = jac_fn(p0, env)
-                for key in parts:
-                    for p in names:
-                        d = np.asarray(jac[key][S.key(S.PARAMETER, p)])
-                        if np.any((d != 0) & ~np.isnan(d)):
-                            touched.setdefault(key, set()).add(p)
+                p0s.append(
+                    {
+                        S.key(S.PARAMETER, p): (values_of[p] if around else 1.0) * scale[j]
+                        for j, p in enumerate(names)
+                    }
+                )
+        stack = lambda ds: {k: jnp.asarray([d[k] for d in ds], float) for k in ds[0]}  # noqa: E731
+        jac = jax.vmap(jax.jacfwd(values))(stack(p0s), stack(envs))
+        touched: dict[str, set] = {}
+        for key in parts:
+            for p in names:
+                d = np.asarray(jac[key][S.key(S.PARAMETER, p)])
+                if np.any((d != 0) & ~np.isnan(d)):
+                    touched.setdefault(key, set()).add(p)
         deps = touched.get("g", set()) | touched.get("phi", set())
         for v in a.variables:  # a variable read anywhere brings its own parameters
             deps |= touched.get(f"rate:{v}", set()) | touched.get(f"shift:{v}", set())
