@@ -7,6 +7,7 @@ compiled model in ``compile.py``).
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 from typing import Any
 
@@ -121,6 +122,12 @@ class BondGraph:
 
     def __hash__(self):
         return hash(self._key())
+
+    def __repr__(self):
+        # The content, not the address: a compiled model's static structure prints the same
+        # in every process (jfdi._exported names traced programs by it).
+        digest = hashlib.sha256(repr(self._key()).encode()).hexdigest()[:16]
+        return f"BondGraph({self.name!r}, sha256={digest})"
 
     # -- builder ---------------------------------------------------------------------------
 

@@ -46,6 +46,7 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Float, Int
 
+from .._exported import persistent
 from .._model.ph import AbstractPortHamiltonian
 from .._plant.channel_faults import ActuatorFaultPart, SensorFaultPart
 from .._plant.dynamics import Dynamics
@@ -279,7 +280,9 @@ def _fit(w: Window, index, onset, y0, max_steps: int) -> Fit:
     return eqx.tree_at(lambda f: f.steps, out, sol.stats["num_steps"])
 
 
-@eqx.filter_jit
+# Traced once per model and window shape across processes (jfdi._exported): the trace of
+# the solver's loop through the window's RK4 steps is most of a warm `jfdi detect`.
+@persistent
 def fit_lanes(w: Window, index, onset, y0, max_steps: int = MAX_STEPS) -> Fit:
     """Fits side by side: ``index``, ``onset`` (lane,) and starts ``y0`` (lane, p), each
     Levenberg–Marquardt for at most ``max_steps`` steps, then :func:`polish`."""

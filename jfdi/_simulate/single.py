@@ -21,6 +21,7 @@ from .._detect.calibration import (
 )
 from .._detect.isolation import Isolator, hypothesis_label
 from .._errors import JfdiInputError
+from .._exported import persistent
 from .._model.ph import AbstractPortHamiltonian
 from .._scenario.faults import FaultSpec, check_faults, make_faults
 from .._scenario.scenario import make_scenario, stack_scenarios
@@ -41,7 +42,8 @@ __all__ = [
 ]
 
 
-_simulate_jit = eqx.filter_jit(simulate)
+# Traced once per model and settings across processes (jfdi._exported).
+_simulate_jit = persistent(simulate)
 
 
 @eqx.filter_jit

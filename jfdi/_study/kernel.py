@@ -28,6 +28,7 @@ import numpy as np
 
 from .._detect.families import family_detector
 from .._detect.grid import grid_factors
+from .._exported import persistent
 from .._scenario.faults import ChannelFaults, Faults, Scenario
 from .._scenario.noise import scenario_keys
 from .._simulate.config import Detector, SimConfig
@@ -182,6 +183,9 @@ def _channel_faults(arrays) -> tuple:
     return tuple(out)
 
 
+# Traced once per model and study settings across processes (jfdi._exported): one device's
+# program, so the same artifact serves any device count (the shard_map around it is cheap).
+@persistent
 def _device_kernel(model, arrays, config, detector, passes: int):
     """One device's lanes in ``passes`` sequential passes: one compiled loop at one lane
     count, run over the passes by ``lax.map``."""
@@ -211,7 +215,12 @@ def _sharded_chunk_kernel(model, arrays, config, detector):
     def local(m, a, d):
         return _device_kernel(m, a, config, d, layout.passes)
 
-    shapes = jax.eval_shape(lambda m, a, d: _chunk_kernel(m, a, config, d), model, arrays, detector)
+    # The output's structure from one device's program (its artifact, not a second trace).
+    local_arrays = jax.tree.map(
+        lambda a: jax.ShapeDtypeStruct((*a.shape[:-1], a.shape[-1] // layout.devices), a.dtype),
+        arrays,
+    )
+    shapes = jax.eval_shape(local, model, local_arrays, detector)
     f = jax.shard_map(
         local,
         mesh=mesh,
