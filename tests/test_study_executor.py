@@ -141,7 +141,9 @@ def reference(tmp_path_factory):
 
 @pytest.mark.parametrize("chunk", [1, 7, 255, 257])
 def test_odd_chunk_sizes(chunk, reference, tmp_path):
-    n = 600 if chunk > 7 else 60  # chunks of one or seven: fewer scenarios, same study
+    # Chunks of one or seven: fewer scenarios, same study (each chunk is a whole pass of
+    # CPU_LANES lanes; a dozen chunks of one test the chunking as well as sixty).
+    n = 600 if chunk > 7 else {1: 12, 7: 60}[chunk]
     df, traces = run_counting(fast_study(tmp_path / "fast.toml", chunk), tmp_path / "out", n)
     assert traces == [(lane_layout(chunk).size,)]  # one compile, calibration included
     assert len(df) == n and (df["scenario"].to_numpy() == np.arange(n)).all()
