@@ -17,8 +17,8 @@ rest. A normalised family's spreads are fixed from a pilot calibration of ``--ca
 varies; the energy floor (10⁻⁶ × supplied energy) is far below these studies' scores and
 left out.
 
-    python benchmarks/tail.py --study bench_dc_motor --fresh 200000
-    python benchmarks/tail.py --study friction_rig --fresh 200000
+    python benchmarks/tail.py --study bench_dc_motor --fresh 1000000
+    python benchmarks/tail.py --study friction_rig --fresh 1000000
 
 Writes ``benchmarks/tail.json`` (merged per study) and prints a Markdown table.
 """
@@ -47,16 +47,24 @@ from jfdi._study.run import prepare  # noqa: E402
 HERE = Path(__file__).parent
 
 
+PIECE = 1_000_000  # healthy runs per pool piece (a study's calibration is at most this)
+
+
 def pool(study, model, n: int, seed: int) -> tuple[np.ndarray, float]:
     """``n`` healthy scores of the detect rule's family (its threshold's units) and the
-    seconds they took."""
+    seconds they took: pieces of at most ``PIECE`` runs, the j-th with seed ``seed + j``
+    (independent noise streams; the first piece's runs are those of a smaller pool)."""
     (fam,) = study.detect
     names = list(available_families(model))
     i = names.index(fam)
-    size = chunk_size(study.replace(scenarios=max(n, 256)), model)
     t0 = time.perf_counter()
-    cat, _ = _healthy_runs(study.replace(calibration=n, seed=seed), model, size)
-    return cat(lambda s: s.families[i].score), time.perf_counter() - t0
+    parts = []
+    for j, lo in enumerate(range(0, n, PIECE)):
+        m = min(PIECE, n - lo)
+        size = chunk_size(study.replace(scenarios=max(m, 256)), model)
+        cat, _ = _healthy_runs(study.replace(calibration=m, seed=seed + j), model, size)
+        parts.append(cat(lambda s: s.families[i].score))
+    return np.concatenate(parts), time.perf_counter() - t0
 
 
 def fixed_spreads(study, model, n: int):

@@ -8,7 +8,8 @@ leaves are arguments, every other leaf is static) and keeps each traced program 
 serialized :mod:`jax.export` artifact in the cache folder (``traced/``), named by a digest
 of everything the trace depends on:
 
-- the function (module and name) and jfdi's own source files;
+- the function (module and name) and jfdi's own source files, and the source file of any
+  other class among the arguments (a model written in Python);
 - the versions of JAX and of the libraries a trace runs through;
 - what changes a trace in JAX's configuration: 64-bit mode, the platform, the device count;
 - the arguments: their structure and static values (as text) and each array's shape and
@@ -17,8 +18,9 @@ of everything the trace depends on:
 A later process reads the artifact (milliseconds) instead of tracing; JAX's compilation
 cache keys the program it lowers to like any other. Every call runs the exported program,
 stored or read or only in memory (the cache off), so results do not depend on the cache. A
-call whose static values print without identifying them (an object shown by its address)
-is traced as plain ``eqx.filter_jit`` would, and nothing is stored. A damaged or unreadable
+call whose static values print without identifying them (an object shown by its address),
+or with a class that has no source file (defined in a notebook), is traced as plain
+``eqx.filter_jit`` would, and nothing is stored. A damaged or unreadable
 artifact is traced again and replaced; a folder that cannot be written only costs the trace.
 
 The artifact holds the serialized program and the output's structure (a pickled skeleton:
@@ -37,6 +39,7 @@ from pathlib import Path
 
 FOLDER = "traced"
 LIBRARIES = ("jax", "jaxlib", "equinox", "optimistix", "lineax", "numpy")
+_OWN = ("jfdi", "builtins", "collections", "jaxtyping", "typing")  # named by source or version
 MAX_FILES = 512  # artifacts kept (a few hundred kB each); the oldest go first
 MAX_MEMORY = 64  # programs a process keeps in memory, least recently used out
 _ADDRESS = re.compile(r" at 0x[0-9a-fA-F]+")
@@ -82,13 +85,50 @@ def _folder() -> Path | None:
     return Path(_cache.status()["dir"]) / FOLDER
 
 
+def _types(tree, out: set) -> set:
+    """The node types of a tree structure, recursively."""
+    node = tree.node_data()
+    if node is not None:
+        out.add(node[0])
+    for child in tree.children():
+        _types(child, out)
+    return out
+
+
+def _foreign_sources(types) -> str | None:
+    """A digest of the source files of the classes among ``types`` defined outside jfdi and
+    the libraries whose versions name the artifact (a user's model class: an edit to its
+    code must not run the old program); ``None`` where one has no source file (defined in
+    a notebook or at the prompt)."""
+    import sys
+
+    h = hashlib.sha256()
+    for t in sorted(types, key=lambda t: (t.__module__, t.__qualname__)):
+        top = t.__module__.split(".")[0]
+        if top in _OWN or top in LIBRARIES:
+            continue
+        path = getattr(sys.modules.get(t.__module__), "__file__", None)
+        if not path:
+            return None
+        try:
+            h.update(Path(path).read_bytes())
+        except OSError:
+            return None
+    return h.hexdigest()
+
+
 def _key(name: str, dyn_def, stat_def, stat_leaves, leaves) -> str | None:
-    """The artifact's name, or ``None`` where a static value's text does not identify it."""
+    """The artifact's name, or ``None`` where a static value's text does not identify it
+    or a class in the arguments has no source file to name it by."""
     static = f"{dyn_def!r}\n{stat_def!r}\n{stat_leaves!r}"
     if _ADDRESS.search(static):
         return None
+    types = _types(dyn_def, set()) | _types(stat_def, set()) | {type(v) for v in stat_leaves}
+    foreign = _foreign_sources(types)
+    if foreign is None:
+        return None
     arrays = ";".join(f"{a.shape}{a.dtype}{_weak(a)}" for a in leaves)
-    text = "\n".join([name, _source_digest(), _environment(), static, arrays])
+    text = "\n".join([name, _source_digest(), _environment(), foreign, static, arrays])
     return hashlib.sha256(text.encode()).hexdigest()[:40]
 
 

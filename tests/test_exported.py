@@ -127,3 +127,32 @@ def test_unwritable_folder_costs_only_the_trace(monkeypatch, tmp_path):
         2 * (np.sin(1.0) + 1.0)
     )
     _exported.clear_memory()
+
+
+def test_a_python_model_is_named_by_its_source(folder, tmp_path, monkeypatch):
+    """A class defined outside jfdi (a model written in Python) names the artifact by its
+    source file: an edit makes a new one. A class with no source file (defined in a
+    notebook) is never stored."""
+    import importlib
+    import sys
+
+    def g(m, x):
+        return {"y": m.a * x}
+
+    f = _exported.persistent(g)
+    src = tmp_path / "user_model_x.py"
+    text = "import equinox as eqx\n\nclass M(eqx.Module):\n    a: object\n"
+    src.write_text(text)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    mod = importlib.import_module("user_model_x")
+    f(mod.M(jnp.ones(2)), jnp.ones(2))
+    assert len(list(folder.glob("*.jax"))) == 1
+    src.write_text(text + "    # edited\n")
+    mod = importlib.reload(mod)
+    f(mod.M(jnp.ones(2)), jnp.ones(2))
+    assert len(list(folder.glob("*.jax"))) == 2
+    sys.modules.pop("user_model_x")
+    Loose = type("Loose", (eqx.Module,), {"__annotations__": {"a": object}})
+    Loose.__module__ = "__not_a_module__"
+    assert np.asarray(f(Loose(jnp.ones(2)), 2 * jnp.ones(2))["y"]).tolist() == [2.0, 2.0]
+    assert len(list(folder.glob("*.jax"))) == 2
