@@ -11,7 +11,8 @@ of everything the trace depends on:
 - the function (module and name) and jfdi's own source files, and the source file of any
   other class among the arguments (a model written in Python);
 - the versions of JAX and of the libraries a trace runs through;
-- what changes a trace in JAX's configuration: 64-bit mode, the platform, the device count;
+- what changes a trace in JAX's configuration: 64-bit mode, matmul precision, dtype
+  promotion, the platform, the device count;
 - the arguments: their structure and static values (as text) and each array's shape and
   dtype.
 
@@ -73,7 +74,11 @@ def _versions() -> str:
 def _environment() -> str:
     import jax
 
-    config = f"x64={jax.config.jax_enable_x64}|{jax.default_backend()}|{jax.device_count()}"
+    c = jax.config
+    config = (
+        f"x64={c.jax_enable_x64}|{c.jax_default_matmul_precision}|"
+        f"{c.jax_numpy_dtype_promotion}|{jax.default_backend()}|{jax.device_count()}"
+    )
     return f"{_versions()}|{config}"
 
 
