@@ -8,8 +8,7 @@ leaves are arguments, every other leaf is static) and keeps each traced program 
 serialized :mod:`jax.export` artifact in the cache folder (``traced/``), named by a digest
 of everything the trace depends on:
 
-- the function (module and name) and jfdi's own source files, and the source file of any
-  other class among the arguments (a model written in Python);
+- the function (module and name) and jfdi's own source files;
 - the versions of JAX and of the libraries a trace runs through;
 - what changes a trace in JAX's configuration: 64-bit mode, matmul precision, dtype
   promotion, the platform, the device count;
@@ -20,8 +19,9 @@ A later process reads the artifact (milliseconds) instead of tracing; JAX's comp
 cache keys the program it lowers to like any other. Every call runs the exported program,
 stored or read or only in memory (the cache off), so results do not depend on the cache. A
 call whose static values print without identifying them (an object shown by its address),
-or with a class that has no source file (defined in a notebook), is traced as plain
-``eqx.filter_jit`` would, and nothing is stored. A damaged or unreadable
+or with a class from outside jfdi and those libraries among its arguments (a model written
+in Python, whose code no digest here covers), is traced as plain ``eqx.filter_jit`` would,
+and nothing is stored. A damaged or unreadable
 artifact is traced again and replaced; a folder that cannot be written only costs the trace.
 
 The artifact holds the serialized program and the output's structure (a pickled skeleton:
@@ -100,40 +100,25 @@ def _types(tree, out: set) -> set:
     return out
 
 
-def _foreign_sources(types) -> str | None:
-    """A digest of the source files of the classes among ``types`` defined outside jfdi and
-    the libraries whose versions name the artifact (a user's model class: an edit to its
-    code must not run the old program); ``None`` where one has no source file (defined in
-    a notebook or at the prompt)."""
-    import sys
-
-    h = hashlib.sha256()
-    for t in sorted(types, key=lambda t: (t.__module__, t.__qualname__)):
-        top = t.__module__.split(".")[0]
-        if top in _OWN or top in LIBRARIES:
-            continue
-        path = getattr(sys.modules.get(t.__module__), "__file__", None)
-        if not path:
-            return None
-        try:
-            h.update(Path(path).read_bytes())
-        except OSError:
-            return None
-    return h.hexdigest()
+def _known(types) -> bool:
+    """Whether every class among ``types`` belongs to jfdi or a library whose version names
+    the artifact. A class defined elsewhere (a model written in Python) may trace code that
+    no digest here covers (its module's helpers, other modules it imports), so such a call
+    is never stored."""
+    return all(t.__module__.split(".")[0] in _OWN + LIBRARIES for t in types)
 
 
 def _key(name: str, dyn_def, stat_def, stat_leaves, leaves) -> str | None:
     """The artifact's name, or ``None`` where a static value's text does not identify it
-    or a class in the arguments has no source file to name it by."""
+    or a class among the arguments is not jfdi's or a named library's."""
     static = f"{dyn_def!r}\n{stat_def!r}\n{stat_leaves!r}"
     if _ADDRESS.search(static):
         return None
     types = _types(dyn_def, set()) | _types(stat_def, set()) | {type(v) for v in stat_leaves}
-    foreign = _foreign_sources(types)
-    if foreign is None:
+    if not _known(types):
         return None
     arrays = ";".join(f"{a.shape}{a.dtype}{_weak(a)}" for a in leaves)
-    text = "\n".join([name, _source_digest(), _environment(), foreign, static, arrays])
+    text = "\n".join([name, _source_digest(), _environment(), static, arrays])
     return hashlib.sha256(text.encode()).hexdigest()[:40]
 
 

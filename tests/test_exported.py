@@ -35,7 +35,13 @@ def _body(box: Box, x, n: int):
 
 
 @pytest.fixture
-def folder(tmp_path, monkeypatch):
+def own(monkeypatch):
+    """This file's classes stand in for jfdi's (a foreign class is never stored: last test)."""
+    monkeypatch.setattr(_exported, "_OWN", (*_exported._OWN, __name__.split(".")[0]))
+
+
+@pytest.fixture
+def folder(tmp_path, monkeypatch, own):
     monkeypatch.setattr(_exported, "_folder", lambda: tmp_path)
     _exported.clear_memory()
     TRACES.clear()
@@ -105,7 +111,7 @@ def test_address_printed_static_is_not_stored(folder):
     assert not list(folder.glob("*.jax"))
 
 
-def test_cache_off_keeps_programs_in_memory(monkeypatch, tmp_path):
+def test_cache_off_keeps_programs_in_memory(monkeypatch, own):
     monkeypatch.setattr(_exported, "_folder", lambda: None)
     _exported.clear_memory()
     TRACES.clear()
@@ -116,7 +122,7 @@ def test_cache_off_keeps_programs_in_memory(monkeypatch, tmp_path):
     _exported.clear_memory()
 
 
-def test_unwritable_folder_costs_only_the_trace(monkeypatch, tmp_path):
+def test_unwritable_folder_costs_only_the_trace(monkeypatch, tmp_path, own):
     blocked = tmp_path / "file"
     blocked.write_text("")
     monkeypatch.setattr(_exported, "_folder", lambda: blocked / "traced")  # under a file
@@ -126,33 +132,20 @@ def test_unwritable_folder_costs_only_the_trace(monkeypatch, tmp_path):
     assert float(f(Box(jnp.ones(2), 1.0), jnp.ones(2), 1).total) == pytest.approx(
         2 * (np.sin(1.0) + 1.0)
     )
+    assert TRACES == [1] and not blocked.is_dir()  # traced (exported), nothing written
     _exported.clear_memory()
 
 
-def test_a_python_model_is_named_by_its_source(folder, tmp_path, monkeypatch):
-    """A class defined outside jfdi (a model written in Python) names the artifact by its
-    source file: an edit makes a new one. A class with no source file (defined in a
-    notebook) is never stored."""
-    import importlib
-    import sys
+def test_a_class_from_outside_jfdi_is_never_stored(tmp_path, monkeypatch):
+    """A class defined outside jfdi and the named libraries (a model written in Python) may
+    trace code no digest covers: the call is the plain jit's, with nothing stored."""
+    monkeypatch.setattr(_exported, "_folder", lambda: tmp_path)
+    _exported.clear_memory()
 
     def g(m, x):
         return {"y": m.a * x}
 
-    f = _exported.persistent(g)
-    src = tmp_path / "user_model_x.py"
-    text = "import equinox as eqx\n\nclass M(eqx.Module):\n    a: object\n"
-    src.write_text(text)
-    monkeypatch.syspath_prepend(str(tmp_path))
-    mod = importlib.import_module("user_model_x")
-    f(mod.M(jnp.ones(2)), jnp.ones(2))
-    assert len(list(folder.glob("*.jax"))) == 1
-    src.write_text(text + "    # edited\n")
-    mod = importlib.reload(mod)
-    f(mod.M(jnp.ones(2)), jnp.ones(2))
-    assert len(list(folder.glob("*.jax"))) == 2
-    sys.modules.pop("user_model_x")
-    Loose = type("Loose", (eqx.Module,), {"__annotations__": {"a": object}})
-    Loose.__module__ = "__not_a_module__"
-    assert np.asarray(f(Loose(jnp.ones(2)), 2 * jnp.ones(2))["y"]).tolist() == [2.0, 2.0]
-    assert len(list(folder.glob("*.jax"))) == 2
+    out = _exported.persistent(g)(Box(2 * jnp.ones(2), 1.0), jnp.ones(2))
+    assert np.asarray(out["y"]).tolist() == [2.0, 2.0]
+    assert not list(tmp_path.glob("*.jax"))
+    _exported.clear_memory()
