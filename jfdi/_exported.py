@@ -17,12 +17,13 @@ of everything the trace depends on:
 
 A later process reads the artifact (milliseconds) instead of tracing; JAX's compilation
 cache keys the program it lowers to like any other. Every call runs the exported program,
-stored or read or only in memory (the cache off), so results do not depend on the cache. A
-call whose static values print without identifying them (an object shown by its address),
-or with a class from outside jfdi and those libraries among its arguments (a model written
-in Python, whose code no digest here covers), is traced as plain ``eqx.filter_jit`` would,
-and nothing is stored. A damaged or unreadable
-artifact is traced again and replaced; a folder that cannot be written only costs the trace.
+stored or read or only in memory (the cache off), so results do not depend on the cache.
+
+A call whose static values print without identifying them (an object shown by its
+address), or with a class from outside jfdi and those libraries among its arguments (a
+model written in Python, whose code no digest here covers), is traced as plain
+``eqx.filter_jit`` would, and nothing is stored. A damaged or unreadable artifact is traced
+again and replaced; a folder that cannot be written only costs the trace.
 
 The artifact holds the serialized program and the output's structure (a pickled skeleton:
 the output with its arrays replaced by their indices; it is read only from the cache folder,
@@ -40,7 +41,9 @@ from pathlib import Path
 
 FOLDER = "traced"
 LIBRARIES = ("jax", "jaxlib", "equinox", "optimistix", "lineax", "numpy")
-_OWN = ("jfdi", "builtins", "collections", "jaxtyping", "typing")  # named by source or version
+# Packages whose classes may appear in a stored call: jfdi (its source names the artifact),
+# the standard containers and the annotations package (no code that a trace runs).
+_OWN = ("jfdi", "builtins", "collections", "jaxtyping", "typing")
 MAX_FILES = 512  # artifacts kept (a few hundred kB each); the oldest go first
 MAX_MEMORY = 64  # programs a process keeps in memory, least recently used out
 _ADDRESS = re.compile(r" at 0x[0-9a-fA-F]+")
