@@ -88,9 +88,8 @@ def _environment() -> str:
 def _folder() -> Path | None:
     from . import _cache
 
-    if not _cache.status()["enabled"]:
-        return None
-    return Path(_cache.status()["dir"]) / FOLDER
+    status = _cache.status()
+    return Path(status["dir"]) / FOLDER if status["enabled"] else None
 
 
 def _types(tree, out: set) -> set:

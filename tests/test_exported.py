@@ -132,7 +132,9 @@ def test_unwritable_folder_costs_only_the_trace(monkeypatch, tmp_path, own):
     assert float(f(Box(jnp.ones(2), 1.0), jnp.ones(2), 1).total) == pytest.approx(
         2 * (np.sin(1.0) + 1.0)
     )
-    assert TRACES == [1] and not blocked.is_dir()  # traced (exported), nothing written
+    assert TRACES == [1] and blocked.read_text() == ""  # traced; the file in the way kept
+    f(Box(jnp.ones(2), 1.0), 2 * jnp.ones(2), 1)  # kept in memory: not traced again
+    assert TRACES == [1]
     _exported.clear_memory()
 
 

@@ -184,7 +184,8 @@ def _channel_faults(arrays) -> tuple:
 
 
 # Traced once per model and study settings across processes (jfdi._exported): one device's
-# program, so the same artifact serves any device count (the shard_map around it is cheap).
+# program, so one artifact serves every device count with the same lanes per device (the
+# shard_map around it is cheap to trace).
 @persistent
 def _device_kernel(model, arrays, config, detector, passes: int):
     """One device's lanes in ``passes`` sequential passes: one compiled loop at one lane
