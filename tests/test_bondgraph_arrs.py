@@ -179,3 +179,28 @@ def test_a_redundant_relation_that_cannot_be_realised_says_so(monkeypatch):
         A._derive.cache_clear()
     assert s.arrs == () and set(s.unavailable) == {"ia", "w"}
     assert "derivative that cannot be formed" in s.unavailable["ia"]
+
+
+def test_compiled_arr_code_depends_on_the_expression_alone():
+    """The generated code of an ARR expression is the same whatever the process did before
+    (sympy's Dummy symbols sort by a process-wide counter: with them, the code's term order,
+    and so the residuals' last bits, depended on which models were derived first)."""
+    import inspect
+
+    import sympy as sp
+
+    from jfdi._bondgraph import arrs as A
+
+    a, b, c = (sp.Symbol(n) for n in ("reading:w", "param:J", "state:p"))
+    expr = a * b - c / b + sp.sin(a) * c
+
+    def code():
+        call = A._fn(expr)
+        return inspect.getsource(call.__defaults__[0])
+
+    first = code()
+    derive_arrs(load_bond_graph("dc_motor_sensed"))  # other derivations, other Dummies
+    sp.Dummy("x") + sp.Dummy("y")
+    assert code() == first
+    env = {"reading:w": 0.3, "param:J": 2.0, "state:p": -1.5}
+    assert A._fn(expr)(env) == pytest.approx(0.3 * 2.0 + 1.5 / 2.0 + np.sin(0.3) * -1.5)

@@ -673,6 +673,9 @@ def energy_signature(bg: BondGraph) -> frozenset[str]:
 # -- compiled: JAX functions of the lanes ------------------------------------------------
 
 
+_ARG = "_a{:03d}"  # the generated code's argument names
+
+
 @dataclasses.dataclass(frozen=True)
 class CompiledARR:
     """One ARR's expressions as JAX functions of an environment dict of lanes (reading
@@ -694,11 +697,15 @@ class CompiledARR:
 
 
 def _fn(expr):
-    # The expression's own symbols (kind-qualified names: see ``symbols``), dummified in the
-    # generated code, since ``KIND:NAME`` is no Python identifier.
+    # The expression's own symbols (kind-qualified names: see ``symbols``) are no Python
+    # identifiers, so the generated code names them _a000, _a001, … in their sorted order.
+    # Not lambdify's dummify: a Dummy sorts by a process-wide counter, so the generated
+    # code's term order (and the last bits of the residuals) would depend on what the
+    # process derived before.
     syms = sorted(expr.free_symbols, key=lambda s: s.name)
     names = [s.name for s in syms]
-    f = sp.lambdify(syms, expr, modules="jax", dummify=True)
+    args = [sp.Symbol(_ARG.format(i), **s.assumptions0) for i, s in enumerate(syms)]
+    f = sp.lambdify(args, expr.xreplace(dict(zip(syms, args, strict=True))), modules="jax")
 
     def call(env, f=f, names=tuple(names), const=float(expr) if not names else None):
         if const is not None:
