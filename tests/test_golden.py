@@ -8,7 +8,14 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from golden_cases import SIMULATE, STUDIES, run_simulate_case, run_study_case
+from golden_cases import (
+    REPLAY,
+    SIMULATE,
+    STUDIES,
+    run_replay_case,
+    run_simulate_case,
+    run_study_case,
+)
 
 from jfdi._validate import FAMILIES
 
@@ -50,3 +57,17 @@ def test_study_golden(name, tmp_path):
 def test_simulate_golden(name, tmp_path):
     path = run_simulate_case(name, tmp_path / f"{name}.csv")
     assert path.read_text() == (GOLDEN / f"{name}.csv").read_text()
+
+
+@pytest.mark.parametrize("name", sorted(REPLAY))
+def test_replay_golden(name):
+    """The replay of recorded samples (``jfdi detect``'s residuals) bit for bit, on data
+    stored beside the outputs (so only the replay is pinned)."""
+    pinned = np.load(GOLDEN / f"{name}.npz")
+    data = {k[3:]: pinned[k] for k in pinned.files if k.startswith("in_")}
+    got = run_replay_case(name, data)
+    assert sorted(got) == sorted(k for k in pinned.files if not k.startswith("in_"))
+    for k, v in got.items():
+        want = pinned[k]
+        assert v.dtype == want.dtype and v.shape == want.shape, k
+        assert np.array_equal(v.reshape(-1).view(np.uint8), want.reshape(-1).view(np.uint8)), k

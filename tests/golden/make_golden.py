@@ -27,6 +27,12 @@ def main() -> None:
         path = golden_cases.run_simulate_case(name, tmp / f"{name}.csv")
         shutil.copy(path, HERE / f"{name}.csv")
     shutil.rmtree(tmp)
+    import numpy as np
+
+    for name in golden_cases.REPLAY:
+        data = golden_cases.replay_inputs(name)
+        out = golden_cases.run_replay_case(name, data)
+        np.savez(HERE / f"{name}.npz", **{f"in_{k}": v for k, v in data.items()}, **out)
 
 
 if __name__ == "__main__":
