@@ -22,15 +22,36 @@ OLD = "86e5130"
 OLD_SRC = Path("/tmp/jfdi_old_src")
 
 
-def extract_old() -> None:
-    """The pre-redesign package as ``/tmp/jfdi_old_src/jfdi_old`` (its imports are relative)."""
-    shutil.rmtree(OLD_SRC, ignore_errors=True)
-    OLD_SRC.mkdir(parents=True)
+def extract_old(rev: str = OLD, dest: Path = OLD_SRC) -> None:
+    """The package at ``rev`` as ``dest/jfdi_old`` (its imports are relative)."""
+    shutil.rmtree(dest, ignore_errors=True)
+    dest.mkdir(parents=True)
     archive = subprocess.run(
-        ["git", "-C", str(ROOT), "archive", OLD, "jfdi"], check=True, capture_output=True
+        ["git", "-C", str(ROOT), "archive", rev, "jfdi"], check=True, capture_output=True
     ).stdout
-    subprocess.run(["tar", "-x", "-C", str(OLD_SRC)], input=archive, check=True)
-    (OLD_SRC / "jfdi").rename(OLD_SRC / "jfdi_old")
+    subprocess.run(["tar", "-x", "-C", str(dest)], input=archive, check=True)
+    (dest / "jfdi").rename(dest / "jfdi_old")
+
+
+def alternate(sides: dict, lanes: int, runs: int) -> tuple[dict, dict]:
+    """``sides``: {name: (runner, table)}: one compile run each, then ``runs`` timed runs
+    of one chunk of ``lanes``, alternating. **Returns:** each side's first outputs and its
+    run times (s)."""
+    import jax
+
+    def once(side):
+        runner, table = sides[side]
+        t = time.perf_counter()
+        out = runner.launch(table, 0, lanes)
+        jax.block_until_ready(out)
+        return time.perf_counter() - t, out
+
+    outs = {s: once(s)[1] for s in sides}  # compile
+    times = {s: [] for s in sides}
+    for _ in range(runs):
+        for s in sides:
+            times[s].append(once(s)[0])
+    return outs, times
 
 
 def main() -> None:
@@ -71,22 +92,11 @@ def main() -> None:
             runner = engine.make_runner(study, model, 1e-3 if noisy else 1e-5, args.lanes)
             sides[name] = (runner, table)
 
-        def once(side):
-            runner, table = sides[side]
-            t = time.perf_counter()
-            out = runner.launch(table, 0, args.lanes)
-            jax.block_until_ready(out)
-            return time.perf_counter() - t, out
-
-        outs = {s: once(s)[1] for s in sides}  # compile
+        outs, times = alternate(sides, args.lanes, args.runs)
         for field in ("score", "status"):
             a, b = (np.asarray(getattr(outs[s], field)) for s in ("old", "new"))
             same = a.tobytes() == b.tobytes()
             print(f"  {'noisy' if noisy else 'noise-free'}: {field} bit-identical old/new: {same}")
-        times = {s: [] for s in sides}
-        for _ in range(args.runs):
-            for s in sides:
-                times[s].append(once(s)[0])
         old, new = min(times["old"]), min(times["new"])
         print(
             f"{'noisy' if noisy else 'noise-free'}: old {old * 1e3:.1f} ms, new {new * 1e3:.1f} ms"

@@ -13,6 +13,18 @@ from .channel_faults import SensorFaultPart
 from .dynamics import Dynamics
 
 
+def rebuilt_observation(model, nominal: dict, u: list, readings: list, u_dot: list) -> tuple:
+    """A sensed model's observation ``(x_meas, y_meas, u, readings, u_dot)`` of its
+    readings: the states they determine rebuilt with the ``nominal`` parameters and, when
+    they determine every state, the nominal model's outputs there (else no measured states
+    nor outputs: empty lists)."""
+    rebuilt = model.reconstruct_lanes(readings, nominal)
+    if any(v is None for v in rebuilt):
+        return [], [], u, readings, u_dot
+    y = model.evaluate_lanes(rebuilt, None, nominal)[1]
+    return rebuilt, y, u, readings, u_dot
+
+
 class Sensors(eqx.Module):
     """What is measured at a sample, and the inputs u(t).
 
@@ -103,11 +115,7 @@ class Sensors(eqx.Module):
         if self.noise:
             z = unpack_normals(z, self.channels, dyn.dtype)
             r = [ri + si * zi for ri, si, zi in zip(r, self.sigma_d, z, strict=True)]
-        rebuilt = model.reconstruct_lanes(r, self.nominal)
-        if any(v is None for v in rebuilt):
-            return [], [], u, r, u_dot
-        y = model.evaluate_lanes(rebuilt, None, self.nominal)[1]
-        return rebuilt, y, u, r, u_dot
+        return rebuilt_observation(model, self.nominal, u, r, u_dot)
 
     def observe_faulty(self, x: list, k, z: list, held: list | None):
         """:meth:`observe` with the sensor faults: ``((x_meas, y_meas, u, readings, u_dot),
@@ -136,8 +144,4 @@ class Sensors(eqx.Module):
         if not self.sensed:
             n = model.n_states
             return (r[:n], r[n:], u, [], []), held
-        rebuilt = model.reconstruct_lanes(r, self.nominal)
-        if any(v is None for v in rebuilt):
-            return ([], [], u, r, u_dot), held
-        y = model.evaluate_lanes(rebuilt, None, self.nominal)[1]
-        return (rebuilt, y, u, r, u_dot), held
+        return rebuilt_observation(model, self.nominal, u, r, u_dot), held

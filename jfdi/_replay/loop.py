@@ -1,12 +1,12 @@
-"""The residual families on recorded samples: the simulation loop with the plant and sensors
-replaced by the record (a ``lax.scan`` over its samples).
+"""The residual families on recorded samples: the simulation's time loop itself
+(:func:`jfdi._simulate.loop.run_loop`) with a recording as its source
+(:class:`~jfdi._simulate.sources.RecordSource`) instead of the plant and sensors.
 
-The parts are the simulation's own (:func:`jfdi._simulate.loop._pipeline` builds them from
-the same :class:`~jfdi._simulate.config.Detector`): the nominal sample
-(:func:`~jfdi._residuals.protocol.nominal_sample`), the energy residual R_d, the isolation
-residuals (measured or parallel form) and the monitor, called in the simulation loop's order
-on the same sample times k·dt. On a record ``jfdi simulate`` wrote, the residuals, the alarm
-and the isolation are therefore the simulation's.
+The parts are the simulation's own (:func:`jfdi._simulate.loop.pipeline` builds them from the
+same :class:`~jfdi._simulate.config.Detector`), called in the same order on the same sample
+times k·dt. On a record ``jfdi simulate`` wrote, the residuals, the alarm and the isolation
+are therefore the simulation's. The running maxima the replay's frame shows (``score``,
+``r_max``) are the monitor's reductions after each sample.
 """
 
 from __future__ import annotations
@@ -19,7 +19,8 @@ from jaxtyping import Array, Float
 
 from .._scenario.scenario import make_scenario
 from .._simulate.config import Detector, SimConfig
-from .._simulate.loop import LoopState, _pipeline, _record
+from .._simulate.loop import pipeline, run_loop
+from .._simulate.sources import RecordSource
 
 _RECORD = ("R_d", "r", "x_H")
 
@@ -34,51 +35,41 @@ class ReplaySummary(eqx.Module):
     rd_final: Float[Array, ""]
 
 
-def _lanes(a) -> list:
-    return [a[i] for i in range(a.shape[0])]
+def running_maxima(traj: dict, dtype) -> dict:
+    """``score`` (max |R_d| so far, (sample,)) and ``r_max`` (max |r_i| so far, (sample,
+    state)) of a trajectory: the monitor's reductions after each sample (zeros and no
+    columns without R_d)."""
+    if "R_d" not in traj:
+        n = traj["arr"].shape[0]
+        return {"score": jnp.zeros((n,), dtype), "r_max": jnp.zeros((n, 0), dtype)}
+    return {
+        "score": jax.lax.cummax(jnp.abs(traj["R_d"]), axis=0),
+        "r_max": jax.lax.cummax(jnp.abs(traj["r"]), axis=0),
+    }
+
+
+def replay_summary(parts, c) -> ReplaySummary:
+    """The :class:`ReplaySummary` of the loop state ``c`` after the last sample (NaN
+    where the energy and state families do not run)."""
+    dtype = parts.dt.dtype
+    mon = c.monitor
+    if c.energy is None:
+        nan = jnp.full((), jnp.nan, dtype)
+        r_max = jnp.full((parts.model.n_states,), jnp.nan, dtype)
+        return ReplaySummary(nan, nan, r_max, nan, nan)
+    r_max = jnp.stack(mon.r_max) if mon.r_max else jnp.zeros((0,), dtype)
+    return ReplaySummary(mon.alarm, mon.score, r_max, c.energy.energy_in, c.energy.residual)
 
 
 @eqx.filter_jit
 def _replay(model, scenario, x, y, u, config: SimConfig, detector: Detector):
-    parts, _ = _pipeline(model, scenario, config, detector)
-    dtype = parts.dt.dtype
-    x, y, u = (jnp.asarray(a, dtype) for a in (x, y, u))
-    k0 = jnp.asarray(0, jnp.int32)
-    x0, y0, u0 = _lanes(x[:, 0]), _lanes(y[:, 0]), _lanes(u[:, 0])
-    sample0 = parts.sample(k0, x0, y0, u0)
-    energy0, iso0 = parts.energy.init(sample0), parts.isolation.init(sample0)
-    mon0 = parts.monitor.init(x0, (), dtype)
-    mon0 = parts.monitor.step(
-        mon0, sample0.t, parts.energy.value(energy0), parts.isolation.value(iso0), x0
-    )
+    def record(nominal, dt):
+        x_, y_, u_ = (jnp.asarray(a, dt.dtype) for a in (x, y, u))
+        return RecordSource(model, nominal, dt, u_, x=x_, y=y_)
 
-    def record(xk, sample, energy, iso, mon):
-        state = LoopState(None, [], xk, energy, iso, mon, [], None)
-        out = _record(parts, _RECORD, xk, sample, state)
-        out["score"] = mon.score
-        out["r_max"] = jnp.stack(mon.r_max) if mon.r_max else jnp.zeros((0,), dtype)
-        return out
-
-    def body(c, inp):
-        k, xk, yk, uk = inp
-        x_prev, energy, iso, mon = c
-        xk, yk, uk = _lanes(xk), _lanes(yk), _lanes(uk)
-        sample = parts.sample(k, xk, yk, uk, x_prev)
-        energy = parts.energy.step(energy, sample, k)
-        iso = parts.isolation.step(iso, sample, k)
-        mon = parts.monitor.step(
-            mon, sample.t, parts.energy.value(energy), parts.isolation.value(iso), xk
-        )
-        return (xk, energy, iso, mon), record(xk, sample, energy, iso, mon)
-
-    ks = jnp.arange(1, x.shape[1], dtype=jnp.int32)
-    c0 = (x0, energy0, iso0, mon0)
-    (_, energy, _, mon), recs = jax.lax.scan(body, c0, (ks, x[:, 1:].T, y[:, 1:].T, u[:, 1:].T))
-    first = record(x0, sample0, energy0, iso0, mon0)
-    traj = jax.tree.map(lambda a, b: jnp.concatenate([a[None], b]), first, recs)
-    r_max = jnp.stack(mon.r_max) if mon.r_max else jnp.zeros((0,), dtype)
-    summary = ReplaySummary(mon.alarm, mon.score, r_max, energy.energy_in, energy.residual)
-    return summary, traj
+    parts = pipeline(model, scenario, config, detector, record)
+    c, _, traj = run_loop(parts, _RECORD, config.n_steps)
+    return replay_summary(parts, c), traj | running_maxima(traj, parts.dt.dtype)
 
 
 def replay(model, x, y, u, dt: float, detector: Detector, sigma=None):

@@ -1,8 +1,8 @@
 """Recorded data of a sensed model (one with detectors): the residual families over the
 recorded readings, and the ARR family's thresholds and isolation.
 
-The replay is the simulation's sensed loop with the plant and sensors replaced by the record:
-at each sample the readings rebuild the states they determine (nominal parameters, as the
+The replay is the simulation's time loop with the record as its source: at each sample the
+readings rebuild the states they determine (nominal parameters, as the
 simulation's sensors do); when they determine every state, the energy residual R_d and the
 state residuals run on them, and the ARR family (``jfdi._residuals.arr``) always runs on the
 readings, with the inputs' time derivatives of the played sources.
@@ -26,78 +26,24 @@ from .._detect.isolation import Isolator
 from .._errors import JfdiInputError
 from .._scenario.scenario import make_scenario
 from .._simulate.config import Detector, SimConfig
-from .._simulate.loop import LoopState, _pipeline, _record
-from .loop import ReplaySummary, _lanes
-
-_RECORD = ("R_d", "r", "x_H", "arr", "x_meas")
-
-
-def _observe(model, parts, k, rk, uk):
-    """Sample ``k``'s (states, outputs, inputs, readings, input rates) from its readings."""
-    dtype = parts.dt.dtype
-    rk, uk = _lanes(rk), _lanes(uk)
-    u_dot = [jnp.asarray(v, dtype) for v in model.input_rates(k * parts.dt)]
-    if not parts.states:
-        return [], [], uk, rk, u_dot
-    x = model.reconstruct_lanes(rk, parts.nominal)
-    y = model.evaluate_lanes(x, None, parts.nominal)[1]
-    return x, y, uk, rk, u_dot
+from .._simulate.loop import pipeline, run_loop
+from .._simulate.sources import RecordSource
+from .loop import replay_summary, running_maxima
 
 
 @eqx.filter_jit
 def _replay(model, scenario, r, u, config: SimConfig, detector: Detector):
-    parts, _ = _pipeline(model, scenario, config, detector)
-    dtype = parts.dt.dtype
-    r, u = jnp.asarray(r, dtype), jnp.asarray(u, dtype)
-    k0 = jnp.asarray(0, jnp.int32)
-    x0, y0, u0, r0, ud0 = _observe(model, parts, k0, r[:, 0], u[:, 0])
-    sample0 = parts.sample(k0, x0, y0, u0, None, r0, ud0)
-    energy0 = None if parts.energy is None else parts.energy.init(sample0)
-    iso0 = None if parts.isolation is None else parts.isolation.init(sample0)
-    arr0 = parts.arr.init(sample0)
-    sens = parts.sensitivity  # a directed statistic's ∂ARR/∂θ (None: not asked)
-    sens0 = None if sens is None else sens.init(sample0)
-    if parts.states:
-        mon0 = parts.monitor.init(x0, (), dtype)
-    else:
-        mon0 = parts.monitor.init(r0, (), dtype, residuals=0)
+    def record(nominal, dt):
+        r_, u_ = jnp.asarray(r, dt.dtype), jnp.asarray(u, dt.dtype)
+        return RecordSource(model, nominal, dt, u_, readings=r_)
 
-    def reduce(x, energy, iso, mon, rk, arr, sample, s):
-        state = LoopState(None, [], x, energy, iso, mon, rk, arr)
-        mon = parts.monitor.step(mon, sample.t, *parts.values(state))
-        state = LoopState(None, [], x, energy, iso, mon, rk, arr)
-        out = _record(parts, _RECORD, x, sample, state)
-        out["score"] = mon.score
-        out["r_max"] = jnp.stack(mon.r_max) if mon.r_max else jnp.zeros((0,), dtype)
-        if sens is not None:
-            out["sensitivity"] = jnp.stack(sens.value(s))
-        return mon, out
-
-    mon0, first = reduce(x0, energy0, iso0, mon0, r0, arr0, sample0, sens0)
-
-    def body(c, inp):
-        k, rk, uk = inp
-        x_prev, energy, iso, arr, mon, s = c
-        x, y, uk, rk, udk = _observe(model, parts, k, rk, uk)
-        sample = parts.sample(k, x, y, uk, x_prev, rk, udk)
-        energy = None if energy is None else parts.energy.step(energy, sample, k)
-        iso = None if iso is None else parts.isolation.step(iso, sample, k)
-        arr = parts.arr.step(arr, sample, k)
-        s = None if sens is None else sens.step(s, sample, k)
-        mon, out = reduce(x, energy, iso, mon, rk, arr, sample, s)
-        return (x, energy, iso, arr, mon, s), out
-
-    ks = jnp.arange(1, r.shape[1], dtype=jnp.int32)
-    c0 = (x0, energy0, iso0, arr0, mon0, sens0)
-    (_, energy, _, arr, mon, _), recs = jax.lax.scan(body, c0, (ks, r[:, 1:].T, u[:, 1:].T))
-    traj = jax.tree.map(lambda a, b: jnp.concatenate([a[None], b]), first, recs)
-    nan = jnp.full((), jnp.nan, dtype)
-    r_max = jnp.stack(mon.r_max) if mon.r_max else jnp.full((model.n_states,), jnp.nan, dtype)
-    if energy is None:
-        summary = ReplaySummary(nan, nan, r_max, nan, nan)
-    else:
-        summary = ReplaySummary(mon.alarm, mon.score, r_max, energy.energy_in, energy.residual)
-    return summary, jnp.stack(arr.peak), traj
+    parts = pipeline(model, scenario, config, detector, record)
+    names = ("R_d", "r", "x_H", "arr", "x_meas")
+    if parts.sensitivity is not None:  # a directed statistic's ∂ARR/∂θ
+        names += ("sensitivity",)
+    c, _, traj = run_loop(parts, names, config.n_steps)
+    traj = traj | running_maxima(traj, parts.dt.dtype)
+    return replay_summary(parts, c), jnp.stack(c.arr.peak), traj
 
 
 def replay_sensed(model, readings, u, dt: float, detector: Detector, sigma=None):

@@ -1,14 +1,17 @@
 """One fault scenario end to end — faulty plant, measurements, energy residual R_d, isolation
-residuals, per-scenario reductions — as one pure JAX function of arrays.
+residuals, per-scenario reductions — as one pure JAX function of arrays; and the same time
+loop over recorded samples.
 
 Every array may carry trailing batch axes (the lane layout ``(state, *batch)``: one array per
 state, batch trailing), so the same function runs one scenario, a ``vmap`` of scenarios, or a
 whole chunk of scenarios as one elementwise program (what the study engine does).
 
-:func:`simulate` only orchestrates: it builds the parts — a plant integrator
-(``jfdi._plant``), the sensors, the residual families (``jfdi._residuals``) and the monitor
-(``jfdi._detect.monitor``) — and runs one ``lax.scan`` whose body calls, in order, the
-integrator's step, the measurement, each family's step and the monitor, on a typed loop state.
+:func:`simulate` only orchestrates: :func:`pipeline` builds the parts — the source of the
+samples (``jfdi._simulate.sources``: a plant integrator from ``jfdi._plant`` and the sensors,
+or a recording), the residual families (``jfdi._residuals``) and the monitor
+(``jfdi._detect.monitor``) — and :func:`run_loop` runs one ``lax.scan`` whose body calls, in
+order, the source's step, each family's step and the monitor, on a typed loop state. The
+replay of recorded data (``jfdi._replay``) is the same loop with a recording as the source.
 
 A sensed model (one with detectors) measures its detectors' readings. When they determine
 every state (``states_measured``), the families run on the states rebuilt from them, as on
@@ -31,7 +34,6 @@ from .._plant.adaptive import DiffraxPlant
 from .._plant.channel_faults import ActuatorFaultPart, SensorFaultPart
 from .._plant.dynamics import Dynamics, constant
 from .._plant.events import event_instants
-from .._plant.integrator import AbstractPlant
 from .._plant.measure import Sensors
 from .._plant.rk4 import RK4Plant
 from .._residuals.arr import ArrResidual, ArrState, arr_family
@@ -41,10 +43,23 @@ from .._residuals.sensitivity import ArrSensitivity, SensitivityState, arr_sensi
 from .._residuals.state import MeasuredResidual, MeasuredState, ParallelResidual, ParallelState
 from .._scenario.faults import DRIFT, ChannelFaults, Scenario
 from .config import Detector, SimConfig
+from .sources import AbstractSource, PlantSource
 from .status import Status
 
 # What a trajectory can keep, each with a leading time axis (``save=True``: all of them).
-TRAJECTORY = ("t", "x", "x_meas", "u", "y_meas", "R_d", "r", "x_H", "readings", "arr")
+TRAJECTORY = (
+    "t",
+    "x",
+    "x_meas",
+    "u",
+    "y_meas",
+    "R_d",
+    "r",
+    "x_H",
+    "readings",
+    "arr",
+    "sensitivity",
+)
 
 
 def states_measured(model) -> bool:
@@ -82,24 +97,21 @@ class Summary(eqx.Module):
 class LoopState(eqx.Module):
     """What the time loop carries from sample k − 1 to sample k."""
 
-    plant: object  # the integrator's state
-    noise: list  # the next sample's normals, packed: drawn one step ahead (see _iteration)
+    source: object  # the source's state (a simulated plant's: jfdi._simulate.sources)
     x_meas: list  # measured states: the next sample's x_prev, and reduced one iteration later
     energy: EnergyState | None  # None: no energy family
     isolation: MeasuredState | ParallelState | None  # the state residuals' (None: none)
     monitor: MonitorState
     readings: list  # the detectors' readings (sensed models; else empty)
     arr: ArrState | None  # the ARR family's (None: no ARRs)
-    held: list | None = None  # sensor faults: each channel's value at its stuck onset
     families: tuple = ()  # each family's FamilyState (the detector's families; else none)
     sensitivity: SensitivityState | None = None  # a directed statistic's (else none)
 
 
 class Pipeline(eqx.Module):
-    """The parts of one simulation, built once before the loop."""
+    """The parts of one run of the loop, built once before it."""
 
-    plant: AbstractPlant
-    sensors: Sensors
+    source: AbstractSource  # the samples': a simulated plant, or a recording
     energy: EnergyResidual | None  # None: the measurements do not determine the states
     isolation: AbstractResidual | None  # the same
     arr: ArrResidual | None  # the ARRs of a sensed model's detectors (None: none)
@@ -155,27 +167,22 @@ class Pipeline(eqx.Module):
         return rd, r, (c.x_meas if self.states else c.readings)
 
 
-def _pipeline(model, scenario: Scenario, config: SimConfig, detector: Detector):
-    """The parts for ``scenario`` and the initial plant states (lanes)."""
+def pipeline(model, scenario: Scenario, config: SimConfig, detector: Detector, record=None):
+    """The parts for ``scenario``: its plant and sensors as the source of the samples, or
+    ``record`` (a function of the nominal parameters and dt to a
+    :class:`~jfdi._simulate.sources.RecordSource`): the recorded samples instead."""
     dtype = jnp.dtype(config.dtype)
     nominal = {k: v.astype(dtype) for k, v in model.params.items()}
-    plant = {k: jnp.asarray(v, dtype) for k, v in scenario.plant_params.items()}
-    faults = scenario.faults
-    faults = eqx.tree_at(
-        lambda f: (f.value, f.t0, f.t1),
-        faults,
-        (faults.value.astype(dtype), faults.t0.astype(dtype), faults.t1.astype(dtype)),
-    )
     n, m = model.n_states, model.n_inputs
     sensed = bool(model.detector_names)
     families = states_measured(model)
     dt = jnp.asarray(config.dt, dtype)
+    plant = {k: jnp.asarray(v, dtype) for k, v in scenario.plant_params.items()}
     batch = jnp.broadcast_shapes(
-        scenario.sigma.shape[1:], faults.param.shape[1:], *(v.shape for v in plant.values())
+        scenario.sigma.shape[1:],
+        scenario.faults.param.shape[1:],
+        *(v.shape for v in plant.values()),
     )
-    # Lane form: one array of batch shape per state / channel, so the compiled loop is the
-    # few elementwise terms of the model, with no stacking or slicing per step.
-    x0 = [jnp.broadcast_to(v, batch) for v in model.x0.astype(dtype)]
     # σ per measured channel: states then outputs, or a sensed model's detectors.
     channels = len(model.detector_names) if sensed else n + m
     sigma = jnp.broadcast_to(scenario.sigma.astype(dtype), (channels, *batch))
@@ -185,35 +192,15 @@ def _pipeline(model, scenario: Scenario, config: SimConfig, detector: Detector):
         detectors = model.state_detectors if families else ()
         sig_x = [nominal[model.energy_params[i]] * sig_d[d] for i, d in enumerate(detectors)]
     else:
-        sig_x, sig_y = list(sigma[:n]), list(sigma[n:])
-    key = jnp.broadcast_to(scenario.key, (2, *batch))
-    events = event_instants(model, faults, batch, dtype)
-    actuator = None
-    if scenario.actuator is not None:  # static: without it the plant's inputs are nominal
-        actuator, act_events = _actuator_part(model, scenario.actuator, batch, dtype)
-        events = events + act_events
-    dynamics = Dynamics(model, faults.profile(plant, model.parameter_names).at, dtype, actuator)
-    if config.plant == "rk4":
-        integrator = RK4Plant(
-            dynamics, events, dt, batch, config.substeps, config.n_steps, config.t_end
-        )
+        sig_d, sig_x, sig_y = [], list(sigma[:n]), list(sigma[n:])
+    if record is None:
+        sigmas = (sig_x, sig_y, sig_d)
+        source = _plant_source(model, scenario, config, nominal, plant, batch, sigmas)
     else:
-        integrator = DiffraxPlant(
-            dynamics, events, config.dt, config.t_end, config.n_steps, config.rtol, config.atol
-        )
-    if config.process:  # static: without it the loop has no process noise at all
-        process = 0.0 if scenario.process is None else scenario.process
-        integrator = integrator.with_process_noise(process, key)
+        source = record(nominal, dt)
     corrected = detector.quadrature == "corrected" or (
         detector.quadrature == "auto" and dtype != jnp.float32
     )
-    sensor = None
-    if scenario.sensor is not None:  # static: without it the loop carries no held values
-        sensor = SensorFaultPart.of(_lanes(scenario.sensor, batch, dtype), channels)
-    if sensed:
-        sensors = Sensors(dynamics, [], [], key, dt, config.noise, sig_d, nominal, sensor)
-    else:
-        sensors = Sensors(dynamics, sig_x, sig_y, key, dt, config.noise, faults=sensor)
     bias = None
     if detector.bias_correction and families:
         bias_w = noise_bias_weights(model).astype(dtype)
@@ -232,9 +219,8 @@ def _pipeline(model, scenario: Scenario, config: SimConfig, detector: Detector):
     directed = [f for f in detector.families if f.design is not None]
     if directed and arr is not None:
         sensitivity = arr_sensitivity(model, arr, directed[0].parameter, sig_d, dt)
-    parts = Pipeline(
-        integrator,
-        sensors,
+    return Pipeline(
+        source,
         EnergyResidual(model, nominal, dt, bias, batch, corrected) if families else None,
         isolation,
         arr,
@@ -246,7 +232,51 @@ def _pipeline(model, scenario: Scenario, config: SimConfig, detector: Detector):
         _family_monitors(model, detector, config, families, arr),
         sensitivity,
     )
-    return parts, x0
+
+
+def _plant_source(model, scenario: Scenario, config: SimConfig, nominal, plant, batch, sigma):
+    """The scenario's plant integrator and sensors (``nominal``, ``plant``: the detector's
+    and the plant's parameters; ``sigma``: the per-channel σ lanes of the states, the
+    outputs and a sensed model's detectors)."""
+    dtype = jnp.dtype(config.dtype)
+    sig_x, sig_y, sig_d = sigma
+    dt = jnp.asarray(config.dt, dtype)
+    faults = scenario.faults
+    faults = eqx.tree_at(
+        lambda f: (f.value, f.t0, f.t1),
+        faults,
+        (faults.value.astype(dtype), faults.t0.astype(dtype), faults.t1.astype(dtype)),
+    )
+    # Lane form: one array of batch shape per state / channel, so the compiled loop is the
+    # few elementwise terms of the model, with no stacking or slicing per step.
+    x0 = [jnp.broadcast_to(v, batch) for v in model.x0.astype(dtype)]
+    key = jnp.broadcast_to(scenario.key, (2, *batch))
+    events = event_instants(model, faults, batch, dtype)
+    actuator = None
+    if scenario.actuator is not None:  # static: without it the plant's inputs are nominal
+        actuator, act_events = _actuator_part(model, scenario.actuator, batch, dtype)
+        events = events + act_events
+    dynamics = Dynamics(model, faults.profile(plant, model.parameter_names).at, dtype, actuator)
+    if config.plant == "rk4":
+        integrator = RK4Plant(
+            dynamics, events, dt, batch, config.substeps, config.n_steps, config.t_end
+        )
+    else:
+        integrator = DiffraxPlant(
+            dynamics, events, config.dt, config.t_end, config.n_steps, config.rtol, config.atol
+        )
+    if config.process:  # static: without it the loop has no process noise at all
+        process = 0.0 if scenario.process is None else scenario.process
+        integrator = integrator.with_process_noise(process, key)
+    sensor = None
+    if scenario.sensor is not None:  # static: without it the loop carries no held values
+        channels = len(model.detector_names) or model.n_states + model.n_inputs
+        sensor = SensorFaultPart.of(_lanes(scenario.sensor, batch, dtype), channels)
+    if model.detector_names:
+        sensors = Sensors(dynamics, [], [], key, dt, config.noise, sig_d, nominal, sensor)
+    else:
+        sensors = Sensors(dynamics, sig_x, sig_y, key, dt, config.noise, faults=sensor)
+    return PlantSource(integrator, sensors, x0)
 
 
 def _family_monitors(model, detector: Detector, config: SimConfig, states: bool, arr) -> tuple:
@@ -301,6 +331,8 @@ def _record(parts: Pipeline, names: tuple, x: list, sample: Sample, state: LoopS
         out |= parts.isolation.record(state.isolation, sample)
     if parts.arr is not None:
         out |= parts.arr.record(state.arr, sample)
+    if parts.sensitivity is not None:  # ∂ARR/∂θ of a directed statistic's parameter θ
+        out["sensitivity"] = parts.sensitivity.value(state.sensitivity)
     batch, dtype = parts.batch, parts.dt.dtype
     return {
         k: _stack(v, batch, dtype) if isinstance(v, list) else v
@@ -311,18 +343,8 @@ def _record(parts: Pipeline, names: tuple, x: list, sample: Sample, state: LoopS
 
 def _iteration(parts: Pipeline, names: tuple, c: LoopState, k, per_step):
     """Loop iteration ``k``: sample k from the state at sample k − 1."""
-    plant_state = parts.plant.step(c.plant, k, per_step)
-    x = parts.plant.states(plant_state)
+    source, x, (x_meas, y_meas, u, readings, u_dot) = parts.source.step(c.source, k, per_step)
     monitor = parts.monitor.check_plant(c.monitor, x)
-    held = c.held
-    if parts.sensors.faults is None:
-        x_meas, y_meas, u, readings, u_dot = parts.sensors.observe(x, k, c.noise)
-    else:
-        obs, held = parts.sensors.observe_faulty(x, k, c.noise, c.held)
-        x_meas, y_meas, u, readings, u_dot = obs
-    # Sample k + 1's normals, carried as loop state: computed once; drawn where they are
-    # used, XLA fuses (recomputes) the integer hash into each of their consumers.
-    noise = parts.sensors.normals(k + 1)
     # Sample k − 1 (k = 1: sample 0) reduced from the carried values (see _detect.monitor).
     monitor = parts.monitor.step(monitor, (k - 1) * parts.dt, *parts.values(c))
     sample = parts.sample(k, x_meas, y_meas, u, c.x_meas, readings, u_dot)
@@ -333,10 +355,46 @@ def _iteration(parts: Pipeline, names: tuple, c: LoopState, k, per_step):
     sens = c.sensitivity
     if parts.sensitivity is not None:
         sens = parts.sensitivity.step(c.sensitivity, sample, k)
-    state = LoopState(
-        plant_state, noise, x_meas, energy, isolation, monitor, readings, arr, held, fams, sens
-    )
+    state = LoopState(source, x_meas, energy, isolation, monitor, readings, arr, fams, sens)
     return state, (_record(parts, names, x, sample, state) if names else None)
+
+
+def _start(parts: Pipeline):
+    """The loop state at sample 0, what the loop scans, the source's status, and the plant
+    states and :class:`Sample` at sample 0."""
+    source0, per_step, ok, x0, (xm0, ym0, u0, rd0, ud0) = parts.source.init()
+    k0 = jnp.asarray(0, jnp.int32)
+    sample0 = parts.sample(k0, xm0, ym0, u0, None, rd0, ud0)
+    energy0 = None if parts.energy is None else parts.energy.init(sample0)
+    isolation0 = None if parts.isolation is None else parts.isolation.init(sample0)
+    if parts.states:
+        monitor0 = parts.monitor.init(xm0, parts.batch, parts.dt.dtype)
+    else:  # the readings' maxima (their finiteness), no state residuals
+        monitor0 = parts.monitor.init(rd0, parts.batch, parts.dt.dtype, residuals=0)
+    arr0 = None if parts.arr is None else parts.arr.init(sample0)
+    fams0 = tuple(f.init(parts.batch, parts.dt.dtype) for f in parts.families)
+    sens0 = None if parts.sensitivity is None else parts.sensitivity.init(sample0)
+    c0 = LoopState(source0, xm0, energy0, isolation0, monitor0, rd0, arr0, fams0, sens0)
+    return c0, per_step, ok, x0, sample0
+
+
+def run_loop(parts: Pipeline, names: tuple, n_steps: int):
+    """The time loop over samples 0 … ``n_steps`` of ``parts.source``: ``(state, ok,
+    trajectory)``, the loop state with every sample reduced, the source's status (``None``:
+    it cannot fail) and, when ``names`` (of :data:`TRAJECTORY`) are recorded, their arrays
+    with a leading time axis (else ``None``)."""
+    c0, per_step, ok, x0, sample0 = _start(parts)
+    ks = jnp.arange(1, n_steps + 1, dtype=jnp.int32)
+    c, recs = jax.lax.scan(lambda c, inp: _iteration(parts, names, c, *inp), c0, (ks, per_step))
+    last = c.monitor  # the last sample is reduced after the loop
+    k_last = jnp.asarray(n_steps, jnp.int32)
+    last = parts.monitor.step(last, k_last * parts.dt, *parts.values(c))
+    fams = parts.families_step(c, k_last) if parts.families else ()
+    c = eqx.tree_at(lambda s: (s.monitor, s.families), c, (last, fams))
+    if not names:
+        return c, ok, None
+    first = _record(parts, names, x0, sample0, c0)
+    return c, ok, jax.tree.map(lambda a, b: jnp.concatenate([a[None], b]), first, recs)
 
 
 def _finite_all(lanes: list, batch):
@@ -459,39 +517,6 @@ def simulate(
     ``x_meas`` and ``y_meas`` have no rows.
     """
     names = _names(save, record)
-    parts, x0 = _pipeline(model, scenario, config, detector)
-    plant0, per_step, ok = parts.plant.init(x0)
-    k0 = jnp.asarray(0, jnp.int32)
-    held0 = None
-    noise0, noise1 = parts.sensors.normals_pair(k0)
-    if parts.sensors.faults is None:
-        xm0, ym0, u0, rd0, ud0 = parts.sensors.observe(x0, k0, noise0)
-    else:
-        obs, held0 = parts.sensors.observe_faulty(x0, k0, noise0, None)
-        xm0, ym0, u0, rd0, ud0 = obs
-    sample0 = parts.sample(k0, xm0, ym0, u0, None, rd0, ud0)
-    energy0 = None if parts.energy is None else parts.energy.init(sample0)
-    isolation0 = None if parts.isolation is None else parts.isolation.init(sample0)
-    if parts.states:
-        monitor0 = parts.monitor.init(xm0, parts.batch, parts.dt.dtype)
-    else:  # the readings' maxima (their finiteness), no state residuals
-        monitor0 = parts.monitor.init(rd0, parts.batch, parts.dt.dtype, residuals=0)
-    arr0 = None if parts.arr is None else parts.arr.init(sample0)
-    fams0 = tuple(f.init(parts.batch, parts.dt.dtype) for f in parts.families)
-    sens0 = None if parts.sensitivity is None else parts.sensitivity.init(sample0)
-    c0 = LoopState(
-        plant0, noise1, xm0, energy0, isolation0, monitor0, rd0, arr0, held0, fams0, sens0
-    )
-    ks = jnp.arange(1, config.n_steps + 1, dtype=jnp.int32)
-    c, recs = jax.lax.scan(lambda c, inp: _iteration(parts, names, c, *inp), c0, (ks, per_step))
-    last = c.monitor  # the last sample is reduced after the loop
-    k_last = jnp.asarray(config.n_steps, jnp.int32)
-    last = parts.monitor.step(last, k_last * parts.dt, *parts.values(c))
-    fams = parts.families_step(c, k_last) if parts.families else ()
-    c = eqx.tree_at(lambda s: (s.monitor, s.families), c, (last, fams))
-    summary = _summary(parts, c, ok)
-    if not names:
-        return summary, None
-    first = _record(parts, names, x0, sample0, c0)
-    traj = jax.tree.map(lambda a, b: jnp.concatenate([a[None], b]), first, recs)
-    return summary, traj
+    parts = pipeline(model, scenario, config, detector)
+    c, ok, traj = run_loop(parts, names, config.n_steps)
+    return _summary(parts, c, ok), traj
