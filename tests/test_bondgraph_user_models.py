@@ -266,6 +266,7 @@ def test_random_arrs_are_sound_and_sensitive(data, grow):
 
 @settings(max_examples=_examples(8))
 @given(data=sensed_models(max_junctions=4, max_detectors=2))
+@example(data=tomllib.loads((RANDOM / "derivative_jump.toml").read_text()))
 def test_random_arr_isolability_never_beats_the_toolbox(data):
     """faultdiagnosistoolbox's structural analysis of the same equations (mixed causality) is
     the reference: every parameter pair the ARRs isolate (an ARR reads one and not the
@@ -283,13 +284,62 @@ def test_random_arr_isolability_never_beats_the_toolbox(data):
     not_isolable = np.asarray(ref.model.IsolabilityAnalysis(causality="mixed"), dtype=bool)
     index = {p: k for k, p in enumerate(names)}
     detectable = set(fdt_detectable(data))
-    for params in table.arrs.values():
+    through = _through_values(data)
+    for arr, params in table.arrs.items():
         assert set(params) <= detectable, (params, detectable)
         for i in params:
             for j in set(names) - set(params):
                 if not_isolable[index[i], index[j]]:
+                    if i in through[arr]:
+                        # The toolbox integrates the variable from its rate exactly; the
+                        # sampled rate reading misses the jump (see _through_values).
+                        event("isolated through an integrated variable's value")
+                        continue
                     named = set(table.arr_cancellations)
                     assert {i, j} & named, (i, j, table.arrs, table.arr_cancellations)
+
+
+def _through_values(data) -> dict[str, set[str]]:
+    """Per ARR, the parameters it reads only through the value of a variable it integrates
+    from a rate reading (an effort e = q/C integrated from de/dt): an abrupt fault of C
+    makes e jump while q is continuous, and no sample of the rate reading holds the jump,
+    so the ARR responds although the structure leaves C out (faultdiagnosistoolbox's
+    differential constraint integrates the jump exactly). test_derivative_reading_misses_
+    the_jump checks the response by simulation."""
+    arrs = A.derive_arrs(jfdi.BondGraph.from_dict(data))
+    out = {}
+    for a in arrs.arrs:
+        syms = a.integrand.free_symbols | a.potential.free_symbols
+        for _, rate, shift, _ in a.states:
+            syms |= rate.free_symbols | shift.free_symbols
+        read = {S.split(q)[1] for q in syms if S.split(q)[0] == S.PARAMETER}
+        out[a.name] = set(a.parameters) - read
+    return out
+
+
+def test_derivative_reading_misses_the_jump():
+    """A model the thorough harness found (toolbox property): ARR y1 integrates the effort of
+    0-junction j2 (capacitor C2a) from y0, a reading of its rate. A fault of C2a (abrupt:
+    the effort jumps; drift: the rate reading is the rate along the dynamics) moves it
+    although its relation does not read C2a; a fault of R2b does not. So C2a belongs to
+    y1's parameters (through the effort's value), and C2a and R2b are isolated, which the
+    toolbox's structural analysis does not see."""
+    path = RANDOM / "derivative_jump.toml"
+    model = jfdi.load_model(path)
+    through = _through_values(tomllib.loads(path.read_text()))
+    assert through["y1"] == {"C2a"}
+    assert "C2a" in jfdi.derive_arrs(model).signatures()["y1"]
+    y1 = jfdi.derive_arrs(model).names.index("y1")
+
+    def peak(faults):
+        run = jfdi.run_single(model, faults, t_end=2.0, dt=1e-3)
+        return float(np.max(np.abs(np.asarray(run.trajectory["arr"])[:, y1])))
+
+    healthy = peak([])
+    c, r = (float(model.params[p]) for p in ("C2a", "R2b"))
+    assert peak([jfdi.FaultSpec("C2a", 1.5 * c, 0.5)]) > 20 * healthy
+    assert peak([jfdi.FaultSpec("C2a", 1.5 * c, 0.5, 1.5)]) > 10 * healthy
+    assert peak([jfdi.FaultSpec("R2b", 1.5 * r, 0.5)]) < 2 * healthy
 
 
 def _arr_trace_peaks(model, faults) -> np.ndarray:

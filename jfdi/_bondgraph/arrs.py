@@ -477,17 +477,20 @@ def _rank(sm, realised) -> tuple[int, int, int]:
     return len(smooth), len(rates), len(_used(sm, realised))
 
 
-def _make(sm, name, mso, r_idx, realised) -> ARR:
+def _make(sm, name, mso, r_idx, realised, relation) -> ARR:
     (residual, rates), (integrand, potential, smooth, urates, r, split) = realised
     used = _used(sm, realised)
     eq = [sm.equations[i] for i in sorted(mso)]
     states = tuple((s, *split[s], sm.meaning.get(s, ("?",))) for s in sorted(rates, key=str))
+    parameters = frozenset(S.split(p)[1] for p in used)
+    for *_, meaning in states:
+        parameters |= relation(meaning)
     return ARR(
         name=name,
         equations=tuple(e.name for e in eq),
         residual_equation=sm.equations[r_idx].name,
         text=_text(sm, sm.equations[r_idx].name, r),
-        parameters=frozenset(S.split(p)[1] for p in used),
+        parameters=parameters,
         structural=frozenset().union(*(e.params for e in eq)),
         integrand=integrand,
         potential=potential,
@@ -587,6 +590,7 @@ def _derive(bg: BondGraph) -> ArrSet:
 
 def _derive_set(bg: BondGraph, work: _Work) -> ArrSet:
     sm = structural_model(bg)
+    relation = functools.cache(functools.partial(relation_parameters, bg))
     msos = mso_sets(sm)
     names = sorted(p for p, e in bg.elements.items() if e.value is not None)
     arrs: list[ARR] = []
@@ -605,7 +609,7 @@ def _derive_set(bg: BondGraph, work: _Work) -> ArrSet:
             for mso in group:
                 got = realize(sm, mso, jidx, work)
                 if got is not None:
-                    arr = _make(sm, d, mso, jidx, got)
+                    arr = _make(sm, d, mso, jidx, got, relation)
                     if best is None or _cost(arr) < _cost(best):
                         best = arr
             if best is not None:
@@ -638,7 +642,7 @@ def _derive_set(bg: BondGraph, work: _Work) -> ArrSet:
                     break  # nothing smoothed or integrated: the relation itself
         if options:
             _, r_idx, got = min(options, key=lambda o: o[0])
-            pool.append(_make(sm, "+".join(dets), mso, r_idx, got))
+            pool.append(_make(sm, "+".join(dets), mso, r_idx, got, relation))
     target = _isolable([a.parameters for a in [*arrs, *pool]], names)
     have = _isolable([a.parameters for a in arrs], names)
     used_names = {a.name for a in arrs}
@@ -660,6 +664,56 @@ def _derive_set(bg: BondGraph, work: _Work) -> ArrSet:
         groups.setdefault(sig, set()).add(p)
     classes = tuple(sorted((frozenset(g) for g in groups.values()), key=sorted))
     return ArrSet(tuple(arrs), unavailable, classes, tuple(names), sm)
+
+
+def relation_parameters(bg: BondGraph, meaning: tuple) -> frozenset[str]:
+    """The parameters of an integrated variable's value as a function of the states and
+    inputs (``meaning``: ``("e" | "f", bond)``, a bond's effort or flow; ``("dx", state)``, a
+    storage's rate; a state itself has none), by ``jax.jacfwd`` of the nominal model's causal
+    program at random points.
+
+    An ARR that integrates such a variable (from a derivative reading) depends on them
+    although its relation does not read them: at an abrupt fault of one the variable jumps
+    (the states are continuous: e = q/C jumps with C), and a drift moves it, while the rate
+    reading it is integrated from holds neither (a sample holds no jump; the reading is the
+    rate along the dynamics at the current parameters). Its initial value is theirs too."""
+    if meaning[0] not in ("e", "f", "dx"):
+        return frozenset()
+    import jax
+
+    # Eager even where the derivation is first asked for inside a traced function.
+    with jax.ensure_compile_time_eval():
+        return frozenset(_value_parameters(bg, meaning))
+
+
+def _value_parameters(bg: BondGraph, meaning: tuple) -> set[str]:
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    model = bg.to_model()
+    program = model.program
+    if meaning[0] == "dx":
+        slot = program.xdot[model.state_names.index(meaning[1])]
+    else:
+        slot = 2 * meaning[1] + (meaning[0] == "f")
+    rng = np.random.default_rng(0)
+
+    def value(p, x, u):
+        zs = jax.grad(lambda v: jnp.sum(model.hamiltonian_lanes(v, p)))(x)
+        return program.evaluate(x, zs, u, p)[slot]
+
+    out = set()
+    for _ in range(3):
+        p = {
+            k: jnp.asarray(float(v) * np.exp(rng.uniform(-0.5, 0.5)))
+            for k, v in model.params.items()
+        }
+        x = [jnp.asarray(v) for v in rng.standard_normal(model.n_states)]
+        u = [jnp.asarray(v) for v in rng.standard_normal(model.n_inputs)]
+        d = jax.jacfwd(value)(p, x, u)
+        out |= {k for k, v in d.items() if np.any((np.asarray(v) != 0) & ~np.isnan(v))}
+    return out
 
 
 def energy_signature(bg: BondGraph) -> frozenset[str]:
@@ -783,8 +837,10 @@ def numeric_arr_signatures(bg: BondGraph, n_samples: int = 5, seed: int = 0) -> 
                 if np.any((d != 0) & ~np.isnan(d)):
                     touched.setdefault(key, set()).add(p)
         deps = touched.get("g", set()) | touched.get("phi", set())
-        for v in a.variables:  # a variable read anywhere brings its own parameters
+        for v, meaning in zip(a.variables, a.init, strict=True):
+            # A variable read anywhere brings its own parameters, and those of its value.
             deps |= touched.get(f"rate:{v}", set()) | touched.get(f"shift:{v}", set())
+            deps |= relation_parameters(bg, meaning)
         out[a.name] = frozenset(deps)
     return out
 
