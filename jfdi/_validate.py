@@ -45,6 +45,7 @@ from collections.abc import Callable, Iterable
 from typing import Any
 
 from ._errors import JfdiInputError
+from ._registry import DIRECTED_FAMILIES
 
 NAME_RULE = "[A-Za-z_][A-Za-z0-9_.]*"
 _NAME = re.compile(NAME_RULE)
@@ -391,13 +392,9 @@ def any_fault_spec(v: Any) -> tuple[str, str, float, float, float | None]:
 
 # -- residual statistics ---------------------------------------------------------------------
 
-# The residual families, in the order every output lists them (summary keys, columns, messages);
-# here, below every stage, so that the JAX-free report and CLI read the same tuple.
-FAMILIES = ("energy", "state", "arr")
 DEFAULT_DETECT = ("energy",)  # the families whose alarms count when a study names none
 STATISTICS = ("max", "mean", "cusum", "directed")
 DEFAULT_DRIFT = 0.5
-DIRECTED_FAMILIES = ("arr",)  # the families whose residuals' sensitivities "directed" reads
 
 
 def statistic_settings(

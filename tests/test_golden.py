@@ -17,7 +17,7 @@ from golden_cases import (
     run_study_case,
 )
 
-from jfdi._validate import FAMILIES
+from jfdi._registry import FAMILIES
 
 GOLDEN = Path(__file__).parent / "golden"
 

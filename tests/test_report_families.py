@@ -20,10 +20,10 @@ from jfdi import _validate
 from jfdi._detect import families as families_mod
 from jfdi._detect.families import FamilySettings
 from jfdi._detect.isolation import Isolator
+from jfdi._registry import FAMILIES
 from jfdi._report import summary as summary_mod
 from jfdi._report.figures import study_figures
 from jfdi._report.summary import summarize
-from jfdi._validate import FAMILIES
 
 MODEL = jfdi.load_model("dc_motor")
 TABLE = jfdi.isolation_table(MODEL)
@@ -306,8 +306,10 @@ def test_report_reads_family_columns(tmp_path, monkeypatch):
 
 
 def test_family_constants_are_defined_once():
-    # One definition in the JAX-free validation layer: the summary and the engine read it.
-    assert summary_mod.FAMILIES is _validate.FAMILIES is families_mod.FAMILIES
+    # One definition in the JAX-free registry: the summary and the engine read it.
+    from jfdi import _registry
+
+    assert summary_mod.FAMILIES is _registry.FAMILIES is families_mod.FAMILIES
     assert summary_mod.DEFAULT_DETECT is _validate.DEFAULT_DETECT
 
 

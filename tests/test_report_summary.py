@@ -16,7 +16,7 @@ import pandas as pd
 from helpers import check_summary_against_table
 
 import jfdi
-from jfdi._validate import FAMILIES
+from jfdi._registry import FAMILIES
 
 
 def test_summary_matches_plain_recount(base_run):

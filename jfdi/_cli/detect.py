@@ -25,7 +25,7 @@ def threshold_arg(s: str) -> tuple[str, tuple[float, ...]]:
 def detect_command(args) -> int:
     from .._recorded.pipeline import detect
     from .._recorded.result import check_out
-    from .._validate import FAMILIES
+    from .._registry import FAMILIES
 
     given = {}
     for family, vals in args.threshold:

@@ -42,7 +42,8 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from .._validate import DEFAULT_DRIFT, FAMILIES, STATISTICS
+from .._registry import FAMILIES, REGISTRY
+from .._validate import DEFAULT_DRIFT, STATISTICS
 from .statistics import AbstractStatistic, make_statistic
 
 
@@ -69,7 +70,7 @@ class FamilySettings:
 
     def normalised(self, family: str) -> bool:
         """Whether the family's components are divided by their healthy spread."""
-        return family != "energy" or self.statistic != "max"
+        return not (REGISTRY[family].joules and self.statistic == "max")
 
     @property
     def increments(self) -> bool:
@@ -78,7 +79,7 @@ class FamilySettings:
 
     def units(self, family: str) -> str:
         """What the family's score and threshold measure (summary text)."""
-        r = {"energy": "R_d", "state": "r_i", "arr": "ARR_i"}[family]
+        r = REGISTRY[family].symbol
         if self.statistic == "directed":
             return (
                 f"CUSUM of the log-likelihood ratio of {self.parameter} × "
@@ -168,7 +169,7 @@ class FamilyDetector(eqx.Module):
     """A family's detector settings for the loop (array leaves: one compile for every
     threshold and spread).
 
-    - ``name``: ``"energy"``, ``"state"`` or ``"arr"``; ``statistic``, ``window`` (samples).
+    - ``name``: one of :data:`~jfdi._registry.FAMILIES`; ``statistic``, ``window`` (samples).
     - ``threshold``: the family's (``inf``: no alarm, as while calibrating).
     - ``scale``: each component's healthy spread (ones where not normalised).
     - ``drift``: CUSUM's drift; ``design``: ``directed``'s designed change δ of
@@ -210,8 +211,8 @@ class FamilyDetector(eqx.Module):
             for _ in range(n)
         ]
         scale = [jnp.asarray(self.scale[i], dtype) for i in range(n)]
-        restart = 0 if self.name == "energy" else restart
-        lag = 1 if self.name == "arr" else 0
+        kind = REGISTRY[self.name]
+        restart, lag = (restart if kind.restarts else 0), kind.lag
         design = None if self.design is None else jnp.asarray(self.design, dtype)
         increments = self.statistic != "max"
         return FamilyMonitor(self.name, stats, scale, increments, restart, lag, design)

@@ -24,6 +24,8 @@ import itertools
 
 import numpy as np
 
+from .._registry import PATTERN_ORDER
+
 UNKNOWN = -1  # class index of a pattern no signature matches (or of an empty pattern)
 HEALTHY = -2  # class index of the true class of a fault-free scenario
 
@@ -105,7 +107,8 @@ class Isolator:
         ``"arr"`` is), then R_d's alarm (where ``"energy"`` is); the classes are the faults
         (parameters, and with ``channels`` sensors and sources) with equal joint signatures.
 
-        The feature order is what :meth:`classify` reads: (state…, ARR…, R_d)."""
+        The feature order is what :meth:`classify` reads: the families in
+        :data:`~jfdi._registry.PATTERN_ORDER` (state…, ARR…, R_d)."""
         from .._bondgraph.fault_signatures import fault_signatures
         from .._scenario.faults import sensor_names
 
@@ -123,8 +126,12 @@ class Isolator:
         states = list(table.states) if "state" in families else []
 
         def row(hit, arr, rd) -> tuple:
-            out = [s in hit for s in states] + [a in arr for a in names]
-            return tuple(out + ([rd] if energy is not None else []))
+            parts = {
+                "state": [s in hit for s in states],
+                "arr": [a in arr for a in names],
+                "energy": [rd] if energy is not None else [],
+            }
+            return tuple(x for f in PATTERN_ORDER for x in parts[f])
 
         sig = {
             p: row(

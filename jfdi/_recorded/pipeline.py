@@ -12,7 +12,7 @@ from .._errors import JfdiInputError
 from .._timings import Clock
 from .decision import default_alarm, default_isolation, family_results, stamp
 from .identification import identify_isolated
-from .replay import initial_state, measured_states, model_arrs, replay_record, residual_frame
+from .replay import initial_state, measured_states, replay_record, residual_frame
 from .result import Detection, check_out, write_outputs
 from .thresholds import resolve_thresholds
 
@@ -93,9 +93,7 @@ def detect(
         settings["detect"] = list(rule.detect)
     alarm = default_alarm(families) if rule is None else rule.alarm(families)
     if rule is not None and rule.joint:
-        pattern, cls_set = rule.isolate(
-            model, families, summary.r_max, iso, peaks, model_arrs(model)
-        )
+        pattern, cls_set = rule.isolate(model, families, summary.r_max, iso, peaks)
     else:
         pattern, cls_set = default_isolation(model, summary, arr_max, iso, arr_thr)
     cls_set = cls_set if alarm is not None else None

@@ -11,6 +11,8 @@ import dataclasses
 
 import numpy as np
 
+from .._registry import ISOLATING, REGISTRY
+from .._simulate.families import component_names
 from .replay import model_arrs
 
 
@@ -43,14 +45,11 @@ class StudyRule:
 
         names = tuple(study.detect)  # each runs on the model (the study's validation)
         joint = DetectRule.of(study, model).joint
-        joint = () if joint == ("state",) else joint
+        joint = () if joint == (ISOLATING,) else joint
         return cls(
             names,
             {n: study.family(n) for n in names},
-            {
-                n: float(study.threshold if n == "energy" else study.family(n).threshold)
-                for n in names
-            },
+            {n: float(study.given_threshold(n)) for n in names},
             joint,
             study_isolator(model, study) if joint else None,
             _nominal(model),
@@ -98,17 +97,16 @@ class StudyRule:
         (component,)."""
         from .._detect.families import family_detector, run_family
 
-        residuals = {"energy": traj.get("R_d"), "state": traj.get("r"), "arr": traj.get("arr")}
         running, peaks = {}, {}
         for name, f in self.settings.items():
-            values = residuals[name]
+            values = traj.get(REGISTRY[name].trajectory)
             if values is None or name not in families:
                 continue
             values = np.asarray(values, float).reshape(rec.n_samples, -1)
             thr = self.thresholds[name]
             spread = f.spread if f.spread is not None else (1.0,) * values.shape[1]
             det = family_detector(name, f, thr, spread, rec.dt, nominal=self.nominal)
-            restart = 0 if name == "energy" else window
+            restart = window  # a family that never restarts ignores it
             regs = traj["sensitivity"] if det.design is not None else None
             out = run_family(det, values, rec.dt, restart, regs)
             score, alarm, peak = (np.asarray(v) for v in out)
@@ -119,7 +117,7 @@ class StudyRule:
                 "score": float(score[-1]),
                 "threshold": thr,
             }
-            if name == "energy":
+            if REGISTRY[name].pattern == "alarm":  # no pattern: its statistic is its entry
                 families[name] = {k: entry[k] for k in ("alarm", "score", "threshold")}
                 families[name]["statistic"] = f.statistic
             else:
@@ -131,33 +129,36 @@ class StudyRule:
         times = []
         for f in self.detect:
             entry = families.get(f, {})
+            alarm_only = REGISTRY[f].pattern == "alarm"
             times.append(
-                entry.get("alarm") if f == "energy" else entry.get("statistic", {}).get("alarm")
+                entry.get("alarm") if alarm_only else entry.get("statistic", {}).get("alarm")
             )
         times = [t for t in times if t is not None]
         return min(times) if times else None
 
-    def isolate(self, model, families: dict, r_max, iso, peaks: dict, arr_names):
+    def isolate(self, model, families: dict, r_max, iso, peaks: dict):
         """(pattern, class as a set or ``None``) by the joint decision, the study's
         features: max|r_i| over the isolation thresholds (``"state"`` in :attr:`joint`), each
         ARR's statistic over the ARR family's threshold, R_d's alarm. The pattern names the
         residuals that crossed (a sensed model's ARRs, else the states), as without a study."""
         values, thr, names = [], [], []
-        if "state" in self.joint:
-            values += list(np.asarray(r_max, float))
-            thr += list(np.asarray(iso, float))
-            names += list(model.state_names)
-        if "arr" in self.joint:
-            values += list(peaks["arr"])
-            thr += [self.thresholds["arr"]] * len(peaks["arr"])
-            names += list(arr_names)
-        if "energy" in self.joint:
-            values.append(float(families["energy"]["alarm"] is not None))
-            thr.append(0.5)
-            names.append("R_d")
+        for name in self.joint:  # as the study's DetectRule.features reads them
+            pattern = REGISTRY[name].pattern
+            if pattern == "isolation":
+                values += list(np.asarray(r_max, float))
+                thr += list(np.asarray(iso, float))
+                names += list(model.state_names)
+            elif pattern == "components":
+                values += list(peaks[name])
+                thr += [self.thresholds[name]] * len(peaks[name])
+                names += list(component_names(model, name))
+            else:
+                values.append(float(families[name]["alarm"] is not None))
+                thr.append(0.5)
+                names.append(REGISTRY[name].symbol)
         cls = int(self.isolator.classify(np.asarray(values)[:, None], np.asarray(thr))[0])
         crossed = {n for n, v, t in zip(names, values, thr, strict=True) if v > t}
-        order = arr_names if model.detector_names else model.state_names
+        order = component_names(model, "arr") if model.detector_names else model.state_names
         return tuple(n for n in order if n in crossed), self.isolator.class_set(cls)
 
 

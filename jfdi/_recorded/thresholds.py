@@ -10,7 +10,7 @@ import math
 import numpy as np
 
 from .._errors import JfdiInputError
-from .._validate import FAMILIES
+from .._registry import FAMILIES
 from .replay import model_arrs
 from .study_rule import StudyRule
 
@@ -72,7 +72,7 @@ def _study_thresholds(study, model, rec):
     unresolved = [
         n
         for n in names
-        if isinstance(study.threshold if n == "energy" else study.family(n).threshold, str)
+        if isinstance(study.given_threshold(n), str)
         or (study.family(n).normalised(n) and study.family(n).spread is None)
     ]
     if (

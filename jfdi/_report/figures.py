@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._validate import DEFAULT_DETECT
 from .plotting import _plt, _save
 from .style import (
     FEW_HATCH,
@@ -130,7 +131,7 @@ def study_figures(folder, df, summary, study, model) -> list[Path]:
 
 
 def _rule_label(summary) -> str:
-    return "detect rule: " + " OR ".join(summary.get("detect") or ["energy"])
+    return "detect rule: " + " OR ".join(summary.get("detect") or DEFAULT_DETECT)
 
 
 def _roc_figure(plt, path: Path, df, summary, study) -> Path:

@@ -17,7 +17,7 @@ from .._io import (
     remove_stale_temporaries,
     writable_folder,
 )
-from .._validate import FAMILIES
+from .._registry import FAMILIES
 from .summary import summarize
 
 __all__ = ["load_results", "report", "summarize"]

@@ -12,8 +12,9 @@ import numpy as np
 
 from .._detect.grid import grid_factors
 from .._detect.isolation import class_label
+from .._registry import FAMILIES, REGISTRY
 from .._stats.metrics import confusion, rate, roc_auc, roc_curve, threshold_for_far
-from .._validate import DEFAULT_DETECT, FAMILIES
+from .._validate import DEFAULT_DETECT
 
 ROC_POINTS = 400  # the summary's ROC is thinned to about this many points (the parquet has all)
 
@@ -66,9 +67,9 @@ def family_names(df) -> list[str]:
 
 
 def family_threshold(study, family: str) -> float | None:
-    """A family's resolved threshold (the energy family's is ``study.threshold``); None where
-    it was never resolved ("auto")."""
-    t = study.threshold if family == "energy" else study.family(family).threshold
+    """A family's resolved threshold (``Study.given_threshold``); None where it was never
+    resolved ("auto")."""
+    t = study.given_threshold(family)
     try:
         return float(t)
     except (TypeError, ValueError):
@@ -83,8 +84,9 @@ def detect_rule(study) -> tuple[tuple[str, ...], str, float | None]:
         return detect, f"max over families ({', '.join(detect)}) of score_f / threshold_f", 1.0
     (f,) = detect
     settings = study.family(f)
-    if f == "energy" and settings.statistic == "max":  # the paper's, worded as it always was
-        return detect, "max over the horizon of |R_d(t)| (J)", family_threshold(study, f)
+    if not settings.normalised(f):  # the paper's max|R_d|, worded as it always was
+        what = f"max over the horizon of |{REGISTRY[f].symbol}(t)| (J)"
+        return detect, what, family_threshold(study, f)
     return detect, settings.units(f), family_threshold(study, f)
 
 

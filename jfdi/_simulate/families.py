@@ -1,32 +1,38 @@
-"""Which residual families run on a model, and why not where one does not."""
+"""Which residual families run on a model, and why not where one does not (each family's
+``needs`` in :mod:`jfdi._registry`)."""
 
 from __future__ import annotations
 
-from .._validate import FAMILIES
+from .._registry import FAMILIES, REGISTRY
 from .loop import undetermined_states
 
 
-def family_availability(model) -> dict[str, str | None]:
-    """{family: ``None`` where it runs on ``model``, else the reason it does not}, in
-    :data:`FAMILIES` order: the energy and state families need the measured states (every
-    model without detectors, or a sensed model whose detectors determine every state), the
-    ARR family a sensed model with at least one realisable ARR."""
+def _needs(model) -> dict[str, str | None]:
+    """{need: ``None`` where the model meets it, else why not} for each family need: the
+    measured states (every model without detectors, or a sensed model whose detectors
+    determine every state); a sensed model's ARRs (at least one realisable)."""
     missing = undetermined_states(model)
     states = None
     if missing:
         states = f"its detectors do not determine the state(s) {', '.join(missing)}"
-    out = {"energy": states, "state": states}
     detectors = tuple(model.detector_names)
     graph = getattr(model, "graph", None)
     if not detectors or graph is None:
-        out["arr"] = "the model has no detectors (ARRs relate sensor readings)"
+        arrs = "the model has no detectors (ARRs relate sensor readings)"
     else:
         from .._bondgraph.arrs import derive_arrs
 
-        arrs = derive_arrs(graph)
-        why = "; ".join(f"{d}: {r}" for d, r in arrs.unavailable.items())
-        out["arr"] = None if arrs.names else f"no ARR is realisable ({why or 'none found'})"
-    return {f: out[f] for f in FAMILIES}
+        got = derive_arrs(graph)
+        why = "; ".join(f"{d}: {r}" for d, r in got.unavailable.items())
+        arrs = None if got.names else f"no ARR is realisable ({why or 'none found'})"
+    return {"states": states, "arrs": arrs}
+
+
+def family_availability(model) -> dict[str, str | None]:
+    """{family: ``None`` where it runs on ``model``, else the reason it does not}, in
+    :data:`FAMILIES` order."""
+    needs = _needs(model)
+    return {f: needs[REGISTRY[f].needs] for f in FAMILIES}
 
 
 def available_families(model) -> tuple[str, ...]:
@@ -34,16 +40,25 @@ def available_families(model) -> tuple[str, ...]:
     return tuple(f for f, why in family_availability(model).items() if why is None)
 
 
+def component_count(model, family: str) -> int:
+    """The number of residuals (components) of ``family`` on ``model``, where it runs."""
+    return len(component_names(model, family))
+
+
+def component_names(model, family: str) -> tuple[str, ...]:
+    """The names of ``family``'s residuals (components) on ``model``, where it runs: its
+    symbol alone, the states, or the ARRs."""
+    kind = REGISTRY[family].components
+    if kind == "one":
+        return (REGISTRY[family].symbol,)
+    if kind == "states":
+        return tuple(model.state_names)
+    from .._bondgraph.arrs import derive_arrs
+
+    return derive_arrs(model).names
+
+
 def family_sizes(model) -> dict[str, int]:
     """The number of residuals (components) of each family on ``model`` (0: does not run)."""
     avail = family_availability(model)
-    n_arr = 0
-    if avail["arr"] is None:
-        from .._bondgraph.arrs import derive_arrs
-
-        n_arr = len(derive_arrs(model.graph).names)
-    return {
-        "energy": 1 if avail["energy"] is None else 0,
-        "state": model.n_states if avail["state"] is None else 0,
-        "arr": n_arr,
-    }
+    return {f: 0 if avail[f] is not None else component_count(model, f) for f in FAMILIES}

@@ -36,6 +36,7 @@ from .._plant.dynamics import Dynamics, constant
 from .._plant.events import event_instants
 from .._plant.measure import Sensors
 from .._plant.rk4 import RK4Plant
+from .._registry import REGISTRY
 from .._residuals.arr import ArrResidual, ArrState, arr_family
 from .._residuals.energy import EnergyResidual, EnergyState, noise_bias_weights
 from .._residuals.protocol import AbstractResidual, Sample, nominal_sample
@@ -284,13 +285,15 @@ def _family_monitors(model, detector: Detector, config: SimConfig, states: bool,
     and state families need measured states, the ARR family a sensed model's ARRs."""
     out = []
     for f in detector.families:
-        runs = states if f.name in ("energy", "state") else arr is not None
+        kind = REGISTRY[f.name]
+        runs = {"states": states, "arrs": arr is not None}[kind.needs]
         if not runs:
             raise JfdiInputError(f"the {f.name} family does not run on model {model.name!r}")
-        size = {"energy": 1, "state": model.n_states, "arr": len(arr.arrs) if arr else 0}
-        if f.scale.shape[0] != size[f.name]:
+        size = {"one": 1, "states": model.n_states, "arrs": len(arr.arrs) if arr else 0}
+        if f.scale.shape[0] != size[kind.components]:
             raise JfdiInputError(
-                f"the {f.name} family has {f.scale.shape[0]} spreads for {size[f.name]} residuals"
+                f"the {f.name} family has {f.scale.shape[0]} spreads for "
+                f"{size[kind.components]} residuals"
             )
         out.append(f.monitor(config.dt, jnp.dtype(config.dtype), detector.window))
     return tuple(out)

@@ -11,6 +11,7 @@ import numpy as np
 
 from .._detect import calibration as C
 from .._errors import JfdiInputError
+from .._registry import REGISTRY
 from .._simulate.status import STATUS
 from .._stats import tail as T
 from .generate import generate_scenarios
@@ -52,7 +53,7 @@ class Calibration:
         for name, f in self.families.items():
             settings = study.family(name)
             new = {"spread": tuple(f["spread"])}
-            if name != "energy":
+            if REGISTRY[name].own_threshold:
                 new["threshold"] = f["threshold"]
             kw[name] = dataclasses.replace(settings, **new)
         return study.replace(**kw)
@@ -97,7 +98,8 @@ def _spreads(study: Study, model, cat, names) -> dict:
         if not study.family(name).normalised(name):  # max|R_d| stays in joules: no spread
             out[name] = np.ones(1)
             continue
-        floor = x_scale if name == "state" else None
+        # A residual per state is floored at the states' own scale.
+        floor = x_scale if REGISTRY[name].components == "states" else None
         out[name] = C.healthy_spread(cat(lambda s, i=i: s.families[i].sumsq), samples, floor)
     return out
 
@@ -181,12 +183,12 @@ def _family_thresholds(study: Study, scores: dict, energy_threshold, rule: _Rule
                 f"{study.source}: calibration: {int(bad.sum())} of {sc.size} healthy runs "
                 f"have a non-finite {name} family score"
             )
-        given = study.threshold if name == "energy" else f.threshold
+        given = study.given_threshold(name)
         fit = rule.fit(name, sc) if isinstance(given, str) and name in detect else None
         if not isinstance(given, str):
             out[name] = float(given)
             fixed.append(name)
-        elif name == "energy" and f.statistic == "max":
+        elif not f.normalised(name):  # R_d's max, in joules: the paper's threshold
             out[name] = energy_threshold if fit is None else max(fit.threshold, floor)
         elif fit is not None:
             out[name] = max(fit.threshold, C.THRESHOLD_FLOOR)
@@ -215,7 +217,7 @@ def _method_record(study: Study, rule: _Rule, thresholds: dict) -> dict:
     ``threshold_ci95`` and predicted false-alarm rate (tail only), the warnings of fits
     that fell back, and each fit (``tail``: {family or "joint": fit})."""
     detect = [f for f in study.detect if f in thresholds]
-    given = [study.threshold if f == "energy" else study.family(f).threshold for f in detect]
+    given = [study.given_threshold(f) for f in detect]
     key = detect[0] if len(detect) == 1 else "joint"
     fit = rule.fits.get(key)
     rec = {

@@ -27,6 +27,7 @@ from .._bondgraph.signatures import isolation_table
 from .._cache import status
 from .._detect.isolation import Isolator
 from .._errors import JfdiInputError
+from .._registry import ISOLATING
 from .._xla import cpu_flags
 from .generate import ScenarioTable
 from .identify import identify_chunk, study_identify
@@ -72,7 +73,7 @@ def study_isolator(model, study=None) -> Isolator:
     joint patterns of the state residuals and the rule's ARR and energy families; over
     hypotheses of up to the study's largest count of simultaneous faults (the union rule)."""
     joint = DetectRule.of(study, model).joint if study is not None else ()
-    if joint and joint != ("state",):
+    if joint and joint != (ISOLATING,):
         isolator = Isolator.joint(isolation_table(model), model, joint, study.channel_targets)
     elif study is not None and study.channel_targets:
         isolator = Isolator.with_channels(isolation_table(model), model)

@@ -29,6 +29,7 @@ import numpy as np
 from .._detect.families import family_detector
 from .._detect.grid import grid_factors
 from .._exported import persistent
+from .._registry import REGISTRY
 from .._scenario.faults import ChannelFaults, Faults, Scenario
 from .._scenario.noise import scenario_keys
 from .._simulate.config import Detector, SimConfig
@@ -328,7 +329,7 @@ def study_families(study: Study, model, threshold: float) -> tuple:
     out = []
     for name in available_families(model):
         f = study.family(name)
-        thr = threshold if name == "energy" else f.threshold
+        thr = f.threshold if REGISTRY[name].own_threshold else threshold
         thr = np.inf if isinstance(thr, str) else float(thr)
         spread = f.spread if f.spread is not None else (1.0,) * sizes[name]
         out.append(family_detector(name, f, thr, spread, study.dt, study.dtype, nominal))

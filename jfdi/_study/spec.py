@@ -16,6 +16,7 @@ from .. import _validate as V
 from .._detect.families import FamilySettings
 from .._errors import JfdiInputError
 from .._io import read_toml, to_toml
+from .._registry import FAMILIES, REGISTRY
 from .._resources import builtin_names, looks_like_path, read_builtin
 from .._scenario.faults import ACTUATOR_MODES, SENSOR_MODES
 from .._simulate.config import DTYPES, FORMS
@@ -28,7 +29,7 @@ from .._stats.tail import (
     runs_needed,
     tail_runs_needed,
 )
-from .._validate import DEFAULT_DETECT, FAMILIES
+from .._validate import DEFAULT_DETECT
 
 __all__ = ["Study", "apply_sources", "builtin_studies", "load_study", "to_toml"]
 
@@ -74,9 +75,7 @@ _PLACE = {
     "calibration": ("detector", "calibration"),
     "grid": ("detector", "grid"),
     "detect": ("detector", "detect"),
-    "energy": ("detector", "energy"),
-    "state": ("detector", "state"),
-    "arr": ("detector", "arr"),
+    **{f: ("detector", f) for f in FAMILIES},
     "identify_enabled": ("identify", "enabled"),
     "identify_window": ("identify", "window"),
     "identify_iterations": ("identify", "iterations"),
@@ -174,7 +173,7 @@ def _family(family: str):
     """A ``[detector.FAMILY]`` table (or :class:`FamilySettings`) as FamilySettings; the
     window against dt and the horizon is checked with the other fields."""
     keys = ("statistic", "window", "drift", "spread", "parameter", "magnitude")
-    keys += ("threshold",) if family != "energy" else ()
+    keys += ("threshold",) if REGISTRY[family].own_threshold else ()
 
     def run(v):
         if isinstance(v, FamilySettings):
@@ -213,7 +212,7 @@ def _family_table(family: str, f: FamilySettings) -> dict:
     t: dict[str, Any] = {"statistic": f.statistic, "drift": f.drift}
     if f.window is not None:
         t["window"] = f.window
-    if family != "energy":
+    if REGISTRY[family].own_threshold:
         t["threshold"] = f.threshold
     if f.spread is not None:
         t["spread"] = list(f.spread)
@@ -272,9 +271,7 @@ _CHECKS = {
     "grid": lambda v: V.integer(v, low=1, high=V.MAX_GRID),
     "sources": _sources,
     "detect": _detect,
-    "energy": _family("energy"),
-    "state": _family("state"),
-    "arr": _family("arr"),
+    **{f: _family(f) for f in FAMILIES},
     "identify_enabled": V.boolean,
     "identify_window": _optional(V.positive),
     "identify_iterations": lambda v: V.integer(v, low=1, high=100),
@@ -404,7 +401,7 @@ class Study:
         """A method with too few calibration runs, where it sets a threshold of the detect
         rule, is refused: the empirical rule would deliver a higher rate than the target,
         the tail fit would be refused after the calibration runs."""
-        given = [self.threshold if f == "energy" else self.family(f).threshold for f in self.detect]
+        given = [self.given_threshold(f) for f in self.detect]
         if all(not isinstance(t, str) for t in given):
             return
         if self.threshold_method == "empirical":
@@ -598,8 +595,14 @@ class Study:
         return max(c for c, _ in self.count)
 
     def family(self, name: str) -> FamilySettings:
-        """The settings of family ``name`` (``energy``, ``state``, ``arr``)."""
+        """The settings of family ``name`` (one of :data:`~jfdi._registry.FAMILIES`)."""
         return getattr(self, name)
+
+    def given_threshold(self, name: str) -> float | str:
+        """Family ``name``'s threshold as the study gives it (``"auto"``: calibrated):
+        ``[detector.NAME] threshold``, or ``[detector] threshold`` for a family without its
+        own (the energy family's, the paper's)."""
+        return self.family(name).threshold if REGISTRY[name].own_threshold else self.threshold
 
     @property
     def channel_targets(self) -> bool:

@@ -17,9 +17,24 @@ from pathlib import Path
 import numpy as np
 
 from .._detect.isolation import Isolator
+from .._registry import ISOLATING, PATTERN_ORDER, REGISTRY
 from .._scenario.faults import DRIFT, MODE_LABELS, PROFILE_LABELS, TARGET_LABELS, sensor_names
 from .._simulate.status import STATUS
+from .._validate import DEFAULT_DETECT
 from .generate import ScenarioTable
+
+
+def joint_families(detect: tuple[str, ...], runs: tuple[str, ...]) -> tuple[str, ...]:
+    """The families whose joint pattern isolates under the detection rule ``detect`` when
+    the families ``runs`` run: ``()`` for the paper's rule (the state residuals isolate
+    alone); else those of ``detect`` that run, in :data:`~jfdi._registry.PATTERN_ORDER`,
+    with the state residuals where none of them has a pattern beyond its alarm."""
+    if tuple(detect) == DEFAULT_DETECT:
+        return ()
+    out = [f for f in PATTERN_ORDER if f in detect and f in runs]
+    if all(REGISTRY[f].pattern == "alarm" for f in out):
+        out = [f for f in PATTERN_ORDER if f in out or f == ISOLATING]
+    return tuple(out)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -28,37 +43,36 @@ class DetectRule:
     which of them count for detection (``detect``) and their resolved thresholds."""
 
     families: tuple[str, ...] = ()
-    detect: tuple[str, ...] = ("energy",)
+    detect: tuple[str, ...] = DEFAULT_DETECT
     thresholds: dict = dataclasses.field(default_factory=dict)
     energy_max: bool = True  # the energy family's statistic is the paper's max|R_d|
 
     @property
     def joint(self) -> tuple[str, ...]:
         """The families whose patterns isolate: the paper's rule isolates by the state
-        residuals alone (``()``); any other rule by its own families' joint pattern (state
-        residuals, ARRs, R_d's alarm: those in ``detect`` that run)."""
-        if self.detect == ("energy",):
-            return ()
-        runs = set(self.detect) & set(self.families)
-        out = tuple(f for f in ("state", "arr", "energy") if f in runs)
-        return out if {"state", "arr"} & set(out) else ("state", *out)
+        residuals alone (``()``); any other rule by its own families' joint pattern (those
+        in ``detect`` that run, in :data:`~jfdi._registry.PATTERN_ORDER`; with the state
+        residuals where none of them has a pattern beyond its alarm)."""
+        return joint_families(self.detect, self.families)
 
     def features(self, summary, iso):
-        """(values (feature, scenario), thresholds) of the isolation pattern: max|r_i| per
-        state over its isolation threshold, then (:attr:`joint`) each ARR's statistic over
-        the ARR family's threshold and R_d's alarm."""
-        joint = self.joint or ("state",)
-        values, thr = [], []
-        if "state" in joint:
-            values.append(np.asarray(summary.r_max))
-            thr.append(np.asarray(iso, float))
+        """(values (feature, scenario), thresholds) of the isolation pattern: each family of
+        :attr:`joint` (the state residuals' alone for the paper's rule) as its registry
+        ``pattern`` says: max|r_i| per state over its isolation threshold, each component's
+        statistic over the family's threshold, or the family's alarm."""
         fam = {n: summary.families[i] for i, n in enumerate(self.families)}
-        if "arr" in joint:
-            values.append(np.asarray(fam["arr"].peaks))
-            thr.append(np.full(len(fam["arr"].peaks), self.thresholds["arr"]))
-        if "energy" in joint:
-            values.append((~np.isnan(fam["energy"].alarm)).astype(float)[None])
-            thr.append(np.asarray([0.5]))
+        values, thr = [], []
+        for name in self.joint or (ISOLATING,):
+            pattern = REGISTRY[name].pattern
+            if pattern == "isolation":
+                values.append(np.asarray(summary.r_max))
+                thr.append(np.asarray(iso, float))
+            elif pattern == "components":
+                values.append(np.asarray(fam[name].peaks))
+                thr.append(np.full(len(fam[name].peaks), self.thresholds[name]))
+            else:
+                values.append((~np.isnan(fam[name].alarm)).astype(float)[None])
+                thr.append(np.asarray([0.5]))
         return np.concatenate(values, axis=0), np.concatenate(thr)
 
     @classmethod
@@ -67,7 +81,7 @@ class DetectRule:
         from .._simulate.families import available_families
 
         names = available_families(model)
-        given = {n: study.threshold if n == "energy" else study.family(n).threshold for n in names}
+        given = {n: study.given_threshold(n) for n in names}
         # An unresolved ("auto") threshold: no rule score from it (NaN), as before calibration.
         thr = {n: np.nan if isinstance(v, str) else float(v) for n, v in given.items()}
         return cls(names, tuple(study.detect), thr, study.energy.statistic == "max")
@@ -75,7 +89,7 @@ class DetectRule:
     def score_alarm(self, summary):
         """The rule's score and alarm: the monitor's max|R_d| for the paper's rule, one
         family's own, or max_f score_f / threshold_f and the earliest family alarm."""
-        if not self.families or (self.detect == ("energy",) and self.energy_max):
+        if not self.families or (self.detect == DEFAULT_DETECT and self.energy_max):
             return summary.score, summary.alarm
         fam = {n: summary.families[i] for i, n in enumerate(self.families)}
         if len(self.detect) == 1:

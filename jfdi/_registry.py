@@ -1,0 +1,82 @@
+"""The residual families' registry: what every stage needs to know of a family, written once.
+
+A family is one kind of residual with its own statistic and threshold (the glossary's
+*residual family*). Its descriptor is JAX-free, so validation, the study file, the store, the
+summary, the figures and ``jfdi detect`` read the same facts as the time loop: where it runs,
+how many components it has, how its integrals restart, how its statistic is normalised, where
+its given threshold lives and what it adds to the joint isolation pattern. Here, below every
+stage (as :mod:`jfdi._validate`), so that every stage imports it downward.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+
+@dataclasses.dataclass(frozen=True)
+class Family:
+    """A residual family's descriptor.
+
+    - ``name``: its key (``[detector.NAME]``, ``score_NAME``, ``families.NAME``).
+    - ``symbol``: its residual in words (``R_d``, ``r_i``, ``ARR_i``: the summary's units).
+    - ``trajectory``: the name of its residuals in a recorded trajectory (``jfdi simulate``,
+      the replay).
+    - ``needs``: what it runs on: ``"states"`` (the measured states: every model without
+      detectors, a sensed model whose detectors determine every state) or ``"arrs"`` (a
+      sensed model with at least one realisable ARR).
+    - ``components``: one residual (``"one"``), one per state (``"states"``) or one per ARR
+      (``"arrs"``).
+    - ``restarts``: its integrals restart every window (R_d, the paper's energy balance,
+      never does); ``lag``: the sample after a restart sample that starts the new integral.
+    - ``joules``: its ``max`` statistic stays in the residual's own unit (R_d in joules,
+      the paper's threshold), not divided by the healthy spread.
+    - ``directed``: the ``directed`` statistic can read its residuals' sensitivities.
+    - ``pattern``: what it adds to the joint isolation pattern: ``"isolation"`` (max|r_i|
+      over the isolation thresholds), ``"components"`` (each component's statistic over
+      the family's threshold) or ``"alarm"`` (the family's alarm, one bit).
+    - ``order``: its place in the joint pattern (lowest first).
+    - ``own_threshold``: its given threshold is ``[detector.NAME] threshold`` (else
+      ``[detector] threshold``: the energy family's, the paper's).
+    """
+
+    name: str
+    symbol: str
+    trajectory: str
+    needs: str
+    components: str
+    restarts: bool = True
+    lag: int = 0
+    joules: bool = False
+    directed: bool = False
+    pattern: str = "components"
+    order: int = 0
+    own_threshold: bool = True
+
+
+REGISTRY: dict[str, Family] = {
+    f.name: f
+    for f in (
+        Family(
+            "energy",
+            "R_d",
+            "R_d",
+            "states",
+            "one",
+            restarts=False,
+            joules=True,
+            pattern="alarm",
+            order=2,
+            own_threshold=False,
+        ),
+        Family("state", "r_i", "r", "states", "states", pattern="isolation", order=0),
+        Family("arr", "ARR_i", "arr", "arrs", "arrs", lag=1, directed=True, order=1),
+    )
+}
+
+# The residual families, in the order every output lists them (summary keys, columns, messages).
+FAMILIES = tuple(REGISTRY)
+# The order of the joint isolation pattern's features.
+PATTERN_ORDER = tuple(sorted(FAMILIES, key=lambda n: REGISTRY[n].order))
+DIRECTED_FAMILIES = tuple(n for n, f in REGISTRY.items() if f.directed)
+# The family whose residuals isolate when a rule names no isolating family (the paper's).
+ISOLATING = next(n for n, f in REGISTRY.items() if f.pattern == "isolation")

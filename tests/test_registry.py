@@ -1,0 +1,56 @@
+"""The residual families' registry (jfdi._registry): every stage reads a family's facts from
+its descriptor, so the facts must be what the time loop and the study do."""
+
+import numpy as np
+import pytest
+
+import jfdi
+from jfdi._detect.families import FamilySettings, family_detector
+from jfdi._registry import DIRECTED_FAMILIES, FAMILIES, ISOLATING, PATTERN_ORDER, REGISTRY
+from jfdi._simulate.families import component_names, family_availability, family_sizes
+from jfdi._study.store import joint_families
+
+
+def test_orders_and_derived_constants():
+    assert FAMILIES == ("energy", "state", "arr")  # the pinned output order
+    assert sorted(PATTERN_ORDER) == sorted(FAMILIES)
+    assert PATTERN_ORDER[0] == ISOLATING == "state"
+    assert DIRECTED_FAMILIES == ("arr",)
+    assert all(f.name == n for n, f in REGISTRY.items())
+    assert {f.pattern for f in REGISTRY.values()} <= {"isolation", "components", "alarm"}
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+def test_restart_and_lag_reach_the_loop_part(family):
+    det = family_detector(family, FamilySettings("cusum"), 1.0, (1.0, 1.0), 0.01)
+    monitor = det.monitor(0.01, np.float64, restart=50)
+    assert monitor.restart == (50 if REGISTRY[family].restarts else 0)
+    assert monitor.lag == REGISTRY[family].lag
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+def test_max_is_normalised_unless_in_joules(family):
+    assert FamilySettings("max").normalised(family) is not REGISTRY[family].joules
+    assert FamilySettings("cusum").normalised(family)
+    assert REGISTRY[family].symbol in FamilySettings("max").units(family)
+
+
+@pytest.mark.parametrize("name", ["dc_motor", "dc_motor_sensed", "three_tank_sensed"])
+def test_availability_and_components_follow_the_needs(name):
+    model = jfdi.load_model(name)
+    avail, sizes = family_availability(model), family_sizes(model)
+    for f in FAMILIES:
+        assert (avail[f] is None) == (sizes[f] > 0)
+        if avail[f] is None:
+            assert len(component_names(model, f)) == sizes[f]
+    assert avail["energy"] == avail["state"]  # both need the measured states
+    assert (avail["arr"] is None) == bool(model.detector_names)
+
+
+def test_joint_pattern_order():
+    runs = FAMILIES
+    assert joint_families(("energy",), runs) == ()  # the paper's rule
+    assert joint_families(("arr", "energy"), runs) == ("arr", "energy")
+    assert joint_families(("energy", "state"), runs) == ("state", "energy")
+    # only an alarm bit: the state residuals isolate beside it
+    assert joint_families(("energy", "arr"), ("energy", "state")) == ("state", "energy")
