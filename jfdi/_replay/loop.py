@@ -53,12 +53,13 @@ def replay_summary(parts, c) -> ReplaySummary:
     where the energy and state families do not run)."""
     dtype = parts.dt.dtype
     mon = c.monitor
-    if c.energy is None:
+    energy = parts.state(c, "energy")
+    if energy is None:
         nan = jnp.full((), jnp.nan, dtype)
         r_max = jnp.full((parts.model.n_states,), jnp.nan, dtype)
         return ReplaySummary(nan, nan, r_max, nan, nan)
     r_max = jnp.stack(mon.r_max) if mon.r_max else jnp.zeros((0,), dtype)
-    return ReplaySummary(mon.alarm, mon.score, r_max, c.energy.energy_in, c.energy.residual)
+    return ReplaySummary(mon.alarm, mon.score, r_max, energy.energy_in, energy.residual)
 
 
 @eqx.filter_jit

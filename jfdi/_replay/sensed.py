@@ -43,7 +43,7 @@ def _replay(model, scenario, r, u, config: SimConfig, detector: Detector):
         names += ("sensitivity",)
     c, _, traj = run_loop(parts, names, config.n_steps)
     traj = traj | running_maxima(traj, parts.dt.dtype)
-    return replay_summary(parts, c), jnp.stack(c.arr.peak), traj
+    return replay_summary(parts, c), jnp.stack(parts.state(c, "arr").peak), traj
 
 
 def replay_sensed(model, readings, u, dt: float, detector: Detector, sigma=None):

@@ -4,7 +4,9 @@
 - ``step(state, sample, k) -> state``: the state at sample ``k`` from the one at k − 1;
 - ``value(state) -> residual``: the residual at the state's sample (lanes, or one lane);
 - ``record(state, sample) -> {name: array}``: what a trajectory may keep of it at the
-  state's sample.
+  state's sample;
+- ``components(state) -> lanes``: its component residuals, the list its statistics reduce
+  (by default :meth:`value` as a list).
 
 States are equinox Modules with named fields, in the lane layout (one batch-shaped array per
 state, batch trailing), so a family is elementwise over the lanes and any number of families
@@ -90,3 +92,9 @@ class AbstractResidual(eqx.Module):
     @abc.abstractmethod
     def record(self, state, sample: Sample) -> dict:
         """Named arrays a trajectory may keep at ``state``'s sample ``sample``."""
+
+    def components(self, state) -> list:
+        """The family's component residuals at ``state``'s sample, a list of lanes (what
+        its statistics reduce): :meth:`value` as a list."""
+        v = self.value(state)
+        return list(v) if isinstance(v, list | tuple) else [v]

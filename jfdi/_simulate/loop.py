@@ -36,16 +36,20 @@ from .._plant.dynamics import Dynamics, constant
 from .._plant.events import event_instants
 from .._plant.measure import Sensors
 from .._plant.rk4 import RK4Plant
-from .._registry import REGISTRY
-from .._residuals.arr import ArrResidual, ArrState, arr_family
-from .._residuals.energy import EnergyResidual, EnergyState, noise_bias_weights
-from .._residuals.protocol import AbstractResidual, Sample, nominal_sample
+from .._registry import FAMILIES, ISOLATING, REGISTRY
+from .._residuals.arr import arr_family
+from .._residuals.energy import EnergyResidual, noise_bias_weights
+from .._residuals.protocol import Sample, nominal_sample
 from .._residuals.sensitivity import ArrSensitivity, SensitivityState, arr_sensitivity
-from .._residuals.state import MeasuredResidual, MeasuredState, ParallelResidual, ParallelState
+from .._residuals.state import MeasuredResidual, ParallelResidual
 from .._scenario.faults import DRIFT, ChannelFaults, Scenario
 from .config import Detector, SimConfig
 from .sources import AbstractSource, PlantSource
 from .status import Status
+
+# The family whose residual the monitor alarms on and reports (the paper's R_d); the state
+# residuals' maxima it keeps are ISOLATING's.
+_R_D = "energy"
 
 # What a trajectory can keep, each with a leading time axis (``save=True``: all of them).
 TRAJECTORY = (
@@ -100,11 +104,9 @@ class LoopState(eqx.Module):
 
     source: object  # the source's state (a simulated plant's: jfdi._simulate.sources)
     x_meas: list  # measured states: the next sample's x_prev, and reduced one iteration later
-    energy: EnergyState | None  # None: no energy family
-    isolation: MeasuredState | ParallelState | None  # the state residuals' (None: none)
+    residuals: tuple  # each residual part's state (Pipeline.residuals' order)
     monitor: MonitorState
     readings: list  # the detectors' readings (sensed models; else empty)
-    arr: ArrState | None  # the ARR family's (None: no ARRs)
     families: tuple = ()  # each family's FamilyState (the detector's families; else none)
     sensitivity: SensitivityState | None = None  # a directed statistic's (else none)
 
@@ -113,23 +115,27 @@ class Pipeline(eqx.Module):
     """The parts of one run of the loop, built once before it."""
 
     source: AbstractSource  # the samples': a simulated plant, or a recording
-    energy: EnergyResidual | None  # None: the measurements do not determine the states
-    isolation: AbstractResidual | None  # the same
-    arr: ArrResidual | None  # the ARRs of a sensed model's detectors (None: none)
+    residuals: tuple  # the residual parts that run (AbstractResidual), in FAMILIES order
     monitor: Monitor
     model: AbstractPortHamiltonian
     nominal: dict
     dt: Float[Array, ""]
     batch: tuple = eqx.field(static=True)
+    names: tuple[str, ...] = eqx.field(static=True, default=())  # the residual parts' families
     families: tuple = ()  # a FamilyMonitor per family of the detector's
     sensitivity: ArrSensitivity | None = None  # ∂ARR/∂θ for a directed statistic (else none)
 
+    def part(self, family: str):
+        """The residual part of ``family`` (``None``: it does not run)."""
+        return self.residuals[self.names.index(family)] if family in self.names else None
+
+    def state(self, c: LoopState, family: str):
+        """``family``'s state in the carried loop state (``None``: it does not run)."""
+        return c.residuals[self.names.index(family)] if family in self.names else None
+
     def family_values(self, c: LoopState) -> list:
         """Each family's component residuals (lanes) of the carried state."""
-        rd, r, _ = self.values(c)
-        arr = [] if self.arr is None else self.arr.value(c.arr)
-        values = {"energy": [rd], "state": list(r), "arr": list(arr)}
-        return [values[f.name] for f in self.families]
+        return [self.part(f.name).components(self.state(c, f.name)) for f in self.families]
 
     def families_step(self, c: LoopState, k) -> tuple:
         """The families' states with sample ``k`` (the carried values) reduced."""
@@ -143,7 +149,7 @@ class Pipeline(eqx.Module):
     @property
     def states(self) -> bool:
         """Whether there are measured states (else the monitor keeps the readings')."""
-        return self.energy is not None
+        return _R_D in self.names
 
     def sample(self, k, x_meas, y_meas, u, x_prev=None, readings=(), u_dot=()) -> Sample:
         """Sample ``k``'s measurements with the nominal model evaluated on them."""
@@ -163,8 +169,9 @@ class Pipeline(eqx.Module):
     def values(self, c: LoopState):
         """What the monitor reduces of the carried state: (R_d or None, the state
         residuals, the measured channels: states, or a sensed model's readings)."""
-        rd = None if self.energy is None else self.energy.value(c.energy)
-        r = [] if self.isolation is None else self.isolation.value(c.isolation)
+        energy, isolation = self.part(_R_D), self.part(ISOLATING)
+        rd = None if energy is None else energy.value(self.state(c, _R_D))
+        r = [] if isolation is None else isolation.value(self.state(c, ISOLATING))
         return rd, r, (c.x_meas if self.states else c.readings)
 
 
@@ -220,16 +227,18 @@ def pipeline(model, scenario: Scenario, config: SimConfig, detector: Detector, r
     directed = [f for f in detector.families if f.design is not None]
     if directed and arr is not None:
         sensitivity = arr_sensitivity(model, arr, directed[0].parameter, sig_d, dt)
+    energy = EnergyResidual(model, nominal, dt, bias, batch, corrected) if families else None
+    parts = {"energy": energy, "state": isolation, "arr": arr}
+    names = tuple(f for f in FAMILIES if parts[f] is not None)
     return Pipeline(
         source,
-        EnergyResidual(model, nominal, dt, bias, batch, corrected) if families else None,
-        isolation,
-        arr,
+        tuple(parts[f] for f in names),
         monitor,
         model,
         nominal,
         dt,
         batch,
+        names,
         _family_monitors(model, detector, config, families, arr),
         sensitivity,
     )
@@ -328,12 +337,8 @@ def _record(parts: Pipeline, names: tuple, x: list, sample: Sample, state: LoopS
         "y_meas": sample.y_meas,
         "readings": sample.readings,
     }
-    if parts.energy is not None:
-        out |= parts.energy.record(state.energy, sample)
-    if parts.isolation is not None:
-        out |= parts.isolation.record(state.isolation, sample)
-    if parts.arr is not None:
-        out |= parts.arr.record(state.arr, sample)
+    for part, s in zip(parts.residuals, state.residuals, strict=True):
+        out |= part.record(s, sample)
     if parts.sensitivity is not None:  # ∂ARR/∂θ of a directed statistic's parameter θ
         out["sensitivity"] = parts.sensitivity.value(state.sensitivity)
     batch, dtype = parts.batch, parts.dt.dtype
@@ -351,14 +356,14 @@ def _iteration(parts: Pipeline, names: tuple, c: LoopState, k, per_step):
     # Sample k − 1 (k = 1: sample 0) reduced from the carried values (see _detect.monitor).
     monitor = parts.monitor.step(monitor, (k - 1) * parts.dt, *parts.values(c))
     sample = parts.sample(k, x_meas, y_meas, u, c.x_meas, readings, u_dot)
-    energy = None if parts.energy is None else parts.energy.step(c.energy, sample, k)
-    isolation = None if parts.isolation is None else parts.isolation.step(c.isolation, sample, k)
+    residuals = tuple(
+        part.step(s, sample, k) for part, s in zip(parts.residuals, c.residuals, strict=True)
+    )
     fams = parts.families_step(c, k - 1) if parts.families else ()
-    arr = None if parts.arr is None else parts.arr.step(c.arr, sample, k)
     sens = c.sensitivity
     if parts.sensitivity is not None:
         sens = parts.sensitivity.step(c.sensitivity, sample, k)
-    state = LoopState(source, x_meas, energy, isolation, monitor, readings, arr, fams, sens)
+    state = LoopState(source, x_meas, residuals, monitor, readings, fams, sens)
     return state, (_record(parts, names, x, sample, state) if names else None)
 
 
@@ -368,16 +373,14 @@ def _start(parts: Pipeline):
     source0, per_step, ok, x0, (xm0, ym0, u0, rd0, ud0) = parts.source.init()
     k0 = jnp.asarray(0, jnp.int32)
     sample0 = parts.sample(k0, xm0, ym0, u0, None, rd0, ud0)
-    energy0 = None if parts.energy is None else parts.energy.init(sample0)
-    isolation0 = None if parts.isolation is None else parts.isolation.init(sample0)
+    residuals0 = tuple(part.init(sample0) for part in parts.residuals)
     if parts.states:
         monitor0 = parts.monitor.init(xm0, parts.batch, parts.dt.dtype)
     else:  # the readings' maxima (their finiteness), no state residuals
         monitor0 = parts.monitor.init(rd0, parts.batch, parts.dt.dtype, residuals=0)
-    arr0 = None if parts.arr is None else parts.arr.init(sample0)
     fams0 = tuple(f.init(parts.batch, parts.dt.dtype) for f in parts.families)
     sens0 = None if parts.sensitivity is None else parts.sensitivity.init(sample0)
-    c0 = LoopState(source0, xm0, energy0, isolation0, monitor0, rd0, arr0, fams0, sens0)
+    c0 = LoopState(source0, xm0, residuals0, monitor0, rd0, fams0, sens0)
     return c0, per_step, ok, x0, sample0
 
 
@@ -415,11 +418,12 @@ def _status(parts: Pipeline, c: LoopState, ok):
     every sample was. The most upstream failure is the one reported."""
     mon, batch = c.monitor, parts.batch
     # Lowest priority first; a family that does not run has nothing to check.
-    energy = None if c.energy is None else jnp.isfinite(mon.score) & jnp.isfinite(c.energy.residual)
-    arr_peak = [] if c.arr is None else c.arr.peak
+    energy, arr = parts.state(c, _R_D), parts.state(c, "arr")
+    arr_peak = [] if arr is None else arr.peak
     checks = [(Status.NONFINITE_RESIDUAL, _finite_all([*mon.r_max, *arr_peak], batch))]
     if energy is not None:
-        checks.append((Status.NONFINITE_ENERGY, energy & jnp.isfinite(c.energy.energy_in)))
+        good = jnp.isfinite(mon.score) & jnp.isfinite(energy.residual)
+        checks.append((Status.NONFINITE_ENERGY, good & jnp.isfinite(energy.energy_in)))
     checks += [
         (Status.NONFINITE_MEASUREMENT, _finite_all(mon.x_max, batch)),  # or the readings'
         (Status.NONFINITE, mon.finite),
@@ -444,7 +448,8 @@ def _summary(parts: Pipeline, c: LoopState, ok) -> Summary:
         return jnp.where(finite, v, jnp.nan)
 
     batch, dtype = parts.batch, parts.dt.dtype
-    arr_max = _stack([] if c.arr is None else c.arr.peak, batch, dtype)
+    energy, arr = parts.state(c, _R_D), parts.state(c, "arr")
+    arr_max = _stack([] if arr is None else arr.peak, batch, dtype)
     fams = tuple(
         FamilySummary(
             mask(f.score(s, batch, dtype)),
@@ -454,7 +459,7 @@ def _summary(parts: Pipeline, c: LoopState, ok) -> Summary:
         )
         for f, s in zip(parts.families, c.families, strict=True)
     )
-    if c.energy is None:  # no energy family, no state residuals, no measured states
+    if energy is None:  # no energy family, no state residuals, no measured states
         n = parts.model.n_states
 
         def nan(*shape):
@@ -479,8 +484,8 @@ def _summary(parts: Pipeline, c: LoopState, ok) -> Summary:
         crossings=mask(mon.crossings),
         r_max=mask(_stack(mon.r_max, batch, dtype)),
         x_max=mask(_stack(mon.x_max, batch, dtype)),
-        energy_in=mask(c.energy.energy_in),
-        rd_final=mask(c.energy.residual),
+        energy_in=mask(energy.energy_in),
+        rd_final=mask(energy.residual),
         arr_max=mask(arr_max),
         families=fams,
     )
