@@ -37,6 +37,9 @@ class Family:
     - ``order``: its place in the joint pattern (lowest first).
     - ``own_threshold``: its given threshold is ``[detector.NAME] threshold`` (else
       ``[detector] threshold``: the energy family's, the paper's).
+    - ``part``: ``"module:function"``, the builder of its loop part from a
+      :class:`~jfdi._residuals.protocol.PartContext` (imported when a loop is built, so
+      this registry stays JAX-free; ``None`` from it: the family has nothing to run).
     """
 
     name: str
@@ -51,6 +54,7 @@ class Family:
     pattern: str = "components"
     order: int = 0
     own_threshold: bool = True
+    part: str = ""
 
 
 REGISTRY: dict[str, Family] = {
@@ -67,11 +71,40 @@ REGISTRY: dict[str, Family] = {
             pattern="alarm",
             order=2,
             own_threshold=False,
+            part="jfdi._residuals.energy:energy_part",
         ),
-        Family("state", "r_i", "r", "states", "states", pattern="isolation", order=0),
-        Family("arr", "ARR_i", "arr", "arrs", "arrs", lag=1, directed=True, order=1),
+        Family(
+            "state",
+            "r_i",
+            "r",
+            "states",
+            "states",
+            pattern="isolation",
+            order=0,
+            part="jfdi._residuals.state:state_part",
+        ),
+        Family(
+            "arr",
+            "ARR_i",
+            "arr",
+            "arrs",
+            "arrs",
+            lag=1,
+            directed=True,
+            order=1,
+            part="jfdi._residuals.arr:arr_part",
+        ),
     )
 }
+
+
+def part_builder(family: str):
+    """The builder function of ``family``'s loop part (its registry ``part``)."""
+    import importlib
+
+    module, name = REGISTRY[family].part.split(":")
+    return getattr(importlib.import_module(module), name)
+
 
 # The residual families, in the order every output lists them (summary keys, columns, messages).
 FAMILIES = tuple(REGISTRY)

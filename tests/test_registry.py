@@ -54,3 +54,11 @@ def test_joint_pattern_order():
     assert joint_families(("energy", "state"), runs) == ("state", "energy")
     # only an alarm bit: the state residuals isolate beside it
     assert joint_families(("energy", "arr"), ("energy", "state")) == ("state", "energy")
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+def test_each_family_names_its_part_builder(family):
+    from jfdi._registry import part_builder
+
+    assert callable(part_builder(family))
+    assert REGISTRY[family].part.startswith("jfdi._residuals.")

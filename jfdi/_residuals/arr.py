@@ -20,7 +20,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from .._bondgraph import symbols as S
-from .protocol import AbstractResidual, Sample
+from .protocol import AbstractResidual, PartContext, Sample
 from .quadrature import Quadrature, schedule
 
 
@@ -168,6 +168,11 @@ class ArrResidual(AbstractResidual):
 
 
 SMOOTHING_SAMPLES = 10  # τ of a smoothed derivative, in samples (its delay)
+
+
+def arr_part(ctx: PartContext) -> ArrResidual | None:
+    """The ARR family's loop part (``jfdi._registry``; ``None``: no ARR is realisable)."""
+    return arr_family(ctx.model, ctx.nominal, ctx.dt, ctx.batch, ctx.detector.window, ctx.corrected)
 
 
 def arr_family(model, nominal: dict, dt, batch: tuple, window: int, corrected: bool):

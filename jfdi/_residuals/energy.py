@@ -11,7 +11,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from .._model.ph import AbstractPortHamiltonian
-from .protocol import AbstractResidual, Sample
+from .protocol import AbstractResidual, PartContext, Sample
 from .quadrature import Quadrature, schedule
 
 Lane = Float[Array, " *batch"]
@@ -47,6 +47,16 @@ def supplied_power(sample: Sample, batch, dtype) -> Lane:
     if not sample.u:
         return jnp.zeros(batch, dtype)
     return sum(yi * ui for yi, ui in zip(sample.y_meas, sample.u, strict=True))
+
+
+def energy_part(ctx: PartContext) -> EnergyResidual:
+    """The energy family's loop part (``jfdi._registry``): R_d, with the noise bias removed
+    where the detection settings ask for it."""
+    bias = None
+    if ctx.detector.bias_correction:
+        w = noise_bias_weights(ctx.model).astype(ctx.dt.dtype)
+        bias = sum(w[i] * ctx.sigma_x[i] ** 2 for i in range(ctx.model.n_states))
+    return EnergyResidual(ctx.model, ctx.nominal, ctx.dt, bias, ctx.batch, ctx.corrected)
 
 
 class EnergyResidual(AbstractResidual):

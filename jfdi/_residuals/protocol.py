@@ -21,6 +21,7 @@ do not determine every state.
 from __future__ import annotations
 
 import abc
+import dataclasses
 
 import equinox as eqx
 import jax.numpy as jnp
@@ -72,6 +73,27 @@ def nominal_sample(
         xdot, p = [], jnp.full_like(jnp.asarray(t), jnp.nan)
     x_prev = x_meas if x_prev is None else x_prev
     return Sample(t, x_meas, x_prev, y_meas, u, xdot, p, list(readings), list(u_dot))
+
+
+@dataclasses.dataclass(frozen=True)
+class PartContext:
+    """What a residual family's loop part is built from (its registry entry names the
+    builder, ``jfdi._registry.Family.part``).
+
+    - ``model``, ``nominal``: the detector's model and parameters (arrays of the loop's
+      dtype); ``dt``: the sample period (array); ``batch``: the lanes' shape.
+    - ``detector``: the detection settings (``jfdi._simulate.config.Detector``: window, form,
+      bias correction); ``corrected``: the trapezoid's end correction.
+    - ``sigma_x``: the measured states' noise σ (lanes; rebuilt states': θ·σ of the reading).
+    """
+
+    model: AbstractPortHamiltonian
+    nominal: dict
+    dt: object
+    batch: tuple
+    detector: object
+    corrected: bool
+    sigma_x: list
 
 
 class AbstractResidual(eqx.Module):

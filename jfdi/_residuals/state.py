@@ -14,9 +14,18 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from .._plant.dynamics import Dynamics, rk4_step
-from .protocol import AbstractResidual, Sample
+from .._plant.dynamics import Dynamics, constant, rk4_step
+from .protocol import AbstractResidual, PartContext, Sample
 from .quadrature import Quadrature, schedule
+
+
+def state_part(ctx: PartContext) -> AbstractResidual:
+    """The state family's loop part (``jfdi._registry``): the measured or the parallel form,
+    as the detection settings say."""
+    if ctx.detector.form == "measured":
+        return MeasuredResidual(ctx.dt, ctx.batch, ctx.detector.window, ctx.corrected)
+    dynamics = Dynamics(ctx.model, constant(ctx.nominal), ctx.dt.dtype)
+    return ParallelResidual(dynamics, ctx.dt, ctx.batch)
 
 
 class MeasuredState(eqx.Module):

@@ -32,16 +32,13 @@ from .._errors import JfdiInputError
 from .._model.ph import AbstractPortHamiltonian
 from .._plant.adaptive import DiffraxPlant
 from .._plant.channel_faults import ActuatorFaultPart, SensorFaultPart
-from .._plant.dynamics import Dynamics, constant
+from .._plant.dynamics import Dynamics
 from .._plant.events import event_instants
 from .._plant.measure import Sensors
 from .._plant.rk4 import RK4Plant
-from .._registry import FAMILIES, ISOLATING, REGISTRY
-from .._residuals.arr import arr_family
-from .._residuals.energy import EnergyResidual, noise_bias_weights
-from .._residuals.protocol import Sample, nominal_sample
+from .._registry import FAMILIES, ISOLATING, REGISTRY, part_builder
+from .._residuals.protocol import PartContext, Sample, nominal_sample
 from .._residuals.sensitivity import ArrSensitivity, SensitivityState, arr_sensitivity
-from .._residuals.state import MeasuredResidual, ParallelResidual
 from .._scenario.faults import DRIFT, ChannelFaults, Scenario
 from .config import Detector, SimConfig
 from .sources import AbstractSource, PlantSource
@@ -209,27 +206,20 @@ def pipeline(model, scenario: Scenario, config: SimConfig, detector: Detector, r
     corrected = detector.quadrature == "corrected" or (
         detector.quadrature == "auto" and dtype != jnp.float32
     )
-    bias = None
-    if detector.bias_correction and families:
-        bias_w = noise_bias_weights(model).astype(dtype)
-        bias = sum(bias_w[i] * sig_x[i] ** 2 for i in range(n))
-    if not families:
-        isolation = None
-    elif detector.form == "measured":
-        isolation = MeasuredResidual(dt, batch, detector.window, corrected)
-    else:
-        isolation = ParallelResidual(Dynamics(model, constant(nominal), dtype), dt, batch)
     monitor = Monitor(
         jnp.asarray(detector.threshold, dtype), jnp.asarray(detector.grid, dtype).reshape(-1)
     )
-    arr = arr_family(model, nominal, dt, batch, detector.window, corrected) if sensed else None
+    # Each family whose needs the model meets builds its part (jfdi._registry).
+    ctx = PartContext(model, nominal, dt, batch, detector, corrected, sig_x)
+    needs = {"states": families, "arrs": sensed}
+    parts = {f: part_builder(f)(ctx) for f in FAMILIES if needs[REGISTRY[f].needs]}
+    parts = {f: p for f, p in parts.items() if p is not None}
+    arr = parts.get("arr")
     sensitivity = None
     directed = [f for f in detector.families if f.design is not None]
     if directed and arr is not None:
         sensitivity = arr_sensitivity(model, arr, directed[0].parameter, sig_d, dt)
-    energy = EnergyResidual(model, nominal, dt, bias, batch, corrected) if families else None
-    parts = {"energy": energy, "state": isolation, "arr": arr}
-    names = tuple(f for f in FAMILIES if parts[f] is not None)
+    names = tuple(parts)
     return Pipeline(
         source,
         tuple(parts[f] for f in names),
