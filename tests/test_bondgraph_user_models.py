@@ -117,9 +117,15 @@ def test_default_state_names_give_a_table(data, tmp_path):
         assert "state(C2)" in p.stdout
 
 
-@pytest.mark.parametrize("path", sorted(RANDOM.glob("keyerror_*.toml")), ids=lambda p: p.stem)
+@pytest.mark.parametrize(
+    "path",
+    [*sorted(RANDOM.glob("keyerror_*.toml")), RANDOM / "derivative_denominator.toml"],
+    ids=lambda p: p.stem,
+)
 def test_random_models_that_asked_for_unrealised_derivatives(path):
-    # Each asked, before, for the derivative of a state its ARR never realised (KeyError).
+    # Each asked, before, for the derivative of a state its ARR never realised (KeyError);
+    # derivative_denominator's realisation divided by a reading's derivative (a modulated
+    # TF), which sympy's Poly refused with a traceback: that causality is not taken now.
     _check_arrs(jfdi.load_model(path))
 
 
@@ -224,6 +230,7 @@ def _smooth_sensed_models(draw):
 @settings(max_examples=_examples(6))
 @given(data=_smooth_sensed_models(), grow=st.sampled_from([1.3, 1.5, 0.6]))
 @example(data=tomllib.loads((RANDOM / "floor_small_fault.toml").read_text()), grow=1.5)
+@example(data=tomllib.loads((RANDOM / "derivative_denominator.toml").read_text()), grow=0.6)
 def test_random_arrs_are_sound_and_sensitive(data, grow):
     """On a noise-free healthy run from the model's (often nonzero) initial state, the plant
     by scipy, every ARR without a smoothed derivative stays at its floor (1e-4 of its

@@ -311,6 +311,8 @@ def _split(sm: StructuralModel, expr, params):
     dsyms = [D(q) for q in signals if expr.has(D(q))]
     if not dsyms:
         return expr, sp.Integer(0), [], []
+    if not expr.is_polynomial(*dsyms):  # a derivative in a denominator (a modulated TF/GY)
+        return None, None, [], []
     poly = sp.Poly(expr, *dsyms)
     if poly.total_degree() > 1:
         return None, None, [], []
@@ -350,6 +352,8 @@ def _integral_form(sm: StructuralModel, residual, rates):
     integrand, potential = sp.cancel(num / pden), sp.Integer(0)
     used_smooth, used_rate = [], []
     if dsyms:
+        if not num.is_polynomial(*dsyms):
+            return None
         poly = sp.Poly(num, *dsyms)
         if poly.total_degree() > 1:
             return None
