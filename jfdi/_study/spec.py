@@ -288,7 +288,7 @@ def _where(source: str, field: str) -> tuple[V.Where, str]:
     return V.Where(source, f"[{section}]" if section else ""), key
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, init=False)
 class Study:
     """A Monte Carlo fault study (see the README for every field and its default).
 
@@ -343,20 +343,53 @@ class Study:
     sources: tuple[tuple[str, float], ...] = ()  # source name -> value (constant or offset)
     process: tuple[float, ...] = (0.0,)  # process-noise σ levels (per √s, state units)
     detect: tuple[str, ...] = DEFAULT_DETECT  # the families whose alarms count (OR)
-    energy: FamilySettings = FamilySettings()  # [detector.energy]
-    state: FamilySettings = FamilySettings()  # [detector.state]
-    arr: FamilySettings = FamilySettings()  # [detector.arr]
+    # Each family's [detector.FAMILY] settings, ((name, FamilySettings), ...) in FAMILIES
+    # order: given by name (Study(state=...), replace(arr=...)), read as study.NAME or
+    # study.family(NAME), so a registered family needs no field here.
+    family_settings: tuple = ()
     identify_enabled: bool = False  # [identify]: fit each detected fault's size and onset
     identify_window: float | None = None  # its window (s; None: 100 samples, at most T/10)
     identify_iterations: int = 4  # its Levenberg–Marquardt steps per fit
     source: str = "<study>"
 
+    def __init__(self, **kw):
+        given = dict(kw.pop("family_settings", ()))
+        given |= {n: kw.pop(n) for n in FAMILIES if n in kw}
+        fields = {f.name: f for f in dataclasses.fields(Study) if f.name != "family_settings"}
+        unknown = sorted(set(kw) - set(fields))
+        if unknown:
+            raise TypeError(f"Study() got an unexpected keyword argument {unknown[0]!r}")
+        for name, f in fields.items():
+            if name in kw:
+                value = kw[name]
+            elif f.default is not dataclasses.MISSING:
+                value = f.default
+            elif f.default_factory is not dataclasses.MISSING:
+                value = f.default_factory()
+            else:
+                raise TypeError(f"Study() missing required keyword argument {name!r}")
+            object.__setattr__(self, name, value)
+        settings = {n: given.get(n, FamilySettings()) for n in FAMILIES}
+        object.__setattr__(self, "family_settings", tuple(settings.items()))
+        self.__post_init__()
+
+    def __getattr__(self, name: str):
+        # A family's settings by its name (study.energy, study.arr): family_settings.
+        if name in REGISTRY:
+            return dict(object.__getattribute__(self, "family_settings"))[name]
+        raise AttributeError(f"'Study' object has no attribute {name!r}")
+
     def __post_init__(self):
         if not isinstance(self.source, str):
             object.__setattr__(self, "source", str(self.source))
+        settings = dict(self.family_settings)
         for field, check in _CHECKS.items():
             where, key = _where(self.source, field)
-            object.__setattr__(self, field, where.check(key, getattr(self, field), check))
+            if field in REGISTRY:
+                settings[field] = where.check(key, settings[field], check)
+            else:
+                object.__setattr__(self, field, where.check(key, getattr(self, field), check))
+        object.__setattr__(self, "family_settings", tuple(settings.items()))
         self._check_together()
 
     def _check_together(self) -> None:
@@ -596,7 +629,7 @@ class Study:
 
     def family(self, name: str) -> FamilySettings:
         """The settings of family ``name`` (one of :data:`~jfdi._registry.FAMILIES`)."""
-        return getattr(self, name)
+        return dict(self.family_settings)[name]
 
     def given_threshold(self, name: str) -> float | str:
         """Family ``name``'s threshold as the study gives it (``"auto"``: calibrated):
