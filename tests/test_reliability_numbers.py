@@ -25,7 +25,7 @@ from jfdi._detect.isolation import Isolator
 from jfdi._detect.monitor import Monitor
 from jfdi._errors import JfdiInputError
 from jfdi._report.summary import summarize
-from jfdi._simulate.loop import _status
+from jfdi._simulate.loop import Pipeline, _status
 from jfdi._simulate.status import STATUS, Status
 from jfdi._stats.metrics import roc_auc
 from jfdi._study import kernel
@@ -63,7 +63,7 @@ def _loop_state(score=0.0, rd=0.0, e_in=1.0, r=0.0, x=1.0, plant=True):
         score=a(score), r_max=[a(0.0), a(r)], x_max=[a(x), a(1.0)], finite=jnp.asarray([plant])
     )
     energy = types.SimpleNamespace(residual=a(rd), energy_in=a(e_in))
-    return types.SimpleNamespace(monitor=monitor, energy=energy, arr=None)
+    return types.SimpleNamespace(monitor=monitor, residuals=(energy,))
 
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf])
@@ -78,7 +78,9 @@ def _loop_state(score=0.0, rd=0.0, e_in=1.0, r=0.0, x=1.0, plant=True):
     ],
 )
 def test_each_non_finite_reduction_names_its_failure(field, status, bad):
-    parts = types.SimpleNamespace(batch=(1,))
+    # The energy family's part alone runs (no ARRs); Pipeline.state finds its state.
+    parts = types.SimpleNamespace(batch=(1,), names=("energy",))
+    parts.state = lambda c, family: Pipeline.state(parts, c, family)
     code, finite = _status(parts, _loop_state(**{field: bad}), None)
     assert int(code[0]) == status and not bool(finite[0])
     code, finite = _status(parts, _loop_state(), None)

@@ -509,8 +509,9 @@ def simulate(
     **Returns:** ``(summary, trajectory)``: a :class:`Summary` and, when something is
     recorded, a dict of arrays with a leading time axis (``t``, ``x`` (plant), ``x_meas``,
     ``u``, ``y_meas``, ``R_d``, ``r`` (isolation residuals), ``x_H`` (nominal computed
-    states), ``readings`` (a sensed model's detectors; no rows without detectors)); else
-    ``None``. Without the energy and state residual families (a sensed model whose
+    states), ``readings`` (a sensed model's detectors; no rows without detectors), ``arr``
+    (a sensed model's ARR residuals) and ``sensitivity`` (their ∂/∂θ, where the detector
+    has a directed statistic)); else ``None``. Without the energy and state residual families (a sensed model whose
     detectors do not determine every state) there is no ``R_d``, ``r`` nor ``x_H``, and
     ``x_meas`` and ``y_meas`` have no rows.
     """
