@@ -1,4 +1,5 @@
-"""The residual families' registry: what every stage needs to know of a family, written once.
+"""The registries of the residual families and of their statistics: what every stage needs to
+know of a family or a statistic, written once.
 
 A family is one kind of residual with its own statistic and threshold (the glossary's
 *residual family*). Its descriptor is JAX-free, so validation, the study file, the store, the
@@ -100,9 +101,73 @@ REGISTRY: dict[str, Family] = {
 
 def part_builder(family: str):
     """The builder function of ``family``'s loop part (its registry ``part``)."""
+    return _resolve(REGISTRY[family].part)
+
+
+def statistic_builder(statistic: str):
+    """The builder function of ``statistic``'s loop part (its registry ``part``)."""
+    return _resolve(STATISTIC_REGISTRY[statistic].part)
+
+
+@dataclasses.dataclass(frozen=True)
+class Statistic:
+    """A residual statistic's descriptor (``[detector.FAMILY] statistic``).
+
+    - ``name``: its key; ``text``: what its score measures, ``{r}`` standing for the
+      residual (the summary's units).
+    - ``increments``: it reads the residual's increments Δr (else r itself: the paper's max).
+    - ``window``: it needs a window (s); ``accumulates``: its value is a sum over samples
+      (CUSUM), so a normalised one must run with the spreads in the loop, not be scaled
+      afterwards; ``designed``: it is designed for one fault (``parameter``, ``magnitude``)
+      and reads the residuals' sensitivities.
+    - ``part``: ``"module:function"``, the builder of its loop part (``make(threshold, dt,
+      window, scale, drift)`` in samples and arrays: ``jfdi._detect.statistics``).
+    """
+
+    name: str
+    text: str
+    increments: bool
+    window: bool = False
+    accumulates: bool = False
+    designed: bool = False
+    part: str = ""
+
+
+STATISTIC_REGISTRY: dict[str, Statistic] = {
+    s.name: s
+    for s in (
+        Statistic("max", "max |{r}|", False, part="jfdi._detect.statistics:max_part"),
+        Statistic(
+            "mean",
+            "max |moving mean of Δ{r}|",
+            True,
+            window=True,
+            part="jfdi._detect.statistics:mean_part",
+        ),
+        Statistic(
+            "cusum",
+            "CUSUM of Δ{r}",
+            True,
+            accumulates=True,
+            part="jfdi._detect.statistics:cusum_part",
+        ),
+        Statistic(
+            "directed",
+            "CUSUM of the log-likelihood ratio of {parameter} × (1 + {magnitude:g}) in Δ{r}",
+            True,
+            accumulates=True,
+            designed=True,
+            part="jfdi._detect.statistics:directed_part",
+        ),
+    )
+}
+STATISTICS = tuple(STATISTIC_REGISTRY)
+
+
+def _resolve(path: str):
     import importlib
 
-    module, name = REGISTRY[family].part.split(":")
+    module, name = path.split(":")
     return getattr(importlib.import_module(module), name)
 
 

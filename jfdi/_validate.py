@@ -45,7 +45,7 @@ from collections.abc import Callable, Iterable
 from typing import Any
 
 from ._errors import JfdiInputError
-from ._registry import DIRECTED_FAMILIES
+from ._registry import DIRECTED_FAMILIES, STATISTIC_REGISTRY, STATISTICS
 
 NAME_RULE = "[A-Za-z_][A-Za-z0-9_.]*"
 _NAME = re.compile(NAME_RULE)
@@ -393,7 +393,6 @@ def any_fault_spec(v: Any) -> tuple[str, str, float, float, float | None]:
 # -- residual statistics ---------------------------------------------------------------------
 
 DEFAULT_DETECT = ("energy",)  # the families whose alarms count when a study names none
-STATISTICS = ("max", "mean", "cusum", "directed")
 DEFAULT_DRIFT = 0.5
 
 
@@ -418,7 +417,7 @@ def statistic_settings(
             raise where.error("window", f"must be at least one sample, dt = {dt} {_got(window)}")
         if window > t_end:
             raise where.error("window", f"must be at most t_end = {t_end} {_got(window)}")
-    elif stat == "mean":
+    elif STATISTIC_REGISTRY[stat].window:
         raise where.error(None, "missing 'window' (the moving mean's, in seconds)")
     drift = where.check("drift", table.get("drift", DEFAULT_DRIFT), number, low=0)
     return {"statistic": stat, "window": window, "drift": drift, **designed}
@@ -427,7 +426,7 @@ def statistic_settings(
 def _designed_fault(where: Where, table: dict, stat: str, family: str | None) -> dict:
     """``parameter`` and ``magnitude`` of a ``"directed"`` statistic (else both absent)."""
     given = [k for k in ("parameter", "magnitude") if table.get(k) is not None]
-    if stat != "directed":
+    if not STATISTIC_REGISTRY[stat].designed:
         if given:
             raise where.error(given[0], 'is only for statistic = "directed"')
         return {"parameter": None, "magnitude": None}

@@ -62,3 +62,24 @@ def test_each_family_names_its_part_builder(family):
 
     assert callable(part_builder(family))
     assert REGISTRY[family].part.startswith("jfdi._residuals.")
+
+
+@pytest.mark.parametrize("name", ["max", "mean", "cusum", "directed"])
+def test_each_statistic_is_built_from_its_registry_entry(name):
+    from jfdi._detect.statistics import make_statistic
+    from jfdi._registry import STATISTIC_REGISTRY, STATISTICS, statistic_builder
+
+    assert name in STATISTICS and callable(statistic_builder(name))
+    stat = make_statistic(name, 1.0, 0.01, window=0.05, scale=2.0, drift=0.5)
+    if STATISTIC_REGISTRY[name].window:
+        assert stat.window == 5
+        with pytest.raises(ValueError, match="needs a window"):
+            make_statistic(name, 1.0, 0.01)
+    settings = FamilySettings(
+        name,
+        window=0.05,
+        parameter="b" if STATISTIC_REGISTRY[name].designed else None,
+        magnitude=0.5 if STATISTIC_REGISTRY[name].designed else None,
+    )
+    assert settings.increments is STATISTIC_REGISTRY[name].increments
+    assert ("CUSUM" in settings.units("state")) is STATISTIC_REGISTRY[name].accumulates

@@ -42,8 +42,8 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from .._registry import FAMILIES, REGISTRY
-from .._validate import DEFAULT_DRIFT, STATISTICS
+from .._registry import FAMILIES, REGISTRY, STATISTIC_REGISTRY, STATISTICS
+from .._validate import DEFAULT_DRIFT
 from .statistics import AbstractStatistic, make_statistic
 
 
@@ -75,18 +75,17 @@ class FamilySettings:
     @property
     def increments(self) -> bool:
         """Whether the statistic reads the residual's increments (module docstring)."""
-        return self.statistic != "max"
+        return STATISTIC_REGISTRY[self.statistic].increments
 
     def units(self, family: str) -> str:
         """What the family's score and threshold measure (summary text)."""
         r = REGISTRY[family].symbol
-        if self.statistic == "directed":
-            return (
-                f"CUSUM of the log-likelihood ratio of {self.parameter} × "
-                f"(1 + {self.magnitude:g}) in Δ{r} (nats)"
+        stat = STATISTIC_REGISTRY[self.statistic]
+        if stat.designed:
+            return stat.text.format(r=r, parameter=self.parameter, magnitude=self.magnitude) + (
+                " (nats)"
             )
-        what = {"max": "max |{r}|", "mean": "max |moving mean of Δ{r}|", "cusum": "CUSUM of Δ{r}"}
-        text = what[self.statistic].format(r=r if not self.normalised(family) else f"{r}/s")
+        text = stat.text.format(r=r if not self.normalised(family) else f"{r}/s")
         return text + (" (J)" if not self.normalised(family) else " (s: healthy spread)")
 
 
@@ -190,7 +189,7 @@ class FamilyDetector(eqx.Module):
             raise ValueError(f"unknown residual family {self.name!r}")
         if self.statistic not in STATISTICS:
             raise ValueError(f"unknown statistic {self.statistic!r}")
-        if (self.statistic == "directed") != (self.design is not None):
+        if STATISTIC_REGISTRY[self.statistic].designed != (self.design is not None):
             raise ValueError("a directed statistic, and only it, has a designed change")
 
     def monitor(self, dt: float, dtype, restart: int = 0) -> FamilyMonitor:
@@ -198,7 +197,7 @@ class FamilyDetector(eqx.Module):
         the sample period, a Python float; ``restart``: the residuals' restart period in
         samples, 0 for R_d, which never restarts)."""
         n = self.scale.shape[0]
-        window_s = self.window * dt if self.statistic == "mean" else None
+        window_s = self.window * dt if STATISTIC_REGISTRY[self.statistic].window else None
         stats: list[AbstractStatistic] = [
             make_statistic(
                 self.statistic,
@@ -214,7 +213,7 @@ class FamilyDetector(eqx.Module):
         kind = REGISTRY[self.name]
         restart, lag = (restart if kind.restarts else 0), kind.lag
         design = None if self.design is None else jnp.asarray(self.design, dtype)
-        increments = self.statistic != "max"
+        increments = STATISTIC_REGISTRY[self.statistic].increments
         return FamilyMonitor(self.name, stats, scale, increments, restart, lag, design)
 
 
@@ -230,10 +229,11 @@ def family_detector(
     """The :class:`FamilyDetector` of ``settings`` with ``threshold`` (``inf`` while
     calibrating) and component spreads ``scale`` (a sequence; ones where not normalised);
     ``nominal``: the model's parameters (``directed``: δ = θ·magnitude)."""
-    window = max(1, int(round(settings.window / dt))) if settings.statistic == "mean" else 0
+    stat = STATISTIC_REGISTRY[settings.statistic]
+    window = max(1, int(round(settings.window / dt))) if stat.window else 0
     scale = jnp.asarray(scale, dtype) if settings.normalised(name) else jnp.ones(len(scale), dtype)
     design = None
-    if settings.statistic == "directed":
+    if stat.designed:
         if nominal is None or settings.parameter not in nominal:
             raise ValueError(f"a directed statistic needs the nominal {settings.parameter!r}")
         design = jnp.asarray(nominal[settings.parameter], dtype) * settings.magnitude

@@ -35,7 +35,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from .. import _x64  # noqa: F401
-from .._validate import STATISTICS
+from .._registry import STATISTIC_REGISTRY, STATISTICS, statistic_builder
 
 
 def _first(alarm, hit, t):
@@ -187,18 +187,34 @@ def make_statistic(
     - ``window``: the moving mean's window (s), round(window/dt) samples (at least 1).
     - ``scale``, ``drift``: CUSUM's healthy spread (scalar or per lane) and drift.
     """
+    if name not in STATISTIC_REGISTRY:
+        raise ValueError(f"unknown statistic {name!r} (one of {', '.join(STATISTICS)})")
+    if STATISTIC_REGISTRY[name].window and window is None:
+        raise ValueError(f"the {name} statistic needs a window")
+    samples = None if window is None else max(1, int(round(window / dt)))
     thr, dt_ = jnp.asarray(threshold, dtype), jnp.asarray(dt, dtype)
-    if name == "max":
-        return MaxAbs(thr, dt_)
-    if name == "mean":
-        if window is None:
-            raise ValueError("the moving mean needs a window")
-        return MovingMean(thr, dt_, max(1, int(round(window / dt))))
-    if name == "cusum":
-        return Cusum(thr, dt_, jnp.asarray(scale, dtype), jnp.asarray(drift, dtype))
-    if name == "directed":
-        return Directed(thr, dt_)
-    raise ValueError(f"unknown statistic {name!r} (one of {', '.join(STATISTICS)})")
+    scale, drift = jnp.asarray(scale, dtype), jnp.asarray(drift, dtype)
+    return statistic_builder(name)(thr, dt_, samples, scale, drift)
+
+
+# Each statistic's builder (its registry entry names it): (threshold, dt, window in samples or
+# None, CUSUM's scale, drift) as arrays of the loop's dtype.
+
+
+def max_part(thr, dt, window, scale, drift) -> MaxAbs:
+    return MaxAbs(thr, dt)
+
+
+def mean_part(thr, dt, window, scale, drift) -> MovingMean:
+    return MovingMean(thr, dt, window)
+
+
+def cusum_part(thr, dt, window, scale, drift) -> Cusum:
+    return Cusum(thr, dt, scale, drift)
+
+
+def directed_part(thr, dt, window, scale, drift) -> Directed:
+    return Directed(thr, dt)
 
 
 def run_statistic(stat: AbstractStatistic, r):

@@ -511,9 +511,9 @@ def simulate(
     ``u``, ``y_meas``, ``R_d``, ``r`` (isolation residuals), ``x_H`` (nominal computed
     states), ``readings`` (a sensed model's detectors; no rows without detectors), ``arr``
     (a sensed model's ARR residuals) and ``sensitivity`` (their ∂/∂θ, where the detector
-    has a directed statistic)); else ``None``. Without the energy and state residual families (a sensed model whose
-    detectors do not determine every state) there is no ``R_d``, ``r`` nor ``x_H``, and
-    ``x_meas`` and ``y_meas`` have no rows.
+    has a directed statistic)); else ``None``. Without the energy and state residual
+    families (a sensed model whose detectors do not determine every state) there is no
+    ``R_d``, ``r`` nor ``x_H``, and ``x_meas`` and ``y_meas`` have no rows.
     """
     names = _names(save, record)
     parts = pipeline(model, scenario, config, detector)

@@ -11,7 +11,7 @@ import numpy as np
 
 from .._detect import calibration as C
 from .._errors import JfdiInputError
-from .._registry import REGISTRY
+from .._registry import REGISTRY, STATISTIC_REGISTRY
 from .._simulate.status import STATUS
 from .._stats import tail as T
 from .generate import generate_scenarios
@@ -111,7 +111,7 @@ def _family_scores(study, model, size, cat, runner, names, spreads) -> dict:
     scores = {}
     for i, name in enumerate(names):
         f = study.family(name)
-        if f.statistic in ("cusum", "directed") and f.normalised(name):
+        if STATISTIC_REGISTRY[f.statistic].accumulates and f.normalised(name):
             continue
         peaks = cat(lambda s, i=i: s.families[i].peaks)
         if f.normalised(name):

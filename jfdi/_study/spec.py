@@ -16,7 +16,7 @@ from .. import _validate as V
 from .._detect.families import FamilySettings
 from .._errors import JfdiInputError
 from .._io import read_toml, to_toml
-from .._registry import FAMILIES, REGISTRY
+from .._registry import FAMILIES, REGISTRY, STATISTICS
 from .._resources import builtin_names, looks_like_path, read_builtin
 from .._scenario.faults import ACTUATOR_MODES, SENSOR_MODES
 from .._simulate.config import DTYPES, FORMS
@@ -185,7 +185,7 @@ def _family(family: str):
             raise V.Invalid(f"unknown key {bad[0]!r} (allowed: {', '.join(sorted(keys))})")
         out = {}
         for k, check in (
-            ("statistic", lambda x: V.choice(x, V.STATISTICS)),
+            ("statistic", lambda x: V.choice(x, STATISTICS)),
             ("window", _optional(V.positive)),
             ("drift", lambda x: V.number(x, low=0)),
             ("threshold", _auto_or(V.threshold, "a positive number")),
