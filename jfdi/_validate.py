@@ -450,7 +450,7 @@ def _designed_fault(where: Where, table: dict, stat: str, family: str | None) ->
 
 
 def window(w: float, dt: float, t_end: float, *, dt_name: str = "dt", t_end_name: str = "t_end"):
-    """The isolation residuals' restart window (s): 0 (never restart) or in [dt, t_end]; a
+    """The state residuals' restart window (s): 0 (never restart) or in [dt, t_end]; a
     window shorter than one sample would silently mean "never". Returns it."""
     if 0 < w < dt:
         raise Invalid(f"must be 0 (no restart) or at least {dt_name} = {dt} {_got(w)}")

@@ -129,12 +129,12 @@ def _parser() -> argparse.ArgumentParser:
         "--window",
         type=V.arg(V.number, low=0),
         default=None,
-        help="restart window t_w of the isolation residuals in s (default: T/10)",
+        help="restart window t_w of the state residuals in s (default: T/10)",
     )
     s.add_argument(
         "--parallel",
         action="store_true",
-        help="isolation residuals from a free-running nominal model",
+        help="state residuals from a free-running nominal model",
     )
     s.add_argument("--out", required=True, metavar="FILE.csv", help="output CSV")
     s.set_defaults(func=_cmd_simulate)
@@ -233,14 +233,14 @@ def _detect_parser(sub) -> None:
         default=[],
         type=threshold_arg,
         metavar="FAMILY=J",
-        help="energy=J (on |R_d|) or state=J[,J...] (isolation residuals); repeatable",
+        help="energy=J (on |R_d|) or state=J[,J...] (state residuals); repeatable",
     )
     d.add_argument(
         "--window",
         type=V.arg(V.number, low=0),
         default=None,
         metavar="S",
-        help="restart window of the isolation residuals in s (default: T/10)",
+        help="restart window of the state residuals in s (default: T/10)",
     )
     d.add_argument(
         "--fit-window",

@@ -1,5 +1,5 @@
 """Residual families as detectors, side by side in one time loop: ``energy`` (R_d), ``state``
-(the isolation residuals r_i) and ``arr`` (a sensed model's ARRs), each reduced by its own
+(the state residuals r_i) and ``arr`` (a sensed model's ARRs), each reduced by its own
 statistic (:mod:`jfdi._detect.statistics`: ``max``, ``mean``, ``cusum``).
 
 A family is a list of residual streams (components: R_d alone, one per state, one per ARR).

@@ -1,4 +1,4 @@
-"""The isolation decision, vectorised over scenarios: the pattern of isolation residuals above
+"""The isolation decision, vectorised over scenarios: the pattern of state residuals above
 their thresholds, matched against the model's signature matrix, gives an isolability class.
 
 Class indices are the decision; labels are only for display: ``"J|La|k"`` (the class's

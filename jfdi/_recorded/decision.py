@@ -71,7 +71,7 @@ def default_alarm(families) -> float | None:
 
 def default_isolation(model, summary, arr_max, iso, arr_thr):
     """(pattern, isolated class as a set or ``None``) without a study rule: a sensed model's
-    ARRs over their thresholds against the ARR signatures, else the isolation residuals'
+    ARRs over their thresholds against the ARR signatures, else the state residuals'
     states against the isolation table."""
     if model.detector_names:
         from .._replay.sensed import arr_isolator

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 def channel_candidates(model, pattern) -> list[str]:
     """The sensor and actuator faults (``NAME:MODE``, the modes a fit sizes) whose residual
-    signature is ``pattern``: the states whose isolation residual crossed, or a sensed
+    signature is ``pattern``: the states whose state residual crossed, or a sensed
     model's ARRs (``jfdi._bondgraph.fault_signatures``)."""
     from .._bondgraph.fault_signatures import fault_signatures
     from .._identify.recorded import IDENTIFIED_ACTUATOR_MODES, IDENTIFIED_SENSOR_MODES

@@ -43,7 +43,7 @@ def detect(
       detector settings to use; ``thresholds``: ``{"energy": J, "state": J or one per
       state}``, overriding; without either, calibrated on healthy simulations at the noise
       estimated from the record's first 10 %.
-    - ``window``, ``form``, ``bias_correction``: the isolation residuals' restart window (s,
+    - ``window``, ``form``, ``bias_correction``: the state residuals' restart window (s,
       default T/10), form and the noise-bias correction (default: the study's, else
       ``"measured"``, off).
     - ``fit_window``, ``onset_window``, ``identify``: identification (see

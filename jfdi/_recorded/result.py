@@ -27,8 +27,8 @@ class Detection:
 
     - ``detected``, ``alarm`` (s, the data's time, ``None`` without an alarm), ``isolated``
       (class label as in a study's ``isolated`` column, ``"unknown"``, or ``None`` without an
-      alarm), ``pattern`` (the states whose isolation residual crossed its threshold).
-    - ``families``: per family (``energy``: R_d; ``state``: the isolation residuals), its
+      alarm), ``pattern`` (the states whose state residual crossed its threshold).
+    - ``families``: per family (``energy``: R_d; ``state``: the state residuals), its
       ``alarm``, ``score`` and ``threshold``.
     - ``estimate``: identified candidates (:class:`~jfdi._identify.recorded.Estimate`),
       ordered by cost; ``identification``: how (window, onsets searched) or why not.

@@ -1,5 +1,5 @@
 """The figure of a detection on recorded data, after the paper's Fig. 6: (a) R_d with its
-threshold and the alarm, (b) the isolation residuals over their thresholds, then each state
+threshold and the alarm, (b) the state residuals over their thresholds, then each state
 measured against the nominal model's computed state (and the identified fault's fit). A
 sensed model's figure adds its ARR residuals over their thresholds (and has no R_d and
 state panels when its readings do not determine every state); with a study's rule, a panel
@@ -108,7 +108,7 @@ def _energy_panels(det, axes, t, res, names):
     symlog_axis(ax, 1.0, [res[f"r_{s}"] / iso[s] for s in names])
     ax.set_ylabel("r_i / threshold_i\n(ratio, symlog)", fontsize=8)
     legend_outside(ax)
-    ax.set_title("b) isolation residuals over their thresholds", fontsize=9, parse_math=False)
+    ax.set_title("b) state residuals over their thresholds", fontsize=9, parse_math=False)
 
 
 def _state_panels(det, axes, t, res, names):

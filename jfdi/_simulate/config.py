@@ -126,7 +126,7 @@ class Detector(eqx.Module):
     - ``threshold``: alarm when |R_d| exceeds it (J).
     - ``grid``: extra thresholds whose first crossing times are recorded too (threshold
       sweeps without re-simulating).
-    - ``window``: restart period of the isolation residuals in samples (0: never).
+    - ``window``: restart period of the state residuals in samples (0: never).
     - ``form``: ``"measured"`` (nominal vector field on the measured state, the form under
       which a single fault shows exactly its signature) or ``"parallel"`` (free-running
       nominal model driven by the measured inputs; faults spread through the coupling).

@@ -13,5 +13,5 @@ def default_max_step(dt: float) -> float:
 
 
 def default_window(t_end: float) -> float:
-    """The isolation residuals' restart window when none is given: a tenth of the horizon."""
+    """The state residuals' restart window when none is given: a tenth of the horizon."""
     return t_end / 10

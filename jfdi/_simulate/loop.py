@@ -508,7 +508,7 @@ def simulate(
 
     **Returns:** ``(summary, trajectory)``: a :class:`Summary` and, when something is
     recorded, a dict of arrays with a leading time axis (``t``, ``x`` (plant), ``x_meas``,
-    ``u``, ``y_meas``, ``R_d``, ``r`` (isolation residuals), ``x_H`` (nominal computed
+    ``u``, ``y_meas``, ``R_d``, ``r`` (state residuals), ``x_H`` (nominal computed
     states), ``readings`` (a sensed model's detectors; no rows without detectors), ``arr``
     (a sensed model's ARR residuals) and ``sensitivity`` (their ∂/∂θ, where the detector
     has a directed statistic)); else ``None``. Without the energy and state residual

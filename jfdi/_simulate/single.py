@@ -216,7 +216,7 @@ def run_single(
     - ``faults``: :class:`FaultSpec` list.
     - ``noise``: σ (scalar or per channel); ``seed``: the scenario's noise seed.
     - ``threshold``: on |R_d| (J); ``iso_thresholds``: per state. Default: calibrated.
-    - ``window``: restart period of the isolation residuals (s, default T/10).
+    - ``window``: restart period of the state residuals (s, default T/10).
     - ``form``: ``"measured"`` or ``"parallel"``; ``plant``: ``"rk4"`` or ``"diffrax"``;
       ``max_step``: plant step bound (default min(dt, 1 ms)).
     - ``replicates``: healthy calibration runs with the same noise, seed + 1 (one when

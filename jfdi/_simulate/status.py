@@ -15,7 +15,7 @@ class Status(enum.IntEnum):
     SOLVER = 2
     NONFINITE_MEASUREMENT = 3  # a measured state (finite plant, overflowing noise)
     NONFINITE_ENERGY = 4  # R_d, its score max|R_d| or the supplied energy
-    NONFINITE_RESIDUAL = 5  # an isolation residual r_i
+    NONFINITE_RESIDUAL = 5  # an state residual r_i
 
     @property
     def message(self) -> str:
