@@ -17,7 +17,7 @@ import pandas as pd
 import pytest
 
 import jfdi
-from jfdi._replay.sensed import arr_isolator
+from jfdi._detect.isolation import Isolator
 
 B_FAULT = jfdi.FaultSpec("b", 1.0, 3.5)
 
@@ -70,7 +70,7 @@ def test_motor_identifies_the_readings(motor):
 
 
 def test_arr_isolator_matches_signatures():
-    iso, names = arr_isolator(jfdi.load_model("dc_motor_sensed"))
+    iso, names = Isolator.of_arrs(jfdi.load_model("dc_motor_sensed"))
     arrs = jfdi.derive_arrs("dc_motor_sensed")
     assert names == arrs.names and iso.classes == tuple(arrs.classes)
     for c, row in zip(iso.classes, iso.signatures, strict=True):

@@ -101,6 +101,17 @@ def calibrate_thresholds(
     return Thresholds(float(thr), iso)
 
 
+def arr_thresholds(arr_max) -> tuple[float, ...]:
+    """Per ARR: the isolation thresholds' rule (``ISOLATION_MARGIN`` × the
+    ``ISOLATION_QUANTILE`` of the healthy runs, floored at ``ISOLATION_FLOOR``) on the
+    healthy runs' max|arr|, (ARR, run)."""
+    a = np.asarray(arr_max, float)
+    if not np.all(np.isfinite(a)):
+        raise JfdiInputError("calibration: a healthy run has a non-finite ARR residual")
+    thr = ISOLATION_MARGIN * np.quantile(a, ISOLATION_QUANTILE, axis=1)
+    return tuple(float(max(v, ISOLATION_FLOOR)) for v in thr)
+
+
 def detection_floor(energy_in, energy_floor: float = ENERGY_FLOOR) -> float:
     """The smallest detection threshold on max|R_d|: ``energy_floor`` × the median supplied
     energy, at least ``THRESHOLD_FLOOR`` (see the module)."""

@@ -76,6 +76,22 @@ class Isolator:
         )
 
     @classmethod
+    def of_arrs(cls, model) -> tuple[Isolator, tuple[str, ...]]:
+        """The ARR isolation decision of a sensed ``model`` and its ARR names (lane order):
+        classes ``derive_arrs(model).classes``, each class's signature the ARRs containing
+        its parameters."""
+        from .._bondgraph.arrs import derive_arrs
+
+        arrs = derive_arrs(model)
+        names = arrs.names
+        sig = arrs.signatures()
+        classes = tuple(arrs.classes)
+        table = np.array([[bool(sig[a] & c) for a in names] for c in classes], bool)
+        member = {p: i for i, c in enumerate(classes) for p in c}
+        pc = np.asarray([member.get(p, -1) for p in model.parameter_names], np.int64)
+        return cls(classes, table.reshape(len(classes), len(names)), pc), names
+
+    @classmethod
     def with_channels(cls, table, model) -> Isolator:
         """The decision over every fault kind: classes of parameters, sensors and actuators
         with equal state-residual signatures (``fault_classes``), for studies that draw

@@ -73,14 +73,13 @@ def default_isolation(model, summary, arr_max, iso, arr_thr):
     """(pattern, isolated class as a set or ``None``) without a study rule: a sensed model's
     ARRs over their thresholds against the ARR signatures, else the state residuals'
     states against the isolation table."""
-    if model.detector_names:
-        from .._replay.sensed import arr_isolator
+    from .._detect.isolation import Isolator
 
-        isolator, names = arr_isolator(model)
+    if model.detector_names:
+        isolator, names = Isolator.of_arrs(model)
         values, thresholds = np.asarray(arr_max), np.asarray(arr_thr)
     else:
         from .._bondgraph.signatures import isolation_table
-        from .._detect.isolation import Isolator
 
         isolator = Isolator.of(isolation_table(model), model.parameter_names)
         names, values, thresholds = model.state_names, np.asarray(summary.r_max), np.asarray(iso)

@@ -124,7 +124,7 @@ def _calibrated(model, rec, sigma, window, form, bias):
         raise JfdiInputError(f"{rec.source}: every healthy calibration run failed; check dt")
     arr = None
     if rec.sensed:
-        from .._replay.sensed import arr_thresholds
+        from .._detect.calibration import arr_thresholds
 
         arr = arr_thresholds(np.asarray(healthy.arr_max)[:, ok]) if healthy.arr_max.size else ()
     if not np.all(np.isfinite(np.asarray(healthy.score)[ok])):  # no energy family

@@ -1,5 +1,5 @@
 """Recorded data of a sensed model (one with detectors): the residual families over the
-recorded readings, and the ARR family's thresholds and isolation.
+recorded readings.
 
 The replay is the simulation's time loop with the record as its source: at each sample the
 readings rebuild the states they determine (nominal parameters, as the
@@ -7,11 +7,9 @@ simulation's sensors do); when they determine every state, the energy residual R
 state residuals run on them, and the ARR family (``jfdi._residuals.arr``) always runs on the
 readings, with the inputs' time derivatives of the played sources.
 
-**ARR thresholds** follow the isolation thresholds' rule of ``jfdi._detect.calibration``:
-per ARR, ``ISOLATION_MARGIN`` × the ``ISOLATION_QUANTILE`` of the healthy runs' max|arr|,
-floored at ``ISOLATION_FLOOR``. **ARR isolation**: the ARRs whose max|arr| crosses its
-threshold, matched against each isolability class's ARR signature (the ARRs containing its
-parameters, :func:`jfdi.derive_arrs`).
+The ARR family's thresholds are the calibration module's
+(:func:`jfdi._detect.calibration.arr_thresholds`), its isolation the Isolator's
+(:meth:`jfdi._detect.isolation.Isolator.of_arrs`).
 """
 
 from __future__ import annotations
@@ -21,9 +19,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._detect.calibration import ISOLATION_FLOOR, ISOLATION_MARGIN, ISOLATION_QUANTILE
-from .._detect.isolation import Isolator
-from .._errors import JfdiInputError
 from .._scenario.scenario import make_scenario
 from .._simulate.config import Detector, SimConfig
 from .._simulate.loop import pipeline, run_loop
@@ -81,28 +76,3 @@ def rebuilt_initial_state(model, rec, sigma) -> np.ndarray:
     rebuilt = model.reconstruct_lanes([jnp.asarray(v) for v in first], model.params)
     x0 = np.asarray(model.x0, float)
     return np.array([x0[i] if v is None else float(v) for i, v in enumerate(rebuilt)])
-
-
-def arr_thresholds(arr_max) -> tuple[float, ...]:
-    """Per ARR: the isolation thresholds' rule on the healthy runs' max|arr| (ARR, run)."""
-    a = np.asarray(arr_max, float)
-    if not np.all(np.isfinite(a)):
-        raise JfdiInputError("calibration: a healthy run has a non-finite ARR residual")
-    thr = ISOLATION_MARGIN * np.quantile(a, ISOLATION_QUANTILE, axis=1)
-    return tuple(float(max(v, ISOLATION_FLOOR)) for v in thr)
-
-
-def arr_isolator(model) -> tuple[Isolator, tuple[str, ...]]:
-    """The ARR isolation decision of a sensed ``model`` and its ARR names (lane order):
-    classes ``derive_arrs(model).classes``, each class's signature the ARRs containing its
-    parameters."""
-    from .._bondgraph.arrs import derive_arrs
-
-    arrs = derive_arrs(model)
-    names = arrs.names
-    sig = arrs.signatures()
-    classes = tuple(arrs.classes)
-    table = np.array([[bool(sig[a] & c) for a in names] for c in classes], bool)
-    member = {p: i for i, c in enumerate(classes) for p in c}
-    pc = np.asarray([member.get(p, -1) for p in model.parameter_names], np.int64)
-    return Isolator(classes, table.reshape(len(classes), len(names)), pc), names
