@@ -24,6 +24,7 @@ from strategies import sensed_models
 
 import jfdi
 from jfdi._bondgraph import arrs as A, symbols as S
+from jfdi._simulate.families import available_families
 
 RANDOM = Path(__file__).parent / "models" / "random"
 # HYPOTHESIS_PROFILE=thorough: 40 times the suite's example counts (the long harness run).
@@ -324,6 +325,19 @@ def _through_values(data) -> dict[str, set[str]]:
     return out
 
 
+def test_detect_refuses_a_model_on_which_no_family_runs(tmp_path):
+    """The thorough harness's round-trip counterexample: a flow-rate sensor on a capacitor's
+    1-junction determines no state and realises no ARR, so nothing could detect a fault; jfdi
+    detect said so with a KeyError traceback. Now one line, exit 2, nothing written."""
+    path = RANDOM / "no_family.toml"
+    csv = tmp_path / "run.csv"
+    p = run_cli("simulate", path, "--t-end", "1", "--dt", "0.01", "--out", csv)
+    assert p.returncode == 0, p.stderr
+    p = run_cli("detect", path, csv, "--out", tmp_path / "det")
+    assert p.returncode == 2 and "no residual family runs" in p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1 and not (tmp_path / "det").exists()
+
+
 def test_derivative_reading_misses_the_jump():
     """A model the thorough harness found (toolbox property): ARR y1 integrates the effort of
     0-junction j2 (capacitor C2a) from y0, a reading of its rate. A fault of C2a (abrupt:
@@ -405,6 +419,12 @@ def test_random_simulate_then_detect_round_trip(data, grow, tmp_path_factory):
         return
     path = tmp_path_factory.mktemp("rt") / "run.csv"
     run.to_csv(path)
+    if not available_families(model):  # nothing to replay: a one-line refusal
+        with pytest.raises(jfdi.JfdiInputError, match="no residual family runs") as e:
+            jfdi.detect(model, path, identify=False)
+        assert "\n" not in str(e.value)
+        event("refused: no family runs")
+        return
     det = jfdi.detect(model, path, identify=False)
     data_ = pd.read_csv(path)
     for c in [c for c in data_.columns if c.startswith("arr_")]:

@@ -17,6 +17,16 @@ from .result import Detection, check_out, write_outputs
 from .thresholds import resolve_thresholds
 
 
+def _check_families_run(model) -> None:
+    """Refuse a model on which no residual family runs (nothing could detect a fault)."""
+    from .._simulate.families import family_availability
+
+    why = family_availability(model)
+    if all(v is not None for v in why.values()):
+        reasons = "; ".join(dict.fromkeys(why.values()))
+        raise JfdiInputError(f"model {model.name!r}: no residual family runs on it ({reasons})")
+
+
 def detect(
     model,
     data,
@@ -62,6 +72,7 @@ def detect(
 
     clock = Clock()
     model = _model(model)
+    _check_families_run(model)
     if out is not None:
         check_out(out)
     rec = read_recording(model, data)

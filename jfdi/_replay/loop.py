@@ -40,7 +40,7 @@ def running_maxima(traj: dict, dtype) -> dict:
     state)) of a trajectory: the monitor's reductions after each sample (zeros and no
     columns without R_d)."""
     if "R_d" not in traj:
-        n = traj["arr"].shape[0]
+        n = next(iter(traj.values())).shape[0]
         return {"score": jnp.zeros((n,), dtype), "r_max": jnp.zeros((n, 0), dtype)}
     return {
         "score": jax.lax.cummax(jnp.abs(traj["R_d"]), axis=0),

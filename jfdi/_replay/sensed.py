@@ -38,7 +38,9 @@ def _replay(model, scenario, r, u, config: SimConfig, detector: Detector):
         names += ("sensitivity",)
     c, _, traj = run_loop(parts, names, config.n_steps)
     traj = traj | running_maxima(traj, parts.dt.dtype)
-    return replay_summary(parts, c), jnp.stack(parts.state(c, "arr").peak), traj
+    arr = parts.state(c, "arr")  # None: no ARR is realisable
+    arr_max = jnp.zeros((0,), parts.dt.dtype) if arr is None else jnp.stack(arr.peak)
+    return replay_summary(parts, c), arr_max, traj
 
 
 def replay_sensed(model, readings, u, dt: float, detector: Detector, sigma=None):
