@@ -99,16 +99,6 @@ REGISTRY: dict[str, Family] = {
 }
 
 
-def part_builder(family: str):
-    """The builder function of ``family``'s loop part (its registry ``part``)."""
-    return _resolve(REGISTRY[family].part)
-
-
-def statistic_builder(statistic: str):
-    """The builder function of ``statistic``'s loop part (its registry ``part``)."""
-    return _resolve(STATISTIC_REGISTRY[statistic].part)
-
-
 @dataclasses.dataclass(frozen=True)
 class Statistic:
     """A residual statistic's descriptor (``[detector.FAMILY] statistic``).
@@ -164,13 +154,6 @@ STATISTIC_REGISTRY: dict[str, Statistic] = {
 STATISTICS = tuple(STATISTIC_REGISTRY)
 
 
-def _resolve(path: str):
-    import importlib
-
-    module, name = path.split(":")
-    return getattr(importlib.import_module(module), name)
-
-
 # The residual families, in the order every output lists them (summary keys, columns, messages).
 FAMILIES = tuple(REGISTRY)
 # The order of the joint isolation pattern's features.
@@ -178,3 +161,20 @@ PATTERN_ORDER = tuple(sorted(FAMILIES, key=lambda n: REGISTRY[n].order))
 DIRECTED_FAMILIES = tuple(n for n, f in REGISTRY.items() if f.directed)
 # The family whose residuals isolate when a rule names no isolating family (the paper's).
 ISOLATING = next(n for n, f in REGISTRY.items() if f.pattern == "isolation")
+
+
+def _resolve(path: str):
+    import importlib
+
+    module, name = path.split(":")
+    return getattr(importlib.import_module(module), name)
+
+
+def part_builder(family: str):
+    """The builder function of ``family``'s loop part (its registry ``part``)."""
+    return _resolve(REGISTRY[family].part)
+
+
+def statistic_builder(statistic: str):
+    """The builder function of ``statistic``'s loop part (its registry ``part``)."""
+    return _resolve(STATISTIC_REGISTRY[statistic].part)
