@@ -141,22 +141,21 @@ class StudyRule:
         features: max|r_i| over the isolation thresholds (``"state"`` in :attr:`joint`), each
         ARR's statistic over the ARR family's threshold, R_d's alarm. The pattern names the
         residuals that crossed (a sensed model's ARRs, else the states), as without a study."""
-        values, thr, names = [], [], []
-        for name in self.joint:  # as the study's DetectRule.features reads them
+        from .._detect.isolation import joint_features
+
+        peaks = {n: np.asarray(v, float)[:, None] for n, v in peaks.items()}
+        alarmed = {n: [families[n]["alarm"] is not None] for n in self.joint}
+        r_max = np.asarray(r_max, float)[:, None]
+        values, thr = joint_features(self.joint, r_max, iso, peaks, alarmed, self.thresholds)
+        values = values[:, 0]
+        names = []  # each feature's residual, in the features' order
+        for name in self.joint:
             pattern = REGISTRY[name].pattern
             if pattern == "isolation":
-                values += list(np.asarray(r_max, float))
-                thr += list(np.asarray(iso, float))
                 names += list(model.state_names)
-            elif pattern == "components":
-                values += list(peaks[name])
-                thr += [self.thresholds[name]] * len(peaks[name])
-                names += list(component_names(model, name))
             else:
-                values.append(float(families[name]["alarm"] is not None))
-                thr.append(0.5)
-                names.append(REGISTRY[name].symbol)
-        cls = int(self.isolator.classify(np.asarray(values)[:, None], np.asarray(thr))[0])
+                names += list(component_names(model, name))
+        cls = int(self.isolator.classify(values[:, None], thr)[0])
         crossed = {n for n, v, t in zip(names, values, thr, strict=True) if v > t}
         order = component_names(model, "arr") if model.detector_names else model.state_names
         return tuple(n for n in order if n in crossed), self.isolator.class_set(cls)

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .._detect.isolation import Isolator
+from .._detect.isolation import Isolator, joint_features
 from .._registry import ISOLATING, PATTERN_ORDER, REGISTRY
 from .._scenario.faults import DRIFT, MODE_LABELS, PROFILE_LABELS, TARGET_LABELS, sensor_names
 from .._simulate.status import STATUS
@@ -61,19 +61,11 @@ class DetectRule:
         ``pattern`` says: max|r_i| per state over its isolation threshold, each component's
         statistic over the family's threshold, or the family's alarm."""
         fam = {n: summary.families[i] for i, n in enumerate(self.families)}
-        values, thr = [], []
-        for name in self.joint or (ISOLATING,):
-            pattern = REGISTRY[name].pattern
-            if pattern == "isolation":
-                values.append(np.asarray(summary.r_max))
-                thr.append(np.asarray(iso, float))
-            elif pattern == "components":
-                values.append(np.asarray(fam[name].peaks))
-                thr.append(np.full(len(fam[name].peaks), self.thresholds[name]))
-            else:
-                values.append((~np.isnan(fam[name].alarm)).astype(float)[None])
-                thr.append(np.asarray([0.5]))
-        return np.concatenate(values, axis=0), np.concatenate(thr)
+        peaks = {n: f.peaks for n, f in fam.items()}
+        alarmed = {n: ~np.isnan(f.alarm) for n, f in fam.items()}
+        joint = self.joint or (ISOLATING,)
+        values, thr = joint_features(joint, summary.r_max, iso, peaks, alarmed, self.thresholds)
+        return values, thr
 
     @classmethod
     def of(cls, study, model) -> DetectRule:
