@@ -148,6 +148,22 @@ def test_a_bilinear_block_is_not_handed_to_sympy():
     assert A._solve_block([x + y - a, x - y], [x, y], A._Work()) == {x: a / 2, y: a / 2}
 
 
+def test_a_branch_choice_is_not_a_causal_solution():
+    # x·(1 − c·e) = 0 is x = 0 or c·e = 1: healthy data may lie on either branch.
+    x, e, c = S.symbol(S.STATE, "x"), S.symbol(S.READING, "e"), S.symbol(S.PARAMETER, "c")
+    assert A._solve_one(x - c * e * x, x, A._Work()) is None
+    assert A._solve_one(x - c * x, x, A._Work()) == 0  # a constant coefficient: x = 0 only
+    assert A._solve_one(x - c * e * x - 1, x, A._Work()) == 1 / (1 - c * e)
+    z = S.symbol(S.STATE, "z")
+    assert A._solve_block([x - c * z, z - e * x], [x, z], A._Work()) is None
+    assert A._solve_block([x - c * z, z - c * x + e], [x, z], A._Work()) is not None
+
+
+class _NoReference(Exception):
+    """scipy finds no solution of the plant (a singular point: a state-modulated TF or GY
+    whose modulating state reaches 0 divides by it): the draw checks nothing."""
+
+
 def _scipy_readings(model, params, t):
     """The readings of ``model`` with ``params`` at times ``t``: the plant by scipy DOP853
     (rtol 1e-11), the readings from the exact states."""
@@ -160,7 +176,8 @@ def _scipy_readings(model, params, t):
     sol = solve_ivp(
         rhs, (t[0], t[-1]), np.asarray(model.x0), "DOP853", t_eval=t, rtol=1e-11, atol=1e-13
     )
-    assert sol.success
+    if not sol.success:
+        raise _NoReference(sol.message)
     xs = [jnp.asarray(v) for v in sol.y]
     us = jax.vmap(model.inputs, out_axes=1)(jnp.asarray(t))  # (input, sample)
     us = [us[k] for k in range(model.n_inputs)]
@@ -232,6 +249,7 @@ def _smooth_sensed_models(draw):
 @given(data=_smooth_sensed_models(), grow=st.sampled_from([1.3, 1.5, 0.6]))
 @example(data=tomllib.loads((RANDOM / "floor_small_fault.toml").read_text()), grow=1.5)
 @example(data=tomllib.loads((RANDOM / "derivative_denominator.toml").read_text()), grow=0.6)
+@example(data=tomllib.loads((RANDOM / "unsound_modulated_tf.toml").read_text()), grow=1.3)
 def test_random_arrs_are_sound_and_sensitive(data, grow):
     """On a noise-free healthy run from the model's (often nonzero) initial state, the plant
     by scipy, every ARR without a smoothed derivative stays at its floor (1e-4 of its
@@ -248,14 +266,15 @@ def test_random_arrs_are_sound_and_sensitive(data, grow):
     if not exact:
         return
     t = np.arange(0.0, 2.0 + 1e-9, 1e-3)
-    try:
-        healthy = _arr_peaks(model, _scipy_readings(model, model.params, t), t)
-    except jfdi.JfdiInputError as e:  # e.g. a state that leaves the finite range
-        note(f"refused: {e}")
-        return
     p = sorted(exact[0].parameters)[0]
     faulty_params = dict(model.params) | {p: model.params[p] * grow}
-    faulty = _arr_peaks(model, _scipy_readings(model, faulty_params, t), t)
+    try:
+        healthy = _arr_peaks(model, _scipy_readings(model, model.params, t), t)
+        faulty = _arr_peaks(model, _scipy_readings(model, faulty_params, t), t)
+    except (jfdi.JfdiInputError, _NoReference) as e:  # e.g. a state leaving the finite range
+        note(f"refused: {e}")
+        event("no reference solution")
+        return
     scale = max(faulty[a.name] for a in exact if p in a.parameters)
     note(f"fault {p}×{grow}: healthy {healthy}, faulty {faulty}")
     if scale < 1e-8:

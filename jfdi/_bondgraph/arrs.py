@@ -123,18 +123,37 @@ class _Work:
             raise BudgetExceeded
 
 
+def _branches(constant, coefficient) -> bool:
+    """Whether ``coefficient·v + constant = 0`` splits into two branches: with no constant
+    term and a coefficient that varies with the signals, it is ``v = 0`` *or*
+    ``coefficient = 0``. A state-modulated TF gives it (e = TF·x·e₂ beside x = C·e: x·(1 −
+    C·TF·e₂) = 0), and healthy data lie on the second branch while a linear solve takes the
+    first. A constant coefficient leaves the one solution ``v = 0``."""
+    if sp.expand(constant) != 0:
+        return False
+    return any(S.split(s)[0] != S.PARAMETER for s in sp.sympify(coefficient).free_symbols)
+
+
 def _solve_one(x, v, work: _Work):
-    """The solution of ``x = 0`` for ``v`` where ``x``'s numerator is linear in ``v``, else
-    ``None`` (a nonlinear relation: no causal solution is taken from it)."""
+    """The solution of ``x = 0`` for ``v`` where ``x``'s numerator is linear in ``v`` with
+    one branch, else ``None`` (a nonlinear relation or a branch choice: no causal solution
+    is taken from it)."""
     a = sp.diff(x, v)
     if not a.has(v):
-        return None if a == 0 else -x.xreplace({v: 0}) / a
-    num, _ = sp.fraction(sp.together(x))
-    a = sp.diff(num, v)
-    if a == 0 or a.has(v):
+        if a == 0:
+            return None
+        num, a_ = x.xreplace({v: 0}), a
+    else:
+        num, _ = sp.fraction(sp.together(x))
+        a_ = sp.diff(num, v)
+        if a_ == 0 or a_.has(v):
+            work.nonlinear.append((v,))
+            return None
+        num = num.xreplace({v: 0})
+    if _branches(num, a_):
         work.nonlinear.append((v,))
         return None
-    return -num.xreplace({v: 0}) / a
+    return -num / a_
 
 
 def _solve_block(exprs: list, unknowns: list, work: _Work):
@@ -147,6 +166,9 @@ def _solve_block(exprs: list, unknowns: list, work: _Work):
     except (sp.PolynomialError, ValueError):
         work.nonlinear.append(tuple(sorted(unknowns, key=str)))
         return None
+    if all(sp.expand(c) == 0 for c in b) and _branches(0, A.det()):
+        work.nonlinear.append(tuple(sorted(unknowns, key=str)))
+        return None  # a homogeneous block: its unknowns are 0 *or* its determinant is
     try:
         return dict(zip(unknowns, A.LUsolve(b), strict=True))
     except (ValueError, ZeroDivisionError):
