@@ -41,6 +41,10 @@ class Family:
     - ``part``: ``"module:function"``, the builder of its loop part from a
       :class:`~jfdi._residuals.protocol.PartContext` (imported when a loop is built, so
       this registry stays JAX-free; ``None`` from it: the family has nothing to run).
+    - ``signature``: ``"module:function"``, the builder of its
+      :class:`~jfdi._bondgraph.fault_signatures.FamilySignature` (``(model, table,
+      channels)``): its components and which of them each parameter, sensor and source
+      fault reaches (the isolation table, the joint decision, the blind parameters).
     """
 
     name: str
@@ -56,6 +60,7 @@ class Family:
     order: int = 0
     own_threshold: bool = True
     part: str = ""
+    signature: str = ""
 
 
 REGISTRY: dict[str, Family] = {
@@ -73,6 +78,7 @@ REGISTRY: dict[str, Family] = {
             order=2,
             own_threshold=False,
             part="jfdi._residuals.energy:energy_part",
+            signature="jfdi._bondgraph.fault_signatures:energy_family_signature",
         ),
         Family(
             "state",
@@ -83,6 +89,7 @@ REGISTRY: dict[str, Family] = {
             pattern="isolation",
             order=0,
             part="jfdi._residuals.state:state_part",
+            signature="jfdi._bondgraph.fault_signatures:state_family_signature",
         ),
         Family(
             "arr",
@@ -94,6 +101,7 @@ REGISTRY: dict[str, Family] = {
             directed=True,
             order=1,
             part="jfdi._residuals.arr:arr_part",
+            signature="jfdi._bondgraph.fault_signatures:arr_family_signature",
         ),
     )
 }
@@ -173,6 +181,11 @@ def _resolve(path: str):
 def part_builder(family: str):
     """The builder function of ``family``'s loop part (its registry ``part``)."""
     return _resolve(REGISTRY[family].part)
+
+
+def signature_builder(family: str):
+    """The builder function of ``family``'s fault signature (its registry ``signature``)."""
+    return _resolve(REGISTRY[family].signature)
 
 
 def statistic_builder(statistic: str):

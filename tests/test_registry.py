@@ -83,3 +83,28 @@ def test_each_statistic_is_built_from_its_registry_entry(name):
     )
     assert settings.increments is STATISTIC_REGISTRY[name].increments
     assert ("CUSUM" in settings.units("state")) is STATISTIC_REGISTRY[name].accumulates
+
+
+@pytest.mark.parametrize("name", ["dc_motor", "dc_motor_sensed", "three_tank_sensed"])
+def test_each_family_signature_has_the_loop_parts_components(name):
+    # The joint pattern's features are the signatures' components, and its values the loop
+    # parts' components: the two must be the same residuals in the same order.
+    from jfdi._bondgraph.fault_signatures import family_signature
+    from jfdi._scenario.faults import sensor_names
+
+    model = jfdi.load_model(name)
+    table = jfdi.isolation_table(model)
+    avail = family_availability(model)
+    for f in FAMILIES:
+        sig = family_signature(f, model, table)
+        assert set(sig.parameters) == set(table.parameters)
+        assert list(sig.sensors) == list(sensor_names(model))
+        assert list(sig.actuators) == list(model.input_names)
+        hits = [*sig.parameters.values(), *sig.sensors.values(), *sig.actuators.values()]
+        assert all(h <= set(sig.components) for h in hits)
+        if avail[f] is None:
+            names = component_names(model, f)
+            prefix = "r_" if REGISTRY[f].components == "states" else ""
+            assert sig.components == tuple(prefix + c for c in names)
+        else:  # a family that does not run is reached by no channel fault
+            assert not any(sig.sensors.values()) and not any(sig.actuators.values())

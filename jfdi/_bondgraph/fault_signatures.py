@@ -15,6 +15,8 @@ which residuals read the faulty channel.
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -59,57 +61,167 @@ def _arr_reads(graph) -> dict[str, set[str]]:
     return out
 
 
-def fault_signatures(model) -> tuple[dict, dict]:
-    """``(sensor_faults, actuator_faults)``: {name: {family: sorted residual names}} for
-    every sensor (``jfdi._scenario.faults.sensor_names``) and source; families ``energy``
-    (``["R_d"]`` or ``[]``), ``state`` (``r_<state>``) and ``arr`` (ARR names). Families
-    that do not run (a sensed model whose detectors do not determine every state) are
-    empty."""
+@dataclasses.dataclass(frozen=True)
+class FamilySignature:
+    """Which of one family's residuals each fault reaches: its ``components`` (residual
+    names, in the order of its lanes and of its joint-pattern features), and for each
+    parameter (given an isolation table), sensor and source the components it enters."""
+
+    components: tuple[str, ...]
+    parameters: dict[str, frozenset[str]]
+    sensors: dict[str, frozenset[str]]
+    actuators: dict[str, frozenset[str]]
+
+
+def family_signature(family: str, model, table=None, channels: bool = True) -> FamilySignature:
+    """``family``'s :class:`FamilySignature` (its registry ``signature`` builder): the
+    parameters' where ``table`` (the model's :class:`IsolationTable`) is given, the
+    sensors' and sources' with ``channels``."""
+    from .._registry import signature_builder
+
+    return signature_builder(family)(model, table, channels)
+
+
+def _measured(model) -> bool:
+    """Whether the model's states are measured (no detectors, or detectors that determine
+    every state): where the families that read the measured states run."""
+    return not model.detector_names or all(model.reconstructable)
+
+
+def _sensor_states(model) -> list[list[int]]:
+    """For each sensor (``sensor_names`` order), the states it gives: a model without
+    detectors, the state itself (a port-output channel none); a sensed model, the states
+    rebuilt from that reading."""
     from .._scenario.faults import sensor_names
 
-    states = tuple(model.state_names)
-    n = len(states)
-    sx, su = _jacobian_sparsity(model)
-    detectors = tuple(model.detector_names)
-    families = not detectors or all(model.reconstructable)
+    n = model.n_states
+    if model.detector_names:
+        dets = model.state_detectors or ()
+        return [[j for j, d in enumerate(dets) if d == c] for c in range(len(sensor_names(model)))]
+    return [[c] if c < n else [] for c in range(len(sensor_names(model)))]
+
+
+def _signature(components, parameters, model, channels, sensor_hits, actuator_hits):
+    """A :class:`FamilySignature` from the hits of sensor ``c`` (``sensor_hits(c, name)``)
+    and of source ``k`` (``actuator_hits(k, name)``), computed only with ``channels``."""
+    from .._scenario.faults import sensor_names
+
+    sensors = sensor_names(model) if channels else ()
+    sources = model.input_names if channels else ()
+    return FamilySignature(
+        tuple(components),
+        {p: frozenset(h) for p, h in parameters.items()},
+        {n: frozenset(sensor_hits(c, n)) for c, n in enumerate(sensors)},
+        {n: frozenset(actuator_hits(k, n)) for k, n in enumerate(sources)},
+    )
+
+
+def energy_family_signature(model, table, channels: bool) -> FamilySignature:
+    """R_d: a parameter of an element that stores or dissipates (``energy_signature``; every
+    parameter of a model without a bond graph); a sensor fault on a channel R_d reads (a
+    measured state or port output); an actuator fault through the supplied power yᵀu."""
+    from .arrs import energy_signature
+
     graph = getattr(model, "graph", None)
-    reads = _arr_reads(graph) if detectors and graph is not None else {}
+    params = () if table is None else table.parameters
+    seen = energy_signature(graph) if graph is not None else set(params)
+    runs = _measured(model)
+    states_of = _sensor_states(model) if channels else []
+    n = model.n_states
+    sensed = bool(model.detector_names)
 
-    def state_set(direct: set[int], through: np.ndarray) -> list[str]:
-        hit = set(direct) | {i for i in range(n) if through[i]}
-        return sorted(f"r_{states[i]}" for i in hit) if families else []
+    def sensor(c, _):
+        return {"R_d"} if runs and (states_of[c] or (not sensed and c >= n)) else set()
 
-    sensors = {}
-    for c, name in enumerate(sensor_names(model)):
-        if detectors:
-            js = [j for j, d in enumerate(model.state_detectors or ()) if d == c]
-        else:
-            js = [c] if c < n else []
-        through = sx[:, js].any(axis=1) if js else np.zeros(n, bool)
-        energy = families and (bool(js) or (not detectors and c >= n))
-        sensors[name] = {
-            "energy": ["R_d"] if energy else [],
-            "state": state_set(set(js), through),
-            "arr": sorted(a for a, r in reads.items() if (S.READING, name) in r),
-        }
-    actuators = {}
-    for k, name in enumerate(model.input_names):
-        actuators[name] = {
-            "energy": ["R_d"] if families else [],
-            "state": state_set(set(), su[:, k]),
-            "arr": sorted(a for a, r in reads.items() if (S.INPUT, name) in r),
-        }
+    return _signature(
+        ["R_d"],
+        {p: {"R_d"} if p in seen else set() for p in params},
+        model,
+        channels,
+        sensor,
+        lambda k, _: {"R_d"} if runs else set(),
+    )
+
+
+def state_family_signature(model, table, channels: bool) -> FamilySignature:
+    """The state residuals r_i: a parameter's, the table's (autodiff); a sensor fault on a
+    channel that gives x_j enters r_j and every r_i whose vector field reads x_j; an
+    actuator fault on source s every r_i whose vector field reads u_s."""
+    states = tuple(model.state_names)
+    params = {} if table is None else table.signatures
+    runs = _measured(model)
+    if channels:
+        sx, su = _jacobian_sparsity(model)
+        states_of = _sensor_states(model)
+
+    def hits(direct, through) -> set[str]:
+        hit = set(direct) | {i for i in range(len(states)) if through[i]}
+        return {f"r_{states[i]}" for i in hit} if runs else set()
+
+    def sensor(c, _):
+        js = states_of[c]
+        return hits(js, sx[:, js].any(axis=1) if js else np.zeros(len(states), bool))
+
+    return _signature(
+        [f"r_{s}" for s in states],
+        {p: {f"r_{s}" for s in hit} for p, hit in params.items()},
+        model,
+        channels,
+        sensor,
+        lambda k, _: hits((), su[:, k]),
+    )
+
+
+def arr_family_signature(model, table, channels: bool) -> FamilySignature:
+    """The ARRs of a sensed model: a parameter's, the relations that contain it; a sensor's
+    or source's, every ARR whose expressions read that detector (its reading, derivative or
+    smoothed derivative) or that source (u_s or its rate)."""
+    from .arrs import derive_arrs
+
+    graph = getattr(model, "graph", None)
+    params = () if table is None else table.parameters
+    if not model.detector_names or graph is None:
+        none = {p: () for p in params}
+        return _signature((), none, model, channels, lambda c, n: (), lambda k, n: ())
+    arrset = derive_arrs(graph)
+    sig = arrset.signatures()
+    reads = _arr_reads(graph) if channels else {}
+    return _signature(
+        arrset.names,
+        {p: {a for a in arrset.names if p in sig[a]} for p in params},
+        model,
+        channels,
+        lambda c, n: {a for a, r in reads.items() if (S.READING, n) in r},
+        lambda k, n: {a for a, r in reads.items() if (S.INPUT, n) in r},
+    )
+
+
+def fault_signatures(model) -> tuple[dict, dict]:
+    """``(sensor_faults, actuator_faults)``: {name: {family: sorted residual names}} for
+    every sensor (``jfdi._scenario.faults.sensor_names``) and source, over every registered
+    family (:data:`~jfdi._registry.FAMILIES`; ``energy``: ``["R_d"]`` or ``[]``, ``state``:
+    ``r_<state>``, ``arr``: ARR names). Families that do not run (a sensed model whose
+    detectors do not determine every state) are empty."""
+    from .._registry import FAMILIES
+
+    sigs = {f: family_signature(f, model) for f in FAMILIES}
+    first = sigs[FAMILIES[0]]
+    sensors = {n: {f: sorted(s.sensors[n]) for f, s in sigs.items()} for n in first.sensors}
+    actuators = {n: {f: sorted(s.actuators[n]) for f, s in sigs.items()} for n in first.actuators}
     return sensors, actuators
 
 
 def fault_classes(table, sensors: dict, actuators: dict) -> tuple[frozenset[str], ...]:
     """Isolability classes over every fault kind: parameters, sensors and actuators with
-    equal state-residual signatures (the family the isolation decision matches)."""
+    equal signatures in the isolating family (the state residuals: the family the isolation
+    decision matches, :data:`~jfdi._registry.ISOLATING`)."""
+    from .._registry import ISOLATING
+
     groups: dict[frozenset[str], set[str]] = {}
     for p in table.parameters:
         groups.setdefault(frozenset(table.signatures[p]), set()).add(p)
     for faults in (sensors, actuators):
         for name, sig in faults.items():
-            key = frozenset(s[2:] for s in sig["state"])
+            key = frozenset(s[2:] for s in sig[ISOLATING])
             groups.setdefault(key, set()).add(name)
     return tuple(sorted((frozenset(g) for g in groups.values()), key=lambda c: sorted(c)))

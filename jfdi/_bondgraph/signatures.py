@@ -107,11 +107,14 @@ class IsolationTable:
         return out
 
     def _format_channel_faults(self) -> list[str]:
-        lines = ["", "Sensor and actuator faults (residuals they enter: R_d; state; ARRs):"]
+        from .._registry import FAMILIES, REGISTRY
+
+        heads = "; ".join(REGISTRY[f].symbol for f in FAMILIES)
+        lines = ["", f"Sensor and actuator faults (residuals they enter: {heads}):"]
         for kind, faults in (("sensor", self.sensor_faults), ("actuator", self.actuator_faults)):
             for name, sig in faults.items():
-                fam = [", ".join(sig[f]) or "-" for f in ("energy", "state", "arr")]
-                lines.append(f"  {kind} {name}: {fam[0]}; {fam[1]}; {fam[2]}")
+                fam = "; ".join(", ".join(sig[f]) or "-" for f in FAMILIES)
+                lines.append(f"  {kind} {name}: {fam}")
         lines += ["", "Isolability classes over every fault kind (state residuals):"]
         lines += ["  {" + ", ".join(c) + "}" for c in sorted(sorted(c) for c in self.fault_classes)]
         return lines

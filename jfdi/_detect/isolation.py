@@ -24,7 +24,7 @@ import itertools
 
 import numpy as np
 
-from .._registry import PATTERN_ORDER, REGISTRY
+from .._registry import ISOLATING, PATTERN_ORDER, REGISTRY
 
 UNKNOWN = -1  # class index of a pattern no signature matches (or of an empty pattern)
 HEALTHY = -2  # class index of the true class of a fault-free scenario
@@ -127,7 +127,7 @@ class Isolator:
         member = {p: i for i, c in enumerate(classes) for p in c}
         sig = {p: set(table.signatures[p]) for p in table.parameters}
         for faults in (sensors, actuators):
-            sig |= {k: {s[2:] for s in v["state"]} for k, v in faults.items()}
+            sig |= {k: {s[2:] for s in v[ISOLATING]} for k, v in faults.items()}
         matrix = np.array(
             [[s in sig[sorted(c)[0]] for s in table.states] for c in classes], dtype=bool
         ).reshape(len(classes), len(table.states))
@@ -141,49 +141,23 @@ class Isolator:
 
     @classmethod
     def joint(cls, table, model, families: tuple[str, ...], channels: bool) -> Isolator:
-        """The decision over the patterns of several families at once: the state residuals
-        (``table.states``, where ``"state"`` is in ``families``), then the ARRs (where
-        ``"arr"`` is), then R_d's alarm (where ``"energy"`` is); the classes are the faults
-        (parameters, and with ``channels`` sensors and sources) with equal joint signatures.
-
-        The feature order is what :meth:`classify` reads: the families in
-        :data:`~jfdi._registry.PATTERN_ORDER` (state…, ARR…, R_d)."""
-        from .._bondgraph.fault_signatures import fault_signatures
+        """The decision over the patterns of several families at once: each family's
+        components (its registry ``signature``), the families in
+        :data:`~jfdi._registry.PATTERN_ORDER` (the feature order :meth:`classify` reads:
+        state…, ARR…, R_d); the classes are the faults (parameters, and with ``channels``
+        sensors and sources) with equal joint signatures."""
+        from .._bondgraph.fault_signatures import family_signature
         from .._scenario.faults import sensor_names
 
-        arrs, energy = {}, None
-        graph = getattr(model, "graph", None)
-        if "arr" in families and graph is not None:
-            from .._bondgraph.arrs import derive_arrs
+        sigs = [family_signature(f, model, table, channels) for f in PATTERN_ORDER if f in families]
 
-            arrs = derive_arrs(graph).signatures()
-        if "energy" in families:
-            from .._bondgraph.arrs import energy_signature
+        def row(hits) -> tuple:
+            return tuple(c in hits(s) for s in sigs for c in s.components)
 
-            energy = energy_signature(graph) if graph is not None else set(table.parameters)
-        names = list(arrs)
-        states = list(table.states) if "state" in families else []
-
-        def row(hit, arr, rd) -> tuple:
-            parts = {
-                "state": [s in hit for s in states],
-                "arr": [a in arr for a in names],
-                "energy": [rd] if energy is not None else [],
-            }
-            return tuple(x for f in PATTERN_ORDER for x in parts[f])
-
-        sig = {
-            p: row(
-                set(table.signatures[p]),
-                {a for a in names if p in arrs[a]},
-                energy is not None and p in energy,
-            )
-            for p in table.parameters
-        }
-        sensors, actuators = fault_signatures(model) if channels else ({}, {})
-        for faults in (sensors, actuators):
-            for k, v in faults.items():
-                sig[k] = row({s[2:] for s in v["state"]}, set(v["arr"]), bool(v["energy"]))
+        sig = {p: row(lambda s, p=p: s.parameters[p]) for p in table.parameters}
+        if channels:
+            sig |= {k: row(lambda s, k=k: s.sensors[k]) for k in sensor_names(model)}
+            sig |= {k: row(lambda s, k=k: s.actuators[k]) for k in model.input_names}
         groups: dict[tuple, set] = {}
         for k, r in sig.items():
             groups.setdefault(r, set()).add(k)

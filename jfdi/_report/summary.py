@@ -558,21 +558,13 @@ def _group(c: Columns, m: np.ndarray, isolation: bool) -> dict:
 
 
 def rule_blind_parameters(study, model, table) -> list[str]:
-    """The parameters no family of the study's detect rule responds to (sorted): R_d none
-    whose element conserves power (TF, GY moduli), the state residuals none outside every
-    state's signature, the ARRs none outside every relation."""
-    params = set(model.parameter_names)
+    """The parameters no family of the study's detect rule responds to (sorted), by each
+    family's signature: R_d none whose element conserves power (TF, GY moduli), the state
+    residuals none outside every state's signature, the ARRs none outside every relation."""
+    from .._bondgraph.fault_signatures import family_signature
+
     seen: set[str] = set()
     for f in getattr(study, "detect", DEFAULT_DETECT):
-        if f == "energy":
-            graph = getattr(model, "graph", None)
-            if graph is None:  # a hand-written model: no structure to tell
-                return []
-            from .._bondgraph.arrs import energy_signature
-
-            seen |= energy_signature(graph)
-        elif f == "state":
-            seen |= {p for p in params if table.signatures.get(p)}
-        elif f == "arr":
-            seen |= {p for ps in table.arrs.values() for p in ps}
-    return sorted(params - seen)
+        sig = family_signature(f, model, table, channels=False)
+        seen |= {p for p, hit in sig.parameters.items() if hit}
+    return sorted(set(model.parameter_names) - seen)
