@@ -19,9 +19,12 @@ class Family:
     """A residual family's descriptor.
 
     - ``name``: its key (``[detector.NAME]``, ``score_NAME``, ``families.NAME``).
-    - ``symbol``: its residual in words (``R_d``, ``r_i``, ``ARR_i``: the summary's units).
+    - ``symbol``: its residual in words (``R_d``, ``r_i``, ``ARR_i``: the summary's units);
+      ``words``: its residuals in a sentence (``jfdi detect``'s lines, figure titles).
     - ``trajectory``: the name of its residuals in a recorded trajectory (``jfdi simulate``,
-      the replay).
+      the replay); ``column``: the prefix of their columns (``jfdi simulate``'s CSV,
+      ``residuals.parquet``) before each component's name (a one-residual family's column
+      is its symbol).
     - ``needs``: what it runs on: ``"states"`` (the measured states: every model without
       detectors, a sensed model whose detectors determine every state) or ``"arrs"`` (a
       sensed model with at least one realisable ARR).
@@ -49,7 +52,9 @@ class Family:
 
     name: str
     symbol: str
+    words: str
     trajectory: str
+    column: str
     needs: str
     components: str
     restarts: bool = True
@@ -69,7 +74,9 @@ REGISTRY: dict[str, Family] = {
         Family(
             "energy",
             "R_d",
+            "the energy residual R_d",
             "R_d",
+            "",
             "states",
             "one",
             restarts=False,
@@ -83,7 +90,9 @@ REGISTRY: dict[str, Family] = {
         Family(
             "state",
             "r_i",
+            "state residuals",
             "r",
+            "r_",
             "states",
             "states",
             pattern="isolation",
@@ -94,7 +103,9 @@ REGISTRY: dict[str, Family] = {
         Family(
             "arr",
             "ARR_i",
+            "ARR residuals",
             "arr",
+            "arr_",
             "arrs",
             "arrs",
             lag=1,
@@ -169,6 +180,11 @@ PATTERN_ORDER = tuple(sorted(FAMILIES, key=lambda n: REGISTRY[n].order))
 DIRECTED_FAMILIES = tuple(n for n, f in REGISTRY.items() if f.directed)
 # The family whose residuals isolate when a rule names no isolating family (the paper's).
 ISOLATING = next(n for n, f in REGISTRY.items() if f.pattern == "isolation")
+# The family the time loop's monitor alarms on (the paper's R_d; detection.json's alarm
+# without a study rule among others).
+MONITORED = next(n for n, f in REGISTRY.items() if f.pattern == "alarm")
+# What a family's component is called in messages, by its ``components`` kind.
+COMPONENT_WORDS = {"states": "state", "arrs": "ARR"}
 
 
 def _resolve(path: str):

@@ -25,7 +25,7 @@ def threshold_arg(s: str) -> tuple[str, tuple[float, ...]]:
 def detect_command(args) -> int:
     from .._recorded.pipeline import detect
     from .._recorded.result import check_out
-    from .._registry import FAMILIES
+    from .._registry import FAMILIES, REGISTRY
 
     given = {}
     for family, vals in args.threshold:
@@ -35,7 +35,8 @@ def detect_command(args) -> int:
             )
         if family in given:
             raise JfdiInputError(f"--threshold {family}: given twice")
-        given[family] = vals[0] if family == "energy" and len(vals) == 1 else vals
+        one = REGISTRY[family].components == "one"
+        given[family] = vals[0] if one and len(vals) == 1 else vals
     check_out(args.out)
     det = detect(
         args.model,
@@ -49,18 +50,24 @@ def detect_command(args) -> int:
     )
     print(f"model {det.model}: {len(det.residuals)} samples of {det.source}")
     print(f"thresholds: {det.calibration['description']}")
-    e = det.families.get("energy")
-    if e is not None and e.get("statistic", "max") == "max":
-        print(f"detection threshold: {e['threshold']:.6g} J; max |R_d| = {e['score']:.6g} J")
-    a = det.families.get("arr")
-    if a is not None:
-        over = [n for n, v in a["score"].items() if v > a["threshold"][n]]
-        first = "no alarm" if a["alarm"] is None else f"alarm at t = {a['alarm']:.6g} s"
-        print(f"ARR residuals (max): {first}; over their thresholds: {{{', '.join(over)}}}")
+    for name, f in det.families.items():
+        d = REGISTRY[name]
+        if d.components == "one":
+            if f.get("statistic", "max") == "max":
+                unit = " J" if d.joules else ""
+                print(
+                    f"detection threshold: {f['threshold']:.6g}{unit}; "
+                    f"max |{d.symbol}| = {f['score']:.6g}{unit}"
+                )
+        elif d.pattern == "components":
+            over = [n for n, v in f["score"].items() if v > f["threshold"][n]]
+            first = "no alarm" if f["alarm"] is None else f"alarm at t = {f['alarm']:.6g} s"
+            print(f"{d.words} (max): {first}; over their thresholds: {{{', '.join(over)}}}")
     for name in det.settings.get("detect", ()):
         f = det.families[name]
-        stat = f if name == "energy" else f["statistic"]
-        kind = stat["statistic"] if name == "energy" else stat["name"]
+        one = REGISTRY[name].components == "one"
+        stat = f if one else f["statistic"]
+        kind = stat["statistic"] if one else stat["name"]
         when = "no alarm" if stat["alarm"] is None else f"alarm at t = {stat['alarm']:.6g} s"
         print(
             f"study rule, {name} family ({kind}): score {stat['score']:.6g}, "

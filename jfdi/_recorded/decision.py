@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 
-from .replay import model_arrs
+from .._registry import FAMILIES, ISOLATING, REGISTRY
 
 
 def stamp(rec, t_rel: float) -> float | None:
@@ -28,61 +28,82 @@ def _first_over(rec, r, thresholds) -> float | None:
     return float(rec.t[int(np.argmax(over))]) if over.any() else None
 
 
-def _arr_family(model, rec, arr_max, traj, arr_thr) -> dict:
-    """The ARR family: alarm (the first |arr| over its threshold), score (max|arr|) and
-    threshold, per ARR."""
-    names = model_arrs(model)
-    return {
-        "alarm": _first_over(rec, traj["arr"], arr_thr),
-        "score": {a: float(v) for a, v in zip(names, arr_max, strict=True)},
-        "threshold": {a: float(v) for a, v in zip(names, arr_thr, strict=True)},
-    }
+def peaks(model, rec, summary, traj, families) -> dict:
+    """Each family's score per component over the record (``families``: those that ran):
+    the monitor's statistic (a one-residual alarm family: R_d's), the loop's isolation
+    maxima (the isolating family), else max|residual| of its trajectory."""
+    out = {}
+    for f in families:
+        pattern = REGISTRY[f].pattern
+        if pattern == "alarm":
+            out[f] = np.asarray([float(summary.score)])
+        elif pattern == "isolation":
+            out[f] = np.asarray(summary.r_max, float).reshape(-1)
+        else:
+            v = np.asarray(traj[REGISTRY[f].trajectory], float).reshape(rec.n_samples, -1)
+            out[f] = np.max(np.abs(v), axis=0)
+    return out
 
 
-def family_results(model, rec, summary, traj, thr, iso, arr_max=None, arr_thr=()):
-    """Per family that ran (``energy``, ``state``; a sensed model's ``arr``), its alarm (the
-    record's time), score and threshold: ``detection.json``'s ``families``."""
-    names = model.state_names
-    arr = {"arr": _arr_family(model, rec, arr_max, traj, arr_thr)} if rec.sensed else {}
-    if rec.sensed and "R_d" not in traj:
-        return arr
-    state_alarm = _first_over(rec, traj["r"], iso) if names else None
-    return {
-        "energy": {
-            "alarm": stamp(rec, float(summary.alarm)),
-            "score": float(summary.score),
-            "threshold": float(thr),
-        },
-        "state": {
-            "alarm": state_alarm,
-            "score": {s: float(v) for s, v in zip(names, summary.r_max, strict=True)},
-            "threshold": {s: float(v) for s, v in zip(names, iso, strict=True)},
-        },
-    } | arr
+def ran(model, rec, traj) -> tuple[str, ...]:
+    """The families whose residuals the replay produced (:data:`FAMILIES` order)."""
+    return tuple(f for f in FAMILIES if REGISTRY[f].trajectory in traj)
+
+
+def family_results(model, rec, summary, traj, thresholds: dict) -> dict:
+    """Per family that ran, its alarm (the record's time), score and threshold:
+    ``detection.json``'s ``families``. A one-residual family's score and threshold are
+    numbers and its alarm the monitor's (R_d's); the others' are per component, and their
+    alarm the first sample where a component exceeds its threshold."""
+    from .._simulate.families import component_names
+
+    names = ran(model, rec, traj)
+    score = peaks(model, rec, summary, traj, names)
+    out = {}
+    for f in names:
+        d, thr = REGISTRY[f], thresholds[f]
+        if d.components == "one":
+            out[f] = {
+                "alarm": stamp(rec, float(summary.alarm)),
+                "score": float(score[f][0]),
+                "threshold": float(thr),
+            }
+            continue
+        comps = component_names(model, f)
+        values = np.asarray(traj[d.trajectory], float).reshape(rec.n_samples, -1)
+        out[f] = {
+            "alarm": _first_over(rec, values, thr) if comps else None,
+            "score": {c: float(v) for c, v in zip(comps, score[f], strict=True)},
+            "threshold": {c: float(v) for c, v in zip(comps, thr, strict=True)},
+        }
+    return out
 
 
 def default_alarm(families) -> float | None:
-    """The detection alarm without a study rule: the energy family's; a sensed model's, the
-    earlier of the energy and the ARR families' (the state family only isolates)."""
-    times = [families[f]["alarm"] for f in ("energy", "arr") if f in families]
+    """The detection alarm without a study rule: the earliest of the alarms of the families
+    that detect (every family but the isolating one, which only isolates: R_d's, a sensed
+    model's ARRs')."""
+    times = [e["alarm"] for f, e in families.items() if REGISTRY[f].pattern != "isolation"]
     times = [t for t in times if t is not None]
     return min(times) if times else None
 
 
-def default_isolation(model, summary, arr_max, iso, arr_thr):
+def default_isolation(model, families: dict):
     """(pattern, isolated class as a set or ``None``) without a study rule: a sensed model's
     ARRs over their thresholds against the ARR signatures, else the state residuals'
-    states against the isolation table."""
+    states against the isolation table (``families``: :func:`family_results`)."""
     from .._detect.isolation import Isolator
 
     if model.detector_names:
         isolator, names = Isolator.of_arrs(model)
-        values, thresholds = np.asarray(arr_max), np.asarray(arr_thr)
+        entry = families.get("arr", {"score": {}, "threshold": {}})
     else:
         from .._bondgraph.signatures import isolation_table
 
         isolator = Isolator.of(isolation_table(model), model.parameter_names)
-        names, values, thresholds = model.state_names, np.asarray(summary.r_max), np.asarray(iso)
+        names, entry = model.state_names, families[ISOLATING]
+    values = np.asarray([entry["score"][n] for n in names], float)
+    thresholds = np.asarray([entry["threshold"][n] for n in names], float)
     cls = int(isolator.classify(values[:, None], thresholds)[0])
     pattern = tuple(s for s, r, v in zip(names, values, thresholds, strict=True) if r > v)
     return pattern, isolator.class_set(cls)

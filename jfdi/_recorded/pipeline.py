@@ -9,6 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from .._errors import JfdiInputError
+from .._registry import ISOLATING, MONITORED
 from .._timings import Clock
 from .decision import default_alarm, default_isolation, family_results, stamp
 from .identification import identify_isolated
@@ -84,11 +85,11 @@ def detect(
     sigma = lead_sigma(rec.channels)
     play = RecordedInputs.of(model, rec, x0=initial_state(model, rec, sigma))
     with clock.phase("calibration"):
-        thr, iso, arr_thr, calibration, settings, rule = resolve_thresholds(
+        thresholds, calibration, settings, rule = resolve_thresholds(
             play, rec, sigma, study, thresholds, window, form, bias_correction
         )
     detector = Detector(
-        jnp.asarray(thr, float),
+        jnp.asarray(thresholds[MONITORED], float),
         jnp.zeros((0,)),
         window=int(round(settings["window"] / rec.dt)),
         form=settings["form"],
@@ -96,17 +97,18 @@ def detect(
         families=() if rule is None else rule.loop_families(model, rec.dt),
     )
     with clock.phase("replay"):
-        summary, arr_max, traj = replay_record(play, rec, detector, sigma)
-    families = family_results(model, rec, summary, traj, thr, iso, arr_max, arr_thr)
+        summary, _, traj = replay_record(play, rec, detector, sigma)
+    families = family_results(model, rec, summary, traj, thresholds)
     running = {}
     if rule is not None:
         running, peaks = rule.apply(families, traj, rec, detector.window, lambda t: stamp(rec, t))
         settings["detect"] = list(rule.detect)
     alarm = default_alarm(families) if rule is None else rule.alarm(families)
     if rule is not None and rule.joint:
+        iso = thresholds[ISOLATING]
         pattern, cls_set = rule.isolate(model, families, summary.r_max, iso, peaks)
     else:
-        pattern, cls_set = default_isolation(model, summary, arr_max, iso, arr_thr)
+        pattern, cls_set = default_isolation(model, families)
     cls_set = cls_set if alarm is not None else None
     isolated = None if alarm is None else ("unknown" if cls_set is None else class_label(cls_set))
     estimate, ident, fitted = ({}, {"skipped": "not asked"}, None)

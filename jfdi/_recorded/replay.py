@@ -78,8 +78,13 @@ def residual_frame(model, rec, traj, running=None):
     cols = {"t": rec.t}
     if "R_d" in traj:
         cols |= _state_columns(model, traj)
-    for i, a in enumerate(model_arrs(model) if rec.sensed else ()):
-        cols[f"arr_{a}"] = traj["arr"][:, i]
+    from .._registry import FAMILIES, REGISTRY
+    from .._simulate.single import family_columns
+
+    # The families of per-component thresholds (the measured states' are above).
+    cols |= family_columns(
+        model, traj, [f for f in FAMILIES if REGISTRY[f].pattern == "components"]
+    )
     for i, a in enumerate(model_arrs(model) if "sensitivity" in traj else ()):
         cols[f"sensitivity_arr_{a}"] = traj["sensitivity"][:, i]  # ∂arr/∂θ (directed)
     for family, values in (running or {}).items():

@@ -10,7 +10,7 @@ import math
 import numpy as np
 
 from .._errors import JfdiInputError
-from .._registry import FAMILIES
+from .._registry import COMPONENT_WORDS, FAMILIES, REGISTRY
 from .replay import model_arrs
 from .study_rule import StudyRule
 
@@ -18,34 +18,38 @@ REPLICATES = 16  # healthy calibration runs with noise (jfdi simulate's number)
 
 
 def parse_thresholds(model, given) -> dict:
-    """``{family: value}`` (``energy``: J; ``state``: one number or one per state) checked
-    into ``{"energy": float, "state": tuple per state}`` (missing families absent); a
-    sensed model's ``arr``: one number or one per ARR."""
+    """``{family: value}`` (a one-residual family's, e.g. ``energy``: J; the others': one
+    number or one per component, a state or an ARR) checked into ``{family: float}`` or
+    ``{family: tuple per component}`` (missing families absent)."""
+    from .._simulate.families import component_names, family_availability
+
     out = {}
-    arrs = model_arrs(model)
+    why = family_availability(model)
     for family, v in dict(given or {}).items():
         if family not in FAMILIES:
             raise JfdiInputError(
                 f"--threshold: unknown family {family!r} (families: {', '.join(FAMILIES)})"
             )
         vals = list(v) if isinstance(v, list | tuple | np.ndarray) else [v]
-        if family == "arr" and not arrs:
-            raise JfdiInputError(f"--threshold arr: model {model.name!r} has no ARRs")
-        each = ("ARR", arrs) if family == "arr" else ("state", tuple(model.state_names))
-        if family != "energy" and len(vals) == 1:
-            vals = vals * len(each[1])
-        want = 1 if family == "energy" else len(each[1])
+        kind = REGISTRY[family].components
+        one = kind == "one"
+        if kind == "arrs" and why[family] is not None:
+            raise JfdiInputError(f"--threshold {family}: model {model.name!r} has no ARRs")
+        comps = () if one else component_names(model, family)
+        if not one and len(vals) == 1:
+            vals = vals * len(comps)
+        want = 1 if one else len(comps)
         if len(vals) != want:
             raise JfdiInputError(
-                f"--threshold {family}: needs one number or {want} (one per {each[0]} "
-                f"{', '.join(each[1])}), got {len(vals)}"
+                f"--threshold {family}: needs one number or {want} (one per "
+                f"{COMPONENT_WORDS[kind]} {', '.join(comps)}), got {len(vals)}"
             )
         for x in vals:
             if isinstance(x, bool) or not isinstance(x, int | float | np.floating | np.integer):
                 raise JfdiInputError(f"--threshold {family}: must be a number (got {x!r})")
             if not (math.isfinite(x) and x > 0):
                 raise JfdiInputError(f"--threshold {family}: must be a positive number (got {x})")
-        out[family] = float(vals[0]) if family == "energy" else tuple(float(x) for x in vals)
+        out[family] = float(vals[0]) if one else tuple(float(x) for x in vals)
     return out
 
 
@@ -145,8 +149,8 @@ _CALIBRATED = (
 
 
 def resolve_thresholds(model, rec, sigma, study, given, window, form, bias):
-    """(detection threshold, isolation thresholds, ARR thresholds (``()`` without detectors),
-    calibration dict, settings, the study's detection rule or ``None``)."""
+    """(thresholds ``{family: number, or one per component}``, calibration dict, settings,
+    the study's detection rule or ``None``)."""
     given = parse_thresholds(model, given)
     settings = {"window": window, "form": form, "bias": bias}
     how = []
@@ -191,4 +195,5 @@ def resolve_thresholds(model, rec, sigma, study, given, window, form, bias):
         calibration["arr"] = dict(zip(model_arrs(model), arr, strict=True))
     if rule is not None:
         calibration["families"] = rule.to_json()
-    return thr, iso, tuple(arr), calibration, settings, rule
+    thresholds = {"energy": thr, "state": tuple(iso), "arr": tuple(arr)}
+    return thresholds, calibration, settings, rule

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import io
 
+from .._registry import ISOLATING, MONITORED, REGISTRY
 from .plotting import _plt
 from .style import greek, interval_text, legend_outside, state_label, symlog_axis
 
@@ -20,8 +21,11 @@ def plot_detection(det, path=None):
     res = det.residuals
     t = res["t"].to_numpy()
     names = [c[len("x_H_") :] for c in res.columns if c.startswith("x_H_")]
-    arr = "arr" in det.families
-    energy = "energy" in det.families
+    # The paper's two panels (R_d, the state residuals) where they ran; one panel per
+    # family of per-component thresholds (a sensed model's ARRs).
+    energy = MONITORED in det.families
+    others = [f for f in det.families if REGISTRY[f].pattern == "components"]
+    arr = len(others)
     rule = _rule_thresholds(det, res)
     rows = len(names) + 2 * energy + arr + bool(rule)
     fig, axes = plt.subplots(
@@ -31,8 +35,8 @@ def plot_detection(det, path=None):
     k = 2 * energy  # the panels: R_d and the state residuals, the ARRs, the states
     if energy:
         _energy_panels(det, axes[:k], t, res, names)
-    if arr:
-        _arr_panel(axes[k], t, res, det.families["arr"]["threshold"])
+    for i, f in enumerate(others):
+        _components_panel(axes[k + i], t, res, f, det.families[f]["threshold"])
     if rule:
         _rule_panel(axes[k + arr], t, res, rule)
     _state_panels(det, axes[k + arr + bool(rule) :], t, res, names)
@@ -59,7 +63,7 @@ def _rule_thresholds(det, res) -> dict:
     for name, fam in det.families.items():
         if f"statistic_{name}" not in res:
             continue
-        if name == "energy":
+        if REGISTRY[name].components == "one":
             out[name] = (fam["statistic"], fam["threshold"])
         else:
             out[name] = (fam["statistic"]["name"], fam["statistic"]["threshold"])
@@ -77,19 +81,21 @@ def _rule_panel(ax, t, res, rule: dict):
     ax.set_title("the study's detection rule: running scores", fontsize=9, parse_math=False)
 
 
-def _arr_panel(ax, t, res, thr: dict):
+def _components_panel(ax, t, res, family: str, thr: dict):
+    d = REGISTRY[family]
     for i, (a, v) in enumerate(thr.items()):
-        ax.plot(t, res[f"arr_{a}"] / v, color=f"C{i}", lw=0.9, label=f"arr_{a} / {v:.3g}")
+        col = d.column + a
+        ax.plot(t, res[col] / v, color=f"C{i}", lw=0.9, label=f"{col} / {v:.3g}")
     for s in (1, -1):
         ax.axhline(s, color="k", lw=0.6, ls=":")
-    symlog_axis(ax, 1.0, [res[f"arr_{a}"] / v for a, v in thr.items()])
-    ax.set_ylabel("ARR / threshold\n(ratio, symlog)", fontsize=8)
+    symlog_axis(ax, 1.0, [res[d.column + a] / v for a, v in thr.items()])
+    ax.set_ylabel(f"{d.symbol} / threshold\n(ratio, symlog)", fontsize=8)
     legend_outside(ax)
-    ax.set_title("ARR residuals over their thresholds", fontsize=9, parse_math=False)
+    ax.set_title(f"{d.words} over their thresholds", fontsize=9, parse_math=False)
 
 
 def _energy_panels(det, axes, t, res, names):
-    thr = det.families["energy"]["threshold"]
+    thr = det.families[MONITORED]["threshold"]
     ax = axes[0]
     ax.plot(t, res["R_d"], color="C3", lw=1.0)
     for s in (1, -1):
@@ -99,7 +105,7 @@ def _energy_panels(det, axes, t, res, names):
     title = f"a) detection residual R_d (threshold ±{thr:.3g} J)"
     ax.set_title(title, fontsize=9, parse_math=False)
     ax = axes[1]
-    iso = det.families["state"]["threshold"]
+    iso = det.families[ISOLATING]["threshold"]
     for i, s in enumerate(names):
         label = f"r_{greek(s)} / {iso[s]:.3g} {det.units.get(s, 'SI')}"
         ax.plot(t, res[f"r_{s}"] / iso[s], color=f"C{i}", lw=0.9, label=label)

@@ -36,7 +36,7 @@ from .._plant.dynamics import Dynamics
 from .._plant.events import event_instants
 from .._plant.measure import Sensors
 from .._plant.rk4 import RK4Plant
-from .._registry import FAMILIES, ISOLATING, REGISTRY, part_builder
+from .._registry import FAMILIES, ISOLATING, MONITORED, REGISTRY, part_builder
 from .._residuals.protocol import PartContext, Sample, nominal_sample
 from .._residuals.sensitivity import ArrSensitivity, SensitivityState, arr_sensitivity
 from .._scenario.faults import DRIFT, ChannelFaults, Scenario
@@ -46,21 +46,15 @@ from .status import Status
 
 # The family whose residual the monitor alarms on and reports (the paper's R_d); the state
 # residuals' maxima it keeps are ISOLATING's.
-_R_D = "energy"
+_R_D = MONITORED
 
-# What a trajectory can keep, each with a leading time axis (``save=True``: all of them).
+# What a trajectory can keep, each with a leading time axis (``save=True``: all of them):
+# the loop's own arrays, then every family's residuals (its registry ``trajectory``).
+_TRAJECTORY = ("t", "x", "x_meas", "u", "y_meas", "R_d", "r", "x_H", "readings", "arr")
 TRAJECTORY = (
-    "t",
-    "x",
-    "x_meas",
-    "u",
-    "y_meas",
-    "R_d",
-    "r",
-    "x_H",
-    "readings",
-    "arr",
+    *_TRAJECTORY,
     "sensitivity",
+    *(t for f in FAMILIES if (t := REGISTRY[f].trajectory) not in _TRAJECTORY),
 )
 
 

@@ -23,6 +23,7 @@ from .._detect.isolation import Isolator, hypothesis_label
 from .._errors import JfdiInputError
 from .._exported import persistent
 from .._model.ph import AbstractPortHamiltonian
+from .._registry import FAMILIES, REGISTRY
 from .._scenario.faults import FaultSpec, check_faults, make_faults
 from .._scenario.scenario import make_scenario, stack_scenarios
 from .config import FORMS, Detector, SimConfig
@@ -51,6 +52,26 @@ def _simulate_vmap(model, scenarios, config, detector):
     return jax.vmap(lambda s: simulate(model, s, config, detector, True), in_axes=-1, out_axes=-1)(
         scenarios
     )
+
+
+def family_columns(model, trajectory: dict, families=FAMILIES) -> dict[str, np.ndarray]:
+    """The residual columns of each family in ``trajectory`` (its registry ``trajectory``),
+    :data:`FAMILIES` order: ``COLUMN<component>`` (``R_d``, ``r_<state>``, ``arr_<ARR>``)."""
+    from .families import component_names
+
+    cols = {}
+    for f in families:
+        d = REGISTRY[f]
+        v = trajectory.get(d.trajectory)
+        if v is None:
+            continue
+        v = np.asarray(v)
+        if v.ndim == 1:
+            cols[d.column + component_names(model, f)[0]] = v
+            continue
+        for i, c in enumerate(component_names(model, f)):
+            cols[d.column + c] = v[:, i]
+    return cols
 
 
 @dataclasses.dataclass
@@ -115,24 +136,13 @@ class SingleRun:
                 cols[d] = tr["readings"][:, i]
             for k, s in enumerate(self.model.input_names):
                 cols[f"u_{s}"] = tr["u"][:, k]
-            if "R_d" in tr:
-                cols["R_d"] = tr["R_d"]
-            if "r" in tr:
-                for i, s in enumerate(self.model.state_names):
-                    cols[f"r_{s}"] = tr["r"][:, i]
-            if "arr" in tr:
-                from .._bondgraph.arrs import derive_arrs
-
-                for i, a in enumerate(derive_arrs(self.model.graph).names):
-                    cols[f"arr_{a}"] = tr["arr"][:, i]
+            cols |= family_columns(self.model, tr)
             for i, s in enumerate(self.model.state_names):
                 cols[f"x_true_{s}"] = tr["x"][:, i]
             return cols
         for i, s in enumerate(self.model.state_names):
             cols[s] = tr["x_meas"][:, i]
-        cols["R_d"] = tr["R_d"]
-        for i, s in enumerate(self.model.state_names):
-            cols[f"r_{s}"] = tr["r"][:, i]
+        cols |= family_columns(self.model, tr)
         for i, s in enumerate(self.model.state_names):
             cols[f"x_H_{s}"] = tr["x_H"][:, i]
         for i, s in enumerate(self.model.state_names):
