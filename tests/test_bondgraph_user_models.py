@@ -420,6 +420,7 @@ def test_random_sensor_bias_lights_exactly_the_arrs_that_read_it(data, bias):
 
 @settings(max_examples=_examples(3))
 @given(data=_smooth_sensed_models(), grow=st.sampled_from([1.4, 0.6]))
+@example(data=tomllib.loads((RANDOM / "roundtrip_noise_estimate.toml").read_text()), grow=1.4)
 def test_random_simulate_then_detect_round_trip(data, grow, tmp_path_factory):
     """jfdi simulate's CSV of a random sensed model, replayed by jfdi detect: the residuals
     the simulation wrote, and its alarm (where its sensors determine every state)."""
@@ -444,7 +445,10 @@ def test_random_simulate_then_detect_round_trip(data, grow, tmp_path_factory):
         assert "\n" not in str(e.value)
         event("refused: no family runs")
         return
-    det = jfdi.detect(model, path, identify=False)
+    # The run's own detection threshold: the round trip checks the replay and the alarm
+    # rule; two calibrations (the record's noise is estimated) need not agree at the floor.
+    given = {"energy": run.threshold} if "energy" in available_families(model) else None
+    det = jfdi.detect(model, path, identify=False, thresholds=given)
     data_ = pd.read_csv(path)
     for c in [c for c in data_.columns if c.startswith("arr_")]:
         scale = max(1.0, float(np.max(np.abs(data_[c]))))
