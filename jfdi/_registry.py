@@ -32,6 +32,11 @@ class Family:
       (``"arrs"``).
     - ``restarts``: its integrals restart every window (R_d, the paper's energy balance,
       never does); ``lag``: the sample after a restart sample that starts the new integral.
+    - ``always``: its part runs on every model that meets its needs (the default rule and
+      the isolation read it); else only where a rule names it (a study's ``detect``,
+      ``jfdi detect --study``), so that no run pays for a residual it does not read.
+    - ``white``: its residual is already one value per sample, not an integral (a filter's
+      innovation): the statistics that read increments read it as it is.
     - ``joules``: its ``max`` statistic stays in the residual's own unit (R_d in joules,
       the paper's threshold), not divided by the healthy spread.
     - ``directed``: the ``directed`` statistic can read its residuals' sensitivities.
@@ -59,6 +64,8 @@ class Family:
     components: str
     restarts: bool = True
     lag: int = 0
+    white: bool = False
+    always: bool = True
     joules: bool = False
     directed: bool = False
     pattern: str = "components"

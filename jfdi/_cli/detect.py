@@ -59,7 +59,7 @@ def detect_command(args) -> int:
                     f"detection threshold: {f['threshold']:.6g}{unit}; "
                     f"max |{d.symbol}| = {f['score']:.6g}{unit}"
                 )
-        elif d.pattern == "components":
+        elif d.pattern == "components" and "threshold" in f:
             over = [n for n, v in f["score"].items() if v > f["threshold"][n]]
             first = "no alarm" if f["alarm"] is None else f"alarm at t = {f['alarm']:.6g} s"
             print(f"{d.words} (max): {first}; over their thresholds: {{{', '.join(over)}}}")

@@ -212,6 +212,8 @@ class FamilyDetector(eqx.Module):
         scale = [jnp.asarray(self.scale[i], dtype) for i in range(n)]
         kind = REGISTRY[self.name]
         restart, lag = (restart if kind.restarts else 0), kind.lag
+        if kind.white:  # each sample's value is its own increment (from zero every sample)
+            restart, lag = 1, 0
         design = None if self.design is None else jnp.asarray(self.design, dtype)
         increments = STATISTIC_REGISTRY[self.statistic].increments
         return FamilyMonitor(self.name, stats, scale, increments, restart, lag, design)

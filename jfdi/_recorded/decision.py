@@ -54,14 +54,20 @@ def family_results(model, rec, summary, traj, thresholds: dict) -> dict:
     """Per family that ran, its alarm (the record's time), score and threshold:
     ``detection.json``'s ``families``. A one-residual family's score and threshold are
     numbers and its alarm the monitor's (R_d's); the others' are per component, and their
-    alarm the first sample where a component exceeds its threshold."""
+    alarm the first sample where a component exceeds its threshold. A family that only a
+    study's rule runs (not ``always``) has no threshold here: its score per component, and
+    the rule's statistic entry (``StudyRule.apply``)."""
     from .._simulate.families import component_names
 
     names = ran(model, rec, traj)
     score = peaks(model, rec, summary, traj, names)
     out = {}
     for f in names:
-        d, thr = REGISTRY[f], thresholds[f]
+        d, thr = REGISTRY[f], thresholds.get(f)
+        if thr is None:  # a rule's family without a threshold of its own: its statistic's
+            comps = component_names(model, f)
+            out[f] = {"score": {c: float(v) for c, v in zip(comps, score[f], strict=True)}}
+            continue
         if d.components == "one":
             out[f] = {
                 "alarm": stamp(rec, float(summary.alarm)),
@@ -83,7 +89,7 @@ def default_alarm(families) -> float | None:
     """The detection alarm without a study rule: the earliest of the alarms of the families
     that detect (every family but the isolating one, which only isolates: R_d's, a sensed
     model's ARRs')."""
-    times = [e["alarm"] for f, e in families.items() if REGISTRY[f].pattern != "isolation"]
+    times = [e.get("alarm") for f, e in families.items() if REGISTRY[f].pattern != "isolation"]
     times = [t for t in times if t is not None]
     return min(times) if times else None
 

@@ -95,6 +95,7 @@ def detect(
         form=settings["form"],
         bias_correction=settings["bias"],
         families=() if rule is None else rule.loop_families(model, rec.dt),
+        residuals=() if rule is None else tuple(rule.detect),
     )
     with clock.phase("replay"):
         summary, _, traj = replay_record(play, rec, detector, sigma)

@@ -144,7 +144,11 @@ class StudyRule:
         from .._detect.isolation import joint_features
 
         peaks = {n: np.asarray(v, float)[:, None] for n, v in peaks.items()}
-        alarmed = {n: [families[n]["alarm"] is not None] for n in self.joint}
+        alarmed = {
+            n: [families[n]["alarm"] is not None]
+            for n in self.joint
+            if REGISTRY[n].pattern == "alarm"
+        }
         r_max = np.asarray(r_max, float)[:, None]
         values, thr = joint_features(self.joint, r_max, iso, peaks, alarmed, self.thresholds)
         values = values[:, 0]

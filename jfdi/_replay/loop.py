@@ -17,12 +17,13 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from .._registry import FAMILIES, REGISTRY
 from .._scenario.scenario import make_scenario
 from .._simulate.config import Detector, SimConfig
 from .._simulate.loop import pipeline, run_loop
 from .._simulate.sources import RecordSource
 
-_RECORD = ("R_d", "r", "x_H")
+_RECORD = ("x_H", *(REGISTRY[f].trajectory for f in FAMILIES))
 
 
 class ReplaySummary(eqx.Module):

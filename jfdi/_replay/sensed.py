@@ -19,6 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._registry import FAMILIES, REGISTRY
 from .._scenario.scenario import make_scenario
 from .._simulate.config import Detector, SimConfig
 from .._simulate.loop import pipeline, run_loop
@@ -33,7 +34,7 @@ def _replay(model, scenario, r, u, config: SimConfig, detector: Detector):
         return RecordSource(model, nominal, dt, u_, readings=r_)
 
     parts = pipeline(model, scenario, config, detector, record)
-    names = ("R_d", "r", "x_H", "arr", "x_meas")
+    names = ("x_H", "x_meas", *(REGISTRY[f].trajectory for f in FAMILIES))
     if parts.sensitivity is not None:  # a directed statistic's ∂ARR/∂θ
         names += ("sensitivity",)
     c, _, traj = run_loop(parts, names, config.n_steps)

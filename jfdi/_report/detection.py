@@ -24,7 +24,11 @@ def plot_detection(det, path=None):
     # The paper's two panels (R_d, the state residuals) where they ran; one panel per
     # family of per-component thresholds (a sensed model's ARRs).
     energy = MONITORED in det.families
-    others = [f for f in det.families if REGISTRY[f].pattern == "components"]
+    others = [
+        f
+        for f, e in det.families.items()
+        if REGISTRY[f].pattern == "components" and "threshold" in e
+    ]
     arr = len(others)
     rule = _rule_thresholds(det, res)
     rows = len(names) + 2 * energy + arr + bool(rule)

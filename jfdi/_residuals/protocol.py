@@ -85,6 +85,8 @@ class PartContext:
     - ``detector``: the detection settings (``jfdi._simulate.config.Detector``: window, form,
       bias correction); ``corrected``: the trapezoid's end correction.
     - ``sigma_x``: the measured states' noise σ (lanes; rebuilt states': θ·σ of the reading).
+    - ``sigma_process``: each state's process-noise σ per √s (lanes: the scenario's level
+      times the state's factor; zeros without process noise, and on recorded data).
     """
 
     model: AbstractPortHamiltonian
@@ -94,6 +96,7 @@ class PartContext:
     detector: object
     corrected: bool
     sigma_x: list
+    sigma_process: list = dataclasses.field(default_factory=list)
 
 
 class AbstractResidual(eqx.Module):

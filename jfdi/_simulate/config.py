@@ -146,6 +146,9 @@ class Detector(eqx.Module):
     bias_correction: bool = eqx.field(static=True, default=False)
     quadrature: str = eqx.field(static=True, default="auto")
     families: tuple = ()
+    # Families whose residuals run beyond those that always do (``Family.always``) and those
+    # ``families`` reduce: a recorded rule's, whose statistics are taken afterwards.
+    residuals: tuple = eqx.field(static=True, default=())
 
     def __check_init__(self):
         for name in ("threshold", "grid"):

@@ -35,9 +35,14 @@ def family_availability(model) -> dict[str, str | None]:
     return {f: needs[REGISTRY[f].needs] for f in FAMILIES}
 
 
-def available_families(model) -> tuple[str, ...]:
-    """The families that run on ``model`` (:data:`FAMILIES` order)."""
-    return tuple(f for f, why in family_availability(model).items() if why is None)
+def available_families(model, asked=()) -> tuple[str, ...]:
+    """The families that run on ``model`` (:data:`FAMILIES` order): those that always run
+    where the model meets their needs, and those of ``asked`` (a rule's ``detect``) that
+    run only where a rule names them (``Family.always``)."""
+    avail = family_availability(model)
+    return tuple(
+        f for f, why in avail.items() if why is None and (REGISTRY[f].always or f in asked)
+    )
 
 
 def component_count(model, family: str) -> int:

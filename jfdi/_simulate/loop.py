@@ -204,9 +204,14 @@ def pipeline(model, scenario: Scenario, config: SimConfig, detector: Detector, r
         jnp.asarray(detector.threshold, dtype), jnp.asarray(detector.grid, dtype).reshape(-1)
     )
     # Each family whose needs the model meets builds its part (jfdi._registry).
-    ctx = PartContext(model, nominal, dt, batch, detector, corrected, sig_x)
+    level = scenario.process if config.process and record is None else None
+    level = jnp.zeros(batch, dtype) if level is None else jnp.broadcast_to(level, batch)
+    sig_p = [level.astype(dtype) * c for c in model.process_noise_factors()]
+    ctx = PartContext(model, nominal, dt, batch, detector, corrected, sig_x, sig_p)
     needs = {"states": families, "arrs": sensed}
-    parts = {f: part_builder(f)(ctx) for f in FAMILIES if needs[REGISTRY[f].needs]}
+    asked = set(detector.residuals) | {f.name for f in detector.families}
+    runs = [f for f in FAMILIES if needs[REGISTRY[f].needs] and (REGISTRY[f].always or f in asked)]
+    parts = {f: part_builder(f)(ctx) for f in runs}
     parts = {f: p for f, p in parts.items() if p is not None}
     arr = parts.get("arr")
     sensitivity = None

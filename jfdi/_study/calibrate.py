@@ -259,7 +259,7 @@ def calibrate(study: Study, model, size: int) -> Calibration:
     runs are left out (``jfdi._detect.calibration`` has the rules)."""
     from .._simulate.families import available_families
 
-    names = available_families(model)
+    names = available_families(model, study.detect)
     cat, runner = _healthy_runs(study, model, size)
     ein = cat(lambda s: s.energy_in)
     if "energy" in names:

@@ -327,7 +327,7 @@ def study_families(study: Study, model, threshold: float) -> tuple:
     sizes = family_sizes(model)
     nominal = {k: float(v) for k, v in model.params.items()}
     out = []
-    for name in available_families(model):
+    for name in available_families(model, study.detect):
         f = study.family(name)
         thr = f.threshold if REGISTRY[name].own_threshold else threshold
         thr = np.inf if isinstance(thr, str) else float(thr)

@@ -72,7 +72,7 @@ class DetectRule:
         """The rule of a resolved ``study`` on ``model``."""
         from .._simulate.families import available_families
 
-        names = available_families(model)
+        names = available_families(model, study.detect)
         given = {n: study.given_threshold(n) for n in names}
         # An unresolved ("auto") threshold: no rule score from it (NaN), as before calibration.
         thr = {n: np.nan if isinstance(v, str) else float(v) for n, v in given.items()}
