@@ -121,6 +121,20 @@ REGISTRY: dict[str, Family] = {
             part="jfdi._residuals.arr:arr_part",
             signature="jfdi._bondgraph.fault_signatures:arr_family_signature",
         ),
+        Family(
+            "kalman",
+            "nu_i",
+            "Kalman innovations",
+            "nu",
+            "nu_",
+            "states",
+            "states",
+            white=True,
+            always=False,
+            order=3,
+            part="jfdi._residuals.kalman:kalman_part",
+            signature="jfdi._residuals.kalman:kalman_signature",
+        ),
     )
 }
 

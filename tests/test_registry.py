@@ -12,7 +12,8 @@ from jfdi._study.store import joint_families
 
 
 def test_orders_and_derived_constants():
-    assert FAMILIES == ("energy", "state", "arr")  # the pinned output order
+    assert FAMILIES[:3] == ("energy", "state", "arr")  # the pinned output order
+    assert FAMILIES == ("energy", "state", "arr", "kalman")
     assert sorted(PATTERN_ORDER) == sorted(FAMILIES)
     assert PATTERN_ORDER[0] == ISOLATING == "state"
     assert DIRECTED_FAMILIES == ("arr",)
@@ -24,6 +25,9 @@ def test_orders_and_derived_constants():
 def test_restart_and_lag_reach_the_loop_part(family):
     det = family_detector(family, FamilySettings("cusum"), 1.0, (1.0, 1.0), 0.01)
     monitor = det.monitor(0.01, np.float64, restart=50)
+    if REGISTRY[family].white:  # its value is its own increment: from zero every sample
+        assert (monitor.restart, monitor.lag) == (1, 0)
+        return
     assert monitor.restart == (50 if REGISTRY[family].restarts else 0)
     assert monitor.lag == REGISTRY[family].lag
 
@@ -104,7 +108,7 @@ def test_each_family_signature_has_the_loop_parts_components(name):
         assert all(h <= set(sig.components) for h in hits)
         if avail[f] is None:
             names = component_names(model, f)
-            prefix = "r_" if REGISTRY[f].components == "states" else ""
+            prefix = REGISTRY[f].column if REGISTRY[f].components == "states" else ""
             assert sig.components == tuple(prefix + c for c in names)
         else:  # a family that does not run is reached by no channel fault
             assert not any(sig.sensors.values()) and not any(sig.actuators.values())

@@ -27,12 +27,13 @@ from jfdi._report.summary import summarize
 
 MODEL = jfdi.load_model("dc_motor")
 TABLE = jfdi.isolation_table(MODEL)
-THRESHOLDS = {"energy": 0.05, "state": 4.0, "arr": 6.0}
+THRESHOLDS = {"energy": 0.05, "state": 4.0, "arr": 6.0, "kalman": 5.0}
 # How well each family sees each fault (the energy family misses k: power-conserving).
 SEEN = {
     "energy": {"k": 0.0, "Re": 0.5},
     "state": {"J": 0.6},
     "arr": {"Le": 0.3, "b": 2.0},
+    "kalman": {"Ra": 0.4},
 }
 
 
@@ -128,6 +129,7 @@ def family_study(detect=("energy",), **kw):
         detect=tuple(detect),
         state=FamilySettings(statistic="cusum", drift=0.5, threshold=THRESHOLDS["state"]),
         arr=FamilySettings(statistic="mean", window=0.5, threshold=THRESHOLDS["arr"]),
+        kalman=FamilySettings(statistic="max", threshold=THRESHOLDS["kalman"]),
         **kw,
     )
 
