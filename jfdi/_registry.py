@@ -208,6 +208,12 @@ MONITORED = next(n for n, f in REGISTRY.items() if f.pattern == "alarm")
 COMPONENT_WORDS = {"states": "state", "arrs": "ARR"}
 
 
+def wanted(family: str, asked) -> bool:
+    """Whether ``family`` runs where the model meets its needs: always, or where ``asked``
+    (a rule's families) names it (``Family.always``)."""
+    return REGISTRY[family].always or family in asked
+
+
 def _resolve(path: str):
     import importlib
 

@@ -21,6 +21,7 @@ import jfdi
 from jfdi._bondgraph.library import load_bond_graph
 from jfdi._errors import JfdiInputError
 from jfdi._place.candidates import parse_candidates, with_sensors
+from jfdi._registry import REGISTRY
 
 MODELS = Path(jfdi.__file__).parent / "models"
 DC = "ia=Df@1a,w=Df@1m,ie=Df@1e"
@@ -246,7 +247,9 @@ def test_ranking_equals_jfdi_run(tmp_path):
     one = next(e for e in d["ranking"] if e["sensors"] == ["ia"])
     assert one["families"] == ["arr"] and one["families_dropped"] == {}
     unavailable = json.loads((out / one["study"] / "summary.json").read_text())
-    assert set(unavailable["families_unavailable"]) == {"energy", "state"}
+    # Every family that needs the measured states (one current does not determine them).
+    states = {f for f, d in REGISTRY.items() if d.needs == "states"}
+    assert set(unavailable["families_unavailable"]) == states >= {"energy", "state"}
     model = _hand_written(tmp_path, ["ia"])
     alone = tmp_path / "alone.toml"
     alone.write_text(TINY.format(model=model))

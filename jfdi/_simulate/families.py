@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from .._registry import FAMILIES, REGISTRY
+from .._registry import FAMILIES, REGISTRY, wanted
 from .loop import undetermined_states
 
 
@@ -40,9 +40,7 @@ def available_families(model, asked=()) -> tuple[str, ...]:
     where the model meets their needs, and those of ``asked`` (a rule's ``detect``) that
     run only where a rule names them (``Family.always``)."""
     avail = family_availability(model)
-    return tuple(
-        f for f, why in avail.items() if why is None and (REGISTRY[f].always or f in asked)
-    )
+    return tuple(f for f, why in avail.items() if why is None and wanted(f, asked))
 
 
 def component_count(model, family: str) -> int:

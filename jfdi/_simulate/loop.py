@@ -36,7 +36,7 @@ from .._plant.dynamics import Dynamics
 from .._plant.events import event_instants
 from .._plant.measure import Sensors
 from .._plant.rk4 import RK4Plant
-from .._registry import FAMILIES, ISOLATING, MONITORED, REGISTRY, part_builder
+from .._registry import FAMILIES, ISOLATING, MONITORED, REGISTRY, part_builder, wanted
 from .._residuals.protocol import PartContext, Sample, nominal_sample
 from .._residuals.sensitivity import ArrSensitivity, SensitivityState, arr_sensitivity
 from .._scenario.faults import DRIFT, ChannelFaults, Scenario
@@ -210,7 +210,7 @@ def pipeline(model, scenario: Scenario, config: SimConfig, detector: Detector, r
     ctx = PartContext(model, nominal, dt, batch, detector, corrected, sig_x, sig_p)
     needs = {"states": families, "arrs": sensed}
     asked = set(detector.residuals) | {f.name for f in detector.families}
-    runs = [f for f in FAMILIES if needs[REGISTRY[f].needs] and (REGISTRY[f].always or f in asked)]
+    runs = [f for f in FAMILIES if needs[REGISTRY[f].needs] and wanted(f, asked)]
     parts = {f: part_builder(f)(ctx) for f in runs}
     parts = {f: p for f, p in parts.items() if p is not None}
     arr = parts.get("arr")
