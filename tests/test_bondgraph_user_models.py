@@ -193,6 +193,17 @@ def _arr_peaks(model, readings, t) -> dict:
     return {c[4:]: float(np.max(np.abs(det.residuals[c]))) for c in cols}
 
 
+def _state_family_peaks(model, readings, t) -> dict:
+    """max|R_d| and max|r_i| of the replay where the readings determine every state
+    (``{}`` where they do not)."""
+    frame = pd.DataFrame({"t": t, **readings})
+    det = jfdi.detect(model, frame, thresholds={"energy": 1e300, "arr": 1e300}, identify=False)
+    cols = ["R_d", *(f"r_{s}" for s in model.state_names)]
+    if "R_d" not in det.residuals:
+        return {}
+    return {c: float(np.max(np.abs(det.residuals[c]))) for c in cols}
+
+
 def test_charged_rlc_arr_stays_at_its_floor():
     # A healthy run from a charged capacitor: the ARR integrates the charge from the
     # current, whose trapezoid error dt²/12·(i'(t) − i'(0)) was a lasting offset.
@@ -254,7 +265,8 @@ def test_random_arrs_are_sound_and_sensitive(data, grow):
     """On a noise-free healthy run from the model's (often nonzero) initial state, the plant
     by scipy, every ARR without a smoothed derivative stays at its floor (1e-4 of its
     response to a fault of one of its parameters, or a floor that falls as dt² when dt is
-    halved). The fault's largest response among the ARRs that contain the parameter is the
+    halved), and so do R_d and the state residuals where the readings determine every
+    state. The fault's largest response among the ARRs that contain the parameter is the
     scale (a draw where it vanishes along the trajectory checks nothing)."""
     note(to_toml(data))
     try:
@@ -287,6 +299,32 @@ def test_random_arrs_are_sound_and_sensitive(data, grow):
         t2 = np.arange(0.0, 2.0 + 1e-9, 5e-4)
         finer = _arr_peaks(model, _scipy_readings(model, model.params, t2), t2)
         event("floor checked by halving dt")
+        for name in loose:
+            assert finer[name] <= 0.3 * healthy[name], (name, healthy, finer, faulty)
+    _check_state_families(model, t, faulty_params)
+
+
+def _check_state_families(model, t, faulty_params):
+    """Where the readings determine every state: R_d and each state residual r_i at its
+    floor on the healthy run (1e-4 of the fault's largest response among them, or a floor
+    that falls as dt² when dt is halved)."""
+    try:
+        healthy = _state_family_peaks(model, _scipy_readings(model, model.params, t), t)
+        if not healthy:
+            return
+        faulty = _state_family_peaks(model, _scipy_readings(model, faulty_params, t), t)
+    except (jfdi.JfdiInputError, _NoReference) as e:
+        note(f"refused: {e}")
+        return
+    scale = max(faulty.values())
+    note(f"R_d and r_i: healthy {healthy}, faulty {faulty}")
+    if scale < 1e-8:
+        return
+    event("R_d and state residuals checked")
+    loose = [n for n, v in healthy.items() if v > 1e-4 * scale + 1e-12]
+    if loose:
+        t2 = np.arange(0.0, t[-1] + 1e-9, (t[1] - t[0]) / 2)
+        finer = _state_family_peaks(model, _scipy_readings(model, model.params, t2), t2)
         for name in loose:
             assert finer[name] <= 0.3 * healthy[name], (name, healthy, finer, faulty)
 
