@@ -220,3 +220,21 @@ def test_detect_on_a_log_with_the_kalman_rule(kalman_study, tmp_path):
 def test_registry_entry():
     d = REGISTRY["kalman"]
     assert d.white and d.needs == "states" and d.pattern == "components"
+
+
+def test_signature_follows_the_gain_against_the_coupling():
+    # The field flux φ_e feeds the armature (k·φ_e·ω) and nothing feeds it back, yet an
+    # armature fault (Ra × 2) reaches φ_e's innovation: the gain carries the armature's
+    # innovation into the estimate of every correlated state. The signature is the coupling
+    # graph's connected component, so the joint isolation's subset rule keeps that class.
+    from jfdi._residuals.kalman import kalman_signature
+
+    model = jfdi.load_model("dc_motor")
+    healthy = _trajectory(model, t_end=3.0)["nu"][1500:]
+    ra = jfdi.FaultSpec("Ra", float(model.params["Ra"]) * 2, t0=1.0)
+    faulty = _trajectory(model, [ra], t_end=3.0)["nu"][1500:]
+    e = model.state_names.index("phi_e")
+    assert (healthy[:, e] ** 2).mean() < 1.2 and (faulty[:, e] ** 2).mean() > 4
+    sig = kalman_signature(model, jfdi.isolation_table(model), channels=True)
+    assert "nu_phi_e" in sig.parameters["Ra"]
+    assert all(sig.parameters[p] == set(sig.components) for p in model.parameter_names)

@@ -123,15 +123,18 @@ class KalmanResidual(AbstractResidual):
 def kalman_signature(model, table, channels: bool):
     """Which innovations each fault reaches: the states its fault enters directly (a
     parameter's, the isolation table's; a sensor's, the state it gives; a source's, the
-    states whose vector field reads it) and every state those reach through the vector
-    field's coupling, by which the filter's prediction and gain spread an error."""
+    states whose vector field reads it) and every state coupled to those, in either
+    direction. The prediction carries an error of x_j into each f_i that reads x_j; the gain
+    carries an innovation of x_i back into the estimate of every x_j correlated with it
+    (P⁻'s cross terms come from that same coupling), so the reach is the coupling graph's
+    connected component."""
     import numpy as np
 
     from .._bondgraph import fault_signatures as F
 
     n = model.n_states
     sx, su = F._jacobian_sparsity(model)
-    reach = np.eye(n, dtype=bool) | sx.T  # reach[j, i]: an error in x_j enters f_i
+    reach = np.eye(n, dtype=bool) | sx | sx.T  # the coupling, either way
     for _ in range(n):
         reach = reach | ((reach.astype(int) @ reach.astype(int)) > 0)
     names = [f"nu_{s}" for s in model.state_names]
