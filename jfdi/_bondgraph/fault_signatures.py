@@ -21,10 +21,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._model.ph import states_measured
 from . import symbols as S
 
 
-def _jacobian_sparsity(model, n_samples: int = 5, seed: int = 0):
+def jacobian_sparsity(model, n_samples: int = 5, seed: int = 0):
     """(∂f/∂x, ∂f/∂u) sparsity as booleans (state, state), (state, input)."""
     rng = np.random.default_rng(seed)
     n, m = model.n_states, model.n_inputs
@@ -82,13 +83,7 @@ def family_signature(family: str, model, table=None, channels: bool = True) -> F
     return signature_builder(family)(model, table, channels)
 
 
-def _measured(model) -> bool:
-    """Whether the model's states are measured (no detectors, or detectors that determine
-    every state): where the families that read the measured states run."""
-    return not model.detector_names or all(model.reconstructable)
-
-
-def _sensor_states(model) -> list[list[int]]:
+def sensor_states(model) -> list[list[int]]:
     """For each sensor (``sensor_names`` order), the states it gives: a model without
     detectors, the state itself (a port-output channel none); a sensed model, the states
     rebuilt from that reading."""
@@ -101,7 +96,7 @@ def _sensor_states(model) -> list[list[int]]:
     return [[c] if c < n else [] for c in range(len(sensor_names(model)))]
 
 
-def _signature(components, parameters, model, channels, sensor_hits, actuator_hits):
+def make_signature(components, parameters, model, channels, sensor_hits, actuator_hits):
     """A :class:`FamilySignature` from the hits of sensor ``c`` (``sensor_hits(c, name)``)
     and of source ``k`` (``actuator_hits(k, name)``), computed only with ``channels``."""
     from .._scenario.faults import sensor_names
@@ -125,15 +120,15 @@ def energy_family_signature(model, table, channels: bool) -> FamilySignature:
     graph = getattr(model, "graph", None)
     params = () if table is None else table.parameters
     seen = energy_signature(graph) if graph is not None else set(params)
-    runs = _measured(model)
-    states_of = _sensor_states(model) if channels else []
+    runs = states_measured(model)
+    states_of = sensor_states(model) if channels else []
     n = model.n_states
     sensed = bool(model.detector_names)
 
     def sensor(c, _):
         return {"R_d"} if runs and (states_of[c] or (not sensed and c >= n)) else set()
 
-    return _signature(
+    return make_signature(
         ["R_d"],
         {p: {"R_d"} if p in seen else set() for p in params},
         model,
@@ -149,10 +144,10 @@ def state_family_signature(model, table, channels: bool) -> FamilySignature:
     actuator fault on source s every r_i whose vector field reads u_s."""
     states = tuple(model.state_names)
     params = {} if table is None else table.signatures
-    runs = _measured(model)
+    runs = states_measured(model)
     if channels:
-        sx, su = _jacobian_sparsity(model)
-        states_of = _sensor_states(model)
+        sx, su = jacobian_sparsity(model)
+        states_of = sensor_states(model)
 
     def hits(direct, through) -> set[str]:
         hit = set(direct) | {i for i in range(len(states)) if through[i]}
@@ -162,7 +157,7 @@ def state_family_signature(model, table, channels: bool) -> FamilySignature:
         js = states_of[c]
         return hits(js, sx[:, js].any(axis=1) if js else np.zeros(len(states), bool))
 
-    return _signature(
+    return make_signature(
         [f"r_{s}" for s in states],
         {p: {f"r_{s}" for s in hit} for p, hit in params.items()},
         model,
@@ -182,11 +177,11 @@ def arr_family_signature(model, table, channels: bool) -> FamilySignature:
     params = () if table is None else table.parameters
     if not model.detector_names or graph is None:
         none = {p: () for p in params}
-        return _signature((), none, model, channels, lambda c, n: (), lambda k, n: ())
+        return make_signature((), none, model, channels, lambda c, n: (), lambda k, n: ())
     arrset = derive_arrs(graph)
     sig = arrset.signatures()
     reads = _arr_reads(graph) if channels else {}
-    return _signature(
+    return make_signature(
         arrset.names,
         {p: {a for a in arrset.names if p in sig[a]} for p in params},
         model,

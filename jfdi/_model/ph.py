@@ -40,6 +40,12 @@ def _per_point(fn, x, params, *rest):
     return jax.tree.map(lambda o: o.reshape(*o.shape[:-1], *batch), out)
 
 
+def states_measured(model) -> bool:
+    """Whether the measurements determine every state: always for a model without
+    detectors; for a sensed model, when each state is rebuilt from a reading."""
+    return not model.detector_names or all(model.reconstructable)
+
+
 class AbstractPortHamiltonian(eqx.Module):
     """Base class of port-Hamiltonian models.
 

@@ -28,7 +28,7 @@ def _first_over(rec, r, thresholds) -> float | None:
     return float(rec.t[int(np.argmax(over))]) if over.any() else None
 
 
-def peaks(model, rec, summary, traj, families) -> dict:
+def peaks(rec, summary, traj, families) -> dict:
     """Each family's score per component over the record (``families``: those that ran):
     the monitor's statistic (a one-residual alarm family: R_d's), the loop's isolation
     maxima (the isolating family), else max|residual| of its trajectory."""
@@ -45,7 +45,7 @@ def peaks(model, rec, summary, traj, families) -> dict:
     return out
 
 
-def ran(model, rec, traj) -> tuple[str, ...]:
+def ran(traj) -> tuple[str, ...]:
     """The families whose residuals the replay produced (:data:`FAMILIES` order)."""
     return tuple(f for f in FAMILIES if REGISTRY[f].trajectory in traj)
 
@@ -59,8 +59,8 @@ def family_results(model, rec, summary, traj, thresholds: dict) -> dict:
     the rule's statistic entry (``StudyRule.apply``)."""
     from .._simulate.families import component_names
 
-    names = ran(model, rec, traj)
-    score = peaks(model, rec, summary, traj, names)
+    names = ran(traj)
+    score = peaks(rec, summary, traj, names)
     out = {}
     for f in names:
         d, thr = REGISTRY[f], thresholds.get(f)

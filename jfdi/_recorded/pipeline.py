@@ -98,7 +98,7 @@ def detect(
         residuals=() if rule is None else tuple(rule.detect),
     )
     with clock.phase("replay"):
-        summary, _, traj = replay_record(play, rec, detector, sigma)
+        summary, traj = replay_record(play, rec, detector, sigma)
     families = family_results(model, rec, summary, traj, thresholds)
     running = {}
     if rule is not None:

@@ -18,16 +18,17 @@ def model_arrs(model) -> tuple[str, ...]:
 
 
 def replay_record(play, rec, detector, sigma):
-    """``(summary, max|arr| per ARR, trajectory)`` of the residual families over ``rec``."""
+    """``(summary, trajectory)`` of the residual families over ``rec`` (each family's
+    per-component maxima come from its trajectory: ``decision.peaks``)."""
+    u = _sample_inputs(play, rec)
     if rec.sensed:
         from .._replay.sensed import replay_sensed
 
-        return replay_sensed(play, rec.readings, _sample_inputs(play, rec), rec.dt, detector, sigma)
+        summary, _, traj = replay_sensed(play, rec.readings, u, rec.dt, detector, sigma)
+        return summary, traj
     from .._replay.loop import replay
 
-    u = _sample_inputs(play, rec)
-    summary, traj = replay(play, rec.states, rec.outputs, u, rec.dt, detector, sigma)
-    return summary, np.zeros(0), traj
+    return replay(play, rec.states, rec.outputs, u, rec.dt, detector, sigma)
 
 
 def measured_states(model, rec, traj) -> dict:

@@ -29,21 +29,20 @@ def plot_detection(det, path=None):
         for f, e in det.families.items()
         if REGISTRY[f].pattern == "components" and "threshold" in e
     ]
-    arr = len(others)
     rule = _rule_thresholds(det, res)
-    rows = len(names) + 2 * energy + arr + bool(rule)
+    rows = len(names) + 2 * energy + len(others) + bool(rule)
     fig, axes = plt.subplots(
         rows, 1, figsize=(9, 2.0 * rows), sharex=True, squeeze=False, layout="constrained"
     )
     axes = list(axes[:, 0])
-    k = 2 * energy  # the panels: R_d and the state residuals, the ARRs, the states
+    k = 2 * energy  # the panels: R_d and the state residuals, the others', the states
     if energy:
         _energy_panels(det, axes[:k], t, res, names)
     for i, f in enumerate(others):
         _components_panel(axes[k + i], t, res, f, det.families[f]["threshold"])
     if rule:
-        _rule_panel(axes[k + arr], t, res, rule)
-    _state_panels(det, axes[k + arr + bool(rule) :], t, res, names)
+        _rule_panel(axes[k + len(others)], t, res, rule)
+    _state_panels(det, axes[k + len(others) + bool(rule) :], t, res, names)
     if det.alarm is not None:
         for ax in axes:
             ax.axvline(det.alarm, color="C3", lw=0.8, ls="--", zorder=0)

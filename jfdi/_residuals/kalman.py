@@ -40,14 +40,17 @@ VARIANCE_FLOOR = 1e-24
 def kalman_part(ctx: PartContext) -> AbstractResidual:
     """The Kalman family's loop part (``jfdi._registry``)."""
     dtype = ctx.dt.dtype
-    floor = jnp.asarray(VARIANCE_FLOOR, dtype)
     zeros = [jnp.zeros(ctx.batch, dtype)] * ctx.model.n_states
-    sx = ctx.sigma_x or zeros
-    sp = ctx.sigma_process or zeros
-    r = jnp.stack([jnp.maximum(jnp.broadcast_to(s, ctx.batch) ** 2, floor) for s in sx])
-    q = jnp.stack([jnp.maximum(jnp.broadcast_to(s, ctx.batch) ** 2 * ctx.dt, floor) for s in sp])
+
+    def variances(sigmas, per):
+        # (*batch, state): the layout of the step's batched matrix algebra, built once.
+        v = [jnp.broadcast_to(s, ctx.batch) ** 2 * per for s in sigmas or zeros]
+        return jnp.maximum(jnp.stack(v, -1), VARIANCE_FLOOR).astype(dtype)
+
+    r = variances(ctx.sigma_x, 1.0)
+    q = variances(ctx.sigma_process, ctx.dt)
     dynamics = Dynamics(ctx.model, constant(ctx.nominal), dtype)
-    return KalmanResidual(dynamics, ctx.dt, r.astype(dtype), q.astype(dtype), ctx.batch)
+    return KalmanResidual(dynamics, ctx.dt, r, q, ctx.batch)
 
 
 class KalmanState(eqx.Module):
@@ -72,14 +75,13 @@ class KalmanResidual(AbstractResidual):
 
     nominal: Dynamics  # the nominal model with the sources' inputs
     dt: Float[Array, ""]
-    r: Float[Array, " state *batch"]  # measurement variances
-    q: Float[Array, " state *batch"]  # process variances per sample
+    r: Float[Array, " *batch state"]  # measurement variances
+    q: Float[Array, " *batch state"]  # process variances per sample
     batch: tuple = eqx.field(static=True)
 
     def init(self, sample0: Sample) -> KalmanState:
         n = len(sample0.x_meas)
-        eye = jnp.eye(n, dtype=self.dt.dtype).reshape(n, n, *(1,) * len(self.batch))
-        cov = eye * self.r[None]  # P = R: diagonal, lane by lane
+        cov = _batch_last(self.r[..., None] * jnp.eye(n, dtype=self.dt.dtype))  # P = R
         zl = [jnp.zeros(self.batch, self.dt.dtype)] * n
         x0 = [jnp.broadcast_to(x, self.batch) for x in sample0.x_meas]
         return KalmanState(x0, cov, zl)
@@ -96,8 +98,8 @@ class KalmanResidual(AbstractResidual):
         f = jnp.stack([jnp.stack(c) for c in cols], axis=1)  # f[i, j] = ∂Φ_i/∂x_j
         eye = jnp.eye(n, dtype=self.dt.dtype)
         fb, pb = _batch_first(f), _batch_first(state.cov)
-        p_pred = fb @ pb @ jnp.swapaxes(fb, -1, -2) + jnp.moveaxis(self.q, 0, -1)[..., None] * eye
-        r = jnp.moveaxis(self.r, 0, -1)  # (*batch, n)
+        p_pred = fb @ pb @ jnp.swapaxes(fb, -1, -2) + self.q[..., None] * eye
+        r = self.r  # (*batch, state)
         s = p_pred + r[..., None] * eye
         gain = jnp.swapaxes(jnp.linalg.solve(s, p_pred), -1, -2)  # P⁻S⁻¹ (S, P⁻ symmetric)
         nu = jnp.stack([z - x for z, x in zip(sample.x_meas, x_pred, strict=True)], axis=-1)
@@ -129,16 +131,17 @@ def kalman_signature(model, table, channels: bool):
     (P⁻'s cross terms come from that same coupling), so the reach is the coupling graph's
     connected component."""
     import numpy as np
+    from scipy.sparse.csgraph import connected_components
 
     from .._bondgraph import fault_signatures as F
+    from .._model.ph import states_measured
 
     n = model.n_states
-    sx, su = F._jacobian_sparsity(model)
-    reach = np.eye(n, dtype=bool) | sx | sx.T  # the coupling, either way
-    for _ in range(n):
-        reach = reach | ((reach.astype(int) @ reach.astype(int)) > 0)
+    sx, su = F.jacobian_sparsity(model)
+    _, label = connected_components(sx | sx.T, directed=False)
+    reach = label[:, None] == label[None, :]  # reach[j, i]: x_j and x_i are coupled
     names = [f"nu_{s}" for s in model.state_names]
-    runs = F._measured(model)
+    runs = states_measured(model)
 
     def hits(direct) -> set[str]:
         direct = list(direct)
@@ -148,8 +151,8 @@ def kalman_signature(model, table, channels: bool):
 
     index = {s: i for i, s in enumerate(model.state_names)}
     params = {} if table is None else table.signatures
-    states_of = F._sensor_states(model) if channels else []
-    return F._signature(
+    states_of = F.sensor_states(model) if channels else []
+    return F.make_signature(
         names,
         {p: hits(index[s] for s in hit) for p, hit in params.items()},
         model,

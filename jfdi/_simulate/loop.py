@@ -29,7 +29,7 @@ from jaxtyping import Array, Float, Int
 from .._detect.families import FamilySummary
 from .._detect.monitor import Monitor, MonitorState
 from .._errors import JfdiInputError
-from .._model.ph import AbstractPortHamiltonian
+from .._model.ph import AbstractPortHamiltonian, states_measured
 from .._plant.adaptive import DiffraxPlant
 from .._plant.channel_faults import ActuatorFaultPart, SensorFaultPart
 from .._plant.dynamics import Dynamics
@@ -56,12 +56,6 @@ TRAJECTORY = (
     "sensitivity",
     *(t for f in FAMILIES if (t := REGISTRY[f].trajectory) not in _TRAJECTORY),
 )
-
-
-def states_measured(model) -> bool:
-    """Whether the measurements determine every state: always for a model without
-    detectors; for a sensed model, when each state is rebuilt from a reading."""
-    return not model.detector_names or all(model.reconstructable)
 
 
 def undetermined_states(model) -> tuple[str, ...]:
