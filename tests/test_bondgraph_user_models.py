@@ -282,7 +282,8 @@ def test_random_arrs_are_sound_and_sensitive(data, grow):
     faulty_params = dict(model.params) | {p: model.params[p] * grow}
     try:
         healthy = _arr_peaks(model, _scipy_readings(model, model.params, t), t)
-        faulty = _arr_peaks(model, _scipy_readings(model, faulty_params, t), t)
+        faulty_readings = _scipy_readings(model, faulty_params, t)
+        faulty = _arr_peaks(model, faulty_readings, t)
     except (jfdi.JfdiInputError, _NoReference) as e:  # e.g. a state leaving the finite range
         note(f"refused: {e}")
         event("no reference solution")
@@ -301,7 +302,29 @@ def test_random_arrs_are_sound_and_sensitive(data, grow):
         event("floor checked by halving dt")
         for name in loose:
             assert finer[name] <= 0.3 * healthy[name], (name, healthy, finer, faulty)
+    _check_isolated(model, arrs, p, t, faulty_readings, healthy, faulty, scale)
     _check_state_families(model, t, faulty_params)
+
+
+def _check_isolated(model, arrs, p, t, readings, healthy, faulty, scale):
+    """A detected fault is isolated into a class that contains it: with each ARR's threshold
+    over its healthy floor (10×, and 1e-3 of the fault's response), the ARRs that fire
+    under the fault are among those whose parameter set holds ``p`` (the others hold the
+    faulty plant exactly), and where they are all of them (the signature of ``p`` seen
+    whole), ``jfdi.detect``'s ARR isolation names a class that contains ``p``."""
+    thr = {a.name: max(10 * healthy[a.name], 1e-3 * scale) for a in arrs.arrs}
+    fired = {a.name for a in arrs.arrs if faulty[a.name] > thr[a.name]}
+    holding = {a.name for a in arrs.arrs if p in a.parameters}
+    assert fired <= holding, (p, fired, holding, healthy, faulty)
+    if fired != holding:
+        event("isolation: the signature seen in part")  # a weak sensitivity on this run
+        return
+    frame = pd.DataFrame({"t": t, **readings})
+    given = {"energy": 1e300, "arr": [thr[a.name] for a in arrs.arrs]}  # R_d: no alarm
+    det = jfdi.detect(model, frame, thresholds=given, identify=False)
+    assert det.families["arr"]["threshold"] == thr  # the components in the ARRs' order
+    assert det.detected and p in det.isolated.split("|"), (p, det.isolated, det.pattern)
+    event("isolation checked")
 
 
 def _check_state_families(model, t, faulty_params):
