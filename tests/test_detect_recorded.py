@@ -19,10 +19,11 @@ import numpy as np
 import pandas as pd
 import pytest
 from helpers import run_cli
+from hypothesis import given, strategies as st
 
 import jfdi
 from jfdi._identify import fit as F
-from jfdi._identify.recorded import window_of
+from jfdi._identify.recorded import BUCKET, padded_length, window_of
 from jfdi._recorded.identification import channel_candidates
 from jfdi._replay.noise import difference_sigma, lead_sigma
 from jfdi._replay.recording import read_recording
@@ -161,6 +162,24 @@ def test_identify_api_orders_candidates_by_cost(model, records):
     assert [e.parameter for e in est] == ["b", "Ra"]
     assert est[0].cost < est[1].cost
     assert est[0].value == pytest.approx(1.0, rel=0.05)
+
+
+@given(n=st.integers(1, 200_000))
+def test_fit_windows_share_a_few_lengths(n):
+    """A fit window's length in the program: at least its samples, a multiple of BUCKET, at
+    most √2 times the samples past the first buckets (two lengths per doubling), and the
+    same for every window between two consecutive lengths."""
+    size = padded_length(n)
+    assert size >= n and size % BUCKET == 0
+    assert size <= max(2 * BUCKET, 1.5 * n)
+    assert padded_length(size) == size and padded_length(size + 1) > size
+
+
+def test_two_logs_of_one_rig_share_a_fit_length():
+    # docs/detect.md's b log and rig_log.ipynb's J log of the 6 s motor record: windows of
+    # 3 060 and 3 560 samples (alarms half a second apart) compile one fit.
+    assert padded_length(3060) == padded_length(3560) == 4096
+    assert len({padded_length(n) for n in range(600, 6001)}) == 8  # (with BUCKET alone: 43)
 
 
 def test_fit_gradient_matches_finite_differences(model, records):

@@ -28,6 +28,7 @@ from . import fit as F
 PAD = 10  # samples before the earliest onset
 MIN_ONSET_SAMPLES = 20
 BUCKET = 128  # fit windows are padded to a multiple of this many samples
+BUCKETS_PER_OCTAVE = 2  # ... and to one of two lengths per doubling (×√2 apart)
 MAX_FIT_SAMPLES = 20_000  # the default fit window: to the end, at most this many samples
 # The sensor and actuator modes whose size a fit estimates (stuck has no size; a noise fault
 # changes no mean).
@@ -168,9 +169,7 @@ def window_of(
         states = meas[:n]
     scale = np.max(np.abs(states), axis=1) if n else np.zeros(0)
     scale = np.where(scale > 0, scale, 1.0)
-    # Padded (mask 0) to a multiple of BUCKET samples: windows of nearly equal length share
-    # one compiled fit.
-    size = -(-meas.shape[1] // BUCKET) * BUCKET
+    size = padded_length(meas.shape[1])
     mask = np.zeros(size)
     mask[: meas.shape[1]] = 1.0
     meas = np.pad(meas, ((0, 0), (0, size - meas.shape[1])))
@@ -186,6 +185,20 @@ def window_of(
         x_start,
         None if channels is None else jnp.asarray(channels, jnp.int32),
     )
+
+
+def padded_length(n: int) -> int:
+    """The fit window's length in the program: ``n`` samples padded (mask 0) to the next of
+    ``BUCKETS_PER_OCTAVE`` lengths per doubling, each a multiple of ``BUCKET``. The length
+    is the compiled fit's shape, so the logs of one rig, whose alarms (and so windows)
+    differ, share a few programs instead of one per ``BUCKET`` samples: the padding costs
+    the fit at most ×√2 of its samples, a compile of the fit tens of seconds."""
+    size = BUCKET
+    k = 0
+    while size < n:
+        k += 1
+        size = BUCKET * math.ceil(2 ** (k / BUCKETS_PER_OCTAVE))
+    return size
 
 
 def rebuilt_states(model, readings) -> np.ndarray:
