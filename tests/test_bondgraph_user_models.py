@@ -483,8 +483,9 @@ def test_random_sensor_bias_lights_exactly_the_arrs_that_read_it(data, bias):
 @given(data=_smooth_sensed_models(), grow=st.sampled_from([1.4, 0.6]))
 @example(data=tomllib.loads((RANDOM / "roundtrip_noise_estimate.toml").read_text()), grow=1.4)
 def test_random_simulate_then_detect_round_trip(data, grow, tmp_path_factory):
-    """jfdi simulate's CSV of a random sensed model, replayed by jfdi detect: the residuals
-    the simulation wrote, and its alarm (where its sensors determine every state)."""
+    """jfdi simulate's CSV of a random sensed model, replayed by jfdi detect with its own
+    calibration: the residuals the simulation wrote, and its alarm (where its sensors
+    determine every state)."""
     note(to_toml(data))
     try:
         model = jfdi.BondGraph.from_dict(data).to_model()
@@ -506,15 +507,17 @@ def test_random_simulate_then_detect_round_trip(data, grow, tmp_path_factory):
         assert "\n" not in str(e.value)
         event("refused: no family runs")
         return
-    # The run's own detection threshold: the round trip checks the replay and the alarm
-    # rule; two calibrations (the record's noise is estimated) need not agree at the floor.
-    given = {"energy": run.threshold} if "energy" in available_families(model) else None
-    det = jfdi.detect(model, path, identify=False, thresholds=given)
+    # detect's own calibration: the record is noise-free, so its noise estimate is 0 and
+    # its one healthy run, from the record's first sample, is simulate's (a curvature read
+    # as noise made detect alarm at the second sample: roundtrip_noise_estimate.toml).
+    det = jfdi.detect(model, path, identify=False)
     data_ = pd.read_csv(path)
     for c in [c for c in data_.columns if c.startswith("arr_")]:
         scale = max(1.0, float(np.max(np.abs(data_[c]))))
         got = det.residuals[c].to_numpy()
         assert np.max(np.abs(got - data_[c].to_numpy())) < 1e-10 * scale, c
     event("round trip checked")
-    if run.detected:
-        assert det.families["energy"]["alarm"] == pytest.approx(run.alarm, abs=1e-9)
+    if "energy" in det.families:  # the same alarm, or none on both sides
+        got, want = det.families["energy"]["alarm"], run.alarm if run.detected else None
+        assert (got is None) == (want is None), (got, want)
+        assert want is None or got == pytest.approx(want, abs=1e-9)

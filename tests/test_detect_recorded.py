@@ -215,6 +215,24 @@ def test_noise_estimator_on_known_noise():
     assert np.allclose(difference_sigma(spiky), sigma, rtol=0.15)
 
 
+def test_noise_estimator_does_not_read_a_fast_transient_as_noise():
+    # A noise-free record of a 44 ms exponential at 2 ms (the harness's round-trip model):
+    # the fourth differences alone read its curvature as σ = 2.5e-8, and detect calibrated
+    # noisy runs from a fitted initial state that alarmed at the record's second sample.
+    t = np.arange(100) * 2e-3
+    v = 0.2188 * (1 - np.exp(-t / 0.0444))
+    assert difference_sigma(v[None, :])[0] == 0
+    # On white noise the smaller of the two orders' estimates is as good as the fourth
+    # order's alone (by hand: the MAD of its differences), in bias and in spread.
+    rng = np.random.default_rng(1)
+    noise = rng.standard_normal((400, 200))
+    est = difference_sigma(noise)
+    d4 = np.stack([np.convolve(r, [1, -4, 6, -4, 1], mode="valid") / np.sqrt(70) for r in noise])
+    mad4 = 1.4826 * np.median(np.abs(d4 - np.median(d4, axis=1, keepdims=True)), axis=1)
+    assert np.mean(est) == pytest.approx(1.0, abs=0.03)
+    assert np.std(est) <= 1.05 * np.std(mad4)
+
+
 def test_detect_without_thresholds_calibrates_at_the_estimated_noise(detections, records, model):
     """No thresholds given: the record's noise is estimated (σ = 1e-3 on every channel) and
     healthy simulations at it give thresholds that still detect the fault and isolate b."""
