@@ -512,7 +512,7 @@ def test_random_simulate_then_detect_round_trip(data, grow, tmp_path_factory):
     # as noise made detect alarm at the second sample: roundtrip_noise_estimate.toml).
     det = jfdi.detect(model, path, identify=False)
     data_ = pd.read_csv(path)
-    for c in [c for c in data_.columns if c.startswith("arr_")]:
+    for c in [c for c in data_.columns if c.startswith(("arr_", "r_")) or c == "R_d"]:
         scale = max(1.0, float(np.max(np.abs(data_[c]))))
         got = det.residuals[c].to_numpy()
         assert np.max(np.abs(got - data_[c].to_numpy())) < 1e-10 * scale, c
@@ -521,3 +521,11 @@ def test_random_simulate_then_detect_round_trip(data, grow, tmp_path_factory):
         got, want = det.families["energy"]["alarm"], run.alarm if run.detected else None
         assert (got is None) == (want is None), (got, want)
         assert want is None or got == pytest.approx(want, abs=1e-9)
+    if run.detected and "state" in det.families:
+        # The same state-residual pattern over simulate's isolation thresholds, so the same
+        # class by the paper's rule (detect's own default isolates a sensed model by its
+        # ARRs: a different rule, issue 22's "one rule").
+        score = det.families["state"]["score"]
+        thr = dict(zip(model.state_names, run.iso_thresholds, strict=True))
+        assert {s for s, v in score.items() if v > thr[s]} == set(run.pattern)
+        event("state pattern checked")
