@@ -7,11 +7,10 @@ sampled every dt contributes about dt⁴·x⁗ to it. σ̂₄ = 1.4826 · median
 MAD, consistent for Gaussian noise), so a few outliers or a jump (a source step, a fault)
 do not inflate it. The sixth-order difference (binomial weights over √924) gives σ̂₆ the
 same way: the same σ on white noise, but only dt⁶·x⁽⁶⁾ of a smooth signal. σ̂ is the smaller
-of the two: a fast transient's curvature, which σ̂₄ reads as noise (a noise-free record of
-a 44 ms exponential at 2 ms: σ̂₄ = 2.5·10⁻⁸, σ̂₆ = 1.4·10⁻¹¹), no longer sets the noise of
-a noise-free record, and on white noise the smaller of the two is as good as either (50–600
-samples: mean 0.99 σ, the spread of σ̂₄; σ̂₄ alone 1.00–1.03 σ). A σ̂ at the rounding level
-(≤ ``ROUNDING`` × the channel's RMS) is noise-free data and reported as 0.
+of the two: a fast transient's curvature, which σ̂₄ reads as noise, no longer sets the noise
+of a noise-free record, and on white noise the smaller of the two is as good as either (measured
+in benchmarks/README.md, "Numbers behind design choices"). A σ̂ at the rounding level (≤
+``ROUNDING`` × the channel's RMS) is noise-free data and reported as 0.
 """
 
 from __future__ import annotations
