@@ -1,5 +1,5 @@
-"""The registries of the residual families and of their statistics: what every stage needs to
-know of a family or a statistic, written once.
+"""The registries of the residual families, of their statistics and of the fault targets: what
+every stage needs to know of a family, a statistic or a target, written once.
 
 A family is one kind of residual with its own statistic and threshold (the glossary's
 *residual family*). Its descriptor is JAX-free, so validation, the study file, the store, the
@@ -194,6 +194,77 @@ STATISTIC_REGISTRY: dict[str, Statistic] = {
 STATISTICS = tuple(STATISTIC_REGISTRY)
 
 
+@dataclasses.dataclass(frozen=True)
+class FaultTarget:
+    """A fault target's descriptor: what a fault acts on.
+
+    - ``name``: its word (the ``target`` column, ``sensor_faults``-style keys, messages);
+      ``key``: its plural, a study's ``[faults] targets`` entry and the ``[faults]`` key
+      that lists the names it draws from.
+    - ``code``: its code in a study's scenario arrays (``target``; -1 healthy) and in the
+      identification's candidate rows: the registry's order.
+    - ``names``: ``"module:function"`` of the names a fault can hit on a model
+      (``function(model)``); ``words``: what the model calls them in messages.
+    - ``modes``: the modes it takes (a channel fault's :class:`~jfdi._scenario.faults.Mode`
+      labels; a parameter's fault is its new value, mode ``parameter``); ``drawn``: the
+      modes a study draws by default (``[faults] NAME_modes``); ``identified``: those whose
+      size identification fits (stuck has no size; a noise fault changes no mean).
+    - ``channel``: it acts on a signal (a sensor's reading, a source's output: the loop's
+      channel faults, a scenario's attribute ``name``), not on the plant's parameters.
+    """
+
+    name: str
+    key: str
+    code: int
+    names: str
+    words: str
+    modes: tuple[str, ...]
+    drawn: tuple[str, ...] = ()
+    identified: tuple[str, ...] = ()
+    channel: bool = True
+
+    @property
+    def modes_key(self) -> str:
+        """The study's ``[faults]`` key of the modes it draws."""
+        return f"{self.name}_modes"
+
+
+TARGET_REGISTRY: dict[str, FaultTarget] = {
+    t.name: t
+    for t in (
+        FaultTarget(
+            "parameter",
+            "parameters",
+            0,
+            "jfdi._scenario.faults:parameter_names",
+            "parameters",
+            ("parameter",),
+            channel=False,
+        ),
+        FaultTarget(
+            "sensor",
+            "sensors",
+            1,
+            "jfdi._scenario.faults:sensor_names",
+            "sensors",
+            ("bias", "gain", "stuck", "noise"),
+            drawn=("bias", "gain", "stuck"),
+            identified=("bias", "gain"),
+        ),
+        FaultTarget(
+            "actuator",
+            "actuators",
+            2,
+            "jfdi._scenario.faults:source_names",
+            "sources",
+            ("gain", "offset", "stuck"),
+            drawn=("gain", "stuck"),
+            identified=("gain", "offset"),
+        ),
+    )
+}
+
+
 # The residual families, in the order every output lists them (summary keys, columns, messages).
 FAMILIES = tuple(REGISTRY)
 # The order of the joint isolation pattern's features.
@@ -206,6 +277,9 @@ ISOLATING = next(n for n, f in REGISTRY.items() if f.pattern == "isolation")
 MONITORED = next(n for n, f in REGISTRY.items() if f.pattern == "alarm")
 # What a family's component is called in messages, by its ``components`` kind.
 COMPONENT_WORDS = {"states": "state", "arrs": "ARR"}
+# The fault targets by code (a study's ``target`` array indexes it), and those on a signal.
+TARGET_LABELS = tuple(sorted(TARGET_REGISTRY, key=lambda n: TARGET_REGISTRY[n].code))
+CHANNEL_TARGETS = tuple(n for n in TARGET_LABELS if TARGET_REGISTRY[n].channel)
 
 
 def wanted(family: str, asked) -> bool:
@@ -234,3 +308,8 @@ def signature_builder(family: str):
 def statistic_builder(statistic: str):
     """The builder function of ``statistic``'s loop part (its registry ``part``)."""
     return _resolve(STATISTIC_REGISTRY[statistic].part)
+
+
+def target_names(target: str, model) -> tuple[str, ...]:
+    """The names on ``model`` a fault of ``target`` can hit (its registry ``names``)."""
+    return tuple(_resolve(TARGET_REGISTRY[target].names)(model))

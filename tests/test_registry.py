@@ -6,7 +6,17 @@ import pytest
 
 import jfdi
 from jfdi._detect.families import FamilySettings, family_detector
-from jfdi._registry import DIRECTED_FAMILIES, FAMILIES, ISOLATING, PATTERN_ORDER, REGISTRY
+from jfdi._registry import (
+    CHANNEL_TARGETS,
+    DIRECTED_FAMILIES,
+    FAMILIES,
+    ISOLATING,
+    PATTERN_ORDER,
+    REGISTRY,
+    TARGET_LABELS,
+    TARGET_REGISTRY,
+    target_names,
+)
 from jfdi._simulate.families import component_names, family_availability, family_sizes
 from jfdi._study.store import joint_families
 
@@ -102,13 +112,42 @@ def test_each_family_signature_has_the_loop_parts_components(name):
     for f in FAMILIES:
         sig = family_signature(f, model, table)
         assert set(sig.parameters) == set(table.parameters)
-        assert list(sig.sensors) == list(sensor_names(model))
-        assert list(sig.actuators) == list(model.input_names)
-        hits = [*sig.parameters.values(), *sig.sensors.values(), *sig.actuators.values()]
+        assert list(sig.channels) == list(CHANNEL_TARGETS)
+        assert list(sig.channels["sensor"]) == list(sensor_names(model))
+        assert list(sig.channels["actuator"]) == list(model.input_names)
+        channel_hits = [h for faults in sig.channels.values() for h in faults.values()]
+        hits = [*sig.parameters.values(), *channel_hits]
         assert all(h <= set(sig.components) for h in hits)
         if avail[f] is None:
             names = component_names(model, f)
             prefix = REGISTRY[f].column if REGISTRY[f].components == "states" else ""
             assert sig.components == tuple(prefix + c for c in names)
         else:  # a family that does not run is reached by no channel fault
-            assert not any(sig.sensors.values()) and not any(sig.actuators.values())
+            assert not any(channel_hits)
+
+
+def test_fault_targets_are_described_once():
+    # The target codes index TARGET_LABELS; every mode a target takes, draws or identifies is
+    # a Mode; the names each target hits are the model's own; the study file's targets and
+    # drawn modes are the registry's.
+    import dataclasses
+
+    from jfdi._scenario.faults import MODES, TargetKind, sensor_names
+    from jfdi._study.spec import TARGETS, Study
+
+    assert [TARGET_REGISTRY[t].code for t in TARGET_LABELS] == list(range(len(TARGET_LABELS)))
+    assert {k.value for k in TargetKind} == set(TARGET_LABELS)
+    assert CHANNEL_TARGETS == ("sensor", "actuator")
+    for t in TARGET_REGISTRY.values():
+        assert set(t.drawn) <= set(t.modes) <= set(MODES)
+        assert set(t.identified) <= set(t.modes)
+        assert t.channel == (t.name in CHANNEL_TARGETS)
+    for name in ("dc_motor", "dc_motor_sensed", "three_tank_sensed"):
+        model = jfdi.load_model(name)
+        assert target_names("parameter", model) == tuple(model.parameter_names)
+        assert target_names("sensor", model) == sensor_names(model)
+        assert target_names("actuator", model) == tuple(model.input_names)
+    assert TARGETS == tuple(TARGET_REGISTRY[t].key for t in TARGET_LABELS)
+    defaults = {f.name: f.default for f in dataclasses.fields(Study)}
+    for t in CHANNEL_TARGETS:
+        assert defaults[TARGET_REGISTRY[t].modes_key] == TARGET_REGISTRY[t].drawn

@@ -66,12 +66,13 @@ def _arr_reads(graph) -> dict[str, set[str]]:
 class FamilySignature:
     """Which of one family's residuals each fault reaches: its ``components`` (residual
     names, in the order of its lanes and of its joint-pattern features), and for each
-    parameter (given an isolation table), sensor and source the components it enters."""
+    parameter (given an isolation table) and each name of every channel target (``channels``:
+    {target: {name: components}}, :data:`~jfdi._registry.CHANNEL_TARGETS`) the components it
+    enters."""
 
     components: tuple[str, ...]
     parameters: dict[str, frozenset[str]]
-    sensors: dict[str, frozenset[str]]
-    actuators: dict[str, frozenset[str]]
+    channels: dict[str, dict[str, frozenset[str]]]
 
 
 def family_signature(family: str, model, table=None, channels: bool = True) -> FamilySignature:
@@ -96,18 +97,18 @@ def sensor_states(model) -> list[list[int]]:
     return [[c] if c < n else [] for c in range(len(sensor_names(model)))]
 
 
-def make_signature(components, parameters, model, channels, sensor_hits, actuator_hits):
-    """A :class:`FamilySignature` from the hits of sensor ``c`` (``sensor_hits(c, name)``)
-    and of source ``k`` (``actuator_hits(k, name)``), computed only with ``channels``."""
-    from .._scenario.faults import sensor_names
+def make_signature(components, parameters, model, channels, **hits):
+    """A :class:`FamilySignature` from ``hits``, one function per channel target (``sensor``,
+    ``actuator``): ``hits[target](i, name)``, the components a fault on the target's ``i``-th
+    name reaches, called only with ``channels``."""
+    from .._registry import CHANNEL_TARGETS, target_names
 
-    sensors = sensor_names(model) if channels else ()
-    sources = model.input_names if channels else ()
+    faults = {}
+    for target in CHANNEL_TARGETS:
+        names = target_names(target, model) if channels else ()
+        faults[target] = {n: frozenset(hits[target](i, n)) for i, n in enumerate(names)}
     return FamilySignature(
-        tuple(components),
-        {p: frozenset(h) for p, h in parameters.items()},
-        {n: frozenset(sensor_hits(c, n)) for c, n in enumerate(sensors)},
-        {n: frozenset(actuator_hits(k, n)) for k, n in enumerate(sources)},
+        tuple(components), {p: frozenset(h) for p, h in parameters.items()}, faults
     )
 
 
@@ -133,8 +134,8 @@ def energy_family_signature(model, table, channels: bool) -> FamilySignature:
         {p: {"R_d"} if p in seen else set() for p in params},
         model,
         channels,
-        sensor,
-        lambda k, _: {"R_d"} if runs else set(),
+        sensor=sensor,
+        actuator=lambda k, _: {"R_d"} if runs else set(),
     )
 
 
@@ -162,8 +163,8 @@ def state_family_signature(model, table, channels: bool) -> FamilySignature:
         {p: {f"r_{s}" for s in hit} for p, hit in params.items()},
         model,
         channels,
-        sensor,
-        lambda k, _: hits((), su[:, k]),
+        sensor=sensor,
+        actuator=lambda k, _: hits((), su[:, k]),
     )
 
 
@@ -177,7 +178,10 @@ def arr_family_signature(model, table, channels: bool) -> FamilySignature:
     params = () if table is None else table.parameters
     if not model.detector_names or graph is None:
         none = {p: () for p in params}
-        return make_signature((), none, model, channels, lambda c, n: (), lambda k, n: ())
+        from .._registry import CHANNEL_TARGETS
+
+        nothing = {t: lambda i, n: () for t in CHANNEL_TARGETS}
+        return make_signature((), none, model, channels, **nothing)
     arrset = derive_arrs(graph)
     sig = arrset.signatures()
     reads = _arr_reads(graph) if channels else {}
@@ -186,14 +190,15 @@ def arr_family_signature(model, table, channels: bool) -> FamilySignature:
         {p: {a for a in arrset.names if p in sig[a]} for p in params},
         model,
         channels,
-        lambda c, n: {a for a, r in reads.items() if (S.READING, n) in r},
-        lambda k, n: {a for a, r in reads.items() if (S.INPUT, n) in r},
+        sensor=lambda c, n: {a for a, r in reads.items() if (S.READING, n) in r},
+        actuator=lambda k, n: {a for a, r in reads.items() if (S.INPUT, n) in r},
     )
 
 
-def fault_signatures(model) -> tuple[dict, dict]:
-    """``(sensor_faults, actuator_faults)``: {name: {family: sorted residual names}} for
-    every sensor (``jfdi._scenario.faults.sensor_names``) and source, over every registered
+def fault_signatures(model) -> dict[str, dict]:
+    """{target: {name: {family: sorted residual names}}} for every name of every channel
+    target (:data:`~jfdi._registry.CHANNEL_TARGETS`: each sensor,
+    ``jfdi._scenario.faults.sensor_names``, and each source), over every registered
     family (:data:`~jfdi._registry.FAMILIES`; ``energy``: ``["R_d"]`` or ``[]``, ``state``:
     ``r_<state>``, ``arr``: ARR names). Families that do not run (a sensed model whose
     detectors do not determine every state) are empty."""
@@ -201,12 +206,13 @@ def fault_signatures(model) -> tuple[dict, dict]:
 
     sigs = {f: family_signature(f, model) for f in FAMILIES}
     first = sigs[FAMILIES[0]]
-    sensors = {n: {f: sorted(s.sensors[n]) for f, s in sigs.items()} for n in first.sensors}
-    actuators = {n: {f: sorted(s.actuators[n]) for f, s in sigs.items()} for n in first.actuators}
-    return sensors, actuators
+    return {
+        t: {n: {f: sorted(s.channels[t][n]) for f, s in sigs.items()} for n in names}
+        for t, names in first.channels.items()
+    }
 
 
-def fault_classes(table, sensors: dict, actuators: dict) -> tuple[frozenset[str], ...]:
+def fault_classes(table, channel_faults: dict) -> tuple[frozenset[str], ...]:
     """Isolability classes over every fault kind: parameters, sensors and actuators with
     equal signatures in the isolating family (the state residuals: the family the isolation
     decision matches, :data:`~jfdi._registry.ISOLATING`)."""
@@ -215,7 +221,7 @@ def fault_classes(table, sensors: dict, actuators: dict) -> tuple[frozenset[str]
     groups: dict[frozenset[str], set[str]] = {}
     for p in table.parameters:
         groups.setdefault(frozenset(table.signatures[p]), set()).add(p)
-    for faults in (sensors, actuators):
+    for faults in channel_faults.values():
         for name, sig in faults.items():
             key = frozenset(s[2:] for s in sig[ISOLATING])
             groups.setdefault(key, set()).add(name)

@@ -41,15 +41,25 @@ class IsolationTable:
     arr_unavailable: dict[str, str] = dataclasses.field(default_factory=dict)
     arr_classes: tuple[frozenset[str], ...] = ()
     energy: frozenset[str] = frozenset()
-    # Sensed models: sensor and actuator faults' signatures, {name: {family: residuals}}
-    # (``fault_signatures``), and the classes over every fault kind (state signatures).
-    sensor_faults: dict = dataclasses.field(default_factory=dict)
-    actuator_faults: dict = dataclasses.field(default_factory=dict)
+    # Sensed models: the channel targets' faults' signatures, {target: {name: {family:
+    # residuals}}} (``fault_signatures``; JSON keys ``TARGET_faults``), and the classes over
+    # every fault kind (state signatures).
+    channel_faults: dict = dataclasses.field(default_factory=dict)
     fault_classes: tuple[frozenset[str], ...] = ()
     # Where the structure and jax.jacfwd disagree: {parameter: why} (the analytic answer is
     # the signature given); ARRs: {parameter: the relations whose algebra removes it}.
     cancellations: dict[str, str] = dataclasses.field(default_factory=dict)
     arr_cancellations: dict[str, str] = dataclasses.field(default_factory=dict)
+
+    @property
+    def sensor_faults(self) -> dict:
+        """The sensor faults' signatures, {sensor: {family: residuals}}."""
+        return self.channel_faults.get("sensor", {})
+
+    @property
+    def actuator_faults(self) -> dict:
+        """The actuator faults' signatures, {source: {family: residuals}}."""
+        return self.channel_faults.get("actuator", {})
 
     def class_of(self, pattern) -> frozenset[str] | None:
         """The isolability class whose signature equals the set of states ``pattern``, or
@@ -97,10 +107,8 @@ class IsolationTable:
             out["arrs"] = {a: sorted(ps) for a, ps in self.arrs.items()}
             out["arr_unavailable"] = dict(sorted(self.arr_unavailable.items()))
             out["arr_classes"] = sorted(sorted(c) for c in self.arr_classes)
-            out["sensor_faults"] = {k: self.sensor_faults[k] for k in sorted(self.sensor_faults)}
-            out["actuator_faults"] = {
-                k: self.actuator_faults[k] for k in sorted(self.actuator_faults)
-            }
+            for target, faults in self.channel_faults.items():
+                out[f"{target}_faults"] = {k: faults[k] for k in sorted(faults)}
             out["fault_classes"] = sorted(sorted(c) for c in self.fault_classes)
             if self.arr_cancellations:
                 out["arr_cancellations"] = dict(sorted(self.arr_cancellations.items()))
@@ -111,7 +119,7 @@ class IsolationTable:
 
         heads = "; ".join(REGISTRY[f].symbol for f in FAMILIES)
         lines = ["", f"Sensor and actuator faults (residuals they enter: {heads}):"]
-        for kind, faults in (("sensor", self.sensor_faults), ("actuator", self.actuator_faults)):
+        for kind, faults in self.channel_faults.items():
             for name, sig in faults.items():
                 fam = "; ".join(", ".join(sig[f]) or "-" for f in FAMILIES)
                 lines.append(f"  {kind} {name}: {fam}")
@@ -328,12 +336,11 @@ def _with_arrs(table: IsolationTable, graph: BondGraph, n_samples: int, seed: in
         raise RuntimeError(
             f"model {table.model!r}: symbolic and autodiff ARR signatures disagree for {bad}"
         )
-    sensors, actuators = fault_signatures(model)
+    channel_faults = fault_signatures(model)
     return dataclasses.replace(
         table,
-        sensor_faults=sensors,
-        actuator_faults=actuators,
-        fault_classes=fault_classes(table, sensors, actuators),
+        channel_faults=channel_faults,
+        fault_classes=fault_classes(table, channel_faults),
         sensors=tuple(graph.detectors),
         arrs=structural,
         arr_text={a.name: a.text for a in arrset.arrs},

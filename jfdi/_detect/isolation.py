@@ -24,7 +24,14 @@ import itertools
 
 import numpy as np
 
-from .._registry import ISOLATING, PATTERN_ORDER, REGISTRY
+from .._registry import (
+    CHANNEL_TARGETS,
+    ISOLATING,
+    PATTERN_ORDER,
+    REGISTRY,
+    TARGET_REGISTRY,
+    target_names,
+)
 
 UNKNOWN = -1  # class index of a pattern no signature matches (or of an empty pattern)
 HEALTHY = -2  # class index of the true class of a fault-free scenario
@@ -76,10 +83,9 @@ class Isolator:
     classes: tuple[frozenset[str], ...]
     signatures: np.ndarray
     parameter_class: np.ndarray
-    # With sensor and actuator faults (:meth:`with_channels`): each sensor's and source's
-    # class index (empty: the parametric decision).
-    sensor_class: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, np.int64))
-    actuator_class: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, np.int64))
+    # With sensor and actuator faults (:meth:`with_channels`): {channel target: each of its
+    # names' class index} (empty: the parametric decision).
+    channel_class: dict = dataclasses.field(default_factory=dict)
     # ``exact``: a pattern isolates the class whose signature it equals (Table I's rule);
     # ``subset`` (joint patterns of several families, where a weakly sensitive residual may
     # stay below its threshold): the class with the smallest signature containing the
@@ -120,13 +126,12 @@ class Isolator:
         with equal state-residual signatures (``fault_classes``), for studies that draw
         sensor or actuator faults."""
         from .._bondgraph.fault_signatures import fault_classes, fault_signatures
-        from .._scenario.faults import sensor_names
 
-        sensors, actuators = fault_signatures(model)
-        classes = fault_classes(table, sensors, actuators)
+        channel_faults = fault_signatures(model)
+        classes = fault_classes(table, channel_faults)
         member = {p: i for i, c in enumerate(classes) for p in c}
         sig = {p: set(table.signatures[p]) for p in table.parameters}
-        for faults in (sensors, actuators):
+        for faults in channel_faults.values():
             sig |= {k: {s[2:] for s in v[ISOLATING]} for k, v in faults.items()}
         matrix = np.array(
             [[s in sig[sorted(c)[0]] for s in table.states] for c in classes], dtype=bool
@@ -135,8 +140,10 @@ class Isolator:
             classes,
             matrix,
             np.asarray([member[p] for p in model.parameter_names], np.int64),
-            np.asarray([member[s] for s in sensor_names(model)], np.int64),
-            np.asarray([member[s] for s in model.input_names], np.int64),
+            {
+                t: np.asarray([member[s] for s in target_names(t, model)], np.int64)
+                for t in CHANNEL_TARGETS
+            },
         )
 
     @classmethod
@@ -147,7 +154,6 @@ class Isolator:
         state…, ARR…, R_d); the classes are the faults (parameters, and with ``channels``
         sensors and sources) with equal joint signatures."""
         from .._bondgraph.fault_signatures import family_signature
-        from .._scenario.faults import sensor_names
 
         sigs = [family_signature(f, model, table, channels) for f in PATTERN_ORDER if f in families]
 
@@ -155,29 +161,30 @@ class Isolator:
             return tuple(c in hits(s) for s in sigs for c in s.components)
 
         sig = {p: row(lambda s, p=p: s.parameters[p]) for p in table.parameters}
-        if channels:
-            sig |= {k: row(lambda s, k=k: s.sensors[k]) for k in sensor_names(model)}
-            sig |= {k: row(lambda s, k=k: s.actuators[k]) for k in model.input_names}
+        for t in CHANNEL_TARGETS if channels else ():
+            sig |= {k: row(lambda s, t=t, k=k: s.channels[t][k]) for k in target_names(t, model)}
         groups: dict[tuple, set] = {}
         for k, r in sig.items():
             groups.setdefault(r, set()).add(k)
         classes = tuple(sorted((frozenset(g) for g in groups.values()), key=lambda c: sorted(c)))
         member = {p: i for i, c in enumerate(classes) for p in c}
         matrix = np.array([sig[sorted(c)[0]] for c in classes], dtype=bool)
-        pick = (lambda xs: np.asarray([member[x] for x in xs], np.int64)) if channels else None
+        channel_class = {
+            t: np.asarray([member[x] for x in target_names(t, model)], np.int64)
+            for t in (CHANNEL_TARGETS if channels else ())
+        }
         return cls(
             classes,
             matrix.reshape(len(classes), -1),
             np.asarray([member[p] for p in model.parameter_names], np.int64),
-            pick(sensor_names(model)) if channels else np.zeros(0, np.int64),
-            pick(model.input_names) if channels else np.zeros(0, np.int64),
+            channel_class,
             matching="subset",
         )
 
     @property
     def channels(self) -> bool:
         """Whether this decision covers sensor and actuator faults (:meth:`with_channels`)."""
-        return bool(self.sensor_class.size or self.actuator_class.size)
+        return any(c.size for c in self.channel_class.values())
 
     @property
     def labels(self) -> tuple[str, ...]:
@@ -258,14 +265,15 @@ class Isolator:
 
     def true_class(self, param, target=None, channel=None) -> np.ndarray:
         """The class index of each scenario's faulty parameter (index; -1: healthy →
-        ``HEALTHY``), or with ``target`` (1 sensor, 2 actuator; -1 healthy) and ``channel``
-        of its faulty sensor or source."""
+        ``HEALTHY``), or with ``target`` (the target's registry code; -1 healthy) and
+        ``channel`` of its faulty sensor or source."""
         param = np.asarray(param)
         out = np.where(param < 0, HEALTHY, self.parameter_class[np.maximum(param, 0)])
         if target is None:
             return out
         target, channel = np.asarray(target), np.maximum(np.asarray(channel), 0)
-        for code, classes in ((1, self.sensor_class), (2, self.actuator_class)):
+        for t, classes in self.channel_class.items():
+            code = TARGET_REGISTRY[t].code
             if classes.size:
                 out = np.where(target == code, classes[np.minimum(channel, classes.size - 1)], out)
         return out

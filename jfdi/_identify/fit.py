@@ -52,6 +52,7 @@ from .._plant.channel_faults import ActuatorFaultPart, SensorFaultPart
 from .._plant.dynamics import Dynamics
 from .._plant.measure import Sensors
 from .._plant.rk4 import RK4Plant
+from .._registry import TARGET_REGISTRY
 from .._scenario.faults import ABRUPT, ChannelFaults, Faults
 
 MAX_STEPS = 16  # Levenberg–Marquardt steps per fit
@@ -60,7 +61,8 @@ RTOL = ATOL = 1e-6
 RESIDUAL_SLACK = 1e3  # the residuals' stopping tolerance, relative to the unknowns'
 WEIGHT_FLOOR = 1e-6  # σ̂ floor, relative to the channel's RMS (noise-free data)
 Z95 = 1.959963984540054
-SENSOR, ACTUATOR = 1, 2  # channel candidates' targets (a parameter is 0)
+# Channel candidates' targets: their registry codes.
+SENSOR, ACTUATOR = (TARGET_REGISTRY[t].code for t in ("sensor", "actuator"))
 
 
 class Window(eqx.Module):

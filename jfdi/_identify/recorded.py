@@ -18,10 +18,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._errors import JfdiInputError
+from .._registry import CHANNEL_TARGETS, TARGET_REGISTRY, target_names
 from .._replay.inputs import RecordedInputs
 from .._replay.noise import lead_sigma
 from .._replay.recording import Recording
-from .._scenario.faults import Mode, sensor_names
+from .._scenario.faults import Mode
 from .._simulate.defaults import default_max_step, default_window
 from . import fit as F
 
@@ -30,10 +31,6 @@ MIN_ONSET_SAMPLES = 20
 BUCKET = 128  # fit windows are padded to a multiple of this many samples
 BUCKETS_PER_OCTAVE = 2  # ... and to one of two lengths per doubling (×√2 apart)
 MAX_FIT_SAMPLES = 20_000  # the default fit window: to the end, at most this many samples
-# The sensor and actuator modes whose size a fit estimates (stuck has no size; a noise fault
-# changes no mean).
-IDENTIFIED_SENSOR_MODES = ("bias", "gain")
-IDENTIFIED_ACTUATOR_MODES = ("gain", "offset")
 
 
 def channel_candidate(model, name: str) -> tuple[int, int, int] | None:
@@ -42,16 +39,18 @@ def channel_candidate(model, name: str) -> tuple[int, int, int] | None:
     if ":" not in name:
         return None
     what, _, mode = name.partition(":")
-    sensors, sources = sensor_names(model), tuple(model.input_names)
-    if what in sensors:
-        target, index, modes = F.SENSOR, sensors.index(what), IDENTIFIED_SENSOR_MODES
-    elif what in sources:
-        target, index, modes = F.ACTUATOR, sources.index(what), IDENTIFIED_ACTUATOR_MODES
-    else:
+    pools = {t: target_names(t, model) for t in CHANNEL_TARGETS}
+    hit = next((t for t, names in pools.items() if what in names), None)
+    if hit is None:
+        have = "; ".join(
+            f"{TARGET_REGISTRY[t].words}: {', '.join(names)}" for t, names in pools.items()
+        )
         raise JfdiInputError(
             f"identification: {name!r}: no sensor or source {what!r} in model {model.name!r} "
-            f"(sensors: {', '.join(sensors)}; sources: {', '.join(sources)})"
+            f"({have})"
         )
+    target, index = TARGET_REGISTRY[hit].code, pools[hit].index(what)
+    modes = TARGET_REGISTRY[hit].identified
     if mode not in modes:
         raise JfdiInputError(
             f"identification: {name!r}: mode {mode!r} is not fitted (modes: {', '.join(modes)})"
@@ -62,8 +61,12 @@ def channel_candidate(model, name: str) -> tuple[int, int, int] | None:
 def all_channel_rows(model) -> list[tuple[int, int, int]]:
     """:func:`channel_candidate` of every sensor and actuator candidate of ``model``: each
     sensor in the fitted sensor modes, then each source in the fitted actuator modes."""
-    names = [f"{s}:{m}" for s in sensor_names(model) for m in IDENTIFIED_SENSOR_MODES]
-    names += [f"{u}:{m}" for u in model.input_names for m in IDENTIFIED_ACTUATOR_MODES]
+    names = [
+        f"{n}:{m}"
+        for t in CHANNEL_TARGETS
+        for n in target_names(t, model)
+        for m in TARGET_REGISTRY[t].identified
+    ]
     return [channel_candidate(model, n) for n in names]
 
 

@@ -10,16 +10,15 @@ def channel_candidates(model, pattern) -> list[str]:
     signature is ``pattern``: the states whose state residual crossed, or a sensed
     model's ARRs (``jfdi._bondgraph.fault_signatures``)."""
     from .._bondgraph.fault_signatures import fault_signatures
-    from .._identify.recorded import IDENTIFIED_ACTUATOR_MODES, IDENTIFIED_SENSOR_MODES
+    from .._registry import TARGET_REGISTRY
 
     if not pattern:
         return []
     sensed = bool(model.detector_names)
     family, want = ("arr", set(pattern)) if sensed else ("state", {f"r_{s}" for s in pattern})
-    sensors, actuators = fault_signatures(model)
     out = []
-    identified = ((sensors, IDENTIFIED_SENSOR_MODES), (actuators, IDENTIFIED_ACTUATOR_MODES))
-    for faults, modes in identified:
+    for target, faults in fault_signatures(model).items():
+        modes = TARGET_REGISTRY[target].identified
         out += [f"{n}:{m}" for n, sig in faults.items() if set(sig[family]) == want for m in modes]
     return out
 

@@ -209,9 +209,10 @@ def _isolation(c: Columns, model, table, classes=None, channels: bool = False) -
     }
     params = list(model.parameter_names)
     if channels:  # every fault kind: parameters, sensors, sources
-        from .._scenario.faults import sensor_names
+        from .._registry import CHANNEL_TARGETS, target_names
 
-        params += [n for n in (*sensor_names(model), *model.input_names) if n not in params]
+        names = [n for t in CHANNEL_TARGETS for n in target_names(t, model)]
+        params += [n for n in names if n not in params]
     counts = sorted(set(fault_counts(df)[ok & faulty]) - {1})
     params += [f"{k} faults" for k in counts]
     true_p = fault_groups(df)[ok]

@@ -157,6 +157,6 @@ def kalman_signature(model, table, channels: bool):
         {p: hits(index[s] for s in hit) for p, hit in params.items()},
         model,
         channels,
-        lambda c, _: hits(states_of[c]),
-        lambda k, _: hits(np.flatnonzero(su[:, k])),
+        sensor=lambda c, _: hits(states_of[c]),
+        actuator=lambda k, _: hits(np.flatnonzero(su[:, k])),
     )

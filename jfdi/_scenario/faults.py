@@ -19,6 +19,7 @@ from jaxtyping import Array, Bool, Float, Int, UInt32
 
 from .. import _validate as V
 from .._errors import JfdiInputError
+from .._registry import CHANNEL_TARGETS, TARGET_LABELS, TARGET_REGISTRY, target_names
 
 
 class Profile(enum.IntEnum):
@@ -39,13 +40,9 @@ KINDS = {p.label: int(p) for p in Profile}
 PROFILE_LABELS = tuple(p.label for p in Profile)  # indexed by code
 
 
-class TargetKind(enum.Enum):
-    """What a fault acts on: a parameter, a sensor (a detector, or a measured channel of a
-    model without detectors) or an actuator (a source)."""
-
-    PARAMETER = "parameter"
-    SENSOR = "sensor"
-    ACTUATOR = "actuator"
+# What a fault acts on (:data:`~jfdi._registry.TARGET_REGISTRY`): a parameter, a sensor (a
+# detector, or a measured channel of a model without detectors) or an actuator (a source).
+TargetKind = enum.Enum("TargetKind", {n.upper(): n for n in TARGET_LABELS})
 
 
 class Mode(enum.IntEnum):
@@ -67,9 +64,6 @@ class Mode(enum.IntEnum):
 
 MODES = {m.label: int(m) for m in Mode}
 MODE_LABELS = tuple(m.label for m in Mode)  # indexed by code
-SENSOR_MODES = ("bias", "gain", "stuck", "noise")
-ACTUATOR_MODES = ("gain", "offset", "stuck")
-TARGET_LABELS = ("parameter", "sensor", "actuator")  # indexed by the studies' target code
 
 
 @dataclasses.dataclass(frozen=True)
@@ -85,13 +79,12 @@ class Target:
 
     @classmethod
     def resolve(cls, model, name: str, mode: str = "parameter") -> Target:
-        """The target a spec names: a parameter for the parametric form, else a sensor
-        (:func:`sensor_names`) or an actuator (a source)."""
+        """The target a spec names: a parameter for the parametric form, else the first
+        channel target (a sensor, :func:`sensor_names`, then a source) with that name."""
         if mode == "parameter":
             return cls.parameter(name)
-        if name in sensor_names(model):
-            return cls(TargetKind.SENSOR, name)
-        return cls(TargetKind.ACTUATOR, name)
+        kind = next((t for t in CHANNEL_TARGETS if name in target_names(t, model)), "actuator")
+        return cls(TargetKind(kind), name)
 
     def index(self, model) -> int:
         """The target's index among the model's parameters (for a parameter target)."""
@@ -102,6 +95,16 @@ def absolute_value(plant_value, magnitude):
     """The faulty value of a parameter whose plant value is ``plant_value``, for a fault of
     relative ``magnitude`` (studies): plant value · (1 + magnitude)."""
     return plant_value * (1 + magnitude)
+
+
+def parameter_names(model) -> tuple[str, ...]:
+    """The parameters a fault can change, in the model's order."""
+    return tuple(model.parameter_names)
+
+
+def source_names(model) -> tuple[str, ...]:
+    """The actuators a fault can hit: the model's sources, in input order."""
+    return tuple(model.input_names)
 
 
 def sensor_names(model) -> tuple[str, ...]:
@@ -118,9 +121,9 @@ class FaultSpec:
     """A fault. Parametric (``mode == "parameter"``): ``param`` goes to ``value`` at ``t0``
     (abrupt, ``t1 is None``) or ramps linearly from its nominal value at ``t0`` to ``value``
     at ``t1`` (drift). Sensor / actuator (``param`` names the sensor or source, ``mode`` one
-    of :data:`SENSOR_MODES` / :data:`ACTUATOR_MODES`): the mode's change of size ``value``
-    (absolute for bias and offset, relative for gain and noise; none for stuck) switches on
-    at ``t0`` or ramps in from zero between ``t0`` and ``t1``."""
+    of its target's ``modes``, :data:`~jfdi._registry.TARGET_REGISTRY`): the mode's change
+    of size ``value`` (absolute for bias and offset, relative for gain and noise; none for
+    stuck) switches on at ``t0`` or ramps in from zero between ``t0`` and ``t1``."""
 
     param: str
     value: float
@@ -201,16 +204,16 @@ def check_faults(model, faults, t_end: float, where: str = "fault") -> None:
 def _check_channel_fault(model, f: FaultSpec, t_end: float, label: str) -> None:
     """A sensor or actuator fault: a known sensor or source, a mode that fits it, finite
     numbers, a gain or noise factor 1 + m not negative, the onset in [0, t_end]."""
-    sensors, sources = sensor_names(model), tuple(model.input_names)
-    if f.param in sensors:
-        kind, modes = "sensor", SENSOR_MODES
-    elif f.param in sources:
-        kind, modes = "actuator", ACTUATOR_MODES
-    else:
-        raise JfdiInputError(
-            f"{label}: unknown sensor or actuator {f.param!r} (model {model.name!r} has "
-            f"sensors {', '.join(sensors) or 'none'}; actuators {', '.join(sources) or 'none'})"
+    pools = {t: target_names(t, model) for t in CHANNEL_TARGETS}
+    kind = next((t for t, names in pools.items() if f.param in names), None)
+    if kind is None:
+        have = "; ".join(
+            f"{TARGET_REGISTRY[t].key} {', '.join(names) or 'none'}" for t, names in pools.items()
         )
+        raise JfdiInputError(
+            f"{label}: unknown sensor or actuator {f.param!r} (model {model.name!r} has {have})"
+        )
+    modes = TARGET_REGISTRY[kind].modes
     if f.mode not in modes:
         raise JfdiInputError(
             f"{label}: mode {f.mode!r} does not fit {kind} {f.param!r} ({kind}s take "
@@ -379,9 +382,9 @@ def make_channel_faults(model, faults, n_slots: int | None = None):
     """The sensor and actuator faults among ``faults`` as ``(sensor, actuator)``
     :class:`ChannelFaults` (``None`` for a kind with none, unless ``n_slots`` asks for that
     many inactive slots of each: the shapes a healthy replicate shares with its scenario)."""
-    sensors = sensor_names(model)
     out = []
-    for names in (sensors, tuple(model.input_names)):
+    for target in CHANNEL_TARGETS:
+        names = target_names(target, model)
         fs = [f for f in faults if not f.parametric and f.param in names]
         n = len(fs) if n_slots is None else max(n_slots, len(fs))
         out.append(None if n == 0 else ChannelFaults.of(fs, names, n))

@@ -23,7 +23,7 @@ from .._detect.isolation import Isolator, hypothesis_label
 from .._errors import JfdiInputError
 from .._exported import persistent
 from .._model.ph import AbstractPortHamiltonian
-from .._registry import FAMILIES, REGISTRY
+from .._registry import CHANNEL_TARGETS, FAMILIES, REGISTRY
 from .._scenario.faults import FaultSpec, check_faults, make_faults
 from .._scenario.scenario import make_scenario, stack_scenarios
 from .config import FORMS, Detector, SimConfig
@@ -173,7 +173,7 @@ def _healthy_replicates(model, noise, seed: int, n: int, like) -> list:
     for i in range(n):
         h = make_scenario(model, (), noise=noise, seed=seed + 1, index=i)
         h = eqx.tree_at(lambda s: s.faults, h, make_faults(model, (), slots))
-        for part in () if isinstance(like, int) else ("sensor", "actuator"):
+        for part in () if isinstance(like, int) else CHANNEL_TARGETS:
             f = getattr(like, part)
             if f is not None:
                 off = eqx.tree_at(lambda g: g.active, f, jnp.zeros_like(f.active))

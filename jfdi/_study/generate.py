@@ -6,7 +6,8 @@ import dataclasses
 
 import numpy as np
 
-from .._scenario.faults import ABRUPT, KINDS, MODES, TARGET_LABELS, sensor_names
+from .._registry import CHANNEL_TARGETS, TARGET_REGISTRY, target_names
+from .._scenario.faults import ABRUPT, KINDS, MODES
 from .spec import Study
 
 # A fault's columns in a scenario table (the first fault's are the table's own fields; the
@@ -34,7 +35,7 @@ class ScenarioTable:
     t1: np.ndarray
     noise: np.ndarray
     plant_scale: np.ndarray
-    # The target (TARGET_LABELS code: parameter, sensor, actuator; -1 healthy), the mode
+    # The target (its registry code: parameter, sensor, actuator; -1 healthy), the mode
     # (MODE_LABELS code; -1 healthy), the sensor or source index (-1: none) and the absolute
     # size of a sensor or actuator fault (bias and offset: magnitude × the channel's healthy
     # RMS; gain and noise: the magnitude; 0 otherwise). Parametric-only studies: parameter
@@ -146,8 +147,9 @@ def _masked(pidx, kinds, mag, t0, t1, healthy):
 def _parametric_targets(param: np.ndarray):
     """Target, mode, channel and value columns of a table with parameter faults only."""
     healthy = param < 0
-    code = np.where(healthy, -1, 0)
-    return code, code.copy(), np.full(param.shape, -1), np.zeros(param.shape)
+    code = np.where(healthy, -1, TARGET_REGISTRY["parameter"].code)
+    mode = np.where(healthy, -1, MODES["parameter"])
+    return code, mode, np.full(param.shape, -1), np.zeros(param.shape)
 
 
 def _with_channel_targets(table: ScenarioTable, study: Study, model, healthy, seed, stream=()):
@@ -157,16 +159,14 @@ def _with_channel_targets(table: ScenarioTable, study: Study, model, healthy, se
     -1), a stuck one is abrupt."""
     rng = np.random.default_rng([study.seed if seed is None else seed, 0x5E7, *stream])
     n = len(table)
-    targets = [TARGET_LABELS.index(t[:-1]) for t in study.targets]
+    by_key = {t.key: t for t in TARGET_REGISTRY.values()}
+    targets = [by_key[t].code for t in study.targets]
     target = np.asarray(targets)[rng.integers(0, len(targets), n)]
-    sensors = sensor_names(model)
-    pools = {
-        1: ([sensors.index(s) for s in study.sensors or sensors], study.sensor_modes),
-        2: (
-            [model.input_names.index(s) for s in study.actuators or model.input_names],
-            study.actuator_modes,
-        ),
-    }
+    pools = {}
+    for name in CHANNEL_TARGETS:
+        t, names = TARGET_REGISTRY[name], target_names(name, model)
+        drawn = getattr(study, t.key) or names
+        pools[t.code] = ([names.index(s) for s in drawn], getattr(study, t.modes_key))
     channel = np.full(n, -1)
     mode = np.zeros(n, dtype=np.int64)
     pick_name, pick_mode = rng.random(n), rng.random(n)
@@ -176,16 +176,18 @@ def _with_channel_targets(table: ScenarioTable, study: Study, model, healthy, se
         mode[m] = np.asarray([MODES[x] for x in modes])[(pick_mode[m] * len(modes)).astype(int)]
     target = np.where(healthy, -1, target)
     mode = np.where(healthy, -1, mode)
-    channel = np.where(target > 0, channel, -1)
-    param = np.where(target == 0, table.param, -1)
+    on_channel = np.isin(target, list(pools))
+    channel = np.where(on_channel, channel, -1)
+    param = np.where(target == TARGET_REGISTRY["parameter"].code, table.param, -1)
     kind = np.where(mode == MODES["stuck"], ABRUPT, table.kind)
     t1 = np.where(kind == ABRUPT, table.onset, table.t1)
     rms = channel_rms(study, model)
     scale = np.ones(n)
-    for code, key in ((1, "sensors"), (2, "actuators")):
-        m = (target == code) & np.isin(mode, [MODES["bias"], MODES["offset"]])
-        scale[m] = rms[key][channel[m]]
-    value = np.where(target > 0, table.magnitude * scale, 0.0)
+    for name in CHANNEL_TARGETS:
+        t = TARGET_REGISTRY[name]
+        m = (target == t.code) & np.isin(mode, [MODES["bias"], MODES["offset"]])
+        scale[m] = rms[t.key][channel[m]]
+    value = np.where(on_channel, table.magnitude * scale, 0.0)
     value = np.where(mode == MODES["stuck"], 0.0, value)
     return dataclasses.replace(
         table,

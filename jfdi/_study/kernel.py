@@ -29,7 +29,7 @@ import numpy as np
 from .._detect.families import family_detector
 from .._detect.grid import grid_factors
 from .._exported import persistent
-from .._registry import REGISTRY
+from .._registry import CHANNEL_TARGETS, REGISTRY, TARGET_REGISTRY
 from .._scenario.faults import ChannelFaults, Faults, Scenario
 from .._scenario.noise import scenario_keys
 from .._simulate.config import Detector, SimConfig
@@ -160,11 +160,12 @@ def _joined(parts: list):
 
 
 def _channel_faults(arrays) -> tuple:
-    """``(sensor, actuator)`` of a pass's scenario: the sensor and actuator faults where the
-    chunk's arrays carry them (a static choice: a study without such targets runs the
-    parametric kernel), one slot per lane and fault slot."""
+    """The channel faults of a pass's scenario, one per channel target (``(sensor,
+    actuator)``): the faults where the chunk's arrays carry them (a static choice: a study
+    without such targets runs the parametric kernel), one slot per lane and fault slot."""
     out = []
-    for code, key in ((1, "sensor"), (2, "actuator")):
+    for key in CHANNEL_TARGETS:
+        code = TARGET_REGISTRY[key].code
         if f"{key}_target" not in arrays:
             out.append(None)
             continue
@@ -306,7 +307,7 @@ class Runner:
     def _channel_arrays(self, fault: dict, take) -> dict:
         """A fault slot's sensor and actuator arrays in a study with such targets (else
         none)."""
-        parts = [k for k in ("sensors", "actuators") if k in self.targets]
+        parts = [t for t in CHANNEL_TARGETS if TARGET_REGISTRY[t].key in self.targets]
         if not parts:
             return {}
         dt = self.config.dtype
@@ -316,7 +317,7 @@ class Runner:
             "value": jnp.asarray(take(fault["value"], 0.0), dt),
         }
         for k in parts:  # the same target codes; the key says which part compiles
-            out[f"{k[:-1]}_target"] = jnp.asarray(take(fault["target"], -1), jnp.int32)
+            out[f"{k}_target"] = jnp.asarray(take(fault["target"], -1), jnp.int32)
         return out
 
 

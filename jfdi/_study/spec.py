@@ -16,9 +16,16 @@ from .. import _validate as V
 from .._detect.families import FamilySettings
 from .._errors import JfdiInputError
 from .._io import read_toml, to_toml
-from .._registry import FAMILIES, REGISTRY, STATISTICS
+from .._registry import (
+    CHANNEL_TARGETS,
+    FAMILIES,
+    REGISTRY,
+    STATISTICS,
+    TARGET_LABELS,
+    TARGET_REGISTRY,
+    target_names,
+)
 from .._resources import builtin_names, looks_like_path, read_builtin
-from .._scenario.faults import ACTUATOR_MODES, SENSOR_MODES
 from .._simulate.config import DTYPES, FORMS
 from .._simulate.defaults import default_max_step
 from .._stats.tail import (
@@ -54,10 +61,11 @@ _PLACE = {
     "onset": ("faults", "onset"),
     "drift_duration": ("faults", "drift_duration"),
     "targets": ("faults", "targets"),
-    "sensors": ("faults", "sensors"),
-    "actuators": ("faults", "actuators"),
-    "sensor_modes": ("faults", "sensor_modes"),
-    "actuator_modes": ("faults", "actuator_modes"),
+    **{TARGET_REGISTRY[t].key: ("faults", TARGET_REGISTRY[t].key) for t in CHANNEL_TARGETS},
+    **{
+        TARGET_REGISTRY[t].modes_key: ("faults", TARGET_REGISTRY[t].modes_key)
+        for t in CHANNEL_TARGETS
+    },
     "count": ("faults", "count"),
     "noise": ("noise", "sigma"),
     "process": ("noise", "process"),
@@ -84,7 +92,7 @@ _SECTIONS = {s: {k for s2, k in _PLACE.values() if s2 == s} for s, _ in _PLACE.v
 _TOP = {k for s, k in _PLACE.values() if not s} | set(_SECTIONS) | {"sources"}
 _REQUIRED = ("name", "model", "t_end", "dt")
 KINDS = ("abrupt", "drift")
-TARGETS = ("parameters", "sensors", "actuators")
+TARGETS = tuple(TARGET_REGISTRY[t].key for t in TARGET_LABELS)
 DISTRIBUTIONS = ("uniform", "normal")
 
 
@@ -249,10 +257,16 @@ _CHECKS = {
     "onset": _optional(lambda v: V.interval(v, low=0)),
     "drift_duration": _optional(lambda v: V.interval(v, low=0, low_open=True)),
     "targets": lambda v: V.choices(v, TARGETS),
-    "sensors": _optional(_auto_or(V.names, "a list of sensor names", auto="all")),
-    "actuators": _optional(_auto_or(V.names, "a list of source names", auto="all")),
-    "sensor_modes": lambda v: V.choices(v, SENSOR_MODES),
-    "actuator_modes": lambda v: V.choices(v, ACTUATOR_MODES),
+    **{
+        TARGET_REGISTRY[t].key: _optional(
+            _auto_or(V.names, f"a list of {TARGET_REGISTRY[t].words[:-1]} names", auto="all")
+        )
+        for t in CHANNEL_TARGETS
+    },
+    **{
+        TARGET_REGISTRY[t].modes_key: lambda v, t=t: V.choices(v, TARGET_REGISTRY[t].modes)
+        for t in CHANNEL_TARGETS
+    },
     "count": V.fault_count,
     "noise": _noise,
     "process": _noise,
@@ -320,8 +334,8 @@ class Study:
     targets: tuple[str, ...] = ("parameters",)  # and/or "sensors", "actuators"
     sensors: tuple[str, ...] | None = None  # None: all
     actuators: tuple[str, ...] | None = None  # None: all
-    sensor_modes: tuple[str, ...] = ("bias", "gain", "stuck")
-    actuator_modes: tuple[str, ...] = ("gain", "stuck")
+    sensor_modes: tuple[str, ...] = TARGET_REGISTRY["sensor"].drawn
+    actuator_modes: tuple[str, ...] = TARGET_REGISTRY["actuator"].drawn
     # Simultaneous faults per faulty scenario: (count, probability) pairs (see
     # ``jfdi._validate.fault_count``); the default, one fault, draws as studies always have.
     count: tuple[tuple[int, float], ...] = ((1, 1.0),)
@@ -647,13 +661,13 @@ class Study:
         (a parametric study's resolved file, and its hash, stay as they were)."""
         if not self.channel_targets:
             return {}
-        return {
-            "targets": list(self.targets),
-            "sensors": list(self.sensors) if self.sensors else "all",
-            "actuators": list(self.actuators) if self.actuators else "all",
-            "sensor_modes": list(self.sensor_modes),
-            "actuator_modes": list(self.actuator_modes),
-        }
+        channels = [TARGET_REGISTRY[t] for t in CHANNEL_TARGETS]
+        out: dict = {"targets": list(self.targets)}
+        for t in channels:
+            out[t.key] = list(getattr(self, t.key) or ()) or "all"
+        for t in channels:
+            out[t.modes_key] = list(getattr(self, t.modes_key))
+        return out
 
     def to_toml(self) -> str:
         """The study as a TOML study file."""
@@ -798,17 +812,14 @@ def _validate_families(study: Study, model) -> None:
 
 def _validate_channel_targets(study: Study, model) -> None:
     """Sensor and actuator targets the model has: known names, and some to draw from."""
-    from .._scenario.faults import sensor_names
-
     src = study.source
-    for key, allowed, what in (
-        ("sensors", sensor_names(model), "sensors"),
-        ("actuators", tuple(model.input_names), "sources"),
-    ):
+    for target in CHANNEL_TARGETS:
+        key, what = TARGET_REGISTRY[target].key, TARGET_REGISTRY[target].words
+        allowed = target_names(target, model)
         for name in getattr(study, key) or ():
             if name not in allowed:
                 raise JfdiInputError(
-                    f"{src}: faults.{key}: unknown {key[:-1]} {name!r} (model {model.name!r} "
+                    f"{src}: faults.{key}: unknown {target} {name!r} (model {model.name!r} "
                     f"has {what} {', '.join(allowed) or 'none'})"
                 )
         if f"{key}" in study.targets and not allowed:
@@ -820,12 +831,9 @@ def _validate_channel_targets(study: Study, model) -> None:
 def fault_targets(study: Study, model) -> int:
     """How many distinct targets the study's faults draw from (its parameters, sensors and
     actuators, where its targets name them)."""
-    from .._scenario.faults import sensor_names
-
     pools = {
-        "parameters": study.parameters or model.parameter_names,
-        "sensors": study.sensors or sensor_names(model),
-        "actuators": study.actuators or model.input_names,
+        t.key: getattr(study, t.key) or target_names(t.name, model)
+        for t in TARGET_REGISTRY.values()
     }
     return sum(len(pools[t]) for t in study.targets)
 

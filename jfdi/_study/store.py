@@ -17,8 +17,16 @@ from pathlib import Path
 import numpy as np
 
 from .._detect.isolation import Isolator, joint_features
-from .._registry import ISOLATING, PATTERN_ORDER, REGISTRY
-from .._scenario.faults import DRIFT, MODE_LABELS, PROFILE_LABELS, TARGET_LABELS, sensor_names
+from .._registry import (
+    CHANNEL_TARGETS,
+    ISOLATING,
+    PATTERN_ORDER,
+    REGISTRY,
+    TARGET_LABELS,
+    TARGET_REGISTRY,
+    target_names,
+)
+from .._scenario.faults import DRIFT, MODE_LABELS, PROFILE_LABELS
 from .._simulate.status import STATUS
 from .._validate import DEFAULT_DETECT
 from .generate import ScenarioTable
@@ -204,7 +212,8 @@ def _fault_names(model, fault: dict):
     or actuator mode, ``none``), of one fault slot's rows (:meth:`ScenarioTable.fault`)."""
     p, tg, ch, md = fault["param"], fault["target"], fault["channel"], fault["mode"]
     fault = np.where(tg < 0, "none", np.asarray(model.parameter_names, object)[np.maximum(p, 0)])
-    for code, names in ((1, sensor_names(model)), (2, tuple(model.input_names))):
+    for target in CHANNEL_TARGETS:
+        code, names = TARGET_REGISTRY[target].code, target_names(target, model)
         if names:
             pick = np.asarray(names, object)[np.clip(ch, 0, len(names) - 1)]
             fault = np.where(tg == code, pick, fault)
