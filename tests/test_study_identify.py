@@ -264,3 +264,21 @@ def test_identification_summary():
     frame.loc[1, "estimate_value"] = np.nan
     s = I.identification_summary(frame)
     assert s["failed"] == 1 and s["identified"] == 3 and s["coverage"] == 1.0
+
+
+def test_covariance_holds_an_uninformed_combination_fixed():
+    # A regular JᵀJ: its inverse, bit for bit. A column that is a combination of the others
+    # (an onset at the window's first sample, whose shift is a change of initial state):
+    # every variance finite, the value's the one with that column dropped (held fixed).
+    from jfdi._identify.joint import _covariance
+
+    rng = np.random.default_rng(4)
+    jac = rng.normal(size=(200, 4)) * np.array([1.0, 30.0, 1e3, 1e-2])
+    ata = jac.T @ jac
+    np.testing.assert_array_equal(np.asarray(_covariance(ata[None]))[0], np.linalg.inv(ata))
+    pinned = np.column_stack([jac[:, :1], jac[:, 2:] @ np.array([2e-3, 5.0]), jac[:, 2:]])
+    ata = pinned.T @ pinned
+    cov = np.asarray(_covariance(ata[None]))[0]
+    assert np.all(np.isfinite(cov))
+    fixed = np.delete(np.delete(ata, 1, 0), 1, 1)
+    np.testing.assert_allclose(cov[0, 0], np.linalg.inv(fixed)[0, 0], rtol=1e-6)

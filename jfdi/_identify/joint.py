@@ -28,7 +28,9 @@ y + δ in one forward pass and keeps the step if it lowers the cost (λ ÷ 3, el
 95 % interval is the value's marginal of cov = (JᵀJ)⁻¹·max(1, cost/(n − p)) at the final y,
 J the Jacobian in every unknown, onset included: the residuals are in units of the channels'
 known noise σ, so the reduced cost is about 1 when the model fits; larger values (a misfit)
-widen the interval, smaller ones (chance) never narrow it.
+widen the interval, smaller ones (chance) never narrow it. An unknown the window does not
+inform (an onset pinned at its first sample: a fault that began before it, detected late)
+is held fixed there (:func:`_covariance`).
 """
 
 from __future__ import annotations
@@ -51,6 +53,7 @@ MIN_CANDIDATES = 6  # onsets per profile level (at least)
 COARSE = 10  # samples: a start this close is enough for an onset the fit moves freely
 LAMBDA0 = 1e-3  # the first step's damping (relative to diag JᵀJ)
 V_MIN = 1e-3  # the value's floor, relative to the nominal one (a fault keeps its sign)
+RCOND = 1e-9  # of JᵀJ's correlation form: a combination of unknowns the data do not inform
 
 
 class Plan(eqx.Module):
@@ -471,6 +474,24 @@ class _Stages:
         )
 
 
+def _covariance(ata):
+    """(JᵀJ)⁻¹ per lane; where JᵀJ is singular to working precision (a combination of unknowns
+    the window does not inform: an onset at the window's first sample, where moving it is a
+    change of the initial state; its correlation form's smallest eigenvalue below ``RCOND``
+    of the largest), the pseudo-inverse of the correlation form, which holds that
+    combination fixed. An inverse there would be rounding, NaN or not by the LAPACK
+    build."""
+    inv = jnp.linalg.inv(ata)
+    diag = jnp.diagonal(ata, axis1=1, axis2=2)
+    d = jnp.where(diag > 0, 1 / jnp.sqrt(jnp.where(diag > 0, diag, 1.0)), 0.0)
+    outer = d[:, :, None] * d[:, None, :]
+    corr = ata * outer
+    pinv = jnp.linalg.pinv(corr, rtol=RCOND, hermitian=True) * outer
+    w = jnp.linalg.eigvalsh(corr)
+    ok = (w[:, 0] > RCOND * w[:, -1]) & jnp.all(jnp.isfinite(inv), axis=(1, 2))
+    return jnp.where(ok[:, None, None], inv, pinv)
+
+
 def identify(plan: Plan, lanes: Lane, end, schedule: Schedule, n_levels, steps: int, second):
     """Identify a batch of lanes (leading lane axis; see the module).
 
@@ -499,7 +520,7 @@ def identify(plan: Plan, lanes: Lane, end, schedule: Schedule, n_levels, steps: 
     n_res = c.r.shape[1]
     cost = jnp.sum(c.r**2, axis=1)
     ata = jnp.einsum("lri,lrj->lij", c.jac, c.jac)
-    cov = jnp.linalg.inv(ata) * jnp.maximum(1.0, cost / max(n_res - p, 1))[:, None, None]
+    cov = _covariance(ata) * jnp.maximum(1.0, cost / max(n_res - p, 1))[:, None, None]
     theta = jax.vmap(_theta, in_axes=(None, 0))(plan, c.lane)
     u = c.y[:, 0]
     sd_u = jnp.sqrt(jnp.where(cov[:, 0, 0] >= 0, cov[:, 0, 0], jnp.nan))
