@@ -6,6 +6,7 @@ import pytest
 
 import jfdi
 from jfdi._detect.families import FamilySettings, family_detector
+from jfdi._detect.rule import joint_families
 from jfdi._registry import (
     CHANNEL_TARGETS,
     DIRECTED_FAMILIES,
@@ -18,7 +19,6 @@ from jfdi._registry import (
     target_names,
 )
 from jfdi._simulate.families import component_names, family_availability, family_sizes
-from jfdi._study.store import joint_families
 
 
 def test_orders_and_derived_constants():

@@ -1,5 +1,6 @@
-"""The calibration rule, shared by studies and ``jfdi simulate``: thresholds from healthy
-runs (fault-free scenarios with the study's or the run's noise, other seeds).
+"""The calibration rule, shared by studies, ``jfdi simulate`` and ``jfdi detect``: thresholds
+from healthy runs (fault-free scenarios with the study's or the run's noise, other seeds);
+:func:`calibrate_healthy` takes a batch of them.
 
 - Detection threshold on max|R_d|: the smallest value whose false-alarm rate on the healthy
   scores ("score > threshold") is at most ``target_false_alarm``; at least
@@ -26,6 +27,7 @@ import numpy as np
 
 from .._errors import JfdiInputError
 from .._stats.metrics import threshold_for_far
+from .rule import combined_score
 
 TARGET_FALSE_ALARM = 0.01
 ISOLATION_QUANTILE = 0.99
@@ -38,10 +40,12 @@ ISOLATION_FLOOR = 1e-15
 
 @dataclasses.dataclass(frozen=True)
 class Thresholds:
-    """Calibrated thresholds: ``detection`` on |R_d| (J) and ``isolation``, one per state."""
+    """Calibrated thresholds: ``detection`` on |R_d| (J), ``isolation``, one per state, and
+    ``arr``, one per ARR (``None``: not calibrated)."""
 
     detection: float
     isolation: tuple[float, ...]
+    arr: tuple[float, ...] | None = None
 
 
 def calibrate_thresholds(
@@ -101,6 +105,34 @@ def calibrate_thresholds(
     return Thresholds(float(thr), iso)
 
 
+def calibrate_healthy(
+    healthy, ok=None, *, energy: bool = True, arrs: bool = False, **settings
+) -> Thresholds:
+    """The calibration entry point: a batch of healthy runs (a loop summary, or anything with
+    its fields ``score``, ``r_max``, ``x_max``, ``energy_in`` and, with ``arrs``,
+    ``arr_max``; runs last) → R_d's detection threshold and the state residuals' isolation
+    thresholds (:func:`calibrate_thresholds`, ``settings`` its keywords) and, with ``arrs``,
+    the ARRs' (:func:`arr_thresholds`). ``ok``: the runs that finished (all by default).
+    Without ``energy`` (the sensors do not determine the states: no R_d nor state
+    residuals) the detection and isolation thresholds are NaN."""
+    score = np.asarray(healthy.score, float)
+    ok = np.ones(score.shape, bool) if ok is None else np.asarray(ok, bool)
+    arr = None
+    if arrs:
+        a = np.asarray(healthy.arr_max)
+        arr = arr_thresholds(a[:, ok]) if a.size else ()
+    if not energy:
+        return Thresholds(math.nan, (math.nan,) * np.shape(healthy.r_max)[0], arr)
+    cal = calibrate_thresholds(
+        score[ok],
+        np.asarray(healthy.r_max)[:, ok],
+        np.asarray(healthy.x_max)[:, ok],
+        np.asarray(healthy.energy_in)[ok],
+        **settings,
+    )
+    return dataclasses.replace(cal, arr=arr)
+
+
 def arr_thresholds(arr_max) -> tuple[float, ...]:
     """Per ARR: the isolation thresholds' rule (``ISOLATION_MARGIN`` × the
     ``ISOLATION_QUANTILE`` of the healthy runs, floored at ``ISOLATION_FLOOR``) on the
@@ -145,11 +177,6 @@ def family_threshold(score, target_false_alarm: float, floor: float = THRESHOLD_
     if score.size == 0:
         raise ValueError("no healthy runs to calibrate on")
     return float(max(threshold_for_far(score, target_false_alarm), floor, THRESHOLD_FLOOR))
-
-
-def combined_score(scores: dict, thresholds: dict):
-    """The detection rule's score over several families: max_f score_f / threshold_f."""
-    return np.max(np.stack([np.asarray(scores[f]) / thresholds[f] for f in scores]), axis=0)
 
 
 def joint_thresholds(

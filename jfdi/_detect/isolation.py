@@ -28,7 +28,6 @@ from .._registry import (
     CHANNEL_TARGETS,
     ISOLATING,
     PATTERN_ORDER,
-    REGISTRY,
     TARGET_REGISTRY,
     target_names,
 )
@@ -46,29 +45,6 @@ def hypothesis_label(classes) -> str:
     """The label of a hypothesis (classes, in the decision's class order): its classes'
     labels joined by ``+``."""
     return "+".join(class_label(c) for c in classes)
-
-
-def joint_features(joint, r_max, iso, peaks: dict, alarmed: dict, thresholds: dict):
-    """``(values (feature, scenario), thresholds (feature,))``: the
-    joint isolation pattern of the families ``joint`` (:data:`~jfdi._registry.PATTERN_ORDER`),
-    each as its registry ``pattern`` says: max|r_i| per state (``r_max``, (state, scenario))
-    over its isolation threshold ``iso``; each component's statistic (``peaks[name]``,
-    (component, scenario)) over the family's threshold; the family's alarm
-    (``alarmed[name]``, (scenario,) booleans) over ½. The one feature rule of studies and
-    recorded data."""
-    values, thr = [], []
-    for name in joint:
-        pattern = REGISTRY[name].pattern
-        if pattern == "isolation":
-            v, t = np.asarray(r_max, float), np.asarray(iso, float)
-        elif pattern == "components":
-            v = np.asarray(peaks[name], float)
-            t = np.full(len(v), thresholds[name])
-        else:
-            v, t = np.asarray(alarmed[name], float)[None], np.asarray([0.5])
-        values.append(v)
-        thr.append(t)
-    return np.concatenate(values, axis=0), np.concatenate(thr)
 
 
 @dataclasses.dataclass(frozen=True)

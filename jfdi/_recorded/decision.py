@@ -89,9 +89,11 @@ def default_alarm(families) -> float | None:
     """The detection alarm without a study rule: the earliest of the alarms of the families
     that detect (every family but the isolating one, which only isolates: R_d's, a sensed
     model's ARRs')."""
-    times = [e.get("alarm") for f, e in families.items() if REGISTRY[f].pattern != "isolation"]
-    times = [t for t in times if t is not None]
-    return min(times) if times else None
+    from .._detect.rule import earliest_alarm
+
+    return earliest_alarm(
+        [e.get("alarm") for f, e in families.items() if REGISTRY[f].pattern != "isolation"]
+    )
 
 
 def default_isolation(model, families: dict):

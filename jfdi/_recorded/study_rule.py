@@ -2,7 +2,7 @@
 families, each with its statistic, threshold and healthy spreads as ``jfdi run`` resolves them,
 run over the replayed residuals by the study kernel's own loop part
 (:func:`jfdi._detect.families.run_family`), and its isolation decision (the joint patterns of
-a rule other than the paper's: :class:`jfdi._study.store.DetectRule`).
+a rule other than the paper's), both by the one rule (:mod:`jfdi._detect.rule`).
 """
 
 from __future__ import annotations
@@ -41,10 +41,10 @@ class StudyRule:
         """The rule of a resolved ``study`` (thresholds and the spreads of its ``detect``
         families given) on its ``model``."""
         from .._study.executors import study_isolator
-        from .._study.store import DetectRule
+        from .._study.store import detect_rule
 
         names = tuple(study.detect)  # each runs on the model (the study's validation)
-        joint = DetectRule.of(study, model).joint
+        joint = detect_rule(study, model).joint
         joint = () if joint == (ISOLATING,) else joint
         return cls(
             names,
@@ -125,7 +125,10 @@ class StudyRule:
         return running, peaks
 
     def alarm(self, families: dict) -> float | None:
-        """The rule's alarm: the earliest of its families' statistic alarms."""
+        """The rule's alarm: the earliest of its families' statistic alarms (the rule's
+        OR, :func:`~jfdi._detect.rule.earliest_alarm`)."""
+        from .._detect.rule import earliest_alarm
+
         times = []
         for f in self.detect:
             entry = families.get(f, {})
@@ -133,15 +136,14 @@ class StudyRule:
             times.append(
                 entry.get("alarm") if alarm_only else entry.get("statistic", {}).get("alarm")
             )
-        times = [t for t in times if t is not None]
-        return min(times) if times else None
+        return earliest_alarm(times)
 
     def isolate(self, model, families: dict, r_max, iso, peaks: dict):
         """(pattern, class as a set or ``None``) by the joint decision, the study's
         features: max|r_i| over the isolation thresholds (``"state"`` in :attr:`joint`), each
         ARR's statistic over the ARR family's threshold, R_d's alarm. The pattern names the
         residuals that crossed (a sensed model's ARRs, else the states), as without a study."""
-        from .._detect.isolation import joint_features
+        from .._detect.rule import joint_features
 
         peaks = {n: np.asarray(v, float)[:, None] for n, v in peaks.items()}
         alarmed = {

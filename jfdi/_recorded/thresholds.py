@@ -107,7 +107,8 @@ def _calibrated(model, rec, sigma, window, form, bias):
     :func:`~jfdi._detect.calibration.calibrate_thresholds`."""
     import jax.numpy as jnp
 
-    from .._detect.calibration import calibrate_thresholds
+    from .._detect.calibration import calibrate_healthy
+    from .._model.ph import states_measured
     from .._simulate.config import Detector, SimConfig
     from .._simulate.defaults import default_max_step
     from .._simulate.single import healthy_summary
@@ -126,20 +127,8 @@ def _calibrated(model, rec, sigma, window, form, bias):
     ok = np.asarray(healthy.status) == 0
     if not ok.any():
         raise JfdiInputError(f"{rec.source}: every healthy calibration run failed; check dt")
-    arr = None
-    if rec.sensed:
-        from .._detect.calibration import arr_thresholds
-
-        arr = arr_thresholds(np.asarray(healthy.arr_max)[:, ok]) if healthy.arr_max.size else ()
-    if not np.all(np.isfinite(np.asarray(healthy.score)[ok])):  # no energy family
-        return math.nan, (math.nan,) * model.n_states, arr, _CALIBRATED.format(n=n)
-    cal = calibrate_thresholds(
-        np.asarray(healthy.score)[ok],
-        np.asarray(healthy.r_max)[:, ok],
-        np.asarray(healthy.x_max)[:, ok],
-        np.asarray(healthy.energy_in)[ok],
-    )
-    return cal.detection, cal.isolation, arr, _CALIBRATED.format(n=n)
+    cal = calibrate_healthy(healthy, ok, energy=states_measured(model), arrs=rec.sensed)
+    return cal.detection, cal.isolation, cal.arr, _CALIBRATED.format(n=n)
 
 
 _CALIBRATED = (

@@ -17,9 +17,10 @@ from .._detect.calibration import (
     ISOLATION_MARGIN,
     ISOLATION_QUANTILE,
     TARGET_FALSE_ALARM,
-    calibrate_thresholds,
+    calibrate_healthy,
 )
 from .._detect.isolation import Isolator, hypothesis_label
+from .._detect.rule import DetectRule
 from .._errors import JfdiInputError
 from .._exported import persistent
 from .._model.ph import AbstractPortHamiltonian
@@ -288,14 +289,13 @@ def run_single(
 
     if calibrate:
         healthy, _ = run(np.inf)
-        ok = np.asarray(healthy.status)[1:] == 0
+        ok = np.asarray(healthy.status) == 0
+        ok[0] = False  # lane 0 is the scenario itself
         if not ok.any():
             raise JfdiInputError("every healthy calibration run failed; check dt")
-        cal = calibrate_thresholds(
-            np.asarray(healthy.score)[1:][ok],
-            np.asarray(healthy.r_max)[:, 1:][:, ok],
-            np.asarray(healthy.x_max)[:, 1:][:, ok],
-            np.asarray(healthy.energy_in)[1:][ok],
+        cal = calibrate_healthy(
+            healthy,
+            ok,
             target_false_alarm=target_false_alarm,
             isolation_quantile=isolation_quantile,
             isolation_margin=isolation_margin,
@@ -325,11 +325,13 @@ def _single_run(model, faults, summary, traj, threshold: float, iso_thresholds) 
     table = isolation_table(model)
     isolator = single_isolator(model, faults, table)
     iso = np.broadcast_to(np.asarray(iso_thresholds, float), (model.n_states,))
-    alarm = float(summary.alarm[0])
-    r_max = np.asarray(summary.r_max)[:, :1]
-    hits = isolator.patterns(r_max, iso)[0]
+    rule = DetectRule()  # the paper's: R_d's alarm, the state residuals' pattern
+    alarm = float(rule.score_alarm(summary)[1][0])
+    values, thresholds = rule.features(summary, iso)
+    values = values[:, :1]
+    hits = isolator.patterns(values, thresholds)[0]
     pattern = frozenset(s for s, hit in zip(model.state_names, hits, strict=True) if hit)
-    cls = int(isolator.classify(r_max, iso)[0])
+    cls = int(isolator.classify(values, thresholds)[0])
     detected = not math.isnan(alarm)
     isolated = isolator.class_set(cls) if detected else None
     classes = isolator.class_sets(cls) if detected else ()

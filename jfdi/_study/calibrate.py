@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import types
 
 import numpy as np
 
@@ -263,11 +264,10 @@ def calibrate(study: Study, model, size: int) -> Calibration:
     cat, runner = _healthy_runs(study, model, size)
     ein = cat(lambda s: s.energy_in)
     if "energy" in names:
-        cal = C.calibrate_thresholds(
-            cat(lambda s: s.score),
-            cat(lambda s: s.r_max),
-            cat(lambda s: s.x_max),
-            ein,
+        fields = ("score", "r_max", "x_max")
+        healthy = {k: cat(lambda s, k=k: getattr(s, k)) for k in fields} | {"energy_in": ein}
+        cal = C.calibrate_healthy(
+            types.SimpleNamespace(**healthy),
             target_false_alarm=study.target_false_alarm,
             isolation_quantile=study.isolation_quantile,
             isolation_margin=study.isolation_margin,

@@ -34,7 +34,7 @@ from .identify import identify_chunk, study_identify
 from .kernel import Runner, make_runner
 from .progress import ChunkProgress
 from .spec import Study, apply_sources
-from .store import DetectRule, chunk_parquet
+from .store import chunk_parquet, detect_rule
 
 CONNECT_TIMEOUT_S = 10
 WORKER_XLA_FLAGS = cpu_flags(devices=1, flags="")
@@ -72,7 +72,7 @@ def study_isolator(model, study=None) -> Isolator:
     faults, else over the parameters; with a detect rule other than the paper's, over the
     joint patterns of the state residuals and the rule's ARR and energy families; over
     hypotheses of up to the study's largest count of simultaneous faults (the union rule)."""
-    joint = DetectRule.of(study, model).joint if study is not None else ()
+    joint = detect_rule(study, model).joint if study is not None else ()
     if joint and joint != (ISOLATING,):
         isolator = Isolator.joint(isolation_table(model), model, joint, study.channel_targets)
     elif study is not None and study.channel_targets:
@@ -82,7 +82,7 @@ def study_isolator(model, study=None) -> Isolator:
     return isolator.up_to(study.max_count) if study is not None else isolator
 
 
-def chunk_estimates(study, runner, rule: DetectRule, table, lo, hi, summary, index_offset=0):
+def chunk_estimates(study, runner, rule, table, lo, hi, summary, index_offset=0):
     """The identification's columns of a chunk that ran (``None`` where ``[identify]`` is
     off): the lanes the detect rule alarmed on, fitted from the rule's alarm."""
     settings = study_identify(study)
@@ -101,7 +101,7 @@ class LocalExecutor:
         self.work, self.log, self.progress = work, log, progress
         self.runner = make_runner(work.study, work.model, work.threshold, work.size)
         self.isolator = study_isolator(work.model, work.study)
-        self.rule = DetectRule.of(work.study, work.model)
+        self.rule = detect_rule(work.study, work.model)
 
     def run(self, todo, store) -> None:
         w = self.work
@@ -212,7 +212,7 @@ def _chunk_task(study, graph, table, lo, hi, size, threshold, iso, cache=False):
         model = apply_sources(study, graph.to_model())
         _CACHE.clear()  # one study at a time per worker
         runner = make_runner(study, model, threshold, size)
-        _CACHE[key] = (model, runner, study_isolator(model, study), DetectRule.of(study, model))
+        _CACHE[key] = (model, runner, study_isolator(model, study), detect_rule(study, model))
     model, runner, isolator, rule = _CACHE[key]
     n = hi - lo
     summary = runner.run(table, 0, n, index_offset=lo)

@@ -7,7 +7,6 @@ truncated, emptied or altered chunk is found without decoding it (:func:`verify_
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import io
 import re
@@ -16,88 +15,24 @@ from pathlib import Path
 
 import numpy as np
 
-from .._detect.isolation import Isolator, joint_features
+from .._detect.isolation import Isolator
+from .._detect.rule import DetectRule
 from .._registry import (
     CHANNEL_TARGETS,
-    ISOLATING,
-    PATTERN_ORDER,
-    REGISTRY,
     TARGET_LABELS,
     TARGET_REGISTRY,
     target_names,
 )
 from .._scenario.faults import DRIFT, MODE_LABELS, PROFILE_LABELS
 from .._simulate.status import STATUS
-from .._validate import DEFAULT_DETECT
 from .generate import ScenarioTable
 
 
-def joint_families(detect: tuple[str, ...], runs: tuple[str, ...]) -> tuple[str, ...]:
-    """The families whose joint pattern isolates under the detection rule ``detect`` when
-    the families ``runs`` run: ``()`` for the paper's rule (the state residuals isolate
-    alone); else those of ``detect`` that run, in :data:`~jfdi._registry.PATTERN_ORDER`,
-    with the state residuals where none of them has a pattern beyond its alarm."""
-    if tuple(detect) == DEFAULT_DETECT:
-        return ()
-    out = [f for f in PATTERN_ORDER if f in detect and f in runs]
-    if all(REGISTRY[f].pattern == "alarm" for f in out):
-        out = [f for f in PATTERN_ORDER if f in out or f == ISOLATING]
-    return tuple(out)
+def detect_rule(study, model) -> DetectRule:
+    """The detection rule of a resolved ``study`` on ``model`` (its families that run)."""
+    from .._simulate.families import available_families
 
-
-@dataclasses.dataclass(frozen=True)
-class DetectRule:
-    """Which residual families a chunk's summary holds (``families``, the kernel's order),
-    which of them count for detection (``detect``) and their resolved thresholds."""
-
-    families: tuple[str, ...] = ()
-    detect: tuple[str, ...] = DEFAULT_DETECT
-    thresholds: dict = dataclasses.field(default_factory=dict)
-    energy_max: bool = True  # the energy family's statistic is the paper's max|R_d|
-
-    @property
-    def joint(self) -> tuple[str, ...]:
-        """The families whose patterns isolate: the paper's rule isolates by the state
-        residuals alone (``()``); any other rule by its own families' joint pattern (those
-        in ``detect`` that run, in :data:`~jfdi._registry.PATTERN_ORDER`; with the state
-        residuals where none of them has a pattern beyond its alarm)."""
-        return joint_families(self.detect, self.families)
-
-    def features(self, summary, iso):
-        """(values (feature, scenario), thresholds) of the isolation pattern: each family of
-        :attr:`joint` (the state residuals' alone for the paper's rule) as its registry
-        ``pattern`` says: max|r_i| per state over its isolation threshold, each component's
-        statistic over the family's threshold, or the family's alarm."""
-        fam = {n: summary.families[i] for i, n in enumerate(self.families)}
-        peaks = {n: f.peaks for n, f in fam.items()}
-        alarmed = {n: ~np.isnan(f.alarm) for n, f in fam.items()}
-        joint = self.joint or (ISOLATING,)
-        values, thr = joint_features(joint, summary.r_max, iso, peaks, alarmed, self.thresholds)
-        return values, thr
-
-    @classmethod
-    def of(cls, study, model) -> DetectRule:
-        """The rule of a resolved ``study`` on ``model``."""
-        from .._simulate.families import available_families
-
-        names = available_families(model, study.detect)
-        given = {n: study.given_threshold(n) for n in names}
-        # An unresolved ("auto") threshold: no rule score from it (NaN), as before calibration.
-        thr = {n: np.nan if isinstance(v, str) else float(v) for n, v in given.items()}
-        return cls(names, tuple(study.detect), thr, study.energy.statistic == "max")
-
-    def score_alarm(self, summary):
-        """The rule's score and alarm: the monitor's max|R_d| for the paper's rule, one
-        family's own, or max_f score_f / threshold_f and the earliest family alarm."""
-        if not self.families or (self.detect == DEFAULT_DETECT and self.energy_max):
-            return summary.score, summary.alarm
-        fam = {n: summary.families[i] for i, n in enumerate(self.families)}
-        if len(self.detect) == 1:
-            f = fam[self.detect[0]]
-            return f.score, f.alarm
-        score = np.max(np.stack([fam[n].score / self.thresholds[n] for n in self.detect]), axis=0)
-        alarm = np.fmin.reduce(np.stack([fam[n].alarm for n in self.detect]), axis=0)
-        return score, alarm
+    return DetectRule.of(study, available_families(model, study.detect))
 
 
 def _family_columns(rule: DetectRule, summary, ok, healthy, onset) -> dict:
