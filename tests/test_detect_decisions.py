@@ -160,7 +160,7 @@ def test_single_run_uses_the_rule_and_the_kernels_alarm(model, monkeypatch):
         calls.append((args, kw, out))
         return out
 
-    monkeypatch.setattr(single, "calibrate_thresholds", spy)
+    monkeypatch.setattr(calibration, "calibrate_thresholds", spy)  # calibrate_healthy's
     fault = jfdi.FaultSpec("b", 1.0, 0.5)
     run = jfdi.run_single(
         model, [fault], t_end=1.0, dt=0.01, noise=1e-3, replicates=8, target_false_alarm=0.2
@@ -178,7 +178,7 @@ def test_single_run_uses_the_rule_and_the_kernels_alarm(model, monkeypatch):
 
 
 def test_single_run_with_given_thresholds_does_not_calibrate(model, monkeypatch):
-    monkeypatch.setattr(single, "calibrate_thresholds", None)  # would fail if called
+    monkeypatch.setattr(single, "calibrate_healthy", None)  # would fail if called
     run = jfdi.run_single(
         model,
         [jfdi.FaultSpec("b", 1.0, 0.5)],

@@ -130,7 +130,7 @@ def calibrate_healthy(
         np.asarray(healthy.energy_in)[ok],
         **settings,
     )
-    return dataclasses.replace(cal, arr=arr)
+    return Thresholds(cal.detection, cal.isolation, arr)
 
 
 def arr_thresholds(arr_max) -> tuple[float, ...]:
