@@ -49,6 +49,9 @@ class Family:
     - ``part``: ``"module:function"``, the builder of its loop part from a
       :class:`~jfdi._residuals.protocol.PartContext` (imported when a loop is built, so
       this registry stays JAX-free; ``None`` from it: the family has nothing to run).
+    - ``options``: the keys of its ``[detector.NAME]`` table beyond the statistic's, the
+      settings of its part, each a σ per state (one number, or one per state, ≥ 0; the
+      Kalman filter's noise: ``PartContext.options``).
     - ``signature``: ``"module:function"``, the builder of its
       :class:`~jfdi._bondgraph.fault_signatures.FamilySignature` (``(model, table,
       channels)``): its components and which of them each parameter, sensor and source
@@ -73,6 +76,7 @@ class Family:
     own_threshold: bool = True
     part: str = ""
     signature: str = ""
+    options: tuple[str, ...] = ()
 
 
 REGISTRY: dict[str, Family] = {
@@ -134,6 +138,7 @@ REGISTRY: dict[str, Family] = {
             order=3,
             part="jfdi._residuals.kalman:kalman_part",
             signature="jfdi._residuals.kalman:kalman_signature",
+            options=("measurement_sigma", "process_sigma"),
         ),
     )
 }

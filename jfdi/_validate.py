@@ -289,6 +289,17 @@ def thresholds(v: Any) -> tuple[float, ...]:
     return _items(v, threshold, length=None, nonempty=True, unique=False, what="numbers")
 
 
+def sigmas(v: Any) -> tuple[float, ...]:
+    """A noise σ: one non-negative number, or a list of them (one per state), as a tuple."""
+
+    def one(x):
+        return number(x, low=0)
+
+    if isinstance(v, list | tuple):
+        return _items(v, one, length=None, nonempty=True, unique=False, what="numbers")
+    return (one(v),)
+
+
 def choices(v: Any, allowed: Iterable[str], *, unique: bool = True) -> tuple[str, ...]:
     allowed = tuple(allowed)
 

@@ -238,3 +238,77 @@ def test_signature_follows_the_gain_against_the_coupling():
     sig = kalman_signature(model, jfdi.isolation_table(model), channels=True)
     assert "nu_phi_e" in sig.parameters["Ra"]
     assert all(sig.parameters[p] == set(sig.components) for p in model.parameter_names)
+
+
+def test_measurement_and_process_sigma_override_r_and_q():
+    # [detector.kalman] measurement_sigma and process_sigma replace the study's noise in R and
+    # Q = σ_p²·dt: the innovations are the numpy filter's with those covariances.
+    import jax.numpy as jnp
+
+    model = jfdi.load_model("rlc")
+    sm, sp = 3 * SIGMA, (0.05, 0.01)
+    options = (("kalman", (("measurement_sigma", (sm,)), ("process_sigma", sp))),)
+    cfg = jfdi.SimConfig.make(2.0, 1e-3, noise=True)
+    det = jfdi.Detector(jnp.asarray(1.0), jnp.zeros((0,)), residuals=("kalman",), options=options)
+    scenario = jfdi.make_scenario(model, (), noise=SIGMA, seed=3)
+    _, tr = jfdi.simulate(model, scenario, cfg, det, True)
+    A, B = _rlc_matrices(model)
+
+    def u(t):
+        return np.asarray(model.inputs(jnp.asarray(t)), float).reshape(-1)
+
+    n = model.n_states
+    ref = _numpy_kalman(
+        A, B, u, np.asarray(tr["x_meas"]), 1e-3, np.full(n, sm**2), np.square(sp) * 1e-3
+    )
+    np.testing.assert_allclose(np.asarray(tr["nu"]), ref, rtol=0, atol=1e-9)
+    # R three times the noise: the healthy innovations' variance falls well below 1.
+    assert np.all(np.asarray(tr["nu"])[1:].var(axis=0) < 0.5)
+
+
+def test_kalman_options_in_the_study_file():
+    from helpers import SMALL_STUDY
+
+    d = {
+        **SMALL_STUDY,
+        "detector": {
+            **SMALL_STUDY.get("detector", {}),
+            "detect": ["kalman"],
+            "kalman": {"statistic": "cusum", "measurement_sigma": [0.002, 0.001, 0.003]},
+        },
+    }
+    study = jfdi.Study.from_dict(d, source="s.toml")
+    assert study.family("kalman").options == (("measurement_sigma", (0.002, 0.001, 0.003)),)
+    import tomllib
+
+    again = jfdi.Study.from_dict(tomllib.loads(study.to_toml()), source="again.toml")
+    assert again.family("kalman") == study.family("kalman")
+    assert study.family("arr").options == ()
+
+    def error(table) -> str:
+        bad = {**d, "detector": {**d["detector"], **table}}
+        with pytest.raises(jfdi.JfdiInputError) as info:
+            jfdi.Study.from_dict(bad, source="s.toml")
+        return str(info.value)
+
+    assert "process_sigma" in error({"kalman": {"process_sigma": True}})
+    assert "process_sigma" in error({"kalman": {"process_sigma": [-1.0]}})
+    assert "unknown key 'measurement_sigma'" in error({"arr": {"measurement_sigma": 0.1}})
+
+
+def test_kalman_options_reach_the_kernel_and_are_checked_against_the_model():
+    from helpers import SMALL_STUDY
+
+    from jfdi._study.kernel import make_runner
+    from jfdi._study.spec import validate_against_model
+
+    def study(sigmas):
+        detector = {**SMALL_STUDY["detector"], "detect": ["kalman"]}
+        detector["kalman"] = {"process_sigma": sigmas}
+        return jfdi.Study.from_dict({**SMALL_STUDY, "detector": detector}, source="s.toml")
+
+    model = jfdi.load_model("dc_motor")
+    runner = make_runner(study(0.5), model, 1.0, 16)
+    assert runner.detector.options == (("kalman", (("process_sigma", (0.5,)),)),)
+    with pytest.raises(jfdi.JfdiInputError, match=r"\[detector.kalman\] process_sigma: needs"):
+        validate_against_model(study([0.1, 0.2]), model)

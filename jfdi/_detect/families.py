@@ -54,7 +54,8 @@ class FamilySettings:
     ``threshold`` (``"auto"``: calibrated; the energy family's is ``[detector] threshold``)
     and ``spread`` (each residual's healthy spread s_i; ``None``: measured by the
     calibration); ``"directed"``: the fault it is designed for, ``parameter`` with the
-    relative size ``magnitude``."""
+    relative size ``magnitude``; ``options``: its part's settings (registry ``options``),
+    ``((key, σ per state or one σ), ...)`` in key order."""
 
     statistic: str = "max"
     window: float | None = None
@@ -63,6 +64,7 @@ class FamilySettings:
     spread: tuple[float, ...] | None = None
     parameter: str | None = None
     magnitude: float | None = None
+    options: tuple = ()
 
     def __post_init__(self):
         if self.statistic not in STATISTICS:
@@ -87,6 +89,12 @@ class FamilySettings:
             )
         text = stat.text.format(r=r if not self.normalised(family) else f"{r}/s")
         return text + (" (J)" if not self.normalised(family) else " (s: healthy spread)")
+
+
+def part_options(settings: dict) -> tuple:
+    """``Detector.options`` of families' settings ({family: :class:`FamilySettings`}): those
+    that give part settings, ``((family, options), ...)``."""
+    return tuple((n, f.options) for n, f in settings.items() if f.options)
 
 
 class FamilyState(eqx.Module):

@@ -65,6 +65,7 @@ def detect(
     import jax.numpy as jnp
 
     from .. import _validate as V
+    from .._detect.families import part_options
     from .._detect.isolation import class_label
     from .._replay.inputs import RecordedInputs
     from .._replay.noise import ESTIMATOR, lead_sigma
@@ -96,6 +97,7 @@ def detect(
         bias_correction=settings["bias"],
         families=() if rule is None else rule.loop_families(model, rec.dt),
         residuals=() if rule is None else tuple(rule.detect),
+        options=() if rule is None else part_options(rule.settings),
     )
     with clock.phase("replay"):
         summary, traj = replay_record(play, rec, detector, sigma)

@@ -13,8 +13,11 @@ sample by sample:
 
 R = diag(σ_i²): the measured states' noise (a rebuilt state's θ·σ of its reading); Q =
 diag(q_i²·dt), q_i the process noise σ per √s of the state (the scenario's level times the
-state's factor; none on recorded data). Both are floored at ``VARIANCE_FLOOR`` so that a
-noise-free run divides by no zero. The filter starts at the first measurement with P = R.
+state's factor; none on recorded data). ``[detector.kalman] measurement_sigma`` and
+``process_sigma`` (one σ, or one per state) replace them: the filter's tuning, as EKF users
+set it (a model error the process noise does not cover, a sensor noisier than the study's).
+Both are floored at ``VARIANCE_FLOOR`` so that a noise-free run divides by no zero. The
+filter starts at the first measurement with P = R.
 
 The residual of component i is ν_i/√S_ii: on healthy data, with the model and the
 covariances right, a white sequence of unit variance (the filter's consistency test). A
@@ -47,8 +50,18 @@ def kalman_part(ctx: PartContext) -> AbstractResidual:
         v = [jnp.broadcast_to(s, ctx.batch) ** 2 * per for s in sigmas or zeros]
         return jnp.maximum(jnp.stack(v, -1), VARIANCE_FLOOR).astype(dtype)
 
-    r = variances(ctx.sigma_x, 1.0)
-    q = variances(ctx.sigma_process, ctx.dt)
+    given = ctx.options.get("kalman", {})
+    n = ctx.model.n_states
+
+    def sigma(key, default):
+        # ``[detector.kalman] KEY``: one σ for every state, or one per state.
+        if key not in given:
+            return default
+        values = given[key] * n if len(given[key]) == 1 else given[key]
+        return [jnp.asarray(v, dtype) for v in values]
+
+    r = variances(sigma("measurement_sigma", ctx.sigma_x), 1.0)
+    q = variances(sigma("process_sigma", ctx.sigma_process), ctx.dt)
     dynamics = Dynamics(ctx.model, constant(ctx.nominal), dtype)
     return KalmanResidual(dynamics, ctx.dt, r, q, ctx.batch)
 

@@ -87,6 +87,8 @@ class PartContext:
     - ``sigma_x``: the measured states' noise σ (lanes; rebuilt states': θ·σ of the reading).
     - ``sigma_process``: each state's process-noise σ per √s (lanes: the scenario's level
       times the state's factor; zeros without process noise, and on recorded data).
+    - ``options``: {family: {key: values}}, the families' ``[detector.NAME]`` part settings
+      (``jfdi._registry.Family.options``; empty where none is given).
     """
 
     model: AbstractPortHamiltonian
@@ -97,6 +99,7 @@ class PartContext:
     corrected: bool
     sigma_x: list
     sigma_process: list = dataclasses.field(default_factory=list)
+    options: dict = dataclasses.field(default_factory=dict)
 
 
 class AbstractResidual(eqx.Module):

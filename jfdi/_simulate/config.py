@@ -149,6 +149,9 @@ class Detector(eqx.Module):
     # Families whose residuals run beyond those that always do (``Family.always``) and those
     # ``families`` reduce: a recorded rule's, whose statistics are taken afterwards.
     residuals: tuple = eqx.field(static=True, default=())
+    # The families' part settings (``[detector.NAME]`` options, ``Family.options``):
+    # ``((family, ((key, values), ...)), ...)``, read by their parts (``PartContext.options``).
+    options: tuple = eqx.field(static=True, default=())
 
     def __check_init__(self):
         for name in ("threshold", "grid"):

@@ -201,7 +201,8 @@ def pipeline(model, scenario: Scenario, config: SimConfig, detector: Detector, r
     level = scenario.process if config.process and record is None else None
     level = jnp.zeros(batch, dtype) if level is None else jnp.broadcast_to(level, batch)
     sig_p = [level.astype(dtype) * c for c in model.process_noise_factors()]
-    ctx = PartContext(model, nominal, dt, batch, detector, corrected, sig_x, sig_p)
+    options = {f: dict(kv) for f, kv in detector.options}
+    ctx = PartContext(model, nominal, dt, batch, detector, corrected, sig_x, sig_p, options)
     needs = {"states": families, "arrs": sensed}
     asked = set(detector.residuals) | {f.name for f in detector.families}
     runs = [f for f in FAMILIES if needs[REGISTRY[f].needs] and wanted(f, asked)]

@@ -26,7 +26,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._detect.families import family_detector
+from .._detect.families import family_detector, part_options
 from .._detect.grid import grid_factors
 from .._exported import persistent
 from .._registry import CHANNEL_TARGETS, REGISTRY, TARGET_REGISTRY
@@ -359,6 +359,7 @@ def make_runner(study: Study, model, threshold: float, size: int) -> Runner:
         form=study.form,
         bias_correction=study.bias_correction,
         families=study_families(study, model, threshold),
+        options=part_options({n: study.family(n) for n in available_families(model, study.detect)}),
     )
     if study.dtype == "float32":
         model = jax.tree.map(

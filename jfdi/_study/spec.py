@@ -182,10 +182,12 @@ def _family(family: str):
     window against dt and the horizon is checked with the other fields."""
     keys = ("statistic", "window", "drift", "spread", "parameter", "magnitude")
     keys += ("threshold",) if REGISTRY[family].own_threshold else ()
+    options = REGISTRY[family].options
+    keys += options
 
     def run(v):
         if isinstance(v, FamilySettings):
-            v = {k: getattr(v, k) for k in keys}
+            v = {k: getattr(v, k) for k in keys if k not in options} | dict(v.options)
         if not isinstance(v, dict):
             raise V.Invalid(f"must be a table of {', '.join(keys)} (got {v!r})")
         bad = sorted(set(v) - set(keys))
@@ -206,7 +208,13 @@ def _family(family: str):
                     out[k] = check(v[k])
                 except V.Invalid as e:
                     raise V.Invalid(f"{k}: {e}") from None
-        return FamilySettings(**out)
+        given = []
+        for k in sorted(set(options) & set(v)):
+            try:
+                given.append((k, V.sigmas(v[k])))
+            except V.Invalid as e:
+                raise V.Invalid(f"{k}: {e}") from None
+        return FamilySettings(**out, options=tuple(given))
 
     return run
 
@@ -226,6 +234,8 @@ def _family_table(family: str, f: FamilySettings) -> dict:
         t["spread"] = list(f.spread)
     if f.parameter is not None or f.magnitude is not None:
         t["parameter"], t["magnitude"] = f.parameter, f.magnitude
+    for k, values in f.options:
+        t[k] = list(values)
     return t
 
 
@@ -779,7 +789,8 @@ def validate_against_model(study: Study, model) -> None:
 
 
 def _validate_families(study: Study, model) -> None:
-    """The detect rule's families run on the model; given spreads, one per residual."""
+    """The detect rule's families run on the model; given spreads, one per residual; a
+    family's σ options, one or one per state."""
     from .._simulate.families import family_availability, family_sizes
 
     why = family_availability(model)
@@ -797,6 +808,12 @@ def _validate_families(study: Study, model) -> None:
                 f"{study.source}: [detector.{f}] spread: needs {sizes[f]} values, one per "
                 f"residual of model {model.name!r} (got {len(spread)})"
             )
+        for key, values in study.family(f).options:
+            if len(values) not in (1, model.n_states):
+                raise JfdiInputError(
+                    f"{study.source}: [detector.{f}] {key}: needs one σ or {model.n_states}, "
+                    f"one per state of model {model.name!r} (got {len(values)})"
+                )
     arr = study.family("arr")
     if arr.statistic == "directed":
         from .._bondgraph.arrs import derive_arrs
