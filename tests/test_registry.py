@@ -104,7 +104,7 @@ def test_each_family_signature_has_the_loop_parts_components(name):
     # The joint pattern's features are the signatures' components, and its values the loop
     # parts' components: the two must be the same residuals in the same order.
     from jfdi._bondgraph.fault_signatures import family_signature
-    from jfdi._scenario.faults import sensor_names
+    from jfdi._model.ph import sensor_names
 
     model = jfdi.load_model(name)
     table = jfdi.isolation_table(model)
@@ -132,7 +132,8 @@ def test_fault_targets_are_described_once():
     # drawn modes are the registry's.
     import dataclasses
 
-    from jfdi._scenario.faults import MODES, TargetKind, sensor_names
+    from jfdi._model.ph import sensor_names
+    from jfdi._scenario.faults import MODES, TargetKind
     from jfdi._study.spec import TARGETS, Study
 
     assert [TARGET_REGISTRY[t].code for t in TARGET_LABELS] == list(range(len(TARGET_LABELS)))

@@ -309,6 +309,10 @@ def test_kalman_options_reach_the_kernel_and_are_checked_against_the_model():
 
     model = jfdi.load_model("dc_motor")
     runner = make_runner(study(0.5), model, 1.0, 16)
-    assert runner.detector.options == (("kalman", (("process_sigma", (0.5,)),)),)
+    ((family, ((key, sigma),)),) = runner.detector.options
+    assert (family, key) == ("kalman", "process_sigma")
+    np.testing.assert_array_equal(sigma, [0.5])  # an array: an argument, not a constant
+    with pytest.raises(jfdi.JfdiInputError, match="Detector.options"):
+        jfdi.Detector(1.0, np.zeros(0), options=(("arr", (("process_sigma", 0.1),)),))
     with pytest.raises(jfdi.JfdiInputError, match=r"\[detector.kalman\] process_sigma: needs"):
         validate_against_model(study([0.1, 0.2]), model)

@@ -282,3 +282,10 @@ def test_covariance_holds_an_uninformed_combination_fixed():
     assert np.all(np.isfinite(cov))
     fixed = np.delete(np.delete(ata, 1, 0), 1, 1)
     np.testing.assert_allclose(cov[0, 0], np.linalg.inv(fixed)[0, 0], rtol=1e-6)
+    # Ill-conditioned but regular (cond(J) ≈ 10⁵): still its inverse, bit for bit.
+    weak = np.column_stack([jac, jac[:, 1] * (1 + 1e-5 * rng.normal(size=200))])
+    ata = weak.T @ weak
+    np.testing.assert_array_equal(np.asarray(_covariance(ata[None]))[0], np.linalg.inv(ata))
+    # A value the window does not inform at all (its column zero): NaN, not identified.
+    blind = np.column_stack([np.zeros(200), jac[:, 1:]])
+    assert np.isnan(np.asarray(_covariance((blind.T @ blind)[None]))[0][0, 0])

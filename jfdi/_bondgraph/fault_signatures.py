@@ -88,7 +88,7 @@ def sensor_states(model) -> list[list[int]]:
     """For each sensor (``sensor_names`` order), the states it gives: a model without
     detectors, the state itself (a port-output channel none); a sensed model, the states
     rebuilt from that reading."""
-    from .._scenario.faults import sensor_names
+    from .._model.ph import sensor_names
 
     n = model.n_states
     if model.detector_names:
@@ -198,7 +198,7 @@ def arr_family_signature(model, table, channels: bool) -> FamilySignature:
 def fault_signatures(model) -> dict[str, dict]:
     """{target: {name: {family: sorted residual names}}} for every name of every channel
     target (:data:`~jfdi._registry.CHANNEL_TARGETS`: each sensor,
-    ``jfdi._scenario.faults.sensor_names``, and each source), over every registered
+    ``jfdi._model.ph.sensor_names``, and each source), over every registered
     family (:data:`~jfdi._registry.FAMILIES`; ``energy``: ``["R_d"]`` or ``[]``, ``state``:
     ``r_<state>``, ``arr``: ARR names). Families that do not run (a sensed model whose
     detectors do not determine every state) are empty."""

@@ -93,8 +93,12 @@ class FamilySettings:
 
 def part_options(settings: dict) -> tuple:
     """``Detector.options`` of families' settings ({family: :class:`FamilySettings`}): those
-    that give part settings, ``((family, options), ...)``."""
-    return tuple((n, f.options) for n, f in settings.items() if f.options)
+    that give part settings, ``((family, ((key, σ array), ...)), ...)``."""
+    return tuple(
+        (n, tuple((k, jnp.asarray(v)) for k, v in f.options))
+        for n, f in settings.items()
+        if f.options
+    )
 
 
 class FamilyState(eqx.Module):

@@ -53,7 +53,10 @@ MIN_CANDIDATES = 6  # onsets per profile level (at least)
 COARSE = 10  # samples: a start this close is enough for an onset the fit moves freely
 LAMBDA0 = 1e-3  # the first step's damping (relative to diag JᵀJ)
 V_MIN = 1e-3  # the value's floor, relative to the nominal one (a fault keeps its sign)
-RCOND = 1e-9  # of JᵀJ's correlation form: a combination of unknowns the data do not inform
+# JᵀJ's correlation form: an eigenvalue below RCOND of the largest is rounding (a combination of
+# unknowns the data do not inform); the value is estimable with less than ESTIMABLE of it there.
+RCOND = 1e-13
+ESTIMABLE = 1e-6
 
 
 class Plan(eqx.Module):
@@ -477,19 +480,28 @@ class _Stages:
 def _covariance(ata):
     """(JᵀJ)⁻¹ per lane; where JᵀJ is singular to working precision (a combination of unknowns
     the window does not inform: an onset at the window's first sample, where moving it is a
-    change of the initial state; its correlation form's smallest eigenvalue below ``RCOND``
-    of the largest), the pseudo-inverse of the correlation form, which holds that
-    combination fixed. An inverse there would be rounding, NaN or not by the LAPACK
-    build."""
+    change of the initial state), the pseudo-inverse of its correlation form, which holds
+    that combination fixed: its eigen-directions below ``RCOND`` of the largest are dropped.
+    The value's variance stays only where the value is estimable (its unit vector has less
+    than ``ESTIMABLE`` of its square in the dropped directions), else NaN: not identified.
+    Lanes whose JᵀJ is regular keep their inverse as it is."""
     inv = jnp.linalg.inv(ata)
     diag = jnp.diagonal(ata, axis1=1, axis2=2)
     d = jnp.where(diag > 0, 1 / jnp.sqrt(jnp.where(diag > 0, diag, 1.0)), 0.0)
     outer = d[:, :, None] * d[:, None, :]
-    corr = ata * outer
-    pinv = jnp.linalg.pinv(corr, rtol=RCOND, hermitian=True) * outer
-    w = jnp.linalg.eigvalsh(corr)
-    ok = (w[:, 0] > RCOND * w[:, -1]) & jnp.all(jnp.isfinite(inv), axis=(1, 2))
-    return jnp.where(ok[:, None, None], inv, pinv)
+    w, v = jnp.linalg.eigh(ata * outer)
+    keep = w > RCOND * w[:, -1:]
+    w_inv = jnp.where(keep, 1 / jnp.where(keep, w, 1.0), 0.0)
+    pinv = jnp.einsum("lik,lk,ljk->lij", v, w_inv, v) * outer
+    lost = jnp.sum(jnp.where(keep, 0.0, v[:, 0, :] ** 2), axis=1)
+    value_var = jnp.where((lost < ESTIMABLE) & (diag[:, 0] > 0), pinv[:, 0, 0], jnp.nan)
+    pinv = pinv.at[:, 0, 0].set(value_var)
+    regular = (
+        jnp.all(keep, axis=1)
+        & jnp.all(jnp.isfinite(inv), axis=(1, 2))
+        & jnp.all(jnp.diagonal(inv, axis1=1, axis2=2) > 0, axis=1)
+    )
+    return jnp.where(regular[:, None, None], inv, pinv)
 
 
 def identify(plan: Plan, lanes: Lane, end, schedule: Schedule, n_levels, steps: int, second):

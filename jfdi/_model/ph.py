@@ -40,6 +40,25 @@ def _per_point(fn, x, params, *rest):
     return jax.tree.map(lambda o: o.reshape(*o.shape[:-1], *batch), out)
 
 
+def parameter_names(model) -> tuple[str, ...]:
+    """The parameters a fault can change, in the model's order."""
+    return tuple(model.parameter_names)
+
+
+def source_names(model) -> tuple[str, ...]:
+    """The actuators a fault can hit: the model's sources, in input order."""
+    return tuple(model.input_names)
+
+
+def sensor_names(model) -> tuple[str, ...]:
+    """The sensors a fault can hit, in measured-channel order: a sensed model's detectors;
+    otherwise the measured states, then the port outputs ``y_SOURCE``."""
+    detectors = tuple(model.detector_names)
+    if detectors:
+        return detectors
+    return tuple(model.state_names) + tuple(f"y_{s}" for s in model.input_names)
+
+
 def states_measured(model) -> bool:
     """Whether the measurements determine every state: always for a model without
     detectors; for a sensed model, when each state is rebuilt from a reading."""

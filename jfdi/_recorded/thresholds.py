@@ -104,7 +104,7 @@ def _calibrated(model, rec, sigma, window, form, bias):
     """Thresholds by the single-run rule: ``jfdi simulate``'s healthy replicates (16 with the
     record's estimated noise, 1 when it is noise-free; seeds 1, index i) of the record's
     horizon, inputs and initial state, one batch without trajectories, then
-    :func:`~jfdi._detect.calibration.calibrate_thresholds`."""
+    :func:`~jfdi._detect.calibration.calibrate_healthy`."""
     import jax.numpy as jnp
 
     from .._detect.calibration import calibrate_healthy
@@ -127,7 +127,9 @@ def _calibrated(model, rec, sigma, window, form, bias):
     ok = np.asarray(healthy.status) == 0
     if not ok.any():
         raise JfdiInputError(f"{rec.source}: every healthy calibration run failed; check dt")
-    cal = calibrate_healthy(healthy, ok, energy=states_measured(model), arrs=rec.sensed)
+    cal = calibrate_healthy(
+        healthy, ok, energy=states_measured(model), arrs=rec.sensed, source=rec.source
+    )
     return cal.detection, cal.isolation, cal.arr, _CALIBRATED.format(n=n)
 
 

@@ -57,8 +57,8 @@ def kalman_part(ctx: PartContext) -> AbstractResidual:
         # ``[detector.kalman] KEY``: one σ for every state, or one per state.
         if key not in given:
             return default
-        values = given[key] * n if len(given[key]) == 1 else given[key]
-        return [jnp.asarray(v, dtype) for v in values]
+        values = jnp.broadcast_to(jnp.asarray(given[key], dtype).reshape(-1), (n,))
+        return [values[i] for i in range(n)]
 
     r = variances(sigma("measurement_sigma", ctx.sigma_x), 1.0)
     q = variances(sigma("process_sigma", ctx.sigma_process), ctx.dt)

@@ -80,7 +80,8 @@ class Target:
     @classmethod
     def resolve(cls, model, name: str, mode: str = "parameter") -> Target:
         """The target a spec names: a parameter for the parametric form, else the first
-        channel target (a sensor, :func:`sensor_names`, then a source) with that name."""
+        channel target with that name (a sensor, :func:`~jfdi._model.ph.sensor_names`, then
+        a source)."""
         if mode == "parameter":
             return cls.parameter(name)
         kind = next((t for t in CHANNEL_TARGETS if name in target_names(t, model)), "actuator")
@@ -95,25 +96,6 @@ def absolute_value(plant_value, magnitude):
     """The faulty value of a parameter whose plant value is ``plant_value``, for a fault of
     relative ``magnitude`` (studies): plant value · (1 + magnitude)."""
     return plant_value * (1 + magnitude)
-
-
-def parameter_names(model) -> tuple[str, ...]:
-    """The parameters a fault can change, in the model's order."""
-    return tuple(model.parameter_names)
-
-
-def source_names(model) -> tuple[str, ...]:
-    """The actuators a fault can hit: the model's sources, in input order."""
-    return tuple(model.input_names)
-
-
-def sensor_names(model) -> tuple[str, ...]:
-    """The sensors a fault can hit, in measured-channel order: a sensed model's detectors;
-    otherwise the measured states, then the port outputs ``y_SOURCE``."""
-    detectors = tuple(model.detector_names)
-    if detectors:
-        return detectors
-    return tuple(model.state_names) + tuple(f"y_{s}" for s in model.input_names)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -393,10 +375,10 @@ def make_channel_faults(model, faults, n_slots: int | None = None):
 
 class ChannelFaults(eqx.Module):
     """Sensor or actuator faults, one per entry of the ``fault`` axis (trailing batch axes):
-    ``index`` the channel (a sensor in :func:`sensor_names` order, or a source), ``mode`` the
-    :class:`Mode` code, ``kind`` the :class:`Profile` code, ``value`` the mode's size (bias
-    and offset absolute; gain and noise relative; stuck none), ``t0``/``t1`` the onset and
-    drift end, ``active`` switching an entry off."""
+    ``index`` the channel (a sensor in :func:`~jfdi._model.ph.sensor_names` order, or a
+    source), ``mode`` the :class:`Mode` code, ``kind`` the :class:`Profile` code, ``value``
+    the mode's size (bias and offset absolute; gain and noise relative; stuck none),
+    ``t0``/``t1`` the onset and drift end, ``active`` switching an entry off."""
 
     index: Int[Array, " fault *batch"]
     mode: Int[Array, " fault *batch"]

@@ -150,8 +150,9 @@ class Detector(eqx.Module):
     # ``families`` reduce: a recorded rule's, whose statistics are taken afterwards.
     residuals: tuple = eqx.field(static=True, default=())
     # The families' part settings (``[detector.NAME]`` options, ``Family.options``):
-    # ``((family, ((key, values), ...)), ...)``, read by their parts (``PartContext.options``).
-    options: tuple = eqx.field(static=True, default=())
+    # ``((family, ((key, σ array), ...)), ...)``, read by their parts (``PartContext.options``).
+    # The σ are arrays, arguments of the compiled program: a new tuning compiles nothing.
+    options: tuple = ()
 
     def __check_init__(self):
         for name in ("threshold", "grid"):
@@ -161,3 +162,28 @@ class Detector(eqx.Module):
         _choice("Detector", "form", self.form, FORMS)
         _flag("Detector", "bias_correction", self.bias_correction)
         _choice("Detector", "quadrature", self.quadrature, QUADRATURES)
+        _options(self.options)
+
+
+def _options(options) -> None:
+    """``Detector.options``: ``((family, ((key, σ), ...)), ...)`` with each family's own keys
+    (``Family.options``)."""
+    from .._registry import REGISTRY
+
+    bad = JfdiInputError(
+        "Detector.options must be ((family, ((key, sigma), ...)), ...) with a family's own "
+        f"option keys (got {options!r})"
+    )
+    if not isinstance(options, tuple):
+        raise bad
+    for entry in options:
+        if not (isinstance(entry, tuple) and len(entry) == 2 and entry[0] in REGISTRY):
+            raise bad
+        family, given = entry
+        if not isinstance(given, tuple):
+            raise bad
+        for kv in given:
+            if not (isinstance(kv, tuple) and len(kv) == 2):
+                raise bad
+            if kv[0] not in REGISTRY[family].options:
+                raise bad

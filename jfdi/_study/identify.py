@@ -47,6 +47,7 @@ from .._plant.dynamics import Dynamics
 from .._plant.events import event_instants
 from .._plant.measure import Sensors
 from .._plant.rk4 import RK4Plant
+from .._registry import TARGET_REGISTRY
 from .._scenario.faults import ABRUPT, Faults
 from .._scenario.noise import scenario_keys
 from .._simulate.config import SimConfig
@@ -305,7 +306,7 @@ def identifiable(table, lo: int, hi: int, status, alarm) -> np.ndarray:
     quiet = np.ones(hi - lo, bool) if process is None else np.asarray(process[lo:hi]) == 0
     return (
         quiet
-        & (table.target[lo:hi] == 0)
+        & (table.target[lo:hi] == TARGET_REGISTRY["parameter"].code)
         & (table.param[lo:hi] >= 0)
         & (table.kind[lo:hi] == ABRUPT)
         & (np.asarray(status) == 0)
