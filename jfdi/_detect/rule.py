@@ -105,10 +105,10 @@ class DetectRule:
         thr = {n: np.nan if isinstance(v, str) else float(v) for n, v in given.items()}
         return cls(names, tuple(study.detect), thr, study.energy.statistic == "max")
 
-    def combine(self, scores: dict, alarms: dict, monitor=None):
+    def combine(self, scores: dict, alarms: dict, monitor):
         """``(score, alarm)`` of the rule from each family's (``scores``, ``alarms``: {family:
         value or (scenario,)}; ``monitor``: the paper's (score, alarm), for its rule)."""
-        if self.paper and monitor is not None:
+        if self.paper:
             return monitor
         if len(self.detect) == 1:
             return scores[self.detect[0]], alarms[self.detect[0]]

@@ -170,20 +170,15 @@ def _options(options) -> None:
     (``Family.options``)."""
     from .._registry import REGISTRY
 
-    bad = JfdiInputError(
-        "Detector.options must be ((family, ((key, sigma), ...)), ...) with a family's own "
-        f"option keys (got {options!r})"
+    def pairs(x):
+        return isinstance(x, tuple) and all(isinstance(e, tuple) and len(e) == 2 for e in x)
+
+    ok = pairs(options) and all(
+        f in REGISTRY and pairs(given) and all(k in REGISTRY[f].options for k, _ in given)
+        for f, given in options
     )
-    if not isinstance(options, tuple):
-        raise bad
-    for entry in options:
-        if not (isinstance(entry, tuple) and len(entry) == 2 and entry[0] in REGISTRY):
-            raise bad
-        family, given = entry
-        if not isinstance(given, tuple):
-            raise bad
-        for kv in given:
-            if not (isinstance(kv, tuple) and len(kv) == 2):
-                raise bad
-            if kv[0] not in REGISTRY[family].options:
-                raise bad
+    if not ok:
+        raise JfdiInputError(
+            "Detector.options must be ((family, ((key, sigma), ...)), ...) with a family's own "
+            f"option keys (got {options!r})"
+        )
