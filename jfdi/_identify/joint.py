@@ -31,6 +31,20 @@ known noise σ, so the reduced cost is about 1 when the model fits; larger value
 widen the interval, smaller ones (chance) never narrow it. An unknown the window does not
 inform (an onset pinned at its first sample: a fault that began before it, detected late)
 is held fixed there (:func:`_covariance`).
+
+**Why its own steps, not optimistix** (the recorded-data fit, ``jfdi._identify.fit``, uses
+``optimistix.least_squares``). Measured by ``benchmarks/identify_lm.py``, the same study's
+fits with the same start, bounds and budget done by ``optimistix.LevenbergMarquardt``
+(numbers in ``benchmarks/README.md``): the estimates and their coverage agree, but the
+program takes about twice as long to compile and its fits twice as long to run (at the same
+budget of steps; four times at the recorded fit's budget): the solver is a second loop
+beside the start's, whose steps linearise the residuals (``jax.linearize`` through the
+window's RK4 scan), materialise the Jacobian from that linearisation and QR-solve the damped
+(R + p) × p system, where here every stage, start and step alike, is one forward pass
+(residuals and columns together) and a p × p solve in one loop; and inside the lanes'
+``shard_map`` (``jfdi run`` on several devices) its linear solve fails on this JAX version
+(lineax's structure check does not match the sharded residuals). optimistix has no bounds
+either: the value's floor and the onset's interval are a projection of each trial step here.
 """
 
 from __future__ import annotations
@@ -528,15 +542,21 @@ def identify(plan: Plan, lanes: Lane, end, schedule: Schedule, n_levels, steps: 
         return jax.lax.switch(kind, after, c, r, cols)
 
     c = jax.lax.fori_loop(0, n_levels + 2 + steps, body, st.initial(lanes))
-    p = st.p
-    n_res = c.r.shape[1]
-    cost = jnp.sum(c.r**2, axis=1)
-    ata = jnp.einsum("lri,lrj->lij", c.jac, c.jac)
+    return result(plan, c.lane, c.y, c.r, c.jac, c.accepted)
+
+
+def result(plan: Plan, lane: Lane, y, r, jac, accepted) -> Result:
+    """The fits' :class:`Result` from their final unknowns ``y``, weighted residuals ``r``
+    and Jacobian ``jac`` (lanes first)."""
+    p = y.shape[1]
+    n_res = r.shape[1]
+    cost = jnp.sum(r**2, axis=1)
+    ata = jnp.einsum("lri,lrj->lij", jac, jac)
     cov = _covariance(ata) * jnp.maximum(1.0, cost / max(n_res - p, 1))[:, None, None]
-    theta = jax.vmap(_theta, in_axes=(None, 0))(plan, c.lane)
-    u = c.y[:, 0]
+    theta = jax.vmap(_theta, in_axes=(None, 0))(plan, lane)
+    u = y[:, 0]
     sd_u = jnp.sqrt(jnp.where(cov[:, 0, 0] >= 0, cov[:, 0, 0], jnp.nan))
-    sd = jnp.abs(theta) * sd_u * jnp.where(c.lane.reciprocal, 1.0 / u**2, 1.0)
-    value = value_of(c.lane, theta, u)
-    onset = (c.lane.start + c.y[:, 1]) * plan.dt
-    return Result(c.y, cost, cov, c.accepted, c.lane.start, value, sd, onset)
+    sd = jnp.abs(theta) * sd_u * jnp.where(lane.reciprocal, 1.0 / u**2, 1.0)
+    value = value_of(lane, theta, u)
+    onset = (lane.start + y[:, 1]) * plan.dt
+    return Result(y, cost, cov, accepted, lane.start, value, sd, onset)
