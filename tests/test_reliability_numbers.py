@@ -25,6 +25,8 @@ from jfdi._detect.isolation import Isolator
 from jfdi._detect.monitor import Monitor
 from jfdi._errors import JfdiInputError
 from jfdi._report.summary import summarize
+from jfdi._residuals.arr import ArrResidual
+from jfdi._residuals.energy import EnergyResidual
 from jfdi._simulate.loop import Pipeline, _status
 from jfdi._simulate.status import STATUS, Status
 from jfdi._stats.metrics import roc_auc
@@ -78,9 +80,11 @@ def _loop_state(score=0.0, rd=0.0, e_in=1.0, r=0.0, x=1.0, plant=True):
     ],
 )
 def test_each_non_finite_reduction_names_its_failure(field, status, bad):
-    # The energy family's part alone runs (no ARRs); Pipeline.state finds its state.
-    parts = types.SimpleNamespace(batch=(1,), names=("energy",))
-    parts.state = lambda c, family: Pipeline.state(parts, c, family)
+    # The energy family's part alone runs (no ARRs); Pipeline.checks gathers its checks
+    # (the part's own) beside the monitor's.
+    energy = types.SimpleNamespace(checks=lambda s: EnergyResidual.checks(None, s))
+    parts = types.SimpleNamespace(batch=(1,), residuals=(energy,), states=True)
+    parts.checks = lambda c: Pipeline.checks(parts, c)
     code, finite = _status(parts, _loop_state(**{field: bad}), None)
     assert int(code[0]) == status and not bool(finite[0])
     code, finite = _status(parts, _loop_state(), None)
@@ -90,6 +94,35 @@ def test_each_non_finite_reduction_names_its_failure(field, status, bad):
     assert int(code[0]) == Status.NONFINITE
     code, _ = _status(parts, _loop_state(score=bad, r=bad, x=bad), None)
     assert int(code[0]) == Status.NONFINITE_MEASUREMENT
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_a_non_finite_arr_peak_is_a_residual_failure(bad):
+    # Energy and ARR parts: the ARR part's checks (its running maxima) join the state
+    # residuals' kind; a non-finite energy balance outranks them (more upstream).
+    a = lambda v: jnp.asarray([v], jnp.float64)  # noqa: E731
+    energy = types.SimpleNamespace(checks=lambda s: EnergyResidual.checks(None, s))
+    arr = types.SimpleNamespace(checks=lambda s: ArrResidual.checks(None, s))
+    parts = types.SimpleNamespace(batch=(1,), residuals=(energy, arr), states=True)
+    parts.checks = lambda c: Pipeline.checks(parts, c)
+
+    def status(peaks, **kw):
+        c = _loop_state(**kw)
+        c.residuals = (c.residuals[0], types.SimpleNamespace(peak=[a(p) for p in peaks]))
+        code, finite = _status(parts, c, None)
+        return int(code[0]), bool(finite[0])
+
+    assert status([0.0, 2.0]) == (Status.OK, True)
+    assert status([0.0, bad]) == (Status.NONFINITE_RESIDUAL, False)
+    assert status([bad], rd=bad) == (Status.NONFINITE_ENERGY, False)
+    # Without measured states (no energy part, no monitored R_d) the ARRs alone are checked.
+    parts.residuals, parts.states = (arr,), False
+    c = _loop_state(score=bad)
+    c.monitor.r_max = []
+    c.residuals = (types.SimpleNamespace(peak=[a(bad)]),)
+    assert int(_status(parts, c, None)[0][0]) == Status.NONFINITE_RESIDUAL
+    c.residuals = (types.SimpleNamespace(peak=[a(1.0)]),)
+    assert int(_status(parts, c, None)[0][0]) == Status.OK
 
 
 def _healthy_table(noise) -> ScenarioTable:

@@ -54,13 +54,13 @@ def replay_summary(parts, c) -> ReplaySummary:
     where the energy and state families do not run)."""
     dtype = parts.dt.dtype
     mon = c.monitor
-    energy = parts.state(c, "energy")
-    if energy is None:
+    if not parts.states:
         nan = jnp.full((), jnp.nan, dtype)
         r_max = jnp.full((parts.model.n_states,), jnp.nan, dtype)
         return ReplaySummary(nan, nan, r_max, nan, nan)
+    got = parts.reductions(c)
     r_max = jnp.stack(mon.r_max) if mon.r_max else jnp.zeros((0,), dtype)
-    return ReplaySummary(mon.alarm, mon.score, r_max, energy.energy_in, energy.residual)
+    return ReplaySummary(mon.alarm, mon.score, r_max, got["energy_in"], got["rd_final"])
 
 
 @eqx.filter_jit

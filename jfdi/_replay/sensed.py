@@ -39,8 +39,8 @@ def _replay(model, scenario, r, u, config: SimConfig, detector: Detector):
         names += ("sensitivity",)
     c, _, traj = run_loop(parts, names, config.n_steps)
     traj = traj | running_maxima(traj, parts.dt.dtype)
-    arr = parts.state(c, "arr")  # None: no ARR is realisable
-    arr_max = jnp.zeros((0,), parts.dt.dtype) if arr is None else jnp.stack(arr.peak)
+    peaks = parts.reductions(c).get("arr_max")  # None: no ARR is realisable
+    arr_max = jnp.zeros((0,), parts.dt.dtype) if peaks is None else jnp.stack(peaks)
     return replay_summary(parts, c), arr_max, traj
 
 

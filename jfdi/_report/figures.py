@@ -380,7 +380,10 @@ def _sensitivity_figure(plt, path: Path, summary) -> Path | None:
                 ax.add_patch(_few_cell(j, i))
             text = f"{g[i, j]:.2f}\nn={cnt}" if cnt else "–"
             dark = cnt and g[i, j] < 0.6
-            ax.text(j, i, text, ha="center", va="center", fontsize=7, color="w" if dark else "k")
+            label = ax.text(
+                j, i, text, ha="center", va="center", fontsize=7, color="w" if dark else "k"
+            )
+            label.set_in_layout(False)  # inside its cell: the layout need not measure it
         ax.set_title(f"{fault} (n={int(k.sum())})", fontsize=9, parse_math=False)
         ax.set_xticks(range(len(levels)), [f"{v:g}" for v in levels], fontsize=7)
         if idx + cols >= len(by):  # the lowest panel of its column

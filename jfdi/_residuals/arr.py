@@ -166,6 +166,12 @@ class ArrResidual(AbstractResidual):
     def record(self, state: ArrState, sample: Sample) -> dict:
         return {"arr": state.residual}
 
+    def checks(self, state: ArrState) -> dict:
+        return {"residual": state.peak}  # a running maximum: finite iff every sample was
+
+    def reductions(self, state: ArrState) -> dict:
+        return {"arr_max": state.peak}
+
 
 SMOOTHING_SAMPLES = 10  # τ of a smoothed derivative, in samples (its delay)
 

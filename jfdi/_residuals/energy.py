@@ -104,3 +104,9 @@ class EnergyResidual(AbstractResidual):
 
     def record(self, state: EnergyState, sample: Sample) -> dict:
         return {"R_d": state.residual}
+
+    def checks(self, state: EnergyState) -> dict:
+        return {"energy": [state.residual, state.energy_in]}
+
+    def reductions(self, state: EnergyState) -> dict:
+        return {"energy_in": state.energy_in, "rd_final": state.residual}

@@ -6,7 +6,11 @@
 - ``record(state, sample) -> {name: array}``: what a trajectory may keep of it at the
   state's sample;
 - ``components(state) -> lanes``: its component residuals, the list its statistics reduce
-  (by default :meth:`value` as a list).
+  (by default :meth:`value` as a list);
+- ``checks(state) -> {kind: lanes}``: after the last sample, the lanes that must be finite,
+  by the kind of failure a non-finite one is (:data:`CHECKS`; default none);
+- ``reductions(state) -> {field: lanes}``: after the last sample, the per-scenario results
+  the family gives (fields of ``jfdi._simulate.loop.Summary``; default none).
 
 States are equinox Modules with named fields, in the lane layout (one batch-shaped array per
 state, batch trailing), so a family is elementwise over the lanes and any number of families
@@ -28,6 +32,11 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from .._model.ph import AbstractPortHamiltonian
+
+# What a non-finite lane of a family's ``checks`` is, lowest priority first (the run's status
+# names the most upstream failure): a residual, or the energy balance (R_d, the supplied
+# energy).
+CHECKS = ("residual", "energy")
 
 
 class Sample(eqx.Module):
@@ -126,3 +135,13 @@ class AbstractResidual(eqx.Module):
         its statistics reduce): :meth:`value` as a list."""
         v = self.value(state)
         return list(v) if isinstance(v, list | tuple) else [v]
+
+    def checks(self, state) -> dict:
+        """``{kind: lanes}`` (kinds of :data:`CHECKS`): lanes of ``state`` after the last
+        sample that must be finite."""
+        return {}
+
+    def reductions(self, state) -> dict:
+        """``{field: lanes}``: the per-scenario results of ``state`` after the last sample
+        (``Summary`` fields: one lane, or a list of lanes for a field with rows)."""
+        return {}

@@ -37,12 +37,12 @@ from .._plant.events import event_instants
 from .._plant.measure import Sensors
 from .._plant.rk4 import RK4Plant
 from .._registry import FAMILIES, ISOLATING, MONITORED, REGISTRY, part_builder, wanted
-from .._residuals.protocol import PartContext, Sample, nominal_sample
+from .._residuals.protocol import CHECKS, PartContext, Sample, nominal_sample
 from .._residuals.sensitivity import ArrSensitivity, SensitivityState, arr_sensitivity
 from .._scenario.faults import DRIFT, ChannelFaults, Scenario
 from .config import Detector, SimConfig
 from .sources import AbstractSource, PlantSource
-from .status import Status
+from .status import CHECK_STATUS, Status
 
 # The family whose residual the monitor alarms on and reports (the paper's R_d); the state
 # residuals' maxima it keeps are ISOLATING's.
@@ -117,6 +117,26 @@ class Pipeline(eqx.Module):
     def state(self, c: LoopState, family: str):
         """``family``'s state in the carried loop state (``None``: it does not run)."""
         return c.residuals[self.names.index(family)] if family in self.names else None
+
+    def checks(self, c: LoopState) -> dict:
+        """``{kind: lanes}``: every residual part's :meth:`~AbstractResidual.checks` of the
+        carried state, with the monitor's reductions of them (the state residuals' maxima,
+        and max|R_d| where it reduces R_d)."""
+        out = {"residual": list(c.monitor.r_max)}
+        if self.states:
+            out["energy"] = [c.monitor.score]
+        for part, s in zip(self.residuals, c.residuals, strict=True):
+            for kind, lanes in part.checks(s).items():
+                out[kind] = out.get(kind, []) + list(lanes)
+        return out
+
+    def reductions(self, c: LoopState) -> dict:
+        """``{field: lanes}``: every residual part's per-scenario results of the carried
+        state (:meth:`~AbstractResidual.reductions`)."""
+        out = {}
+        for part, s in zip(self.residuals, c.residuals, strict=True):
+            out |= part.reductions(s)
+        return out
 
     def family_values(self, c: LoopState) -> list:
         """Each family's component residuals (lanes) of the carried state."""
@@ -402,12 +422,8 @@ def _status(parts: Pipeline, c: LoopState, ok):
     every sample was. The most upstream failure is the one reported."""
     mon, batch = c.monitor, parts.batch
     # Lowest priority first; a family that does not run has nothing to check.
-    energy, arr = parts.state(c, _R_D), parts.state(c, "arr")
-    arr_peak = [] if arr is None else arr.peak
-    checks = [(Status.NONFINITE_RESIDUAL, _finite_all([*mon.r_max, *arr_peak], batch))]
-    if energy is not None:
-        good = jnp.isfinite(mon.score) & jnp.isfinite(energy.residual)
-        checks.append((Status.NONFINITE_ENERGY, good & jnp.isfinite(energy.energy_in)))
+    found = parts.checks(c)
+    checks = [(CHECK_STATUS[k], _finite_all(found[k], batch)) for k in CHECKS if k in found]
     checks += [
         (Status.NONFINITE_MEASUREMENT, _finite_all(mon.x_max, batch)),  # or the readings'
         (Status.NONFINITE, mon.finite),
@@ -432,8 +448,8 @@ def _summary(parts: Pipeline, c: LoopState, ok) -> Summary:
         return jnp.where(finite, v, jnp.nan)
 
     batch, dtype = parts.batch, parts.dt.dtype
-    energy, arr = parts.state(c, _R_D), parts.state(c, "arr")
-    arr_max = _stack([] if arr is None else arr.peak, batch, dtype)
+    got = parts.reductions(c)
+    arr_max = _stack(got.get("arr_max", []), batch, dtype)
     fams = tuple(
         FamilySummary(
             mask(f.score(s, batch, dtype)),
@@ -443,7 +459,7 @@ def _summary(parts: Pipeline, c: LoopState, ok) -> Summary:
         )
         for f, s in zip(parts.families, c.families, strict=True)
     )
-    if energy is None:  # no energy family, no state residuals, no measured states
+    if not parts.states:  # no energy family, no state residuals, no measured states
         n = parts.model.n_states
 
         def nan(*shape):
@@ -468,8 +484,8 @@ def _summary(parts: Pipeline, c: LoopState, ok) -> Summary:
         crossings=mask(mon.crossings),
         r_max=mask(_stack(mon.r_max, batch, dtype)),
         x_max=mask(_stack(mon.x_max, batch, dtype)),
-        energy_in=mask(energy.energy_in),
-        rd_final=mask(energy.residual),
+        energy_in=mask(got["energy_in"]),
+        rd_final=mask(got["rd_final"]),
         arr_max=mask(arr_max),
         families=fams,
     )

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import enum
 
+from .._residuals.protocol import CHECKS
+
 
 class Status(enum.IntEnum):
     """Why a scenario's numbers are (or are not) to be trusted; ``message`` is what results
@@ -33,3 +35,7 @@ _MESSAGES = {
 
 # Messages by code, for vectorised lookups (``np.asarray(STATUS, object)[codes]``).
 STATUS = tuple(_MESSAGES[s] for s in Status)
+
+
+# The status of each kind of a residual family's checks (``AbstractResidual.checks``).
+CHECK_STATUS = dict(zip(CHECKS, (Status.NONFINITE_RESIDUAL, Status.NONFINITE_ENERGY), strict=True))
