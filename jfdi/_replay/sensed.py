@@ -22,7 +22,7 @@ import numpy as np
 from .._registry import FAMILIES, REGISTRY
 from .._scenario.scenario import make_scenario
 from .._simulate.config import Detector, SimConfig
-from .._simulate.loop import pipeline, run_loop
+from .._simulate.loop import SENSITIVITY, pipeline, run_loop
 from .._simulate.sources import RecordSource
 from .loop import replay_summary, running_maxima
 
@@ -35,8 +35,8 @@ def _replay(model, scenario, r, u, config: SimConfig, detector: Detector):
 
     parts = pipeline(model, scenario, config, detector, record)
     names = ("x_H", "x_meas", *(REGISTRY[f].trajectory for f in FAMILIES))
-    if parts.sensitivity is not None:  # a directed statistic's ∂ARR/∂θ
-        names += ("sensitivity",)
+    if parts.part(SENSITIVITY) is not None:  # a directed statistic's ∂ARR/∂θ
+        names += (SENSITIVITY,)
     c, _, traj = run_loop(parts, names, config.n_steps)
     traj = traj | running_maxima(traj, parts.dt.dtype)
     peaks = parts.reductions(c).get("arr_max")  # None: no ARR is realisable

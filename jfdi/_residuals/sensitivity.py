@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 
 from .arr import ArrResidual, ArrState
-from .protocol import Sample
+from .protocol import AbstractResidual, Sample
 
 
 class SensitivityState(eqx.Module):
@@ -34,7 +34,7 @@ class SensitivityState(eqx.Module):
     tangent: ArrState
 
 
-class ArrSensitivity(eqx.Module):
+class ArrSensitivity(AbstractResidual):
     """∂r_i/∂θ of the ARR family (module docstring).
 
     - ``arr``: the ARR family; ``parameter``: θ's name (static).
@@ -92,6 +92,9 @@ class ArrSensitivity(eqx.Module):
     def value(self, state: SensitivityState) -> list:
         """∂r_i/∂θ per ARR (lanes), at the state's sample."""
         return state.tangent.residual
+
+    def record(self, state: SensitivityState, sample: Sample) -> dict:
+        return {"sensitivity": state.tangent.residual}  # jfdi._simulate.loop.SENSITIVITY
 
 
 def fusion_pairs(model) -> tuple:

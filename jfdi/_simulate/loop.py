@@ -38,7 +38,7 @@ from .._plant.measure import Sensors
 from .._plant.rk4 import RK4Plant
 from .._registry import FAMILIES, ISOLATING, MONITORED, REGISTRY, part_builder, wanted
 from .._residuals.protocol import CHECKS, PartContext, Sample, nominal_sample
-from .._residuals.sensitivity import ArrSensitivity, SensitivityState, arr_sensitivity
+from .._residuals.sensitivity import arr_sensitivity
 from .._scenario.faults import DRIFT, ChannelFaults, Scenario
 from .config import Detector, SimConfig
 from .sources import AbstractSource, PlantSource
@@ -47,13 +47,14 @@ from .status import CHECK_STATUS, Status
 # The family whose residual the monitor alarms on and reports (the paper's R_d); the state
 # residuals' maxima it keeps are ISOLATING's.
 _R_D = MONITORED
+SENSITIVITY = "sensitivity"  # a directed statistic's part: ∂ARR/∂θ, and its trajectory's key
 
 # What a trajectory can keep, each with a leading time axis (``save=True``: all of them):
 # the loop's own arrays, then every family's residuals (its registry ``trajectory``).
 _TRAJECTORY = ("t", "x", "x_meas", "u", "y_meas", "R_d", "r", "x_H", "readings", "arr")
 TRAJECTORY = (
     *_TRAJECTORY,
-    "sensitivity",
+    SENSITIVITY,
     *(t for f in FAMILIES if (t := REGISTRY[f].trajectory) not in _TRAJECTORY),
 )
 
@@ -93,22 +94,22 @@ class LoopState(eqx.Module):
     monitor: MonitorState
     readings: list  # the detectors' readings (sensed models; else empty)
     families: tuple = ()  # each family's FamilyState (the detector's families; else none)
-    sensitivity: SensitivityState | None = None  # a directed statistic's (else none)
 
 
 class Pipeline(eqx.Module):
     """The parts of one run of the loop, built once before it."""
 
     source: AbstractSource  # the samples': a simulated plant, or a recording
-    residuals: tuple  # the residual parts that run (AbstractResidual), in FAMILIES order
+    # The residual parts that run (AbstractResidual): the families', in FAMILIES order, then
+    # a directed statistic's ∂ARR/∂θ (SENSITIVITY), which its statistic reads.
+    residuals: tuple
     monitor: Monitor
     model: AbstractPortHamiltonian
     nominal: dict
     dt: Float[Array, ""]
     batch: tuple = eqx.field(static=True)
-    names: tuple[str, ...] = eqx.field(static=True, default=())  # the residual parts' families
+    names: tuple[str, ...] = eqx.field(static=True, default=())  # the residual parts' names
     families: tuple = ()  # a FamilyMonitor per family of the detector's
-    sensitivity: ArrSensitivity | None = None  # ∂ARR/∂θ for a directed statistic (else none)
 
     def part(self, family: str):
         """The residual part of ``family`` (``None``: it does not run)."""
@@ -145,7 +146,8 @@ class Pipeline(eqx.Module):
     def families_step(self, c: LoopState, k) -> tuple:
         """The families' states with sample ``k`` (the carried values) reduced."""
         vals = self.family_values(c)
-        reg = None if self.sensitivity is None else self.sensitivity.value(c.sensitivity)
+        sens = self.part(SENSITIVITY)
+        reg = None if sens is None else sens.value(self.state(c, SENSITIVITY))
         return tuple(
             f.step(s, v, k, reg if f.design is not None else None)
             for f, s, v in zip(self.families, c.families, vals, strict=True)
@@ -229,22 +231,13 @@ def pipeline(model, scenario: Scenario, config: SimConfig, detector: Detector, r
     parts = {f: part_builder(f)(ctx) for f in runs}
     parts = {f: p for f, p in parts.items() if p is not None}
     arr = parts.get("arr")
-    sensitivity = None
+    monitors = _family_monitors(model, detector, config, families, arr)
     directed = [f for f in detector.families if f.design is not None]
-    if directed and arr is not None:
-        sensitivity = arr_sensitivity(model, arr, directed[0].parameter, sig_d, dt)
+    if directed and arr is not None:  # ∂ARR/∂θ of the directed statistic's parameter θ
+        parts[SENSITIVITY] = arr_sensitivity(model, arr, directed[0].parameter, sig_d, dt)
     names = tuple(parts)
     return Pipeline(
-        source,
-        tuple(parts[f] for f in names),
-        monitor,
-        model,
-        nominal,
-        dt,
-        batch,
-        names,
-        _family_monitors(model, detector, config, families, arr),
-        sensitivity,
+        source, tuple(parts[f] for f in names), monitor, model, nominal, dt, batch, names, monitors
     )
 
 
@@ -343,8 +336,6 @@ def _record(parts: Pipeline, names: tuple, x: list, sample: Sample, state: LoopS
     }
     for part, s in zip(parts.residuals, state.residuals, strict=True):
         out |= part.record(s, sample)
-    if parts.sensitivity is not None:  # ∂ARR/∂θ of a directed statistic's parameter θ
-        out["sensitivity"] = parts.sensitivity.value(state.sensitivity)
     batch, dtype = parts.batch, parts.dt.dtype
     return {
         k: _stack(v, batch, dtype) if isinstance(v, list) else v
@@ -364,10 +355,7 @@ def _iteration(parts: Pipeline, names: tuple, c: LoopState, k, per_step):
         part.step(s, sample, k) for part, s in zip(parts.residuals, c.residuals, strict=True)
     )
     fams = parts.families_step(c, k - 1) if parts.families else ()
-    sens = c.sensitivity
-    if parts.sensitivity is not None:
-        sens = parts.sensitivity.step(c.sensitivity, sample, k)
-    state = LoopState(source, x_meas, residuals, monitor, readings, fams, sens)
+    state = LoopState(source, x_meas, residuals, monitor, readings, fams)
     return state, (_record(parts, names, x, sample, state) if names else None)
 
 
@@ -383,8 +371,7 @@ def _start(parts: Pipeline):
     else:  # the readings' maxima (their finiteness), no state residuals
         monitor0 = parts.monitor.init(rd0, parts.batch, parts.dt.dtype, residuals=0)
     fams0 = tuple(f.init(parts.batch, parts.dt.dtype) for f in parts.families)
-    sens0 = None if parts.sensitivity is None else parts.sensitivity.init(sample0)
-    c0 = LoopState(source0, xm0, residuals0, monitor0, rd0, fams0, sens0)
+    c0 = LoopState(source0, xm0, residuals0, monitor0, rd0, fams0)
     return c0, per_step, ok, x0, sample0
 
 
