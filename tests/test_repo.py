@@ -46,3 +46,15 @@ def test_help_does_not_import_jax():
         "assert 'jax' not in sys.modules, 'jax imported by --help'\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)
+
+
+def test_a_run_without_detectors_does_not_import_sympy():
+    # sympy (≈ 0.6 s of start-up) is for the derivations: a study of a model without
+    # detectors loads, simulates and reports without it.
+    code = (
+        "import sys, jfdi\n"
+        "import jfdi._study.run, jfdi._report.figures, jfdi._cli.main\n"
+        "jfdi.load_model('dc_motor'); jfdi.load_study('paper_dc_motor')\n"
+        "assert 'sympy' not in sys.modules, 'sympy imported'\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)

@@ -17,7 +17,10 @@ reading's smoothed derivative). :func:`display` gives the names people read.
 
 from __future__ import annotations
 
-import sympy as sp
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # sympy on first use (symbol): the loop's parts read only the names here
+    import sympy as sp
 
 SEP = ":"
 PARAMETER, STATE, RATE, READING, INPUT = "p", "x", "dx", "y", "u"
@@ -31,6 +34,8 @@ def key(kind: str, name) -> str:
 
 
 def symbol(kind: str, name, **assumptions) -> sp.Symbol:
+    import sympy as sp  # here: a run of a model without detectors derives nothing
+
     return sp.Symbol(key(kind, name), **assumptions)
 
 
