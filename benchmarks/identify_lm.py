@@ -54,15 +54,7 @@ def optimistix_identify(max_steps: int | None):
     def identify(plan, lanes, end, schedule, n_levels, steps, second):
         st = J._Stages(plan, lanes, end, schedule, second)
         batch = jax.vmap(J.columns, in_axes=(None, 0, 0, None, None))
-        prepare = (st.start, st.refine, st.switch)
-        after = (st.after_start, st.after_refine, st.after_switch)
-
-        def body(s, c):  # the start and the switch to the fit window, as the fused path
-            kind = jnp.select([s == 0, s <= n_levels], [0, 1], 2)
-            c, z, dirs = jax.lax.switch(kind, prepare, s, c)
-            r, cols = batch(plan, c.lane, z, dirs, st.t)
-            return jax.lax.switch(kind, after, c, r, cols)
-
+        body = J.stage_loop(plan, st, n_levels)  # the start and the switch, as the fused path
         c = jax.lax.fori_loop(0, n_levels + 2, body, st.initial(lanes))
         t, dtype = st.t, st.dtype
         ones, park = jnp.ones((t - 1,), dtype), jnp.full((t - 1,), st.top, dtype)

@@ -280,6 +280,10 @@ ISOLATING = next(n for n, f in REGISTRY.items() if f.pattern == "isolation")
 # The family the time loop's monitor alarms on (the paper's R_d; detection.json's alarm
 # without a study rule among others).
 MONITORED = next(n for n, f in REGISTRY.items() if f.pattern == "alarm")
+# What a non-finite lane of a family part's ``checks`` is, lowest priority first (a run's
+# status names the most upstream failure): a residual, or the energy balance (R_d, the
+# supplied energy). jfdi._simulate.status gives each its status code.
+CHECKS = ("residual", "energy")
 # What a family's component is called in messages, by its ``components`` kind.
 COMPONENT_WORDS = {"states": "state", "arrs": "ARR"}
 # The fault targets by code (a study's ``target`` array indexes it), and those on a signal.

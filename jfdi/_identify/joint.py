@@ -531,6 +531,14 @@ def identify(plan: Plan, lanes: Lane, end, schedule: Schedule, n_levels, steps: 
     forward pass along ``slots`` directions, all stages one loop around that pass: the
     program compiles one pass, whatever the levels and steps."""
     st = _Stages(plan, lanes, end, schedule, second)
+    body = stage_loop(plan, st, n_levels)
+    c = jax.lax.fori_loop(0, n_levels + 2 + steps, body, st.initial(lanes))
+    return result(plan, c.lane, c.y, c.r, c.jac, c.accepted)
+
+
+def stage_loop(plan: Plan, st: _Stages, n_levels):
+    """The body of :func:`identify`'s loop: iteration 0 the first profile, 1 … ``n_levels``
+    the levels, then the switch to the fit window, then the steps."""
     batch = jax.vmap(columns, in_axes=(None, 0, 0, None, None))
     prepare = (st.start, st.refine, st.switch, st.step)
     after = (st.after_start, st.after_refine, st.after_switch, st.after_step)
@@ -541,8 +549,7 @@ def identify(plan: Plan, lanes: Lane, end, schedule: Schedule, n_levels, steps: 
         r, cols = batch(plan, c.lane, z, dirs, st.t)
         return jax.lax.switch(kind, after, c, r, cols)
 
-    c = jax.lax.fori_loop(0, n_levels + 2 + steps, body, st.initial(lanes))
-    return result(plan, c.lane, c.y, c.r, c.jac, c.accepted)
+    return body
 
 
 def result(plan: Plan, lane: Lane, y, r, jac, accepted) -> Result:

@@ -8,7 +8,7 @@
 - ``components(state) -> lanes``: its component residuals, the list its statistics reduce
   (by default :meth:`value` as a list);
 - ``checks(state) -> {kind: lanes}``: after the last sample, the lanes that must be finite,
-  by the kind of failure a non-finite one is (:data:`CHECKS`; default none);
+  by the kind of failure a non-finite one is (``jfdi._registry.CHECKS``; default none);
 - ``reductions(state) -> {field: lanes}``: after the last sample, the per-scenario results
   the family gives (fields of ``jfdi._simulate.loop.Summary``; default none).
 
@@ -32,11 +32,6 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from .._model.ph import AbstractPortHamiltonian
-
-# What a non-finite lane of a family's ``checks`` is, lowest priority first (the run's status
-# names the most upstream failure): a residual, or the energy balance (R_d, the supplied
-# energy).
-CHECKS = ("residual", "energy")
 
 
 class Sample(eqx.Module):
@@ -137,8 +132,8 @@ class AbstractResidual(eqx.Module):
         return list(v) if isinstance(v, list | tuple) else [v]
 
     def checks(self, state) -> dict:
-        """``{kind: lanes}`` (kinds of :data:`CHECKS`): lanes of ``state`` after the last
-        sample that must be finite."""
+        """``{kind: lanes}`` (kinds of ``jfdi._registry.CHECKS``): lanes of ``state`` after
+        the last sample that must be finite."""
         return {}
 
     def reductions(self, state) -> dict:

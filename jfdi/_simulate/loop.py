@@ -36,8 +36,16 @@ from .._plant.dynamics import Dynamics
 from .._plant.events import event_instants
 from .._plant.measure import Sensors
 from .._plant.rk4 import RK4Plant
-from .._registry import FAMILIES, ISOLATING, MONITORED, REGISTRY, part_builder, wanted
-from .._residuals.protocol import CHECKS, PartContext, Sample, nominal_sample
+from .._registry import (
+    CHECKS,
+    FAMILIES,
+    ISOLATING,
+    MONITORED,
+    REGISTRY,
+    part_builder,
+    wanted,
+)
+from .._residuals.protocol import PartContext, Sample, nominal_sample
 from .._residuals.sensitivity import arr_sensitivity
 from .._scenario.faults import DRIFT, ChannelFaults, Scenario
 from .config import Detector, SimConfig

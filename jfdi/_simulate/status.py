@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import enum
 
-from .._residuals.protocol import CHECKS
+from .._registry import CHECKS
 
 
 class Status(enum.IntEnum):
