@@ -48,6 +48,15 @@ def test_help_does_not_import_jax():
     subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)
 
 
+def test_the_registry_and_status_codes_do_not_import_jax():
+    # Read by the reports and the summary of results on disk: JAX-free, as --help is.
+    code = (
+        "import sys, jfdi._registry, jfdi._simulate.status\n"
+        "assert 'jax' not in sys.modules, 'jax imported'\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)
+
+
 def test_a_run_without_detectors_does_not_import_sympy():
     # sympy (≈ 0.6 s of start-up) is for the derivations: a study of a model without
     # detectors loads, simulates and reports without it.
