@@ -1,7 +1,7 @@
 """One least-squares path or two: a study's identification (``jfdi._study.identify``) with its
 own fused Levenberg–Marquardt steps (``jfdi._identify.joint.identify``) against the same fits
 by ``optimistix.least_squares`` (``LevenbergMarquardt``, configured as the recorded-data
-path ``jfdi._identify.fit`` configures it), side by side in one run.
+path ``jfdi._identify.fit`` configured it before 2026-12-25), side by side in one run.
 
 Both variants share everything but the fit's steps: the same chunks of the same study
 (``benchmarks/identify_study.py``'s workload: the DC motor, 6 s at 1 ms, σ = 10⁻³, abrupt
@@ -69,7 +69,12 @@ def optimistix_identify(max_steps: int | None):
             z = jnp.concatenate([y[2:], y[:1], ones, y[1:2], park])  # as _Stages.z_fit
             return J._residuals(plan, lane, z, t)
 
-        solver = optx.LevenbergMarquardt(rtol=F.RTOL, atol=F.ATOL, norm=F._step_norm(st.p))
+        def norm(x):  # the recorded fit's tolerances (fit.small_move) as an optimistix norm
+            if jnp.size(x) == st.p:
+                return optx.max_norm(x)
+            return optx.rms_norm(x) / F.RESIDUAL_SLACK
+
+        solver = optx.LevenbergMarquardt(rtol=F.RTOL, atol=F.ATOL, norm=norm)
 
         def one(y0, lane, bounds):
             sol = optx.least_squares(

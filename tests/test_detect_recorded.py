@@ -199,6 +199,38 @@ def test_fit_gradient_matches_finite_differences(model, records):
         assert g[j] == pytest.approx(float(fd), rel=1e-5)
 
 
+def _scans(jaxpr) -> int:
+    """The scans in a jaxpr and every jaxpr nested in its equations."""
+    n = 0
+    for eqn in jaxpr.eqns:
+        n += eqn.primitive.name == "scan"
+        for v in eqn.params.values():
+            for sub in v if isinstance(v, tuple | list) else (v,):
+                inner = getattr(sub, "jaxpr", sub)
+                if hasattr(inner, "eqns"):
+                    n += _scans(inner)
+    return n
+
+
+def test_the_fit_steps_through_one_pass_of_the_plant(model, records):
+    # Start, steps and the Gauss–Newton polish are one loop around one forward pass: the
+    # program holds the window's scan once (before: five copies, each compiled apart).
+    _, path = records[1e-3]
+    rec = read_recording(model, path)
+    w = window_of(model, rec, 3450, 3560, lead_sigma(rec.channels))
+    lanes = 3
+    index = jnp.full((lanes,), model.parameter_names.index("b"))
+    onset = jnp.full((lanes,), 0.05)
+    y0 = jnp.tile(F.start(w), (lanes, 1))
+    jaxpr = jax.make_jaxpr(lambda i, o, y: F._fit_loop(w, i, o, y, 4))(index, onset, y0)
+    assert _scans(jaxpr.jaxpr) == 1
+    fit = F.fit_lanes(w, index, onset, y0, 4)
+    assert np.all(np.asarray(fit.steps) <= 4) and np.all(np.isfinite(np.asarray(fit.cost)))
+    # The Gauss–Newton polish leaves a point where the cost's gradient vanishes.
+    g = jax.grad(lambda y: F.cost(y, w, index[0], onset[0]))(fit.y[0])
+    assert float(jnp.max(jnp.abs(g))) < 1e-6 * float(fit.cost[0])
+
+
 # -- the noise estimator -------------------------------------------------------------------------
 
 

@@ -18,12 +18,13 @@ fit needs no model of what happened before the window). A sensor or actuator can
 channel-fault parts) has its size itself as the first unknown, starting from 0 (no fault).
 Residuals (prediction − measurement) × weight per channel, weight = 1/σ̂ (σ̂ floored at 10⁻⁶ ×
 the channel's RMS for noise-free data), so the cost Σ r² is in units of the noise.
-``optimistix.least_squares`` with ``LevenbergMarquardt``, at most ``MAX_STEPS`` steps, stopping
-when an accepted step moves the unknowns by less than 10⁻⁶ (relative) and the residuals by
-about 10⁻³ noise units (see :func:`_step_norm`), then one Gauss–Newton step from the final
-Jacobian (kept if it lowers the cost), which also tells whether the fit converged. The
-residuals' derivative is their forward-mode Jacobian, materialised in one batched pass through
-the plant.
+Levenberg–Marquardt (:mod:`jfdi._identify.lm`, the one least-squares path), at most
+``MAX_STEPS`` steps, stopping when a kept step moves the unknowns by less than 10⁻⁶
+(relative) and the residuals by about 10⁻³ noise units (see :func:`small_move`), then one
+Gauss–Newton step from the final Jacobian (kept if it lowers the cost), which also tells
+whether the fit converged. Every evaluation (the start, each step, the Gauss–Newton step) is
+one forward-mode pass through the plant giving the residuals, their Jacobian and the
+prediction together: one copy of the window's scan in the compiled fit.
 
 **Onset.** The cost is not smooth in τ: it is profiled on the samples of [lo, hi] — a grid of
 ``grid`` onsets fitted side by side (vmapped; one compiled call per candidate, so the program
@@ -43,7 +44,6 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optimistix as optx
 from jaxtyping import Array, Float, Int
 
 from .._exported import persistent
@@ -54,6 +54,7 @@ from .._plant.measure import Sensors
 from .._plant.rk4 import RK4Plant
 from .._registry import TARGET_REGISTRY
 from .._scenario.faults import ABRUPT, ChannelFaults, Faults
+from . import lm
 
 MAX_STEPS = 16  # Levenberg–Marquardt steps per fit
 GRID = 16  # onsets fitted side by side per level
@@ -124,10 +125,8 @@ def _channel_faults(w: Window, index, value, onset, target: int):
     )
 
 
-# Jitted on its own: the fit calls it at five places (the solver's residuals, their
-# linearisation, the solver's loop, the polish's Jacobian and prediction), and each call of a
-# plain function traces the whole RK4 window again in Python; a jitted one is traced once per
-# shape and the others transform its stored program.
+# Jitted on its own: a plain function's every call traces the whole RK4 window again in
+# Python; a jitted one is traced once per shape and the transforms reuse its program.
 @eqx.filter_jit
 def predict(w: Window, index: Int[Array, ""], value, onset, x0) -> Float[Array, "channel sample"]:
     """The channels the plant gives with candidate ``index`` (a parameter, or a sensor or
@@ -184,12 +183,18 @@ def predict(w: Window, index: Int[Array, ""], value, onset, x0) -> Float[Array, 
     return jnp.concatenate([first[None], rest]).T
 
 
+def _weighted(w: Window, pred) -> Float[Array, " n"]:
+    """The residual vector (prediction − measurement) × weight, zero at padding samples."""
+    return jnp.where(w.mask[None, :] > 0, (pred - w.meas) * w.weight[:, None], 0.0).reshape(-1)
+
+
+def _predicted(w: Window, index, onset, y) -> Float[Array, "channel sample"]:
+    return predict(w, index, y[0] * w.unit_of(index), onset, y[1:] * w.scale)
+
+
 def _residuals(y, args) -> Float[Array, " n"]:
     w, index, onset = args
-    value = y[0] * w.unit_of(index)
-    pred = predict(w, index, value, onset, y[1:] * w.scale)
-    r = jnp.where(w.mask[None, :] > 0, (pred - w.meas) * w.weight[:, None], 0.0)
-    return r.reshape(-1)
+    return _weighted(w, _predicted(w, index, onset, y))
 
 
 @jax.custom_jvp
@@ -198,8 +203,8 @@ def residuals(y, args) -> Float[Array, " n"]:
     (window, parameter index, onset).
 
     Its derivative is the forward-mode Jacobian, materialised (p columns in one pass through
-    the plant): the solver's linearisation then costs one batched simulation, not a stored
-    primal pass and a separate tangent pass per column."""
+    the plant): reverse mode through it (a gradient of :func:`cost`) then costs one batched
+    simulation, not a stored primal pass and a separate tangent pass per column."""
     return _residuals(y, args)
 
 
@@ -216,6 +221,19 @@ def cost(y, w: Window, index, onset) -> Float[Array, ""]:
     return jnp.sum(residuals(y, (w, index, onset)) ** 2)
 
 
+def evaluate(w: Window, index, onset, y):
+    """(residuals, their Jacobian (n, p), the predicted channels) at ``y``: the fit's one
+    pass through the plant, forward mode, every column with the primal."""
+
+    def f(v):
+        pred = _predicted(w, index, onset, v)
+        r = _weighted(w, pred)
+        return r, (r, pred)
+
+    jac, (r, pred) = jax.jacfwd(f, has_aux=True)(y)
+    return r, jac, pred
+
+
 def start(w: Window) -> Float[Array, " p"]:
     """Unknowns at the nominal value and the window's first measured state (``x_start``)."""
     if w.x_start is not None:
@@ -224,27 +242,21 @@ def start(w: Window) -> Float[Array, " p"]:
     return jnp.concatenate([jnp.ones((1,)), w.meas[:n, 0] / w.scale])
 
 
-def _step_norm(p: int):
-    """The solver's norm: the max norm on the unknowns (p entries) and the RMS on the
-    residuals, the latter over ``RESIDUAL_SLACK`` × the tolerance: a fit stops when an
-    accepted step moves the unknowns by less than RTOL (relative) + ATOL and the residuals
-    by about 10⁻³ noise units (RMS). optimistix's own test asks every residual to move by
-    less than 10⁻⁶, which at the rounding floor only the step budget ends (each further
-    step is rejected)."""
-
-    def norm(x):
-        if jnp.size(x) == p:
-            return optx.max_norm(x)
-        return optx.rms_norm(x) / RESIDUAL_SLACK
-
-    return norm
+def small_move(y, dy, r, dr) -> Array:
+    """Per lane, whether a kept step is below the stopping tolerance: it moved every unknown
+    by less than RTOL (relative) + ATOL, and the residuals by less than ``RESIDUAL_SLACK``
+    × that tolerance in RMS (about 10⁻³ noise units). A test on every residual (optimistix's)
+    at 10⁻⁶ is never met at the rounding floor: only the step budget would end the fit."""
+    y_ok = jnp.max(jnp.abs(dy) / (ATOL + RTOL * jnp.abs(y)), axis=1) < 1
+    f_rel = jnp.abs(dr) / (ATOL + RTOL * jnp.abs(r))
+    return y_ok & (jnp.sqrt(jnp.mean(f_rel**2, axis=1)) < RESIDUAL_SLACK)
 
 
 class Fit(eqx.Module):
     """One fit (or lanes of them, leading axis): the unknowns ``y``, ``cost``, their
     Gauss–Newton covariance ``cov``, ``converged`` (the final Gauss–Newton step was below 1 %
-    of each unknown's sd, or 10⁻⁸ relative), the solver's ``steps`` and the predicted
-    channels ``pred`` (channel, sample)."""
+    of each unknown's sd, or 10⁻⁸ relative), the Levenberg–Marquardt ``steps`` tried and the
+    predicted channels ``pred`` (channel, sample)."""
 
     y: Float[Array, "*lane p"]
     cost: Float[Array, " *lane"]
@@ -254,32 +266,69 @@ class Fit(eqx.Module):
     pred: Float[Array, "*lane channel sample"]
 
 
-def polish(w: Window, index, onset, y):
-    """From ``y``: one Gauss–Newton step (kept if it lowers the cost), the covariance and
-    the prediction there, as a :class:`Fit` (``steps`` 0)."""
-    args = (w, index, onset)
-    jac, r = jax.jacfwd(lambda v: (residuals(v, args),) * 2, has_aux=True)(y)
-    jtj = jac.T @ jac
-    step = -jnp.linalg.solve(jtj, jac.T @ r)
-    c1, c2 = jnp.sum(r**2), cost(y + step, *args)
-    better = jnp.isfinite(c2) & (c2 < c1)
-    y_out, c_out = jnp.where(better, y + step, y), jnp.where(better, c2, c1)
-    n = jnp.sum(w.mask) * w.meas.shape[0]
-    cov = jnp.linalg.inv(jtj) * (c_out / jnp.maximum(n - y.shape[0], 1))
-    sd = jnp.sqrt(jnp.abs(jnp.diag(cov)))
-    converged = jnp.all(jnp.abs(step) <= 1e-2 * sd + 1e-8 * (1 + jnp.abs(y)))
-    pred = predict(w, index, y_out[0] * w.unit_of(index), onset, y_out[1:] * w.scale)
-    return Fit(y_out, c_out, cov, converged, jnp.zeros((), jnp.int32), pred)
+STEPPING, POLISH, DONE = 0, 1, 2  # a lane's phase in the fit's loop
 
 
-def _fit(w: Window, index, onset, y0, max_steps: int) -> Fit:
-    solver = optx.LevenbergMarquardt(rtol=RTOL, atol=ATOL, norm=_step_norm(y0.shape[0]))
-    sol = optx.least_squares(
-        residuals, solver, y0, args=(w, index, onset), max_steps=max_steps, throw=False
+class _Loop(eqx.Module):
+    """The fit loop's state (lanes first): the current point's unknowns, residuals,
+    Jacobian and prediction, the damping, the steps tried, each lane's phase and the last
+    Gauss–Newton step (the polish's)."""
+
+    s: Array
+    y: Array
+    r: Array
+    jac: Array
+    pred: Array
+    lam: Array
+    steps: Array
+    phase: Array
+    gn: Array
+
+
+def _fit_loop(w: Window, index, onset, y0, max_steps: int) -> _Loop:
+    """Iteration 0 evaluates the start ``y0``; then Levenberg–Marquardt steps until a kept
+    step is small (:func:`small_move`) or ``max_steps`` were tried; then one Gauss–Newton
+    step from the final Jacobian, kept if it lowers the cost. Every iteration is the one
+    pass of :func:`evaluate` (one copy of the plant's scan in the program)."""
+    batch = jax.vmap(evaluate, in_axes=(None, 0, 0, 0))
+
+    def body(c: _Loop) -> _Loop:
+        first = c.s == 0
+        stepping = c.phase == STEPPING
+        delta = lm.damped_step(c.jac, c.r, jnp.where(stepping, c.lam, 0.0))
+        trial = jnp.where(first, y0, c.y + delta)
+        r, jac, pred = batch(w, index, onset, trial)
+        ok = first | (lm.accepted(c.r, r, jac) & (c.phase != DONE))
+        tried = stepping & ~first
+        steps = c.steps + tried.astype(jnp.int32)
+        stop = ok & small_move(trial, trial - c.y, r, r - c.r)
+        polish = tried & (stop | (steps >= max_steps))
+        phase = jnp.where(polish, POLISH, jnp.where(c.phase == POLISH, DONE, c.phase))
+        return _Loop(
+            c.s + 1,
+            lm.where(ok, trial, c.y),
+            lm.where(ok, r, c.r),
+            lm.where(ok, jac, c.jac),
+            lm.where(ok, pred, c.pred),
+            jnp.where(tried, lm.damping(ok, c.lam), c.lam),
+            steps,
+            phase,
+            lm.where(c.phase == POLISH, delta, c.gn),
+        )
+
+    n_lanes, p = y0.shape
+    r, jac, pred = jax.eval_shape(batch, w, index, onset, y0)
+    zeros = [jnp.zeros(a.shape, a.dtype) for a in (r, jac, pred)]
+    c = _Loop(
+        jnp.zeros((), jnp.int32),
+        y0,
+        *zeros,
+        jnp.full((n_lanes,), lm.LAMBDA0, y0.dtype),
+        jnp.zeros((n_lanes,), jnp.int32),
+        jnp.full((n_lanes,), STEPPING, jnp.int32),
+        jnp.zeros_like(y0),
     )
-    y = jnp.where(jnp.all(jnp.isfinite(sol.value)), sol.value, y0)
-    out = polish(w, index, onset, y)
-    return eqx.tree_at(lambda f: f.steps, out, sol.stats["num_steps"])
+    return jax.lax.while_loop(lambda c: (c.s == 0) | jnp.any(c.phase != DONE), body, c)
 
 
 # Traced once per model and window shape across processes (jfdi._exported): the trace of
@@ -287,8 +336,16 @@ def _fit(w: Window, index, onset, y0, max_steps: int) -> Fit:
 @persistent
 def fit_lanes(w: Window, index, onset, y0, max_steps: int = MAX_STEPS) -> Fit:
     """Fits side by side: ``index``, ``onset`` (lane,) and starts ``y0`` (lane, p), each
-    Levenberg–Marquardt for at most ``max_steps`` steps, then :func:`polish`."""
-    return jax.vmap(lambda i, o, y: _fit(w, i, o, y, max_steps))(index, onset, y0)
+    Levenberg–Marquardt for at most ``max_steps`` steps, then one Gauss–Newton step
+    (:func:`_fit_loop`); the covariance cov = (JᵀJ)⁻¹·σ̂² at the final point."""
+    c = _fit_loop(w, index, onset, y0, max_steps)
+    cost = jnp.sum(c.r**2, axis=1)
+    ata = jnp.einsum("lri,lrj->lij", c.jac, c.jac)
+    n = jnp.sum(w.mask) * w.meas.shape[0]
+    cov = jnp.linalg.inv(ata) * (cost / jnp.maximum(n - y0.shape[1], 1))[:, None, None]
+    sd = jnp.sqrt(jnp.abs(jnp.diagonal(cov, axis1=1, axis2=2)))
+    converged = jnp.all(jnp.abs(c.gn) <= 1e-2 * sd + 1e-8 * (1 + jnp.abs(c.y)), axis=1)
+    return Fit(c.y, cost, cov, converged, c.steps, c.pred)
 
 
 def _grid(lo: int, hi: int, g: int) -> np.ndarray:

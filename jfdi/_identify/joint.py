@@ -32,19 +32,9 @@ widen the interval, smaller ones (chance) never narrow it. An unknown the window
 inform (an onset pinned at its first sample: a fault that began before it, detected late)
 is held fixed there (:func:`_covariance`).
 
-**Why its own steps, not optimistix** (the recorded-data fit, ``jfdi._identify.fit``, uses
-``optimistix.least_squares``). Measured by ``benchmarks/identify_lm.py``, the same study's
-fits with the same start, bounds and budget done by ``optimistix.LevenbergMarquardt``
-(numbers in ``benchmarks/README.md``): the estimates and their coverage agree, but the
-program takes about twice as long to compile and its fits twice as long to run (at the same
-budget of steps; four times at the recorded fit's budget): the solver is a second loop
-beside the start's, whose steps linearise the residuals (``jax.linearize`` through the
-window's RK4 scan), materialise the Jacobian from that linearisation and QR-solve the damped
-(R + p) × p system, where here every stage, start and step alike, is one forward pass
-(residuals and columns together) and a p × p solve in one loop; and inside the lanes'
-``shard_map`` (``jfdi run`` on several devices) its linear solve fails on this JAX version
-(lineax's structure check does not match the sharded residuals). optimistix has no bounds
-either: the value's floor and the onset's interval are a projection of each trial step here.
+**Steps.** Levenberg–Marquardt's (:mod:`jfdi._identify.lm`, the recorded-data fit's too; why
+not optimistix's is written there). optimistix has no bounds either: the value's floor and
+the onset's interval are a projection of each trial step here.
 """
 
 from __future__ import annotations
@@ -61,11 +51,11 @@ from jaxtyping import Array, Float, Int
 from .._model.ph import AbstractPortHamiltonian
 from .._plant.dynamics import Dynamics, rk4_step
 from .._plant.measure import Sensors
+from . import lm
 
 Z95 = 1.959963984540054
 MIN_CANDIDATES = 6  # onsets per profile level (at least)
 COARSE = 10  # samples: a start this close is enough for an onset the fit moves freely
-LAMBDA0 = 1e-3  # the first step's damping (relative to diag JᵀJ)
 V_MIN = 1e-3  # the value's floor, relative to the nominal one (a fault keeps its sign)
 # JᵀJ's correlation form: an eigenvalue below RCOND of the largest is rounding (a combination of
 # unknowns the data do not inform); the value is estimable with less than ESTIMABLE of it there.
@@ -354,10 +344,6 @@ class _Loop(eqx.Module):
     accepted: Array
 
 
-def _where(mask, a, b):
-    return jnp.where(mask.reshape(mask.shape + (1,) * (a.ndim - mask.ndim)), a, b)
-
-
 class _Stages:
     """The stages of :func:`identify` for one batch: each ``prepare`` gives the pass's
     unknowns z and directions, each ``after`` takes its residuals and columns."""
@@ -416,11 +402,7 @@ class _Stages:
         return c, self.z_fit(y0), self.fit_dirs
 
     def step(self, s, c: _Loop):
-        ata = jnp.einsum("lri,lrj->lij", c.jac, c.jac)
-        diag = jnp.diagonal(ata, axis1=1, axis2=2)
-        damp = c.lam[:, None] * (diag + 1e-30 * jnp.max(diag, axis=1, keepdims=True))
-        rhs = -jnp.einsum("lri,lr->li", c.jac, c.r)
-        y1 = c.y + jnp.linalg.solve(ata + jax.vmap(jnp.diag)(damp), rhs[..., None])[..., 0]
+        y1 = c.y + lm.damped_step(c.jac, c.r, c.lam)
         u = jnp.maximum(y1[:, :1], V_MIN)
         tau = jnp.clip(y1[:, 1:2], c.bounds[:, :1], c.bounds[:, 1:])
         y1 = jnp.concatenate([u, tau, y1[:, 2:]], axis=1)
@@ -436,7 +418,7 @@ class _Stages:
             (
                 jnp.where(better, costs[rows, j], c.cost0),
                 jnp.where(better, cands[rows, j], c.onset0),
-                _where(better, d[rows, j], c.step0),
+                lm.where(better, d[rows, j], c.step0),
             ),
         )
 
@@ -455,16 +437,15 @@ class _Stages:
 
     def after_step(self, c: _Loop, r, cols):
         jac = cols[:, :, : self.p]
-        c0, c1 = jnp.sum(c.r**2, axis=1), jnp.sum(r**2, axis=1)
-        ok = jnp.isfinite(c1) & (c1 < c0) & jnp.all(jnp.isfinite(jac), axis=(1, 2))
+        ok = lm.accepted(c.r, r, jac)
         return eqx.tree_at(
             lambda v: (v.y, v.r, v.jac, v.lam, v.accepted),
             c,
             (
-                _where(ok, c.trial, c.y),
-                _where(ok, r, c.r),
-                _where(ok, jac, c.jac),
-                jnp.where(ok, c.lam / 3, c.lam * 8),
+                lm.where(ok, c.trial, c.y),
+                lm.where(ok, r, c.r),
+                lm.where(ok, jac, c.jac),
+                lm.damping(ok, c.lam),
                 c.accepted + ok.astype(jnp.int32),
             ),
         )
@@ -484,7 +465,7 @@ class _Stages:
             zeros((nl, p)),
             zeros((nl, n_res)),
             zeros((nl, n_res, p)),
-            jnp.full((nl,), LAMBDA0, self.dtype),
+            jnp.full((nl,), lm.LAMBDA0, self.dtype),
             zeros((nl, 2)),
             zeros((nl, p)),
             jnp.zeros((nl,), jnp.int32),
