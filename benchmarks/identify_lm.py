@@ -29,15 +29,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from variants import report, run_variants
 
 VARIANTS = ("fused", "optimistix", "optimistix-16")
 
@@ -185,34 +183,8 @@ def main() -> None:
     args = ap.parse_args()
     if args.variant:
         return run_variant(args)
-    env = dict(os.environ, JFDI_CACHE_DIR="off")
-    timings, frames = {}, {}
-    with tempfile.TemporaryDirectory() as d:
-        for v in VARIANTS:
-            frame = Path(d) / f"{v}.parquet"
-            cmd = [
-                sys.executable,
-                __file__,
-                "--variant",
-                v,
-                "--frame",
-                str(frame),
-                "--n",
-                str(args.n),
-                "--steps",
-                str(args.steps),
-                "--repeat",
-                str(args.repeat),
-                "--devices",
-                str(args.devices),
-            ]
-            done = subprocess.run(cmd, env=env, capture_output=True, text=True)
-            if done.returncode:  # e.g. optimistix inside the lanes' shard_map (devices > 1)
-                errors = [ln for ln in done.stderr.splitlines() if "Error" in ln]
-                timings[v] = {"error": errors[-1] if errors else done.stderr[-300:]}
-                continue
-            timings[v] = json.loads(done.stdout.strip().splitlines()[-1])
-            frames[v] = pd.read_parquet(frame)
+    extra = ["--n", str(args.n), "--steps", str(args.steps), "--repeat", str(args.repeat)]
+    timings, frames = run_variants(__file__, VARIANTS, extra + ["--devices", str(args.devices)])
     agreement = _compare(frames) if "fused" in frames else {}
     result = {
         "scenarios": args.n,
@@ -220,10 +192,7 @@ def main() -> None:
         "steps": args.steps,
         "variants": {v: timings[v] | agreement.get(v, {}) for v in VARIANTS},
     }
-    text = json.dumps(result, indent=2)
-    print(text)
-    if args.out:
-        Path(args.out).write_text(text + "\n")
+    report(result, args.out)
 
 
 if __name__ == "__main__":

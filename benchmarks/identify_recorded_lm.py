@@ -22,14 +22,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import subprocess
-import sys
-import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
+from variants import report, run_variants
 
 VARIANTS = ("loop", "optimistix")
 MEASURED = ["t", "phi_a", "phi_e", "p", "y_Va", "y_Ve", "u_Va", "u_Ve"]
@@ -54,12 +50,28 @@ def optimistix_fit_lanes():
 
         return norm
 
+    def plain(y, args):
+        w, index, onset = args
+        return F._weighted(w, F._predicted(w, index, onset, y))
+
+    # Its derivative materialised by forward mode (p columns in one pass): optimistix's
+    # linearisation then costs one batched simulation, as in the fit before.
+    @jax.custom_jvp
+    def residuals(y, args):
+        return plain(y, args)
+
+    @residuals.defjvp
+    def _jvp(primals, tangents):
+        y, args = primals
+        jac, r = jax.jacfwd(lambda v: (plain(v, args),) * 2, has_aux=True)(y)
+        return r, jac @ tangents[0]
+
     def polish(w, index, onset, y):
         args = (w, index, onset)
-        jac, r = jax.jacfwd(lambda v: (F.residuals(v, args),) * 2, has_aux=True)(y)
+        jac, r = jax.jacfwd(lambda v: (residuals(v, args),) * 2, has_aux=True)(y)
         jtj = jac.T @ jac
         step = -jnp.linalg.solve(jtj, jac.T @ r)
-        c1, c2 = jnp.sum(r**2), F.cost(y + step, *args)
+        c1, c2 = jnp.sum(r**2), jnp.sum(residuals(y + step, args) ** 2)
         better = jnp.isfinite(c2) & (c2 < c1)
         y_out, c_out = jnp.where(better, y + step, y), jnp.where(better, c2, c1)
         n = jnp.sum(w.mask) * w.meas.shape[0]
@@ -72,7 +84,7 @@ def optimistix_fit_lanes():
     def one(w, index, onset, y0, max_steps):
         solver = optx.LevenbergMarquardt(rtol=F.RTOL, atol=F.ATOL, norm=norm_of(y0.shape[0]))
         sol = optx.least_squares(
-            F.residuals, solver, y0, args=(w, index, onset), max_steps=max_steps, throw=False
+            residuals, solver, y0, args=(w, index, onset), max_steps=max_steps, throw=False
         )
         y = jnp.where(jnp.all(jnp.isfinite(sol.value)), sol.value, y0)
         out = polish(w, index, onset, y)
@@ -165,24 +177,10 @@ def main() -> None:
     args = ap.parse_args()
     if args.variant:
         return run_variant(args)
-    import pandas as pd
-
-    env = dict(os.environ, JFDI_CACHE_DIR="off")
-    timings, frames = {}, {}
-    with tempfile.TemporaryDirectory() as d:
-        for v in VARIANTS:
-            frame = Path(d) / f"{v}.parquet"
-            cmd = [sys.executable, __file__, "--variant", v, "--frame", str(frame)]
-            cmd += ["--logs", str(args.logs)]
-            done = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True)
-            timings[v] = json.loads(done.stdout.strip().splitlines()[-1])
-            frames[v] = pd.read_parquet(frame)
-    agreement = _compare(frames)
-    result = {"logs": args.logs, "variants": {v: timings[v] | agreement[v] for v in VARIANTS}}
-    text = json.dumps(result, indent=2)
-    print(text)
-    if args.out:
-        Path(args.out).write_text(text + "\n")
+    timings, frames = run_variants(__file__, VARIANTS, ["--logs", str(args.logs)])
+    agreement = _compare(frames) if "loop" in frames else {}
+    variants = {v: timings[v] | agreement.get(v, {}) for v in VARIANTS}
+    report({"logs": args.logs, "variants": variants}, args.out)
 
 
 if __name__ == "__main__":

@@ -182,21 +182,24 @@ def test_two_logs_of_one_rig_share_a_fit_length():
     assert len({padded_length(n) for n in range(600, 6001)}) == 8  # (with BUCKET alone: 43)
 
 
-def test_fit_gradient_matches_finite_differences(model, records):
+def test_fit_jacobian_matches_finite_differences(model, records):
     _, path = records[1e-3]
     rec = read_recording(model, path)
     w = window_of(model, rec, 3450, 3560, lead_sigma(rec.channels))
     index, onset = jnp.asarray(model.parameter_names.index("b")), jnp.asarray(0.05)
     y = F.start(w).at[0].set(1.7)
-    # Reverse mode through the plant (and the residuals' custom forward-mode derivative);
-    # one compiled function gives the costs for the differences too.
-    vg = eqx.filter_jit(jax.value_and_grad(lambda y: F.cost(y, w, index, onset)))
-    g = np.asarray(vg(y)[1])
-    assert abs(g[0]) > 1.0  # far from the optimum: a gradient worth checking
+    # The fit's one pass: forward mode through the plant, every column with the residuals;
+    # one compiled function gives the residuals for the differences too.
+    ev = eqx.filter_jit(F.evaluate)
+    r, jac, pred = (np.asarray(a) for a in ev(w, index, onset, y))
+    assert np.all(np.isfinite(jac)) and np.max(np.abs(jac[:, 0])) > 1.0  # a column that moves
+    assert r.shape == (pred.size,) and jac.shape == (pred.size, y.shape[0])
     for j in range(y.shape[0]):
         h = 1e-6 * max(1.0, abs(float(y[j])))
-        fd = (vg(y.at[j].add(h))[0] - vg(y.at[j].add(-h))[0]) / (2 * h)
-        assert g[j] == pytest.approx(float(fd), rel=1e-5)
+        up, down = ev(w, index, onset, y.at[j].add(h))[0], ev(w, index, onset, y.at[j].add(-h))[0]
+        fd = (np.asarray(up) - np.asarray(down)) / (2 * h)
+        scale = np.max(np.abs(jac[:, j]))
+        np.testing.assert_allclose(jac[:, j], fd, rtol=1e-5, atol=1e-6 * scale)
 
 
 def _scans(jaxpr) -> int:
@@ -226,8 +229,10 @@ def test_the_fit_steps_through_one_pass_of_the_plant(model, records):
     assert _scans(jaxpr.jaxpr) == 1
     fit = F.fit_lanes(w, index, onset, y0, 4)
     assert np.all(np.asarray(fit.steps) <= 4) and np.all(np.isfinite(np.asarray(fit.cost)))
-    # The Gauss–Newton polish leaves a point where the cost's gradient vanishes.
-    g = jax.grad(lambda y: F.cost(y, w, index[0], onset[0]))(fit.y[0])
+    # The Gauss–Newton polish leaves a point where the cost's gradient 2·Jᵀr vanishes.
+    r, jac, _ = F.evaluate(w, index[0], onset[0], fit.y[0])
+    assert float(jnp.sum(r**2)) == pytest.approx(float(fit.cost[0]), rel=1e-12)
+    g = 2 * jac.T @ r
     assert float(jnp.max(jnp.abs(g))) < 1e-6 * float(fit.cost[0])
 
 

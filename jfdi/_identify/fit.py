@@ -125,8 +125,9 @@ def _channel_faults(w: Window, index, value, onset, target: int):
     )
 
 
-# Jitted on its own: a plain function's every call traces the whole RK4 window again in
-# Python; a jitted one is traced once per shape and the transforms reuse its program.
+# Jitted on its own: a plain function's every trace (the fit loop's shapes, then its body)
+# walks the whole RK4 window again in Python; a jitted one is traced once per shape and the
+# transforms reuse its program (benchmarks/README: the cold fit's trace with and without).
 @eqx.filter_jit
 def predict(w: Window, index: Int[Array, ""], value, onset, x0) -> Float[Array, "channel sample"]:
     """The channels the plant gives with candidate ``index`` (a parameter, or a sensor or
@@ -190,35 +191,6 @@ def _weighted(w: Window, pred) -> Float[Array, " n"]:
 
 def _predicted(w: Window, index, onset, y) -> Float[Array, "channel sample"]:
     return predict(w, index, y[0] * w.unit_of(index), onset, y[1:] * w.scale)
-
-
-def _residuals(y, args) -> Float[Array, " n"]:
-    w, index, onset = args
-    return _weighted(w, _predicted(w, index, onset, y))
-
-
-@jax.custom_jvp
-def residuals(y, args) -> Float[Array, " n"]:
-    """The weighted residual vector of unknowns ``y`` (θ/θ_nom, x₀/scale); ``args`` =
-    (window, parameter index, onset).
-
-    Its derivative is the forward-mode Jacobian, materialised (p columns in one pass through
-    the plant): reverse mode through it (a gradient of :func:`cost`) then costs one batched
-    simulation, not a stored primal pass and a separate tangent pass per column."""
-    return _residuals(y, args)
-
-
-@residuals.defjvp
-def _residuals_jvp(primals, tangents):
-    y, args = primals
-    dy, _ = tangents
-    jac, r = jax.jacfwd(lambda v: (_residuals(v, args),) * 2, has_aux=True)(y)
-    return r, jac @ dy
-
-
-def cost(y, w: Window, index, onset) -> Float[Array, ""]:
-    """Σ r² of :func:`residuals` (differentiable: the fit's objective)."""
-    return jnp.sum(residuals(y, (w, index, onset)) ** 2)
 
 
 def evaluate(w: Window, index, onset, y):
