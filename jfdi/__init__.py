@@ -28,7 +28,7 @@ _EXPORTS = {
     "ARR": "._bondgraph.arrs",
     "ArrSet": "._bondgraph.arrs",
     "derive_arrs": "._bondgraph.arrs",
-    "energy_signature": "._bondgraph.arrs",
+    "energy_signature": "._bondgraph.graph",
     "builtin_models": "._bondgraph.library",
     "load_model": "._bondgraph.library",
     "load_bond_graph": "._bondgraph.library",
@@ -96,10 +96,14 @@ if TYPE_CHECKING:
         ARR as ARR,
         ArrSet as ArrSet,
         derive_arrs as derive_arrs,
-        energy_signature as energy_signature,
     )
     from ._bondgraph.compile import BondGraphModel as BondGraphModel
-    from ._bondgraph.graph import BondGraph as BondGraph, Element as Element, Signal as Signal
+    from ._bondgraph.graph import (
+        BondGraph as BondGraph,
+        Element as Element,
+        Signal as Signal,
+        energy_signature as energy_signature,
+    )
     from ._bondgraph.library import (
         builtin_models as builtin_models,
         load_bond_graph as load_bond_graph,

@@ -71,6 +71,28 @@ def test_helpers():
     assert edges[0] <= 1e-3 and edges[-1] >= 2.0
 
 
+@pytest.mark.parametrize("span", [(0.004, 1.05), (0.02, 0.3), (1e-5, 1.0), (0.5, 3.0)])
+def test_log_axis_labels_are_plain_numbers(span):
+    """On matplotlib's own choice of ticks to label, each label is the tick's value as a plain
+    number (no mathtext): 0.01, 0.2, 1e-05."""
+    plt = figures._plt()
+    fig, (ax, ref) = plt.subplots(1, 2)
+    style.log_axis(ax, "x")
+    ref.set_xscale("log")
+    for a in (ax, ref):
+        a.set_xlim(*span)
+    fig.canvas.draw()
+    for minor in (False, True):
+        ticks, ours = ax.get_xticks(minor=minor), ax.get_xticklabels(minor=minor)
+        theirs = ref.get_xticklabels(minor=minor)
+        assert [bool(t.get_text()) for t in ours] == [bool(t.get_text()) for t in theirs]
+        for x, t in zip(ticks, ours, strict=True):
+            if t.get_text():
+                assert "$" not in t.get_text()
+                assert float(t.get_text().replace("\u2212", "-")) == pytest.approx(x, rel=1e-5)
+    plt.close(fig)
+
+
 @pytest.mark.parametrize("target, scale", [(0.01, "log"), (0.001, "log"), (0.05, "linear")])
 def test_roc_false_alarm_axis(drawn, tmp_path, target, scale):
     df, s, study = study_run(target)

@@ -33,7 +33,7 @@ import sympy as sp
 
 from .._errors import ModelError
 from . import symbols as S
-from .graph import BondGraph
+from .graph import BondGraph, energy_signature
 from .structure import StructuralModel, mso_sets, structural_model
 
 D = S.derivative
@@ -740,14 +740,6 @@ def _value_parameters(bg: BondGraph, meaning: tuple) -> set[str]:
         d = jax.jacfwd(value)(p, x, u)
         out |= {k for k, v in d.items() if np.any((np.asarray(v) != 0) & ~np.isnan(v))}
     return out
-
-
-def energy_signature(bg: BondGraph) -> frozenset[str]:
-    """The parameters whose change breaks the power balance R_d (Eq. 11): every storage and
-    resistor; TF and GY moduli conserve power."""
-    return frozenset(
-        n for n, e in bg.elements.items() if e.value is not None and e.type not in ("TF", "GY")
-    )
 
 
 # -- compiled: JAX functions of the lanes ------------------------------------------------

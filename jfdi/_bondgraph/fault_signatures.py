@@ -23,6 +23,7 @@ import numpy as np
 
 from .._model.ph import states_measured
 from . import symbols as S
+from .graph import energy_signature
 
 
 def jacobian_sparsity(model, n_samples: int = 5, seed: int = 0):
@@ -116,8 +117,6 @@ def energy_family_signature(model, table, channels: bool) -> FamilySignature:
     """R_d: a parameter of an element that stores or dissipates (``energy_signature``; every
     parameter of a model without a bond graph); a sensor fault on a channel R_d reads (a
     measured state or port output); an actuator fault through the supplied power yᵀu."""
-    from .arrs import energy_signature
-
     graph = getattr(model, "graph", None)
     params = () if table is None else table.parameters
     seen = energy_signature(graph) if graph is not None else set(params)

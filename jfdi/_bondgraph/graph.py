@@ -437,3 +437,11 @@ class BondGraph:
         from .compile import BondGraphModel
 
         return BondGraphModel.from_bond_graph(self)
+
+
+def energy_signature(bg: BondGraph) -> frozenset[str]:
+    """The parameters whose change breaks the power balance R_d (Eq. 11): every storage and
+    resistor; TF and GY moduli conserve power."""
+    return frozenset(
+        n for n, e in bg.elements.items() if e.value is not None and e.type not in ("TF", "GY")
+    )

@@ -10,7 +10,7 @@ import numpy as np
 
 from .._model.ph import AbstractPortHamiltonian
 from .elements import JUNCTIONS, STORAGES, TWO_PORTS
-from .graph import BondGraph
+from .graph import BondGraph, energy_signature
 
 
 @dataclasses.dataclass(frozen=True)
@@ -325,7 +325,7 @@ def isolation_table(
 def _with_arrs(table: IsolationTable, graph: BondGraph, n_samples: int, seed: int, model):
     """``table`` with the ARRs of ``graph``'s detectors, their signatures checked by autodiff
     (they must agree; a mismatch raises ``RuntimeError``)."""
-    from .arrs import derive_arrs, energy_signature, numeric_arr_signatures
+    from .arrs import derive_arrs, numeric_arr_signatures
     from .fault_signatures import fault_classes, fault_signatures
 
     arrset = derive_arrs(graph)

@@ -20,6 +20,7 @@ from .style import (
     few_legend,
     greek,
     legend_outside,
+    log_axis,
     log_delay_axis,
     model_units,
     state_label,
@@ -266,7 +267,7 @@ def _delays_figure(plt, path: Path, df) -> Path:
                 p.set_hatch(FEW_HATCH)
                 p.set_gid("few")
         ax.axvline(max(med, edges[0]), color=f"C{i}", lw=1.2, ls="--")
-    ax.set_xscale("log")
+    log_axis(ax, "x")
     ax.set_xlim(edges[0], edges[-1])
     ax.set_xlabel("detection delay (s, log bins)")
     ax.set_ylabel("scenarios (count)")

@@ -28,6 +28,9 @@ def _plt():
 
 def _save(fig, path) -> None:
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
+    # A figure laid out by its layout engine (constrained) already fits its canvas: the tight
+    # bounding box would draw it once more to measure it.
+    tight = None if fig.get_layout_engine() is not None else "tight"
+    fig.savefig(buf, format="png", dpi=110, bbox_inches=tight)
     _plt().close(fig)
     atomic_write_bytes(path, buf.getvalue())

@@ -88,12 +88,28 @@ def few_legend(ax, handles=None, **kw):
     return ax.legend(handles=handles, **kw) if handles else None
 
 
+def log_axis(ax, axis: str = "y") -> None:
+    """A logarithmic axis whose ticks read as plain numbers (``0.01``, ``0.2``, ``1``, ``1e-05``),
+    on matplotlib's own choice of ticks to label. Its default labels are mathtext (``10⁻²``),
+    whose parser takes a fresh process ≈ 0.4 s to build: most of a report's log axes' cost."""
+    from matplotlib.ticker import LogFormatter
+
+    class Plain(LogFormatter):
+        def __call__(self, x, pos=None):
+            return super().__call__(x, pos) and self.fix_minus(f"{x:g}")
+
+    getattr(ax, f"set_{axis}scale")("log")
+    part = getattr(ax, f"{axis}axis")
+    part.set_major_formatter(Plain())
+    part.set_minor_formatter(Plain(labelOnlyBase=False))
+
+
 def log_delay_axis(ax, values=(), axis: str = "y", label: str = "detection delay (s)"):
     """A logarithmic delay axis (seconds) spanning the finite positive ``values``."""
     v = np.asarray([np.nan if x is None else x for x in values], float)
     v = v[np.isfinite(v) & (v > 0)]
     lo, hi = (v.min() / 3, v.max() * 6) if v.size else (1e-3, 1.0)
-    getattr(ax, f"set_{axis}scale")("log")
+    log_axis(ax, axis)
     getattr(ax, f"set_{axis}lim")(lo, hi)
     getattr(ax, f"set_{axis}label")(label)
 
@@ -118,7 +134,7 @@ def fa_axis(ax, target, n_healthy: int, axis: str = "x", label: str = "false-ala
         getattr(ax, f"set_{axis}label")(label)
         return 0.0
     floor = fa_floor(n_healthy)
-    getattr(ax, f"set_{axis}scale")("log")
+    log_axis(ax, axis)
     getattr(ax, f"set_{axis}lim")(floor * 0.8, 1.05)
     getattr(ax, f"set_{axis}label")(f"{label} (log; 0 drawn at {floor:.2g})")
     return floor

@@ -9,6 +9,7 @@ import numpy as np
 
 from .._stats.tail import exceedance
 from .plotting import _plt, _save
+from .style import log_axis
 
 
 def score_label(name: str, summary: dict) -> str:
@@ -51,7 +52,7 @@ def tail_figure(path, summary: dict, resolved: dict) -> Path:
         ax.axvline(z, color="C2", lw=1.4, label=f"threshold {z:.4g}")
         ax.axvspan(lo, top, color="C2", alpha=0.15, label="its 95 % interval")
         ax.axvline(fit["level"], color="0.6", ls=":", lw=1, label="level")
-        ax.set_yscale("log")
+        log_axis(ax, "y")
         ax.set_xlabel(score_label(name, summary))
         ax.set_ylabel("P(score > x)")
         ax.set_ylim(min(fit["target"], 1 / (n + 1)) / 10, 1.5)
