@@ -18,6 +18,7 @@ import argparse
 import collections
 import json
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -117,6 +118,7 @@ def summarise(log: Path, junit: Path) -> dict:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "suite_profile.json")
+    ap.add_argument("--events", type=Path, help="keep the raw event log here (one line each)")
     args, pytest_args = ap.parse_known_args()
     with tempfile.TemporaryDirectory() as tmp:
         hook, log, junit = Path(tmp) / "hook", Path(tmp) / "events.log", Path(tmp) / "junit.xml"
@@ -128,6 +130,8 @@ def main() -> int:
         cmd = [sys.executable, "-m", "pytest", "-q", f"--junitxml={junit}", *pytest_args]
         rc = subprocess.run(cmd, cwd=ROOT, env=env).returncode
         result = summarise(log, junit) | {"pytest_args": pytest_args, "returncode": rc}
+        if args.events:
+            shutil.copyfile(log, args.events)
     args.out.write_text(json.dumps(result, indent=1) + "\n")
     total = result["test_seconds"]
     print(f"\n{result['tests']} tests, {total:.0f} test-seconds; JAX phases (s):")
