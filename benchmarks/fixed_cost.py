@@ -4,8 +4,9 @@ compilation cache (``JFDI_CACHE_DIR=off``; a checkout older than the cache has n
 
 From the medians at the two sizes n₁ < n₂: the marginal cost per scenario
 m = (T(n₂) − T(n₁)) / (n₂ − n₁) and the fixed cost F = T(n₁) − n₁·m (start-up, compiles,
-calibration, report: what a run costs before and after its scenarios). Also the phases this
-checkout's ``manifest.json`` ``timings`` report at n₁.
+calibration, report: what a run costs before and after its scenarios). Also the phases each
+checkout's ``manifest.json`` ``timings`` report at n₁ (``compile_parts``: tracing, lowering,
+XLA), where it reports them.
 
     python benchmarks/fixed_cost.py OTHER_CHECKOUT [--sizes 2048 8192] [--repeats 3]
 
@@ -54,7 +55,7 @@ def main() -> None:
     a = ap.parse_args()
     trees = {"other": a.other.resolve(), "this": ROOT}
     walls = {(k, n): [] for k in trees for n in a.sizes}
-    phases = []
+    phases = {k: [] for k in trees}
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(a.repeats):
             for n in a.sizes:
@@ -62,8 +63,10 @@ def main() -> None:
                     out = Path(tmp) / f"{k}-{n}-{r}"
                     wall, manifest = _run(a.python, tree, n, out)
                     walls[k, n].append(wall)
-                    if k == "this" and n == a.sizes[0]:
-                        phases.append(manifest.get("timings", {}))
+                    if n == a.sizes[0]:
+                        t = manifest.get("timings", {})
+                        parts = {f"compile.{p}": v for p, v in t.get("compile_parts", {}).items()}
+                        phases[k].append(t | parts)
                     print(f"{k} n={n} run {r + 1}: {wall:.2f} s", file=sys.stderr)
     n1, n2 = a.sizes
     print(f"| checkout | T({n1}) s | T({n2}) s | marginal (ms/scenario) | fixed (s) |")
@@ -75,10 +78,13 @@ def main() -> None:
         runs = ", ".join(f"{v:.1f}" for v in walls[k, n1])
         cells = [f"{k} ({tree.name})", f"{t1:.2f} ({runs})", f"{t2:.2f}", f"{m * 1e3:.3f}"]
         print("| " + " | ".join([*cells, f"{t1 - n1 * m:.2f}"]) + " |")
-    keys = sorted({key for p in phases for key, v in p.items() if isinstance(v, int | float)})
-    print(f"\nthis checkout's phases at n = {n1} (medians, s):")
-    med = {key: np.median([p[key] for p in phases if key in p]) for key in keys}
-    print(", ".join(f"{key} {v:.2f}" for key, v in med.items()))
+    for k, runs in phases.items():
+        keys = [key for key in runs[0] if isinstance(runs[0][key], int | float)] if runs else []
+        if not keys:
+            continue
+        med = {key: np.median([p[key] for p in runs if key in p]) for key in keys}
+        print(f"\n{k} checkout's phases at n = {n1} (medians, s):")
+        print(", ".join(f"{key} {v:.2f}" for key, v in med.items()))
 
 
 if __name__ == "__main__":

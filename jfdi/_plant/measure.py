@@ -5,6 +5,7 @@ one sample ahead and carried packed by the loop)."""
 from __future__ import annotations
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float, UInt32
 
@@ -67,13 +68,14 @@ class Sensors(eqx.Module):
         return packed_normals(self.key, k, self.channels, dtype) if self.noise else []
 
     def normals_pair(self, k) -> tuple[list, list]:
-        """The normals of samples ``k`` and ``k + 1`` (each as :meth:`normals`), from one
-        hash over both counters: the loop's start needs both, and one copy of the generator
-        compiles in about half the time of two (the values are those of two calls)."""
+        """The normals of samples ``k`` and ``k + 1`` (each as :meth:`normals`), the loop's
+        start needs both: one copy of the generator, run by a two-step scan. The scan stores
+        its result; used directly, XLA:CPU fuses (recomputes) the hash and transform into each
+        consumer of the first observation, a program a quarter larger whose compile takes a
+        fifth longer (benchmarks/README.md). The values are those of two calls."""
         if not self.noise:
             return [], []
-        steps = jnp.stack([k, k + 1]).reshape((2,) + (1,) * (self.key.ndim - 1))
-        z = packed_normals(self.key, steps, self.channels, self.dynamics.dtype)
+        _, z = jax.lax.scan(lambda c, kk: (c, self.normals(kk)), None, jnp.stack([k, k + 1]))
         return [v[0] for v in z], [v[1] for v in z]
 
     def measure(self, x: list, k, z: list):
