@@ -71,8 +71,8 @@ class Sensors(eqx.Module):
         """The normals of samples ``k`` and ``k + 1`` (each as :meth:`normals`), the loop's
         start needs both: one copy of the generator, run by a two-step scan. The scan stores
         its result; used directly, XLA:CPU fuses (recomputes) the hash and transform into each
-        consumer of the first observation, a program a quarter larger whose compile takes a
-        fifth longer (benchmarks/README.md). The values are those of two calls."""
+        consumer of the first observation: a larger program, slower to compile (measured:
+        benchmarks/README.md). The values are those of two calls."""
         if not self.noise:
             return [], []
         _, z = jax.lax.scan(lambda c, kk: (c, self.normals(kk)), None, jnp.stack([k, k + 1]))
