@@ -9,6 +9,7 @@ numpy's sine/cosine for the polynomial ones, and the unpacked normals for the pa
 
 from __future__ import annotations
 
+import equinox as eqx
 import hypothesis
 import hypothesis.strategies
 import jax
@@ -122,3 +123,32 @@ def test_packed_normals_round_trip_bit_for_bit(dtype, n):
         want = np.stack(normal_lanes(keys, step, n, dtype))
         assert got.dtype == want.dtype == np.dtype(dtype) and got.shape == (n, 300)
         np.testing.assert_array_equal(got.view(np.uint8), want.view(np.uint8))
+
+
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
+@pytest.mark.parametrize("channels", [(3, 2), (1, 0)])
+def test_the_loops_start_draws_the_normals_of_two_calls(dtype, channels):
+    # The loop's start draws samples k and k + 1 in one program (a two-step scan, so XLA
+    # stores them instead of recomputing the hash in each consumer): exactly the normals
+    # the loop's steps draw one sample at a time, compiled (jit) as the loop compiles them.
+    from jfdi._plant.dynamics import Dynamics
+    from jfdi._plant.measure import Sensors
+
+    model = jfdi.load_model("dc_motor")
+    dyn = Dynamics(model, lambda t: model.params, jnp.dtype(dtype))
+    nx, ny = channels
+    keys = jfdi.scenario_keys(3, np.arange(70))
+    zero = jnp.zeros(70, dtype)
+    s = Sensors(dyn, [zero] * nx, [zero] * ny, keys, jnp.asarray(1e-3, dtype), True)
+    for k in (0, 41):
+        k = jnp.asarray(k, jnp.int32)
+        pair = eqx.filter_jit(Sensors.normals_pair)(s, k)
+        one = eqx.filter_jit(Sensors.normals)
+        singles = one(s, k), one(s, k + 1)
+        for got, want in zip(pair, singles, strict=True):
+            assert len(got) == len(want) > 0
+            for g, w in zip(got, want, strict=True):
+                assert g.dtype == w.dtype and g.shape == w.shape == (70,)
+                np.testing.assert_array_equal(
+                    np.asarray(g).view(np.uint8), np.asarray(w).view(np.uint8)
+                )
