@@ -5,7 +5,8 @@ process it starts (CLI runs, notebook kernels), from JAX's own monitoring events
     python benchmarks/suite_profile.py [PYTEST ARGS...] [--out benchmarks/suite_profile.json]
 
 Runs ``python -m pytest -q PYTEST ARGS`` (default: the whole suite) with a ``sitecustomize``
-on ``PYTHONPATH`` that records, in every Python process, each compile request (program name,
+on ``PYTHONPATH`` that records, in every Python process that imports JAX (from then on:
+the others stay without JAX, as tests check), each compile request (program name,
 seconds, persistent-cache hit or miss) and each trace/lowering duration, tagged with the
 test running (``PYTEST_CURRENT_TEST``, which child processes inherit). Prints the files by
 wall time with their JAX share, then the programs by compile time; writes the JSON. A
@@ -28,48 +29,72 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 HOOK = r"""
-import os, time
+import importlib.abc, importlib.util, os, sys, time
 _LOG = os.environ["JFDI_SUITE_PROFILE_LOG"]
-try:
-    import jax.monitoring as _m
-    from jax._src import compiler as _c
 
-    def _test():
-        return os.environ.get("PYTEST_CURRENT_TEST", "-").split(" ")[0]
 
-    def _write(*fields):
-        with open(_LOG, "a") as f:  # one short line per write: appends do not interleave
-            f.write("\t".join(map(str, fields)) + "\n")
+def _install():
+    try:
+        import jax.monitoring as _m
+        from jax._src import compiler as _c
 
-    _hits = [0]
+        def _test():
+            return os.environ.get("PYTEST_CURRENT_TEST", "-").split(" ")[0]
 
-    def _event(event, **kw):
-        if event.endswith("cache_hits"):
-            _hits[0] += 1
+        def _write(*fields):
+            with open(_LOG, "a") as f:  # one short line per write: appends do not interleave
+                f.write("\t".join(map(str, fields)) + "\n")
 
-    def _duration(event, secs, **kw):
-        if event.endswith(("jaxpr_trace_duration", "jaxpr_to_mlir_module_duration")):
-            _write("phase", _test(), event.rsplit("/", 1)[-1], f"{secs:.4f}")
+        _hits = [0]
 
-    _m.register_event_listener(_event)
-    _m.register_event_duration_secs_listener(_duration)
-    _compile = _c.compile_or_get_cached
+        def _event(event, **kw):
+            if event.endswith("cache_hits"):
+                _hits[0] += 1
 
-    def _timed(backend, computation, *a, **k):
-        h, t = _hits[0], time.perf_counter()
-        try:
-            return _compile(backend, computation, *a, **k)
-        finally:
+        def _duration(event, secs, **kw):
+            if event.endswith(("jaxpr_trace_duration", "jaxpr_to_mlir_module_duration")):
+                _write("phase", _test(), event.rsplit("/", 1)[-1], f"{secs:.4f}")
+
+        _m.register_event_listener(_event)
+        _m.register_event_duration_secs_listener(_duration)
+        _compile = _c.compile_or_get_cached
+
+        def _timed(backend, computation, *a, **k):
+            h, t = _hits[0], time.perf_counter()
             try:
-                name = str(computation.operation.attributes["sym_name"]).strip('"')
-            except Exception:
-                name = "?"
-            hit = "hit" if _hits[0] > h else "miss"
-            _write("compile", _test(), name, f"{time.perf_counter() - t:.4f}", hit)
+                return _compile(backend, computation, *a, **k)
+            finally:
+                try:
+                    name = str(computation.operation.attributes["sym_name"]).strip('"')
+                except Exception:
+                    name = "?"
+                hit = "hit" if _hits[0] > h else "miss"
+                _write("compile", _test(), name, f"{time.perf_counter() - t:.4f}", hit)
 
-    _c.compile_or_get_cached = _timed
-except Exception:
-    pass
+        _c.compile_or_get_cached = _timed
+    except Exception:
+        pass
+
+
+class _AfterJax(importlib.abc.MetaPathFinder):
+    # The listeners go in once JAX is imported, not before: a process that never imports
+    # JAX (jfdi --help, the registry) stays without it, as the tests that check so expect.
+    def find_spec(self, name, path, target=None):
+        if name != "jax":
+            return None
+        sys.meta_path.remove(self)
+        spec = importlib.util.find_spec("jax")
+        run = spec.loader.exec_module
+
+        def exec_module(module):
+            run(module)
+            _install()
+
+        spec.loader.exec_module = exec_module
+        return spec
+
+
+sys.meta_path.insert(0, _AfterJax())
 """
 
 
