@@ -148,5 +148,7 @@ class RK4Plant(AbstractPlant):
 
         # One precomputed flag per interval: the split runs only where some lane needs it.
         if waves:  # one branch per step (the nested cond stays in the rare lane split)
-            return jax.lax.switch(flagged, (plain, wave_split, split, split), x)
+            # Flags 2 and 3 (an event, with or without a wave edge) take one split branch:
+            # a branch per flag compiled the split, the program's largest part, twice.
+            return jax.lax.switch(jnp.minimum(flagged, 2), (plain, wave_split, split), x)
         return jax.lax.cond(flagged, split, base, x)
