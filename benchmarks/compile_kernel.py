@@ -1,7 +1,8 @@
 """One study kernel's compile and run, this checkout against another, processes side by side.
 
 Each process (cases interleaved, no persistent cache) builds the chunk kernel of a study
-(default: the test suite's base study, the DC motor over 50 s at 10 ms with noise) for one
+(default: the test suite's base study, tests/helpers.py: the DC motor over 50 s at 10 ms
+with noise) for one
 chunk of ``--lanes`` scenarios, runs it once (tracing, lowering, XLA compile: JAX's own
 duration events), then ``--reps`` more times (the fastest is the run time), and reports a
 digest of the chunk's outputs (equal digests: bit-identical results) and the optimized
@@ -16,6 +17,7 @@ Each checkout runs from its own source tree (``PYTHONPATH``; see fixed_cost.py).
 from __future__ import annotations
 
 import argparse
+import ast
 import json
 import os
 import subprocess
@@ -54,25 +56,17 @@ print(json.dumps({
 }))
 """
 
-BASE = """\
-name = "compile_kernel"
-model = "dc_motor"
-t_end = 50.0
-dt = 0.01
-max_step = 0.01
-scenarios = 160
-seed = 11
-healthy_fraction = 0.5
 
-[faults]
-magnitude = [-0.3, -0.05, 0.05, 0.3]
-
-[noise]
-sigma = [0.0, 0.001]
-
-[detector]
-calibration = 32
-"""
+def _base_study() -> str:
+    """The test suite's base study (``BASE_STUDY`` of tests/helpers.py), read without
+    importing the helpers (they import JAX and pytest)."""
+    tree = ast.parse((ROOT / "tests" / "helpers.py").read_text())
+    for node in tree.body:
+        if isinstance(node, ast.Assign) and any(
+            getattr(t, "id", None) == "BASE_STUDY" for t in node.targets
+        ):
+            return ast.literal_eval(node.value)
+    raise SystemExit("tests/helpers.py defines no BASE_STUDY")
 
 
 def _child(tree: Path, study: Path, lanes: int, reps: int, dump: Path | None) -> dict:
@@ -108,7 +102,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         study = a.study.resolve() if a.study else Path(tmp) / "base.toml"
         if not a.study:
-            study.write_text(BASE)
+            study.write_text(_base_study())
         for i in range(a.processes):
             for k, tree in trees.items():
                 dump = Path(tmp) / f"dump-{k}" if i == 0 else None  # the size, once

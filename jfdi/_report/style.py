@@ -6,6 +6,7 @@ names where a state is named after a Greek letter (``phi_a`` → ``φ_a``)."""
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -88,20 +89,29 @@ def few_legend(ax, handles=None, **kw):
     return ax.legend(handles=handles, **kw) if handles else None
 
 
-def log_axis(ax, axis: str = "y") -> None:
-    """A logarithmic axis whose ticks read as plain numbers (``0.01``, ``0.2``, ``1``, ``1e-05``),
-    on matplotlib's own choice of ticks to label. Its default labels are mathtext (``10⁻²``),
-    whose parser takes a fresh process ≈ 0.4 s to build: most of a report's log axes' cost."""
+@functools.cache
+def _plain_log_formatter():
     from matplotlib.ticker import LogFormatter
 
     class Plain(LogFormatter):
+        """matplotlib's choice of log ticks to label, each labelled as a plain number."""
+
         def __call__(self, x, pos=None):
             return super().__call__(x, pos) and self.fix_minus(f"{x:g}")
 
+    return Plain
+
+
+def log_axis(ax, axis: str = "y") -> None:
+    """A logarithmic axis whose ticks read as plain numbers (``0.01``, ``0.2``, ``1``, ``1e-05``),
+    on matplotlib's own choice of ticks to label. Its default labels are mathtext (``10⁻²``),
+    whose parser a fresh process must build first: most of a report's log axes' cost
+    (measured: benchmarks/README.md)."""
+    plain = _plain_log_formatter()
     getattr(ax, f"set_{axis}scale")("log")
     part = getattr(ax, f"{axis}axis")
-    part.set_major_formatter(Plain())
-    part.set_minor_formatter(Plain(labelOnlyBase=False))
+    part.set_major_formatter(plain())
+    part.set_minor_formatter(plain(labelOnlyBase=False))
 
 
 def log_delay_axis(ax, values=(), axis: str = "y", label: str = "detection delay (s)"):
