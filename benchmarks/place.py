@@ -1,6 +1,8 @@
 """Where the time of ``jfdi place`` goes: the analytic search (one ARR derivation per
-candidate set) on the three tanks and the DC motor, each set's derivation timed in a fresh
-derivation cache; then, with ``--study``, the ranking: each ranked set's study, its phases
+candidate set) on the three tanks and the DC motor, each set's derivation timed, from a
+fresh derivation cache, side by side with the causality searches shared between the sets
+(``jfdi._bondgraph.arrs._SEARCHES``, as ``jfdi place`` runs) and without; then, with
+``--study``, the ranking: each ranked set's study, its phases
 from the set's ``manifest.json`` (calibration, kernel, report; compile is inside the
 first chunk's kernel time).
 
@@ -33,8 +35,10 @@ CASES = {
 }
 
 
-def search_times(model: str, spec: str) -> dict:
+def search_times(model: str, spec: str, shared: bool) -> dict:
     A._derive.cache_clear()
+    A._SEARCHES.entries.clear()
+    A._SEARCHES.maxsize = 4096 if shared else 0
     times = []
     evaluate = S.evaluate
 
@@ -56,6 +60,7 @@ def search_times(model: str, spec: str) -> dict:
         by_size.setdefault(k, []).append(t)
     return {
         "model": model,
+        "shared_searches": shared,
         "candidates": len(p.candidates),
         "examined": p.search.examined,
         "wall_s": round(wall, 2),
@@ -93,17 +98,23 @@ def main():
     ap.add_argument("--study", default=None)
     ap.add_argument("--scenarios", type=int, default=None)
     args = ap.parse_args()
-    out = {"search": [search_times(m, c) for m, c in CASES.items()]}
+    out = {"search": [search_times(m, c, sh) for m, c in CASES.items() for sh in (False, True)]}
+    A._SEARCHES.maxsize = 4096
     print(
-        "| model | candidates | sets derived | wall (s) | derivation median / max (s) by sensors |"
+        "| model | searches shared | candidates | sets derived | wall (s) "
+        "| derivation median / max (s) by sensors |"
     )
-    print("|---|---:|---:|---:|---|")
+    print("|---|---|---:|---:|---:|---|")
     for r in out["search"]:
         per = "; ".join(
             f"{k}: {v['median']} / {v['max']} (n={v['n']})"
             for k, v in r["derivation_s_by_sensors"].items()
         )
-        print(f"| {r['model']} | {r['candidates']} | {r['examined']} | {r['wall_s']} | {per} |")
+        shared = "yes" if r["shared_searches"] else "no"
+        print(
+            f"| {r['model']} | {shared} | {r['candidates']} | {r['examined']} "
+            f"| {r['wall_s']} | {per} |"
+        )
     if args.study:
         model = jfdi.load_study(args.study).model
         out["ranking"] = ranking_times(model, CASES[model], args.study, args.scenarios)

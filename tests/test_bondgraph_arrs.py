@@ -204,3 +204,34 @@ def test_compiled_arr_code_depends_on_the_expression_alone():
     assert code() == first
     env = {"reading:w": 0.3, "param:J": 2.0, "state:p": -1.5}
     assert A._fn(expr)(env) == pytest.approx(0.3 * 2.0 + 1.5 / 2.0 + np.sin(0.3) * -1.5)
+
+
+def test_shared_searches_give_a_fresh_derivation_and_spend_its_budget(monkeypatch):
+    """A derivation after others (its causality searches found in the process's memo) is
+    the fresh derivation: the same relations, and the same causalities charged to its
+    budget, so it fails past the budget exactly as a fresh one does."""
+    import jfdi._bondgraph.arrs as A
+    from jfdi._place.candidates import parse_candidates, with_sensors
+
+    graph = load_bond_graph("dc_motor")
+    cands = parse_candidates("ia=Df@1a,w=Df@1m,ie=Df@1e")
+    full = with_sensors(graph, cands)
+
+    def fresh():
+        A._SEARCHES.entries.clear()
+        work = A._Work()
+        return A._derive_set(full, work), work.tried
+
+    want, tried = fresh()
+    A._SEARCHES.entries.clear()
+    for pair in itertools.combinations(cands, 2):
+        A._derive_set(with_sensors(graph, list(pair)), A._Work())
+    assert A._SEARCHES.entries
+    work = A._Work()
+    got = A._derive_set(full, work)
+    assert got == want and work.tried == tried
+    monkeypatch.setattr(A, "MAX_REALISATIONS", tried - 1)
+    with pytest.raises(A.BudgetExceeded):
+        A._derive_set(full, A._Work())  # every search found in the memo
+    with pytest.raises(A.BudgetExceeded):
+        fresh()

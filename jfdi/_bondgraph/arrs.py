@@ -28,6 +28,8 @@ import dataclasses
 import functools
 import itertools
 import random
+import threading
+from collections import OrderedDict
 
 import sympy as sp
 
@@ -425,8 +427,59 @@ def realize(sm: StructuralModel, mso, r_idx: int, work: _Work, most: int | None 
         work.nonlinear.extend(met)
         return got
     before = len(work.nonlinear)
-    got = _search(sm, mso, r_idx, work, most)
+    got = _shared_search(sm, mso, r_idx, work, most)
     work.realized[key] = got, work.nonlinear[before:], most
+    return got
+
+
+class _Searches:
+    """Causality searches by their equations' content, shared by every derivation in the
+    process: sensor placement derives up to 256 graphs whose candidate sets share most of
+    their MSOs (the same equations, in the same order), and each search is sympy work.
+    A hit charges the derivation the causalities the search tried and the nonlinear blocks
+    it met, so a budget is spent, and a derivation fails, exactly as without the memo.
+    Bounded (least recently used out); locked, as derivations may run in threads."""
+
+    def __init__(self, maxsize: int = 4096):
+        self.maxsize, self.entries, self.lock = maxsize, OrderedDict(), threading.Lock()
+
+    def get(self, key):
+        with self.lock:
+            got = self.entries.get(key)
+            if got is not None:
+                self.entries.move_to_end(key)
+            return got
+
+    def put(self, key, value):
+        with self.lock:
+            self.entries[key] = value
+            while len(self.entries) > self.maxsize:
+                self.entries.popitem(last=False)
+
+
+_SEARCHES = _Searches()
+
+
+def _shared_search(sm: StructuralModel, mso, r_idx: int, work: _Work, most: int | None):
+    order = sorted(mso)
+    # What a search reads: the MSO's equations in index order, which of them is the
+    # residual, and the cap. Symbols carry their kind in their names (reading, input,
+    # parameter), so equal equations mean equal known signals and parameters.
+    eqs = tuple(
+        (e.kind, e.name, e.expr, e.unknowns, e.pair) for e in map(sm.equations.__getitem__, order)
+    )
+    key = (eqs, order.index(r_idx), most)
+    hit = _SEARCHES.get(key)
+    if hit is not None:
+        got, tried, met = hit
+        if tried:
+            work.tried += tried - 1
+            work.tick()  # past the budget here exactly where the search itself would be
+        work.nonlinear.extend(met)
+        return got
+    tried, before = work.tried, len(work.nonlinear)
+    got = _search(sm, mso, r_idx, work, most)
+    _SEARCHES.put(key, (got, work.tried - tried, list(work.nonlinear[before:])))
     return got
 
 
