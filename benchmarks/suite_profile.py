@@ -7,7 +7,8 @@ process it starts (CLI runs, notebook kernels), from JAX's own monitoring events
 Runs ``python -m pytest -q PYTEST ARGS`` (default: the whole suite) with a ``sitecustomize``
 on ``PYTHONPATH`` that records, in every Python process that imports JAX (from then on:
 the others stay without JAX, as tests check), each compile request (program name,
-seconds, persistent-cache hit or miss) and each trace/lowering duration, tagged with the
+seconds, persistent-cache hit or miss, the line asking) and each trace/lowering
+duration, tagged with the
 test running (``PYTEST_CURRENT_TEST``, which child processes inherit). Prints the files by
 wall time with their JAX share, then the programs by compile time; writes the JSON. A
 trace inside another jitted function's trace counts in both (JAX's events nest).
@@ -27,6 +28,7 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+SMALL = 0.5  # s: a compile below it counts as a small program
 
 HOOK = r"""
 import importlib.abc, importlib.util, os, sys, time
@@ -55,6 +57,25 @@ def _install():
             if event.endswith(("jaxpr_trace_duration", "jaxpr_to_mlir_module_duration")):
                 _write("phase", _test(), event.rsplit("/", 1)[-1], f"{secs:.4f}")
 
+        _lib = tuple({sys.prefix, sys.base_prefix, os.path.dirname(os.__file__)})
+
+        def _caller():
+            # The innermost line outside Python and its packages that asked for the program
+            # (a jfdi line, a test's or a notebook cell's): an eager op's too.
+            f = sys._getframe(2)
+            while f is not None and (
+                f.f_code.co_filename.startswith(_lib) or "site-packages" in f.f_code.co_filename
+            ):
+                f = f.f_back
+            if f is None:
+                return "-"
+            path = f.f_code.co_filename
+            for root in ("jfdi", "tests", "benchmarks"):
+                if f"{os.sep}{root}{os.sep}" in path:
+                    path = path[path.rindex(f"{os.sep}{root}{os.sep}") + 1 :]
+                    break
+            return f"{path}:{f.f_lineno}"
+
         _m.register_event_listener(_event)
         _m.register_event_duration_secs_listener(_duration)
         _compile = _c.compile_or_get_cached
@@ -68,8 +89,9 @@ def _install():
                     name = str(computation.operation.attributes["sym_name"]).strip('"')
                 except Exception:
                     name = "?"
+                secs = time.perf_counter() - t
                 hit = "hit" if _hits[0] > h else "miss"
-                _write("compile", _test(), name, f"{time.perf_counter() - t:.4f}", hit)
+                _write("compile", _test(), name, f"{secs:.4f}", hit, _caller())
 
         _c.compile_or_get_cached = _timed
     except Exception:
@@ -111,6 +133,9 @@ def summarise(log: Path, junit: Path) -> dict:
     jax_s = collections.Counter()  # per test: trace + lowering + compile
     phases = collections.Counter()
     programs = collections.defaultdict(lambda: {"seconds": 0.0, "compiles": 0, "misses": 0})
+    # Programs that compile in under SMALL s (eager ops, small jitted helpers), by the line
+    # that asked for them: the compiles a program shared by shapes would remove.
+    small = collections.defaultdict(lambda: {"seconds": 0.0, "compiles": 0})
     for line in log.read_text().splitlines():
         kind, test, name, secs, *rest = line.split("\t")
         s = float(secs)
@@ -123,6 +148,10 @@ def summarise(log: Path, junit: Path) -> dict:
             p["seconds"] += s
             p["compiles"] += 1
             p["misses"] += rest[0] == "miss"
+            if s < SMALL:
+                c = small[rest[1] if len(rest) > 1 else "-"]
+                c["seconds"] += s
+                c["compiles"] += 1
     files = collections.defaultdict(lambda: {"wall": 0.0, "jax": 0.0, "tests": 0})
     for test, w in walls.items():
         f = files[test.split("::")[0]]
@@ -137,6 +166,7 @@ def summarise(log: Path, junit: Path) -> dict:
         "files": dict(sorted(files.items(), key=lambda kv: -kv[1]["wall"])),
         "programs": dict(sorted(programs.items(), key=lambda kv: -kv[1]["seconds"])[:30]),
         "slowest": [{"test": t, "seconds": s} for t, s in slowest],
+        "small_by_caller": dict(sorted(small.items(), key=lambda kv: -kv[1]["seconds"])[:30]),
     }
 
 
@@ -168,6 +198,9 @@ def main() -> int:
     print("\nprograms by compile time (s): seconds, compiles, cache misses")
     for name, p in list(result["programs"].items())[:10]:
         print(f"  {p['seconds']:7.1f} {p['compiles']:5d} {p['misses']:5d}  {name}")
+    print(f"\nsmall programs (compile < {SMALL} s) by the line asking: seconds, compiles")
+    for where, c in list(result["small_by_caller"].items())[:10]:
+        print(f"  {c['seconds']:7.1f} {c['compiles']:5d}  {where}")
     return rc
 
 
