@@ -102,3 +102,32 @@ def test_two_mass_spring_does_not_touch_its_own_state():
 def test_rlc_signatures():
     sig = jfdi.isolation_table(jfdi.load_model("rlc")).signatures
     assert sig == {"R1": {"p_L"}, "L1": {"p_L", "q_C"}, "C1": {"p_L"}}
+
+
+def test_a_models_table_is_kept_per_graph_and_parameter_values():
+    """The table a run asks for several times is built once per bond-graph model and
+    parameter values: a model loaded again gets the same table, one with another value its
+    own (equal to a table built afresh), and a model written in Python is not kept."""
+    import equinox as eqx
+
+    from jfdi._bondgraph import signatures
+
+    motor = jfdi.load_model("dc_motor")
+    table = jfdi.isolation_table(motor)
+    assert jfdi.isolation_table(jfdi.load_model("dc_motor")) is table
+    heavy = eqx.tree_at(lambda m: m.params["J"], motor, motor.params["J"] * 1e6)
+    other = jfdi.isolation_table(heavy)
+    assert other is not table and other.signatures == table.signatures
+    key = signatures._table_key(heavy, 5, 0)
+    assert key is not None and key != signatures._table_key(motor, 5, 0)
+    single = eqx.tree_at(lambda m: m.x0, motor, motor.x0.astype(jnp.float32))
+    assert signatures._table_key(single, 5, 0) != signatures._table_key(motor, 5, 0)
+    signatures._TABLES.pop(key)
+    assert jfdi.isolation_table(heavy) == other  # afresh: the same table
+    assert signatures._table_key(_python_model(), 5, 0) is None
+
+
+def _python_model():
+    from test_model_hand_written import Pendulum  # a model written in Python
+
+    return Pendulum()

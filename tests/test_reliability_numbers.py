@@ -377,8 +377,12 @@ def test_isolation_table_of_extreme_values_is_the_structure(values, tmp_path):
 def test_autodiff_cross_check_reports_cancellations_catches_a_missed_dependence(
     monkeypatch,
 ):
+    from jfdi._bondgraph import signatures
+
     model = jfdi.load_model("dc_motor")
     right = model.structural_signatures()
+    # The structure is patched below, which the tables kept per graph cannot see: none kept.
+    monkeypatch.setattr(signatures, "_table_key", lambda *a: None)
     # A dependence the structure lists and autodiff finds identically zero (terms that
     # cancel) is reported, the autodiff signature given; one the structure misses raises.
     wrong = {**right, "b": right["b"] | {"phi_e"}}

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
+import threading
+from collections import OrderedDict
 
 import jax
 import jax.numpy as jnp
@@ -284,6 +286,46 @@ def isolation_table(
     structure misses is a derivation error (``RuntimeError``). Hand-written models: the
     autodiff sparsity.
     """
+    key = _table_key(model, n_samples, seed)
+    with _TABLES_LOCK:
+        table = _TABLES.get(key) if key is not None else None
+        if table is not None:
+            _TABLES.move_to_end(key)
+            return table
+    table = _isolation_table(model, n_samples, seed)
+    if key is not None:
+        with _TABLES_LOCK:
+            _TABLES[key] = table
+            while len(_TABLES) > MAX_TABLES:
+                _TABLES.popitem(last=False)
+    return table
+
+
+# A run asks for its model's table several times (the study's isolator, the report, the
+# example run); each is an autodiff check at random points and, for a sensed model, the
+# ARRs' own. Kept per bond-graph model and parameter values, least recently used out.
+MAX_TABLES = 32
+_TABLES: OrderedDict = OrderedDict()
+_TABLES_LOCK = threading.Lock()  # tables may be asked for in threads (Dask)
+
+
+def _table_key(model, n_samples: int, seed: int):
+    """What a bond-graph model's table depends on: its class, graph and parameter values
+    (``None``: a model written in Python, or parameters being traced: not kept)."""
+    graph = getattr(model, "graph", None)
+    if not isinstance(graph, BondGraph):
+        return None
+    try:
+        values = tuple(
+            (k, str(np.asarray(v).dtype), np.asarray(v).tobytes())
+            for k, v in sorted(model.params.items())
+        )
+    except (TypeError, jax.errors.TracerArrayConversionError):
+        return None
+    return type(model), graph, values, str(model.x0.dtype), n_samples, seed
+
+
+def _isolation_table(model, n_samples: int, seed: int) -> IsolationTable:
     numeric = numeric_signatures(model, n_samples, seed)
     structural = model.structural_signatures()
     cancellations = {}
