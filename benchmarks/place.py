@@ -37,7 +37,7 @@ CASES = {
 
 def search_times(model: str, spec: str, shared: bool) -> dict:
     A._derive.cache_clear()
-    A._SEARCHES.entries.clear()
+    A._SEARCHES.clear()
     A._SEARCHES.maxsize = 4096 if shared else 0
     times = []
     evaluate = S.evaluate

@@ -32,12 +32,13 @@ whose compiled programs JAX loads the same way).
 
 from __future__ import annotations
 
-import collections
 import functools
 import hashlib
 import pickle
 import re
 from pathlib import Path
+
+from ._memo import Memo
 
 FOLDER = "traced"
 LIBRARIES = ("jax", "jaxlib", "equinox", "optimistix", "lineax", "numpy")
@@ -47,7 +48,7 @@ _OWN = ("jfdi", "builtins", "collections", "jaxtyping", "typing")
 MAX_FILES = 512  # artifacts kept (a few hundred kB each); the oldest go first
 MAX_MEMORY = 64  # programs a process keeps in memory, least recently used out
 _ADDRESS = re.compile(r" at 0x[0-9a-fA-F]+")
-_memory: collections.OrderedDict = collections.OrderedDict()
+_memory = Memo(MAX_MEMORY)
 
 
 @functools.cache
@@ -219,9 +220,7 @@ def persistent(fn):
         if key is None:
             return plain(*args, **kwargs)
         entry = _memory.get(key)
-        if entry is not None:
-            _memory.move_to_end(key)
-        else:
+        if entry is None:
             folder = _folder()
             path = None if folder is None else folder / f"{key}.jax"
             entry = None if path is None else _read(path)
@@ -240,9 +239,7 @@ def persistent(fn):
                     _store(path, blob, tree[0])
             exp, out_tree = entry
             entry = (jax.jit(exp.call), out_tree)  # one dispatch path per program
-            _memory[key] = entry
-            while len(_memory) > MAX_MEMORY:
-                _memory.popitem(last=False)
+            _memory.put(key, entry)
         run, out_tree = entry
         return jax.tree.unflatten(out_tree, run(*leaves))
 

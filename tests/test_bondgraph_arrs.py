@@ -218,15 +218,15 @@ def test_shared_searches_give_a_fresh_derivation_and_spend_its_budget(monkeypatc
     full = with_sensors(graph, cands)
 
     def fresh():
-        A._SEARCHES.entries.clear()
+        A._SEARCHES.clear()
         work = A._Work()
         return A._derive_set(full, work), work.tried
 
     want, tried = fresh()
-    A._SEARCHES.entries.clear()
+    A._SEARCHES.clear()
     for pair in itertools.combinations(cands, 2):
         A._derive_set(with_sensors(graph, list(pair)), A._Work())
-    assert A._SEARCHES.entries
+    assert len(A._SEARCHES)
     work = A._Work()
     got = A._derive_set(full, work)
     assert got == want and work.tried == tried

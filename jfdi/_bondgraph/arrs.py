@@ -28,12 +28,11 @@ import dataclasses
 import functools
 import itertools
 import random
-import threading
-from collections import OrderedDict
 
 import sympy as sp
 
 from .._errors import ModelError
+from .._memo import Memo
 from . import symbols as S
 from .graph import BondGraph, energy_signature
 from .structure import StructuralModel, mso_sets, structural_model
@@ -432,32 +431,12 @@ def realize(sm: StructuralModel, mso, r_idx: int, work: _Work, most: int | None 
     return got
 
 
-class _Searches:
-    """Causality searches by their equations' content, shared by every derivation in the
-    process: sensor placement derives up to 256 graphs whose candidate sets share most of
-    their MSOs (the same equations, in the same order), and each search is sympy work.
-    A hit charges the derivation the causalities the search tried and the nonlinear blocks
-    it met, so a budget is spent, and a derivation fails, exactly as without the memo.
-    Bounded (least recently used out); locked, as derivations may run in threads."""
-
-    def __init__(self, maxsize: int = 4096):
-        self.maxsize, self.entries, self.lock = maxsize, OrderedDict(), threading.Lock()
-
-    def get(self, key):
-        with self.lock:
-            got = self.entries.get(key)
-            if got is not None:
-                self.entries.move_to_end(key)
-            return got
-
-    def put(self, key, value):
-        with self.lock:
-            self.entries[key] = value
-            while len(self.entries) > self.maxsize:
-                self.entries.popitem(last=False)
-
-
-_SEARCHES = _Searches()
+# Causality searches by their equations' content, shared by every derivation in the process:
+# sensor placement derives up to 256 graphs whose candidate sets share most of their MSOs
+# (the same equations, in the same order), and each search is sympy work. A hit charges the
+# derivation the causalities the search tried and the nonlinear blocks it met, so a budget
+# is spent, and a derivation fails, exactly as without the memo.
+_SEARCHES = Memo(4096)
 
 
 def _shared_search(sm: StructuralModel, mso, r_idx: int, work: _Work, most: int | None):

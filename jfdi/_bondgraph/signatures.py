@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import dataclasses
-import threading
-from collections import OrderedDict
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._memo import Memo
 from .._model.ph import AbstractPortHamiltonian
 from .elements import JUNCTIONS, STORAGES, TWO_PORTS
 from .graph import BondGraph, energy_signature
@@ -287,26 +286,18 @@ def isolation_table(
     autodiff sparsity.
     """
     key = _table_key(model, n_samples, seed)
-    with _TABLES_LOCK:
-        table = _TABLES.get(key) if key is not None else None
-        if table is not None:
-            _TABLES.move_to_end(key)
-            return table
-    table = _isolation_table(model, n_samples, seed)
-    if key is not None:
-        with _TABLES_LOCK:
-            _TABLES[key] = table
-            while len(_TABLES) > MAX_TABLES:
-                _TABLES.popitem(last=False)
+    table = None if key is None else _TABLES.get(key)
+    if table is None:
+        table = _isolation_table(model, n_samples, seed)
+        if key is not None:
+            _TABLES.put(key, table)
     return table
 
 
 # A run asks for its model's table several times (the study's isolator, the report, the
 # example run); each is an autodiff check at random points and, for a sensed model, the
-# ARRs' own. Kept per bond-graph model and parameter values, least recently used out.
-MAX_TABLES = 32
-_TABLES: OrderedDict = OrderedDict()
-_TABLES_LOCK = threading.Lock()  # tables may be asked for in threads (Dask)
+# ARRs' own. Kept per bond-graph model and parameter values.
+_TABLES = Memo(32)
 
 
 def _table_key(model, n_samples: int, seed: int):
