@@ -29,6 +29,8 @@ jfdi.use_cpu_flags()
 import jfdi._bondgraph.arrs as A  # noqa: E402
 import jfdi._place.search as S  # noqa: E402
 
+KEPT = A._SEARCHES.maxsize  # the searches jfdi place keeps (0 for the variant without)
+
 CASES = {
     "three_tank": "h1=De@t1,h2=De@t2,h3=De@t3,q12=Df@p12,q23=Df@p23",
     "dc_motor": "ia=Df@1a,w=Df@1m,ie=Df@1e",
@@ -38,7 +40,7 @@ CASES = {
 def search_times(model: str, spec: str, shared: bool) -> dict:
     A._derive.cache_clear()
     A._SEARCHES.clear()
-    A._SEARCHES.maxsize = 4096 if shared else 0
+    A._SEARCHES.maxsize = KEPT if shared else 0
     times = []
     evaluate = S.evaluate
 
@@ -99,7 +101,7 @@ def main():
     ap.add_argument("--scenarios", type=int, default=None)
     args = ap.parse_args()
     out = {"search": [search_times(m, c, sh) for m, c in CASES.items() for sh in (False, True)]}
-    A._SEARCHES.maxsize = 4096
+    A._SEARCHES.maxsize = KEPT
     print(
         "| model | searches shared | candidates | sets derived | wall (s) "
         "| derivation median / max (s) by sensors |"

@@ -7,11 +7,11 @@ process it starts (CLI runs, notebook kernels), from JAX's own monitoring events
 Runs ``python -m pytest -q PYTEST ARGS`` (default: the whole suite) with a ``sitecustomize``
 on ``PYTHONPATH`` that records, in every Python process that imports JAX (from then on:
 the others stay without JAX, as tests check), each compile request (program name,
-seconds, persistent-cache hit or miss, the line asking) and each trace/lowering
-duration, tagged with the
-test running (``PYTEST_CURRENT_TEST``, which child processes inherit). Prints the files by
-wall time with their JAX share, then the programs by compile time; writes the JSON. A
-trace inside another jitted function's trace counts in both (JAX's events nest).
+seconds, persistent-cache hit or miss, the line asking) and each trace/lowering duration,
+tagged with the test running (``PYTEST_CURRENT_TEST``, which child processes inherit).
+Prints the files by wall time with their JAX share, the programs by compile time and the
+small programs by the line asking for them; writes the JSON. A trace inside another jitted
+function's trace counts in both (JAX's events nest).
 """
 
 from __future__ import annotations
@@ -135,7 +135,7 @@ def summarise(log: Path, junit: Path) -> dict:
     programs = collections.defaultdict(lambda: {"seconds": 0.0, "compiles": 0, "misses": 0})
     # Programs that compile in under SMALL s (eager ops, small jitted helpers), by the line
     # that asked for them: the compiles a program shared by shapes would remove.
-    small = collections.defaultdict(lambda: {"seconds": 0.0, "compiles": 0})
+    small = collections.defaultdict(lambda: {"seconds": 0.0, "compiles": 0, "misses": 0})
     for line in log.read_text().splitlines():
         kind, test, name, secs, *rest = line.split("\t")
         s = float(secs)
@@ -152,6 +152,7 @@ def summarise(log: Path, junit: Path) -> dict:
                 c = small[rest[1] if len(rest) > 1 else "-"]
                 c["seconds"] += s
                 c["compiles"] += 1
+                c["misses"] += rest[0] == "miss"
     files = collections.defaultdict(lambda: {"wall": 0.0, "jax": 0.0, "tests": 0})
     for test, w in walls.items():
         f = files[test.split("::")[0]]
@@ -198,9 +199,9 @@ def main() -> int:
     print("\nprograms by compile time (s): seconds, compiles, cache misses")
     for name, p in list(result["programs"].items())[:10]:
         print(f"  {p['seconds']:7.1f} {p['compiles']:5d} {p['misses']:5d}  {name}")
-    print(f"\nsmall programs (compile < {SMALL} s) by the line asking: seconds, compiles")
+    print(f"\nsmall programs (compile < {SMALL} s) by the line asking: seconds, compiles, misses")
     for where, c in list(result["small_by_caller"].items())[:10]:
-        print(f"  {c['seconds']:7.1f} {c['compiles']:5d}  {where}")
+        print(f"  {c['seconds']:7.1f} {c['compiles']:5d} {c['misses']:5d}  {where}")
     return rc
 
 
