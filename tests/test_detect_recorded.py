@@ -23,9 +23,10 @@ from hypothesis import given, strategies as st
 
 import jfdi
 from jfdi._identify import fit as F
-from jfdi._identify.recorded import BUCKET, padded_length, window_of
+from jfdi._identify.recorded import window_of
 from jfdi._recorded.identification import channel_candidates
 from jfdi._replay.noise import difference_sigma, lead_sigma
+from jfdi._replay.padding import BUCKET, padded_length
 from jfdi._replay.recording import read_recording
 
 T_END, DT = 6.0, 1e-3

@@ -43,6 +43,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from .._registry import FAMILIES, REGISTRY, STATISTIC_REGISTRY, STATISTICS
+from .._residuals.quadrature import restarting
 from .._validate import DEFAULT_DRIFT
 from .statistics import AbstractStatistic, make_statistic
 
@@ -126,7 +127,8 @@ class FamilyMonitor(eqx.Module):
     stats: list
     scale: list
     increments: bool = eqx.field(static=True, default=False)
-    restart: int = eqx.field(static=True, default=0)
+    # An int (static) or an integer array (data: records of any length, one program).
+    restart: int | Array = 0
     lag: int = eqx.field(static=True, default=0)
     design: Float[Array, ""] | None = None
 
@@ -140,8 +142,8 @@ class FamilyMonitor(eqx.Module):
 
     def _increments(self, values: list, prev: list, k) -> list:
         """Δ of each component from its previous value (from zero after a restart)."""
-        if self.restart:
-            fresh = ((k - self.lag) % self.restart == 0) & (k >= self.lag)
+        fresh = restarting(k, self.restart, self.lag)
+        if fresh is not False:
             prev = [jnp.where(fresh, 0.0, p) for p in prev]
         return [v - p for v, p in zip(values, prev, strict=True)]
 

@@ -21,6 +21,7 @@ from .._errors import JfdiInputError
 from .._registry import CHANNEL_TARGETS, TARGET_REGISTRY, target_names
 from .._replay.inputs import RecordedInputs
 from .._replay.noise import lead_sigma
+from .._replay.padding import padded_length
 from .._replay.recording import Recording
 from .._scenario.faults import Mode
 from .._simulate.defaults import default_max_step, default_window
@@ -28,8 +29,6 @@ from . import fit as F
 
 PAD = 10  # samples before the earliest onset
 MIN_ONSET_SAMPLES = 20
-BUCKET = 128  # fit windows are padded to a multiple of this many samples
-BUCKETS_PER_OCTAVE = 2  # ... and to one of two lengths per doubling (×√2 apart)
 MAX_FIT_SAMPLES = 20_000  # the default fit window: to the end, at most this many samples
 
 
@@ -188,20 +187,6 @@ def window_of(
         x_start,
         None if channels is None else jnp.asarray(channels, jnp.int32),
     )
-
-
-def padded_length(n: int) -> int:
-    """The fit window's length in the program: ``n`` samples padded (mask 0) to the next of
-    ``BUCKETS_PER_OCTAVE`` lengths per doubling, each a multiple of ``BUCKET``. The length
-    is the compiled fit's shape, so the logs of one rig, whose alarms (and so windows)
-    differ, share a few programs instead of one per ``BUCKET`` samples: the padding costs
-    the fit at most ×√2 of its samples, a compile of the fit tens of seconds."""
-    size = BUCKET
-    k = 0
-    while size < n:
-        k += 1
-        size = BUCKET * math.ceil(2 ** (k / BUCKETS_PER_OCTAVE))
-    return size
 
 
 def rebuilt_states(model, readings) -> np.ndarray:

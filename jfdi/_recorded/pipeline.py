@@ -92,7 +92,8 @@ def detect(
     detector = Detector(
         jnp.asarray(thresholds[MONITORED], float),
         jnp.zeros((0,)),
-        window=int(round(settings["window"] / rec.dt)),
+        # Data, not a constant of the program: a tenth of each record by default.
+        window=jnp.asarray(int(round(settings["window"] / rec.dt)), jnp.int32),
         form=settings["form"],
         bias_correction=settings["bias"],
         families=() if rule is None else rule.loop_families(model, rec.dt),

@@ -63,11 +63,14 @@ def _sample_inputs(play, rec) -> np.ndarray:
     import jax
     import jax.numpy as jnp
 
-    m = len(play.input_names)
+    from .._replay.padding import padded_length
+
+    m, n = len(play.input_names), rec.n_samples
     if not m:
-        return np.zeros((0, rec.n_samples))
-    ts = jnp.arange(rec.n_samples) * rec.dt
-    own = np.asarray(jax.vmap(play.inputs)(ts)).reshape(rec.n_samples, m).T
+        return np.zeros((0, n))
+    # On the padded grid: one program for every record length in a bucket.
+    ts = jnp.arange(padded_length(n)) * rec.dt
+    own = np.asarray(jax.vmap(play.inputs)(ts)).reshape(-1, m).T[:, :n]
     return np.stack([rec.inputs.get(s, own[k]) for k, s in enumerate(play.input_names)])
 
 

@@ -6,6 +6,9 @@ identification plant) can start anywhere in the record.
 A recorded input that equals the model's own signal at every sample (to 1e-9 relative) keeps
 the model's signal, steps switching exactly between samples; any other recorded input is
 linear between its samples (what a sampled record says between samples).
+
+The samples are padded to :func:`~jfdi._replay.padding.padded_length` (the record's length is
+data, ``n_samples``): records of other lengths make the same programs.
 """
 
 from __future__ import annotations
@@ -14,9 +17,10 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Bool, Float
+from jaxtyping import Array, Bool, Float, Int
 
 from .._model.ph import AbstractPortHamiltonian, Params
+from .padding import padded_length
 from .recording import Recording
 
 MATCH_TOLERANCE = 1e-9
@@ -27,7 +31,8 @@ class RecordedInputs(AbstractPortHamiltonian):
     base model's (the recording's) time.
 
     - ``values``: (input, sample) recorded inputs on the grid ``dt`` (rows of sources that keep
-      the model's signal are unused); ``recorded``: per source, whether its row is used.
+      the model's signal are unused), padded past the record's ``n_samples`` with its last
+      sample; ``recorded``: per source, whether its row is used.
     - ``t_origin``: the recording's first sample time; ``offset``: where t = 0 is, from it.
     """
 
@@ -39,6 +44,7 @@ class RecordedInputs(AbstractPortHamiltonian):
     base: AbstractPortHamiltonian
     values: Float[Array, "input sample"]
     recorded: Bool[Array, " input"]  # data, not static: any mix of sources, one compile
+    n_samples: Int[Array, ""]  # the record's (values' columns past it are padding)
     dt: Float[Array, ""]
     t_origin: Float[Array, ""]
     offset: Float[Array, ""]
@@ -47,8 +53,11 @@ class RecordedInputs(AbstractPortHamiltonian):
     def of(cls, model: AbstractPortHamiltonian, rec: Recording, x0=None) -> RecordedInputs:
         """``model`` playing ``rec``'s ``u_*`` columns from its first sample (t = 0 there);
         ``x0`` (default: the model's) is the initial state simulations start from."""
-        t = jnp.asarray(rec.t)
-        own = np.asarray(jax.vmap(model.inputs)(t)).reshape(-1, model.n_inputs).T
+        n, size = rec.n_samples, padded_length(rec.n_samples)
+        # The model's own signals on the padded grid (one program for every length).
+        t = rec.t[0] + rec.dt * np.arange(size)
+        t[:n] = rec.t
+        own = np.asarray(jax.vmap(model.inputs)(jnp.asarray(t))).reshape(-1, model.n_inputs).T
         rows, recorded = [], []
         for k, s in enumerate(model.input_names):
             u = rec.inputs.get(s)
@@ -56,10 +65,10 @@ class RecordedInputs(AbstractPortHamiltonian):
                 rows.append(own[k])
                 recorded.append(False)
                 continue
-            scale = max(1.0, float(np.max(np.abs(own[k]))))
-            recorded.append(bool(np.max(np.abs(u - own[k])) > MATCH_TOLERANCE * scale))
-            rows.append(u)
-        values = np.stack(rows) if rows else np.zeros((0, rec.n_samples))
+            scale = max(1.0, float(np.max(np.abs(own[k, :n]))))
+            recorded.append(bool(np.max(np.abs(u - own[k, :n])) > MATCH_TOLERANCE * scale))
+            rows.append(np.pad(np.asarray(u, float), (0, size - n), mode="edge"))
+        values = np.stack(rows) if rows else np.zeros((0, size))
         return cls(
             name=model.name,
             state_names=tuple(model.state_names),
@@ -69,6 +78,7 @@ class RecordedInputs(AbstractPortHamiltonian):
             base=model,
             values=jnp.asarray(values, float),
             recorded=jnp.asarray(recorded, bool).reshape(len(recorded)),
+            n_samples=jnp.asarray(n, jnp.int32),
             dt=jnp.asarray(rec.dt, float),
             t_origin=jnp.asarray(rec.t[0], float),
             offset=jnp.asarray(0.0),
@@ -86,7 +96,7 @@ class RecordedInputs(AbstractPortHamiltonian):
     # -- the sources ---------------------------------------------------------------------
 
     def _interp(self, rel):
-        n = self.values.shape[1]
+        n = self.n_samples
         pos = jnp.clip(rel / self.dt, 0, n - 1)  # held, not extrapolated, past the ends
         i = jnp.clip(jnp.floor(pos), 0, n - 2).astype(jnp.int32)
         w = pos - i

@@ -22,6 +22,7 @@ from .._scenario.scenario import make_scenario
 from .._simulate.config import Detector, SimConfig
 from .._simulate.loop import pipeline, run_loop
 from .._simulate.sources import RecordSource
+from .padding import padded_length
 
 _RECORD = ("x_H", *(REGISTRY[f].trajectory for f in FAMILIES))
 
@@ -63,14 +64,26 @@ def replay_summary(parts, c) -> ReplaySummary:
     return ReplaySummary(mon.alarm, mon.score, r_max, got["energy_in"], got["rd_final"])
 
 
+def padded_record(arrays, dt: float):
+    """``(arrays padded, config, end)``: recorded (channel, sample) arrays padded (their last
+    sample repeated) to :func:`~jfdi._replay.padding.padded_length`, the time grid of the
+    padded length and the record's last sample (data): records of any length in one
+    bucket replay in one program (:func:`~jfdi._simulate.loop.run_loop`'s ``end``)."""
+    n = arrays[0].shape[1]
+    size = padded_length(n)
+    padded = [np.pad(np.asarray(a, float), ((0, 0), (0, size - n)), mode="edge") for a in arrays]
+    config = SimConfig.make((size - 1) * dt, dt, noise=False)
+    return padded, config, jnp.asarray(n - 1, jnp.int32)
+
+
 @eqx.filter_jit
-def _replay(model, scenario, x, y, u, config: SimConfig, detector: Detector):
+def _replay(model, scenario, x, y, u, config: SimConfig, detector: Detector, end):
     def record(nominal, dt):
         x_, y_, u_ = (jnp.asarray(a, dt.dtype) for a in (x, y, u))
         return RecordSource(model, nominal, dt, u_, x=x_, y=y_)
 
     parts = pipeline(model, scenario, config, detector, record)
-    c, _, traj = run_loop(parts, _RECORD, config.n_steps)
+    c, _, traj = run_loop(parts, _RECORD, config.n_steps, end)
     return replay_summary(parts, c), traj | running_maxima(traj, parts.dt.dtype)
 
 
@@ -87,11 +100,10 @@ def replay(model, x, y, u, dt: float, detector: Detector, sigma=None):
     arrays, time first: ``R_d``, ``r`` and ``x_H`` (sample, state), ``score`` (running
     max|R_d|) and ``r_max`` (running max|r_i|, (sample, state)).
     """
-    x = np.asarray(x, float)
-    n_steps = x.shape[1] - 1
-    config = SimConfig.make(n_steps * dt, dt, noise=False)
+    n = np.shape(x)[1]
+    (x, y, u), config, end = padded_record((x, y, u), dt)
     # A healthy scenario only carries σ (the bias correction's); no plant runs.
     scenario = make_scenario(model, (), noise=0.0 if sigma is None else np.asarray(sigma, float))
-    summary, traj = _replay(model, scenario, x, y, u, config, detector)
+    summary, traj = _replay(model, scenario, x, y, u, config, detector, end)
     summary = jax.tree.map(np.asarray, summary)
-    return summary, {k: np.asarray(v) for k, v in traj.items()}
+    return summary, {k: np.asarray(v)[:n] for k, v in traj.items()}

@@ -24,11 +24,11 @@ from .._scenario.scenario import make_scenario
 from .._simulate.config import Detector, SimConfig
 from .._simulate.loop import SENSITIVITY, pipeline, run_loop
 from .._simulate.sources import RecordSource
-from .loop import replay_summary, running_maxima
+from .loop import padded_record, replay_summary, running_maxima
 
 
 @eqx.filter_jit
-def _replay(model, scenario, r, u, config: SimConfig, detector: Detector):
+def _replay(model, scenario, r, u, config: SimConfig, detector: Detector, end):
     def record(nominal, dt):
         r_, u_ = jnp.asarray(r, dt.dtype), jnp.asarray(u, dt.dtype)
         return RecordSource(model, nominal, dt, u_, readings=r_)
@@ -37,7 +37,7 @@ def _replay(model, scenario, r, u, config: SimConfig, detector: Detector):
     names = ("x_H", "x_meas", *(REGISTRY[f].trajectory for f in FAMILIES))
     if parts.part(SENSITIVITY) is not None:  # a directed statistic's ∂ARR/∂θ
         names += (SENSITIVITY,)
-    c, _, traj = run_loop(parts, names, config.n_steps)
+    c, _, traj = run_loop(parts, names, config.n_steps, end)
     traj = traj | running_maxima(traj, parts.dt.dtype)
     peaks = parts.reductions(c).get("arr_max")  # None: no ARR is realisable
     arr_max = jnp.zeros((0,), parts.dt.dtype) if peaks is None else jnp.stack(peaks)
@@ -54,14 +54,13 @@ def replay_sensed(model, readings, u, dt: float, detector: Detector, sigma=None)
     run), max|arr| per ARR, and numpy arrays time first: ``arr`` (sample, ARR), and when the
     readings determine every state ``R_d``, ``r``, ``x_H``, ``x_meas``, ``score``, ``r_max``.
     """
-    readings = np.asarray(readings, float)
-    n_steps = readings.shape[1] - 1
-    config = SimConfig.make(n_steps * dt, dt, noise=False)
+    n = np.shape(readings)[1]
+    (readings, u), config, end = padded_record((readings, u), dt)
     noise = 0.0 if sigma is None else np.asarray(sigma, float)
     scenario = make_scenario(model, (), noise=noise)
-    summary, arr_max, traj = _replay(model, scenario, readings, u, config, detector)
+    summary, arr_max, traj = _replay(model, scenario, readings, u, config, detector, end)
     summary = jax.tree.map(np.asarray, summary)
-    return summary, np.asarray(arr_max), {k: np.asarray(v) for k, v in traj.items()}
+    return summary, np.asarray(arr_max), {k: np.asarray(v)[:n] for k, v in traj.items()}
 
 
 def rebuilt_initial_state(model, rec, sigma) -> np.ndarray:

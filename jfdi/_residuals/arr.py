@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import equinox as eqx
 import jax.numpy as jnp
-from jaxtyping import Array, Float
+from jaxtyping import Array, Float, Int
 
 from .._bondgraph import symbols as S
 from .protocol import AbstractResidual, PartContext, Sample
@@ -55,7 +55,7 @@ class ArrResidual(AbstractResidual):
     dt: Float[Array, ""]
     tau: Float[Array, ""]
     batch: tuple = eqx.field(static=True)
-    window: int = eqx.field(static=True)
+    window: int | Int[Array, ""]  # restart period in samples (0: never): an int, or data
     corrected: bool = eqx.field(static=True)
 
     def _env(self, sample: Sample, filtered: dict) -> dict:

@@ -36,17 +36,36 @@ class Schedule(NamedTuple):
     restart: Lane | None
 
 
-def schedule(k, window: int, dtype) -> Schedule:
+def restarting(k, period, lag: int | None = None):
+    """Whether sample ``k`` starts a new integral of residuals that restart every ``period``
+    samples (0: never), counted from sample ``lag`` on (``None``: from 0, without the
+    check); ``False`` (a Python bool) where a static period says never. ``period`` is a
+    Python int (static: the program holds it) or an integer array (data: one program for
+    every period, e.g. the default window of records of any length)."""
+    if isinstance(period, int):
+        if not period:
+            return False
+        if lag is None:
+            return k % period == 0
+        return ((k - lag) % period == 0) & (k >= lag)
+    lag_ = 0 if lag is None else lag
+    return (period > 0) & ((k - lag_) % jnp.maximum(period, 1) == 0) & (k >= lag_)
+
+
+def schedule(k, window, dtype) -> Schedule:
     """The restart schedule at sample ``k`` of residuals that restart every ``window``
-    samples (0: never), the weights in ``dtype``: the one rule of every residual family."""
+    samples (0: never; an int, or an integer array: :func:`restarting`), the weights in
+    ``dtype``: the one rule of every residual family."""
     at1 = (k == 1).astype(dtype)
     at2 = (k == 2).astype(dtype)
-    if not window:
+    if isinstance(window, int) and not window:
         return Schedule(at1, at2, at2, None)
-    restart = (k % window == 0).astype(dtype)
+    restart = jnp.asarray(restarting(k, window)).astype(dtype)
     # The forward start derivative belongs to the first window only; later windows start
-    # from the backward derivative at their restart sample.
-    first2 = at2 * (k < window).astype(dtype)
+    # from the backward derivative at their restart sample (never restarting: every window
+    # is the first).
+    first = k < window if isinstance(window, int) else (k < window) | (window == 0)
+    first2 = at2 * first.astype(dtype)
     return Schedule(at1, at2, first2, restart)
 
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import equinox as eqx
 import jax.numpy as jnp
-from jaxtyping import Array, Float
+from jaxtyping import Array, Float, Int
 
 from .._plant.dynamics import Dynamics, constant, rk4_step
 from .protocol import AbstractResidual, PartContext, Sample
@@ -41,7 +41,7 @@ class MeasuredResidual(AbstractResidual):
 
     dt: Float[Array, ""]
     batch: tuple = eqx.field(static=True)
-    window: int = eqx.field(static=True)  # restart period in samples (0: never)
+    window: int | Int[Array, ""]  # restart period in samples (0: never): an int, or data
     corrected: bool = eqx.field(static=True)
 
     def init(self, sample0: Sample) -> MeasuredState:

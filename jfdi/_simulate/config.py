@@ -6,8 +6,10 @@ from __future__ import annotations
 import math
 
 import equinox as eqx
+import jax
+import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Float
+from jaxtyping import Array, Float, Int
 
 from .._errors import JfdiInputError
 
@@ -42,6 +44,14 @@ def _number(owner: str, name: str, value, *, positive: bool = False) -> None:
 def _count(owner: str, name: str, value, minimum: int) -> None:
     if _is_bool(value) or not isinstance(value, int | np.integer) or value < minimum:
         raise JfdiInputError(f"{owner}.{name} must be a whole number >= {minimum} (got {value!r})")
+
+
+def _window(value):
+    """``Detector.window`` as an int (a NumPy integer too: static either way) or an array
+    (data); anything else is left for the check to name."""
+    if isinstance(value, np.integer) and not _is_bool(value):
+        return int(value)
+    return value
 
 
 def _flag(owner: str, name: str, value) -> None:
@@ -126,7 +136,9 @@ class Detector(eqx.Module):
     - ``threshold``: alarm when |R_d| exceeds it (J).
     - ``grid``: extra thresholds whose first crossing times are recorded too (threshold
       sweeps without re-simulating).
-    - ``window``: restart period of the state residuals in samples (0: never).
+    - ``window``: restart period of the state residuals in samples (0: never): an int, which
+      the compiled loop holds, or an integer array, data (``jfdi detect``: records of any
+      length, whose default window is a tenth of each, share one program).
     - ``form``: ``"measured"`` (nominal vector field on the measured state, the form under
       which a single fault shows exactly its signature) or ``"parallel"`` (free-running
       nominal model driven by the measured inputs; faults spread through the coupling).
@@ -141,7 +153,7 @@ class Detector(eqx.Module):
 
     threshold: Float[Array, ""]
     grid: Float[Array, " grid"]
-    window: int = eqx.field(static=True, default=0)
+    window: int | Int[Array, ""] = eqx.field(default=0, converter=_window)
     form: str = eqx.field(static=True, default="measured")
     bias_correction: bool = eqx.field(static=True, default=False)
     quadrature: str = eqx.field(static=True, default="auto")
@@ -158,7 +170,16 @@ class Detector(eqx.Module):
         for name in ("threshold", "grid"):
             if _is_bool(getattr(self, name)):
                 raise JfdiInputError(f"Detector.{name} must be a number, not a boolean")
-        _count("Detector", "window", self.window, 0)
+        if isinstance(self.window, int) or not hasattr(self.window, "shape"):
+            _count("Detector", "window", self.window, 0)
+        elif not (
+            self.window.shape == ()
+            and jnp.issubdtype(self.window.dtype, jnp.integer)
+            and (isinstance(self.window, jax.core.Tracer) or int(self.window) >= 0)
+        ):
+            raise JfdiInputError(
+                f"Detector.window must be a whole number >= 0 (got {self.window!r})"
+            )
         _choice("Detector", "form", self.form, FORMS)
         _flag("Detector", "bias_correction", self.bias_correction)
         _choice("Detector", "quadrature", self.quadrature, QUADRATURES)

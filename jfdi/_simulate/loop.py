@@ -383,16 +383,30 @@ def _start(parts: Pipeline):
     return c0, per_step, ok, x0, sample0
 
 
-def run_loop(parts: Pipeline, names: tuple, n_steps: int):
+def run_loop(parts: Pipeline, names: tuple, n_steps: int, end=None):
     """The time loop over samples 0 … ``n_steps`` of ``parts.source``: ``(state, ok,
     trajectory)``, the loop state with every sample reduced, the source's status (``None``:
     it cannot fail) and, when ``names`` (of :data:`TRAJECTORY`) are recorded, their arrays
-    with a leading time axis (else ``None``)."""
+    with a leading time axis (else ``None``).
+
+    ``end`` (an integer array, at most ``n_steps``; ``None``: ``n_steps``): the last sample
+    that counts. The loop still runs ``n_steps`` iterations, but its state stops at sample
+    ``end`` (every later iteration keeps it), so the reductions are those of a loop over
+    samples 0 … ``end``; the trajectory's rows past ``end`` are not samples (callers cut
+    them). One program for every record length padded to ``n_steps``."""
     c0, per_step, ok, x0, sample0 = _start(parts)
     ks = jnp.arange(1, n_steps + 1, dtype=jnp.int32)
-    c, recs = jax.lax.scan(lambda c, inp: _iteration(parts, names, c, *inp), c0, (ks, per_step))
+
+    def body(c, inp):
+        new, rec = _iteration(parts, names, c, *inp)
+        if end is None:
+            return new, rec
+        keep = inp[0] <= end
+        return jax.tree.map(lambda a, b: jnp.where(keep, a, b), new, c), rec
+
+    c, recs = jax.lax.scan(body, c0, (ks, per_step))
     last = c.monitor  # the last sample is reduced after the loop
-    k_last = jnp.asarray(n_steps, jnp.int32)
+    k_last = jnp.asarray(n_steps if end is None else end, jnp.int32)
     last = parts.monitor.step(last, k_last * parts.dt, *parts.values(c))
     fams = parts.families_step(c, k_last) if parts.families else ()
     c = eqx.tree_at(lambda s: (s.monitor, s.families), c, (last, fams))
@@ -501,6 +515,7 @@ def simulate(
     detector: Detector,
     save: bool = False,
     record: tuple[str, ...] | None = None,
+    end=None,
 ):
     """Run one scenario (or a batch, trailing axes) through plant, sensors and detector.
 
@@ -510,6 +525,8 @@ def simulate(
     - ``save``: static; keep every per-sample trajectory of :data:`TRAJECTORY`.
     - ``record``: static; the names of :data:`TRAJECTORY` to keep instead (overrides
       ``save``).
+    - ``end``: the last sample that counts (an integer array; ``None``: the horizon's last):
+      :func:`run_loop`.
 
     **Returns:** ``(summary, trajectory)``: a :class:`Summary` and, when something is
     recorded, a dict of arrays with a leading time axis (``t``, ``x`` (plant), ``x_meas``,
@@ -522,5 +539,5 @@ def simulate(
     """
     names = _names(save, record)
     parts = pipeline(model, scenario, config, detector)
-    c, ok, traj = run_loop(parts, names, config.n_steps)
+    c, ok, traj = run_loop(parts, names, config.n_steps, end)
     return _summary(parts, c, ok), traj

@@ -185,11 +185,15 @@ def _healthy_replicates(model, noise, seed: int, n: int, like) -> list:
     return out
 
 
-def healthy_summary(model, noise, n: int, config: SimConfig, detector: Detector, seed: int = 0):
+def healthy_summary(
+    model, noise, n: int, config: SimConfig, detector: Detector, seed: int = 0, end=None
+):
     """The summary of ``n`` healthy scenarios with noise σ ``noise`` (seeds seed + 1, index i;
-    one parametric fault slot), one batch without trajectories: what a calibration reads."""
+    one parametric fault slot), one batch without trajectories: what a calibration reads;
+    ``end``: the last sample that counts (``simulate``'s)."""
     batch = stack_scenarios(_healthy_replicates(model, noise, seed, n, 1))
-    summary, _ = _simulate_jit(model, batch, config, detector)
+    extra = {} if end is None else {"end": end}
+    summary, _ = _simulate_jit(model, batch, config, detector, **extra)
     return summary
 
 

@@ -215,15 +215,19 @@ def _sharded_chunk_kernel(model, arrays, config, detector):
     def spec(a):
         return P(*([None] * (a.ndim - 1)), "lanes")
 
+    # The detector's arrays cross the shard_map; its other leaves (an int window) stay
+    # static, as in one device's program.
+    det_arrays, det_static = eqx.partition(detector, eqx.is_array)
+
     def local(m, a, d):
-        return _device_kernel(m, a, config, d, layout.passes)
+        return _device_kernel(m, a, config, eqx.combine(d, det_static), layout.passes)
 
     # The output's structure from one device's program (its artifact, not a second trace).
     local_arrays = jax.tree.map(
         lambda a: jax.ShapeDtypeStruct((*a.shape[:-1], a.shape[-1] // layout.devices), a.dtype),
         arrays,
     )
-    shapes = jax.eval_shape(local, model, local_arrays, detector)
+    shapes = jax.eval_shape(local, model, local_arrays, det_arrays)
     f = jax.shard_map(
         local,
         mesh=mesh,
@@ -231,7 +235,7 @@ def _sharded_chunk_kernel(model, arrays, config, detector):
         out_specs=jax.tree.map(spec, shapes),
         check_vma=False,
     )
-    return f(model, arrays, detector)
+    return f(model, arrays, det_arrays)
 
 
 _kernel = eqx.filter_jit(_sharded_chunk_kernel)
