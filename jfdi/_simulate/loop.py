@@ -390,21 +390,17 @@ def run_loop(parts: Pipeline, names: tuple, n_steps: int, end=None):
     with a leading time axis (else ``None``).
 
     ``end`` (an integer array, at most ``n_steps``; ``None``: ``n_steps``): the last sample
-    that counts. The loop still runs ``n_steps`` iterations, but its state stops at sample
-    ``end`` (every later iteration keeps it), so the reductions are those of a loop over
-    samples 0 … ``end``; the trajectory's rows past ``end`` are not samples (callers cut
-    them). One program for every record length padded to ``n_steps``."""
+    that counts, a ``while`` loop's bound instead of the scan's length: the loop runs
+    samples 1 … ``end`` of what the source holds for ``n_steps``, and the trajectory's rows
+    past ``end`` are zeros (callers cut them). One program for every record length padded
+    to ``n_steps``."""
     c0, per_step, ok, x0, sample0 = _start(parts)
-    ks = jnp.arange(1, n_steps + 1, dtype=jnp.int32)
-
-    def body(c, inp):
-        new, rec = _iteration(parts, names, c, *inp)
-        if end is None:
-            return new, rec
-        keep = inp[0] <= end
-        return jax.tree.map(lambda a, b: jnp.where(keep, a, b), new, c), rec
-
-    c, recs = jax.lax.scan(body, c0, (ks, per_step))
+    if end is None:
+        ks = jnp.arange(1, n_steps + 1, dtype=jnp.int32)
+        step = lambda c, inp: _iteration(parts, names, c, *inp)  # noqa: E731
+        c, recs = jax.lax.scan(step, c0, (ks, per_step))
+    else:
+        c, recs = _bounded_loop(parts, names, c0, per_step, n_steps, end)
     last = c.monitor  # the last sample is reduced after the loop
     k_last = jnp.asarray(n_steps if end is None else end, jnp.int32)
     last = parts.monitor.step(last, k_last * parts.dt, *parts.values(c))
@@ -414,6 +410,30 @@ def run_loop(parts: Pipeline, names: tuple, n_steps: int, end=None):
         return c, ok, None
     first = _record(parts, names, x0, sample0, c0)
     return c, ok, jax.tree.map(lambda a, b: jnp.concatenate([a[None], b]), first, recs)
+
+
+def _bounded_loop(parts: Pipeline, names: tuple, c0, per_step, n_steps: int, end):
+    """Iterations 1 … ``end`` as the scan lowers them (the sample's slice of ``per_step``
+    in, the record's row out), ``end`` data: ``(state, records)``."""
+
+    def row(k):
+        return jax.tree.map(lambda a: jax.lax.dynamic_index_in_dim(a, k - 1, 0, False), per_step)
+
+    k1 = jnp.asarray(1, jnp.int32)
+    shapes = jax.eval_shape(lambda c, inp: _iteration(parts, names, c, k1, inp)[1], c0, row(k1))
+    recs0 = jax.tree.map(lambda s: jnp.zeros((n_steps, *s.shape), s.dtype), shapes)
+
+    def body(carry):
+        k, c, recs = carry
+        c, rec = _iteration(parts, names, c, k, row(k))
+        if names:
+            recs = jax.tree.map(
+                lambda b, r: jax.lax.dynamic_update_index_in_dim(b, r, k - 1, 0), recs, rec
+            )
+        return k + 1, c, recs
+
+    _, c, recs = jax.lax.while_loop(lambda carry: carry[0] <= end, body, (k1, c0, recs0))
+    return c, (recs if names else None)
 
 
 def _finite_all(lanes: list, batch):
