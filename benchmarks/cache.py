@@ -1,12 +1,17 @@
 """The persistent compilation cache, cold against warm, whole processes side by side.
 
-Two commands: ``jfdi detect`` of one log of the paper motor (``jfdi simulate dc_motor
---t-end 6 --dt 0.001 --fault b=1.0@3.5 --noise 0.001``, docs/detect.md's example) and ``jfdi
-run paper_dc_motor --scenarios 200``. Each repeat gives each command a fresh cache folder
-(``JFDI_CACHE_DIR``): a cold invocation (every program compiled and stored), then a warm one
-(the same command into another output folder: every program loaded). Whole-process wall
-time, and the phases the run wrote (``timings`` and ``compilation_cache`` of manifest.json
-and detection.json: where the warm time goes).
+Three commands, each a cold invocation (a fresh cache folder, ``JFDI_CACHE_DIR``: every
+program compiled and stored) and then a warm one into another output folder:
+
+- ``detect, a new log``: ``jfdi detect`` of one log of the paper motor (``jfdi simulate
+  dc_motor --t-end 6 --dt 0.001 --fault b=1.0@3.5 --noise 0.001``, docs/detect.md's example)
+  cold, then of another log of the same rig warm: another length (6.5 s), noise seed, fault
+  size and onset (``b=0.8@4.0``): what an engineer replaying a rig's logs waits for;
+- ``detect, the same log``: the first log again, warm;
+- ``run --scenarios N``: ``jfdi run paper_dc_motor --scenarios N`` twice.
+
+Whole-process wall time, and the phases the run wrote (``timings`` and ``compilation_cache``
+of manifest.json and detection.json: where the warm time goes).
 
     python benchmarks/cache.py [--repeats 3] [--scenarios 200] [--out benchmarks/cache.json]
 """
@@ -24,6 +29,9 @@ import time
 from pathlib import Path
 
 FAULT = ["--t-end", "6", "--dt", "0.001", "--fault", "b=1.0@3.5", "--noise", "0.001"]
+# Another log of the same rig: another length, seed, fault size and onset.
+OTHER = ["--t-end", "6.5", "--dt", "0.001", "--fault", "b=0.8@4.0", "--noise", "0.001"]
+OTHER += ["--seed", "7"]
 
 
 def _jfdi() -> list[str]:
@@ -43,15 +51,25 @@ def _timed(argv, cache: Path, result: Path) -> dict:
     return {"wall": wall, "timings": d["timings"], "cache": d["compilation_cache"]}
 
 
-def _commands(tmp: Path, scenarios: int, log: Path) -> dict:
-    def detect(out):
-        return ["detect", "dc_motor", str(log), "--out", str(out)], out / "detection.json"
+def _commands(tmp: Path, scenarios: int, logs: dict) -> dict:
+    """``{name: (cold, warm)}``: each a function of the output folder giving the argv and
+    the JSON the command writes."""
+
+    def detect(log):
+        def make(out):
+            return ["detect", "dc_motor", str(log), "--out", str(out)], out / "detection.json"
+
+        return make
 
     def run(out):
         args = ["run", "paper_dc_motor", "--scenarios", str(scenarios), "--out", str(out)]
         return args, out / "manifest.json"
 
-    return {"detect": detect, f"run --scenarios {scenarios}": run}
+    return {
+        "detect, a new log": (detect(logs["first"]), detect(logs["other"])),
+        "detect, the same log": (detect(logs["first"]), detect(logs["first"])),
+        f"run --scenarios {scenarios}": (run, run),
+    }
 
 
 def main() -> None:
@@ -65,20 +83,21 @@ def main() -> None:
         _table(json.loads(Path(args.out).read_text())["results"])
         return
     tmp = Path(tempfile.mkdtemp(prefix="jfdi-cache-bench-"))
-    log = tmp / "log.csv"
+    logs = {"first": tmp / "log.csv", "other": tmp / "other.csv"}
     off = {**os.environ, "JFDI_CACHE_DIR": "off"}
-    subprocess.run(
-        [*_jfdi(), "simulate", "dc_motor", *FAULT, "--out", str(log)],
-        env=off,
-        check=True,
-        capture_output=True,
-    )
+    for log, spec in ((logs["first"], FAULT), (logs["other"], OTHER)):
+        subprocess.run(
+            [*_jfdi(), "simulate", "dc_motor", *spec, "--out", str(log)],
+            env=off,
+            check=True,
+            capture_output=True,
+        )
     results: dict = {}
     for r in range(args.repeats):
-        for name, make in _commands(tmp, args.scenarios, log).items():
-            cache = tmp / f"cache-{r}-{name.split()[0]}"
-            for state in ("cold", "warm"):
-                argv, result = make(tmp / f"out-{r}-{name.split()[0]}-{state}")
+        for i, (name, makes) in enumerate(_commands(tmp, args.scenarios, logs).items()):
+            cache = tmp / f"cache-{r}-{i}"
+            for state, make in zip(("cold", "warm"), makes, strict=True):
+                argv, result = make(tmp / f"out-{r}-{i}-{state}")
                 rec = _timed(argv, cache, result)
                 results.setdefault(name, {}).setdefault(state, []).append(rec)
                 print(f"{name:24s} {state}: {rec['wall']:6.1f} s  cache {rec['cache']}", flush=True)
