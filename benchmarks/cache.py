@@ -8,12 +8,15 @@ program compiled and stored) and then a warm one into another output folder:
   cold, then of another log of the same rig warm: another length (6.5 s), noise seed, fault
   size and onset (``b=0.8@4.0``): what an engineer replaying a rig's logs waits for;
 - ``detect, the same log``: the first log again, warm;
-- ``run --scenarios N``: ``jfdi run paper_dc_motor --scenarios N`` twice.
+- ``run --scenarios N``: ``jfdi run paper_dc_motor --scenarios N`` twice;
+- ``run, another scenario count``: ``--scenarios N`` cold, then ``--scenarios 2.5·N`` warm
+  (a sweep's next size).
 
 Whole-process wall time, and the phases the run wrote (``timings`` and ``compilation_cache``
 of manifest.json and detection.json: where the warm time goes).
 
     python benchmarks/cache.py [--repeats 3] [--scenarios 200] [--out benchmarks/cache.json]
+        [--only PREFIX]
 """
 
 from __future__ import annotations
@@ -61,14 +64,19 @@ def _commands(tmp: Path, scenarios: int, logs: dict) -> dict:
 
         return make
 
-    def run(out):
-        args = ["run", "paper_dc_motor", "--scenarios", str(scenarios), "--out", str(out)]
-        return args, out / "manifest.json"
+    def run(n):
+        def make(out):
+            args = ["run", "paper_dc_motor", "--scenarios", str(n), "--out", str(out)]
+            return args, out / "manifest.json"
 
+        return make
+
+    more = int(2.5 * scenarios)
     return {
         "detect, a new log": (detect(logs["first"]), detect(logs["other"])),
         "detect, the same log": (detect(logs["first"]), detect(logs["first"])),
-        f"run --scenarios {scenarios}": (run, run),
+        f"run --scenarios {scenarios}": (run(scenarios), run(scenarios)),
+        f"run --scenarios {scenarios}, then {more}": (run(scenarios), run(more)),
     }
 
 
@@ -78,6 +86,7 @@ def main() -> None:
     ap.add_argument("--scenarios", type=int, default=200)
     ap.add_argument("--out", default="benchmarks/cache.json")
     ap.add_argument("--table", action="store_true", help="only print the table of --out")
+    ap.add_argument("--only", default="", help="only the commands whose name starts so")
     args = ap.parse_args()
     if args.table:
         _table(json.loads(Path(args.out).read_text())["results"])
@@ -95,6 +104,8 @@ def main() -> None:
     results: dict = {}
     for r in range(args.repeats):
         for i, (name, makes) in enumerate(_commands(tmp, args.scenarios, logs).items()):
+            if not name.startswith(args.only):
+                continue
             cache = tmp / f"cache-{r}-{i}"
             for state, make in zip(("cold", "warm"), makes, strict=True):
                 argv, result = make(tmp / f"out-{r}-{i}-{state}")
