@@ -18,4 +18,4 @@ def test_one_trace_per_study(failing_run):
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["chunks"] == 3 and manifest["chunk_size"] == CHUNK
     # Calibration (16 + 8) and the study (16 + 16 + 8) share one compiled kernel.
-    assert traces == [(lane_layout(CHUNK).pass_size,)]  # one compile: one pass of the layout
+    assert traces == [(lane_layout(CHUNK).size,)]  # one compile, at the padded layout

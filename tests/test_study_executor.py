@@ -1,6 +1,5 @@
 """The executor: a chunk of any size on any device count runs as whole passes of one lane
-count (the layout for every count 1..600 on 1..3 devices, the passes of one program giving
-every lane back), and real
+count (the layout and its split/join, for every count 1..600 on 1..3 devices), and real
 studies run at any scenario count and chunk size with one compile, their results not
 depending on the chunking or the device count."""
 
@@ -9,7 +8,6 @@ from __future__ import annotations
 import inspect
 import subprocess
 import sys
-import types
 
 import equinox as eqx
 import numpy as np
@@ -19,7 +17,7 @@ from helpers import CLI_ENV, quiet
 
 import jfdi
 from jfdi._study import executors, kernel
-from jfdi._study.kernel import lane_layout
+from jfdi._study.kernel import join_passes, lane_layout, split_passes
 
 # -- the layout ---------------------------------------------------------------------------------
 
@@ -44,50 +42,55 @@ def test_layout_covers_every_count(devices, max_lanes):
         assert lane_layout(lay.size, devices, max_lanes) == lay, n
 
 
-def _lane_table(n: int):
-    """A stand-in scenario table whose arrays name their lane (one fault slot)."""
-    lanes = np.arange(n)
-    fault = {"param": lanes, "kind": lanes % 3, "magnitude": lanes + 0.5, "onset": lanes * 0.1}
-    fault["t1"] = fault["onset"] + 1
-    return types.SimpleNamespace(
-        fault=lambda j: fault,
-        noise=np.stack([lanes * 1.0, -lanes * 1.0]),
-        plant_scale=np.ones((2, n)),
-        process=None,
-        extra=np.zeros((0, n)),
-    )
+def test_default_chunks_are_a_few_programs():
+    """The default chunk of any study size is a power of two of passes: a sweep of sizes
+    shares a handful of compiled programs, and a chunk still holds an eighth of the study
+    (at least 256 lanes and at most 2048 here, where memory allows)."""
+    model = jfdi.load_model("dc_motor")
+    base = jfdi.Study(name="x", model="dc_motor", t_end=1.0, dt=0.01, scenarios=1)
+    sizes = set()
+    for n in [*range(1, 300), *range(300, 40_000, 97)]:
+        size = kernel.chunk_size(base.replace(scenarios=n), model)
+        lay = lane_layout(size)
+        assert lay.size == size and lay.passes & (lay.passes - 1) == 0, n
+        assert size >= min(n, 256) and size <= 2048, n
+        assert size >= min(-(-n // 8), 2048) or size >= n, n
+        sizes.add(size)
+    assert len(sizes) <= 6, sorted(sizes)
+
+
+def _run_laid_out(fn, a: np.ndarray, devices: int, max_lanes):
+    """``fn`` over ``a``'s lanes the way the kernel runs them: padded, split into contiguous
+    device blocks, each block into passes, joined back and the padding sliced off."""
+    n = a.shape[-1]
+    lay = lane_layout(n, devices, max_lanes)
+    padded = np.concatenate([a, np.full((*a.shape[:-1], lay.size - n), -1)], axis=-1)
+    per = lay.passes * lay.lanes
+    out = []
+    for d in range(devices):
+        block = padded[..., d * per : (d + 1) * per]
+        passes = split_passes(block, lay.passes)
+        assert passes.shape == (lay.passes, *a.shape[:-1], lay.lanes)
+        out.append(join_passes(np.stack([fn(p) for p in passes])))
+    return np.concatenate(out, axis=-1)[..., :n]
 
 
 @pytest.mark.parametrize("devices", [1, 2, 3])
-def test_passes_give_every_lane_back(devices, monkeypatch):
-    """A chunk runs as passes of one program, each padded to whole lanes on every device:
-    every lane comes back in its place, padding sliced off (a kernel that echoes its
-    arrays)."""
-    calls = []
+def test_split_and_join_give_every_lane_back(devices):
+    for n in range(1, 601):
+        lanes = np.arange(n)
+        a = np.stack([lanes, 10 * lanes])  # (channel, lane), like the kernel's arrays
+        for max_lanes in (256, 7):
+            got = _run_laid_out(lambda p: p * 2 + 1, a, devices, max_lanes)
+            np.testing.assert_array_equal(got, a * 2 + 1, err_msg=f"n={n}")
+            scalar = _run_laid_out(lambda p: p + 1, lanes, devices, max_lanes)
+            np.testing.assert_array_equal(scalar, lanes + 1, err_msg=f"n={n}")
 
-    def echo(model, arrays, config, detector):
-        calls.append(arrays["param"].shape[-1])
-        out = {k: arrays[k] for k in ("param", "noise", "onset")}
-        # e.g. the crossings of an empty threshold grid: joined with its empty axis kept
-        return out | {"empty": np.zeros((0, arrays["param"].shape[-1]))}
 
-    monkeypatch.setattr(kernel, "_kernel", echo)
-    monkeypatch.setattr(kernel, "lane_layout", lambda n: lane_layout(n, devices, 7))
-    config = jfdi.SimConfig.make(1.0, 0.1)
-    for size in (1, 7, 20, 64):
-        n = 3 * size + 1
-        table = _lane_table(n)
-        runner = kernel.Runner(None, config, None, size, seed=0)
-        for lo in range(0, n, size):
-            hi = min(n, lo + size)
-            calls.clear()
-            got = runner.fetch(runner.launch(table, lo, hi), hi - lo)
-            np.testing.assert_array_equal(got["param"], np.arange(lo, hi))
-            np.testing.assert_array_equal(got["noise"], table.noise[:, lo:hi])
-            np.testing.assert_array_equal(got["onset"], table.fault(0)["onset"][lo:hi])
-            assert got["empty"].shape == (0, hi - lo)
-            assert set(calls) == {devices * 7}  # one program: a pass on every device
-            assert len(calls) == -(-(hi - lo) // (devices * 7))
+def test_split_and_join_keep_empty_axes():
+    a = np.zeros((0, 12))  # e.g. the crossings of an empty threshold grid
+    assert split_passes(a, 3).shape == (3, 0, 4)
+    assert join_passes(split_passes(a, 3)).shape == (0, 12)
 
 
 def test_kernel_refuses_an_unpadded_chunk():
@@ -149,7 +152,7 @@ def reference(tmp_path_factory):
     """The fast study at 600 scenarios in one chunk (passes of CPU_LANES on one device)."""
     tmp = tmp_path_factory.mktemp("ref")
     df, traces = run_counting(fast_study(tmp / "fast.toml", 600), tmp / "out")
-    assert traces == [(lane_layout(600).pass_size,)]  # one compile: one pass of the layout
+    assert traces == [(lane_layout(600).size,)]  # one compile, at the padded layout
     return df
 
 
@@ -159,7 +162,7 @@ def test_odd_chunk_sizes(chunk, reference, tmp_path):
     # CPU_LANES lanes; a dozen chunks of one test the chunking as well as sixty).
     n = 600 if chunk > 7 else {1: 12, 7: 60}[chunk]
     df, traces = run_counting(fast_study(tmp_path / "fast.toml", chunk), tmp_path / "out", n)
-    assert traces == [(lane_layout(chunk).pass_size,)]  # one compile, calibration included
+    assert traces == [(lane_layout(chunk).size,)]  # one compile, calibration included
     assert len(df) == n and (df["scenario"].to_numpy() == np.arange(n)).all()
     assert (df["status"] == "ok").all()
     if n == len(reference):

@@ -1,13 +1,12 @@
-"""The chunk kernel: one pass of lanes on every local device as one compiled batch program,
-and the runner that pads chunks into such passes and feeds them to it.
+"""The chunk kernel: one chunk of scenarios as one compiled batch program, split over the local
+devices and, on CPU, run on each device in passes of one fixed lane count; and the runner that
+pads chunks to that layout and feeds them to the kernel.
 
 Layout of a chunk of n scenarios on D devices (:func:`lane_layout`): on CPU, each device gets
 P = ceil(ceil(n / D) / L) passes of exactly L = ``CPU_LANES`` lanes; elsewhere one pass of
-ceil(n / D) lanes. The runner dispatches the chunk's passes one after another, each a call of
-the same program (D · L lanes split over the devices); a chunk is padded with healthy
-noise-free lanes to whole passes and the padding sliced off the results. On CPU the program is
-therefore one per model, settings and device count, for any scenario count and chunk size
-(and across processes: ``jfdi._exported``, the persistent compilation cache).
+ceil(n / D) lanes. The chunk is padded with healthy noise-free lanes to D · P · lanes and the
+padding sliced off the results. Every chunk of a study has one layout, so the kernel compiles
+once per study, for any scenario count, chunk size and device count.
 
 Why a fixed lane count on CPU: XLA compiles the time loop for the lane count it is given,
 and lanes outside the vectorised body of that program (the remainder of a count that is not
@@ -63,11 +62,6 @@ class LaneLayout:
         """The padded chunk size (a whole number of passes on every device)."""
         return self.devices * self.passes * self.lanes
 
-    @property
-    def pass_size(self) -> int:
-        """The lanes of one pass on every device: the compiled program's."""
-        return self.devices * self.lanes
-
 
 def lane_layout(n: int, devices: int | None = None, pass_lanes: int | None = -1) -> LaneLayout:
     """The layout of a chunk of ``n`` scenarios on ``devices`` (default: the local devices)
@@ -84,12 +78,29 @@ def lane_layout(n: int, devices: int | None = None, pass_lanes: int | None = -1)
     return LaneLayout(devices, -(-per_device // pass_lanes), pass_lanes)
 
 
+def _xp(a):
+    return jnp if isinstance(a, jax.Array) else np
+
+
+def split_passes(a, passes: int):
+    """(..., passes · lanes) → (passes, ..., lanes): pass p holds lanes [p·lanes, (p+1)·lanes)."""
+    lanes = a.shape[-1] // passes
+    return _xp(a).moveaxis(a.reshape(*a.shape[:-1], passes, lanes), -2, 0)
+
+
+def join_passes(a):
+    """The inverse of :func:`split_passes`."""
+    return _xp(a).moveaxis(a, 0, -2).reshape(*a.shape[1:-1], a.shape[0] * a.shape[-1])
+
+
 def chunk_size(study: Study, model) -> int:
     """Lanes per chunk: the study's ``chunk``, else about an eighth of the study (so progress,
     resume and distribution have several chunks), at least 256 lanes and at most 2048 or what
     2 % of free memory holds (the kernel keeps O(states + grid) numbers per lane, nothing per
-    step), rounded up to its padded layout (no lane of a chunk is padding but the last
-    chunk's) and at most the study."""
+    step), and at most the study, rounded up to its padded layout with a power of two of
+    passes (no lane of a chunk is padding but the last chunk's). The pass count is the
+    program's shape: studies of other sizes share a few programs (1, 2, 4, … passes)
+    instead of one per count."""
     if study.chunk:
         return int(study.chunk)
     per_lane = 8 * (40 * model.n_states + 8 * model.n_inputs + 2 * study.grid + 64)
@@ -98,8 +109,11 @@ def chunk_size(study: Study, model) -> int:
     except (ValueError, OSError):
         avail = 1 << 30
     cap = int(max(256, min(2048, avail * 0.02 // per_lane)))
-    size = min(cap, max(256, -(-study.scenarios // 8)), max(study.scenarios, 1))
-    return min(lane_layout(size).size, max(study.scenarios, 1))
+    layout = lane_layout(min(cap, max(256, -(-study.scenarios // 8)), max(study.scenarios, 1)))
+    passes = 1 << (layout.passes - 1).bit_length()  # the next power of two
+    while passes > 1 and layout.devices * passes * layout.lanes > cap:
+        passes //= 2  # within the memory bound
+    return layout.devices * passes * layout.lanes
 
 
 def _chunk_kernel(model, arrays, config, detector):
@@ -177,19 +191,29 @@ def _channel_faults(arrays) -> tuple:
 
 
 # Traced once per model and study settings across processes (jfdi._exported): one device's
-# pass, so one artifact serves every device count (the shard_map around it is cheap to trace).
-_device_kernel = persistent(_chunk_kernel)
+# program, so one artifact serves every device count with the same lanes per device (the
+# shard_map around it is cheap to trace).
+@persistent
+def _device_kernel(model, arrays, config, detector, passes: int):
+    """One device's lanes in ``passes`` sequential passes: one compiled loop at one lane
+    count, run over the passes by ``lax.map``."""
+    if passes == 1:
+        return _chunk_kernel(model, arrays, config, detector)
+    split = jax.tree.map(lambda a: split_passes(a, passes), arrays)
+    out = jax.lax.map(lambda a: _chunk_kernel(model, a, config, detector), split)
+    return jax.tree.map(join_passes, out)
 
 
 def _sharded_chunk_kernel(model, arrays, config, detector):
-    """One pass of the chunk kernel on every local device (CPU host devices, or GPUs), split
-    along the lanes, each device running its own lanes with no communication."""
+    """The chunk kernel on its padded layout: split over the local devices (CPU host devices,
+    or GPUs) along the lanes, each device running its own lanes' passes with no
+    communication."""
     n = arrays["param"].shape[-1]
     layout = lane_layout(n)
-    if layout.size != n or layout.passes != 1:
-        raise ValueError(f"a pass of {n} lanes is not one pass of its layout {layout}")
+    if layout.size != n:
+        raise ValueError(f"a chunk of {n} lanes is not padded to its layout {layout}")
     if layout.devices == 1:
-        return _device_kernel(model, arrays, config, detector)
+        return _device_kernel(model, arrays, config, detector, layout.passes)
     P = jax.sharding.PartitionSpec
     mesh = jax.sharding.Mesh(np.array(jax.devices()), ("lanes",))
 
@@ -201,7 +225,7 @@ def _sharded_chunk_kernel(model, arrays, config, detector):
     det_arrays, det_static = eqx.partition(detector, eqx.is_array)
 
     def local(m, a, d):
-        return _device_kernel(m, a, config, eqx.combine(d, det_static))
+        return _device_kernel(m, a, config, eqx.combine(d, det_static), layout.passes)
 
     # The output's structure from one device's program (its artifact, not a second trace).
     local_arrays = jax.tree.map(
@@ -225,7 +249,7 @@ _kernel = eqx.filter_jit(_sharded_chunk_kernel)
 @dataclasses.dataclass
 class Runner:
     """A compiled kernel for one study: model, config, detector; runs chunks of at most
-    ``size`` scenarios in passes of ``size``'s layout (one compiled pass)."""
+    ``size`` scenarios, each padded to ``size``'s layout (one compile)."""
 
     model: object
     config: SimConfig
@@ -241,28 +265,17 @@ class Runner:
 
     @staticmethod
     def fetch(out, n: int):
-        """The numpy summary of a :meth:`launch` (waits for it): its passes joined along the
-        lanes, without the padding."""
-        return jax.tree.map(
-            lambda *a: np.concatenate([np.asarray(x) for x in a], -1)[..., :n], *out
-        )
+        """The numpy summary of a :meth:`launch` (waits for it), without the padding."""
+        return jax.tree.map(lambda a: np.asarray(a)[..., :n], out)
 
-    def launch(self, table: ScenarioTable, lo: int, hi: int, index_offset: int = 0) -> list:
-        """Start scenarios [lo, hi) on the devices, one pass of the program after another,
-        and return at once (JAX dispatches asynchronously): the host can store the previous
-        chunk meanwhile."""
+    def launch(self, table: ScenarioTable, lo: int, hi: int, index_offset: int = 0):
+        """Start scenarios [lo, hi) on the devices and return at once (JAX dispatches
+        asynchronously): the host can store the previous chunk meanwhile."""
         n = hi - lo
         if not 0 < n <= self.size:
             raise ValueError(f"chunk [{lo}, {hi}) is not 1 to {self.size} scenarios")
-        block = lane_layout(self.size).pass_size
-        return [
-            self._launch_pass(table, a, min(hi, a + block), block, index_offset)
-            for a in range(lo, hi, block)
-        ]
-
-    def _launch_pass(self, table: ScenarioTable, lo: int, hi: int, block: int, offset: int):
-        """Scenarios [lo, hi) padded to one pass of ``block`` lanes, started."""
-        pad = block - (hi - lo)
+        padded = lane_layout(self.size).size
+        pad = padded - n
 
         def take(a, fill, dtype=self.config.dtype):
             # Padded and cast here: on the device only the transfer (no program per shape).
@@ -278,7 +291,9 @@ class Runner:
             "scale": take(table.plant_scale, 1.0),
             **({"process": take(table.process, 0.0)} if self.process else {}),
             # Keys outside the kernel: the seed is data, not part of what is compiled.
-            "key": scenario_keys(self.seed, np.arange(lo, lo + block, dtype=np.int64) + offset),
+            "key": scenario_keys(
+                self.seed, np.arange(lo, lo + padded, dtype=np.int64) + index_offset
+            ),
         }
         for j in range(1, 1 + table.extra.shape[0]):  # the second and further faults
             arrays |= self._fault_arrays(table.fault(j), take, f"_{j + 1}")

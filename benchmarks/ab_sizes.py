@@ -1,14 +1,13 @@
-"""The chunk kernel dispatched as one program per pass against one program per chunk: this
-checkout against another (``OTHER_CHECKOUT``, e.g. a worktree of the commit before), whole
-``jfdi run`` processes interleaved, each checkout with its own warm persistent cache (a first
-run of each fills it, and is not counted), so the phases compare the running, not the
-compiles.
+"""A study's running and its second size's compiles, this checkout against another
+(``OTHER_CHECKOUT``, e.g. a worktree of the commit before): whole ``jfdi run`` processes
+interleaved, each checkout with its own warm persistent cache (a first run of each fills it,
+and is not counted), so the phases compare the running, not the compiles.
 
 Reports per checkout the medians of the wall time and of ``manifest.json``'s ``timings``
-(``kernel``: the chunks' simulation; ``compile``), and the misses of a second study size
-run on the warm cache (``--other``): what a second scenario count costs to compile.
+(``kernel``: the chunks' simulation; ``compile``), and the misses of a second scenario count
+run on the warm cache (``--other-size``): what a sweep's next size costs to compile.
 
-    python benchmarks/ab_passes.py OTHER_CHECKOUT [--scenarios 8192] [--other 3000]
+    python benchmarks/ab_sizes.py OTHER_CHECKOUT [--scenarios 8192] [--other-size 5000]
         [--repeats 3] [--study studies/bench_dc_motor.toml]
 """
 
@@ -47,12 +46,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("other", type=Path)
     ap.add_argument("--scenarios", type=int, default=8192)
-    ap.add_argument("--other-size", dest="size2", type=int, default=3000)
+    ap.add_argument("--other-size", dest="size2", type=int, default=5000)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--study", default=str(ROOT / "studies" / "bench_dc_motor.toml"))
     a = ap.parse_args()
     trees = {"this": ROOT, "other": a.other.resolve()}
-    tmp = Path(tempfile.mkdtemp(prefix="jfdi-ab-passes-"))
+    tmp = Path(tempfile.mkdtemp(prefix="jfdi-ab-sizes-"))
     caches = {k: tmp / f"cache-{k}" for k in trees}
     for k, tree in trees.items():  # fill each cache (not counted)
         _run(tree, a.study, a.scenarios, tmp / f"warmup-{k}", caches[k])
