@@ -1,8 +1,9 @@
 """The shared quadrature accumulator of the residual families (jfdi._residuals.quadrature):
-trapezoid O(dt²), with the Euler–Maclaurin end correction O(dt⁴), and a restart.
+trapezoid O(dt²), with the Euler–Maclaurin end correction O(dt⁴), a restart, and the restart
+schedule with its period a constant of the program or data.
 
-Reference: ∫₀¹ eᵗ sin 3t dt in closed form (the observed convergence order), and a restart
-making the correction vanish.
+Reference: ∫₀¹ eᵗ sin 3t dt in closed form (the observed convergence order), a restart
+making the correction vanish, and the schedule's rule written out in Python.
 """
 
 from __future__ import annotations
@@ -10,8 +11,9 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from hypothesis import given, strategies as st
 
-from jfdi._residuals.quadrature import Quadrature
+from jfdi._residuals.quadrature import Quadrature, restarting, schedule
 
 
 def integrate(v, dt, corrected):
@@ -51,3 +53,31 @@ def test_restart_sets_start_derivative_to_backward_difference():
         q, _ = q.advance(v[k], 0.1, float(k == 1), float(k == 2))
     _, correction = q.advance(v[4], 0.1, 0.0, 0.0, restart=1.0)
     assert float(correction) == 0.0
+
+
+# -- the restart schedule, with the period a constant or data ------------------------------------
+
+
+@given(
+    st.integers(0, 40),
+    st.sampled_from([None, 0, 1]),
+    st.lists(st.integers(0, 200), min_size=1, max_size=30),
+)
+def test_restarts_with_the_period_as_data_are_the_constants(period, lag, ks):
+    """``restarting`` and ``schedule`` give the same samples whether the period is a Python
+    int (held by the program) or an integer array (data), 0 meaning never; and the rule
+    itself: a restart at every multiple of the period, counted from ``lag``."""
+    k = jnp.asarray(ks, jnp.int32)
+    const = restarting(k, period, lag)
+    data = restarting(k, jnp.asarray(period, jnp.int32), lag)
+    want = np.array(
+        [bool(period) and (x - (lag or 0)) % period == 0 and x >= (lag or 0) for x in ks]
+    )
+    np.testing.assert_array_equal(np.broadcast_to(np.asarray(const), want.shape), want)
+    np.testing.assert_array_equal(np.asarray(data), want)
+    a = schedule(k, period, jnp.float64)
+    b = schedule(k, jnp.asarray(period, jnp.int32), jnp.float64)
+    for x, y in zip(a[:3], b[:3], strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    restart = np.zeros(len(ks)) if a.restart is None else np.asarray(a.restart)
+    np.testing.assert_array_equal(restart, np.asarray(b.restart))
