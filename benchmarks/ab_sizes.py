@@ -14,29 +14,18 @@ run on the warm cache (``--other-size``): what a sweep's next size costs to comp
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
+from fixed_cost import _run as fixed_cost_run
 
 ROOT = Path(__file__).resolve().parents[1]
-CODE = "import sys; from jfdi._cli import main; sys.exit(main())"
 
 
 def _run(tree: Path, study: str, n: int, out: Path, cache: Path) -> dict:
-    env = {**os.environ, "PYTHONPATH": str(tree), "JFDI_CACHE_DIR": str(cache)}
-    argv = [sys.executable, "-c", CODE, "run", study, "--scenarios", str(n), "--out", str(out)]
-    t0 = time.perf_counter()
-    p = subprocess.run(argv, capture_output=True, text=True, env=env, cwd=tree)
-    wall = time.perf_counter() - t0
-    if p.returncode != 0:
-        raise SystemExit(f"{tree}: exit {p.returncode}: {p.stderr.strip()[-400:]}")
-    m = json.loads((out / "manifest.json").read_text())
+    wall, m = fixed_cost_run(sys.executable, tree, n, out, cache=cache, study=study)
     return {"wall": wall, **{k: m["timings"][k] for k in ("kernel", "compile", "total")}} | {
         "misses": m["compilation_cache"]["misses"]
     }

@@ -33,10 +33,12 @@ ROOT = Path(__file__).resolve().parents[1]
 CODE = "import sys; from jfdi._cli import main; sys.exit(main())"
 
 
-def _run(python: str, tree: Path, n: int, out: Path) -> tuple[float, dict]:
-    env = {**os.environ, "PYTHONPATH": str(tree), "JFDI_CACHE_DIR": "off"}
-    argv = [python, "-c", CODE, "run", str(ROOT / "studies" / "bench_dc_motor.toml")]
-    argv += ["--scenarios", str(n), "--out", str(out)]
+def _run(python: str, tree: Path, n: int, out: Path, cache="off", study=None) -> tuple[float, dict]:
+    """``jfdi run STUDY --scenarios n`` of checkout ``tree`` as a whole process (compilation
+    cache ``cache``; default the benchmark workload, no cache): its wall time and manifest."""
+    env = {**os.environ, "PYTHONPATH": str(tree), "JFDI_CACHE_DIR": str(cache)}
+    study = study or str(ROOT / "studies" / "bench_dc_motor.toml")
+    argv = [python, "-c", CODE, "run", study, "--scenarios", str(n), "--out", str(out)]
     t0 = time.perf_counter()
     p = subprocess.run(argv, capture_output=True, text=True, env=env, cwd=tree)
     wall = time.perf_counter() - t0

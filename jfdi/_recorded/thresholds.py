@@ -109,7 +109,7 @@ def _calibrated(model, rec, sigma, window, form, bias):
 
     from .._detect.calibration import calibrate_healthy
     from .._model.ph import states_measured
-    from .._replay.padding import padded_length
+    from .._replay.padding import padded_grid
     from .._simulate.config import Detector, SimConfig
     from .._simulate.defaults import default_max_step
     from .._simulate.single import healthy_summary
@@ -118,10 +118,8 @@ def _calibrated(model, rec, sigma, window, form, bias):
     n = REPLICATES if noisy else 1
     # The horizon padded as the record's samples are (the reductions stop at its last
     # sample), the window as data: records of any length in a bucket share the program.
-    size = padded_length(rec.n_samples)
-    config = SimConfig.make(
-        (size - 1) * rec.dt, rec.dt, max_step=default_max_step(rec.dt), noise=noisy
-    )
+    steps, end = padded_grid(rec.n_samples)
+    config = SimConfig.make(steps * rec.dt, rec.dt, max_step=default_max_step(rec.dt), noise=noisy)
     detector = Detector(
         jnp.asarray(np.inf),
         jnp.zeros((0,)),
@@ -129,8 +127,7 @@ def _calibrated(model, rec, sigma, window, form, bias):
         form=form,
         bias_correction=bias,
     )
-    end = jnp.asarray(rec.n_samples - 1, jnp.int32)
-    healthy = healthy_summary(model, sigma, n, config, detector, end=end)
+    healthy = healthy_summary(model, sigma, n, config, detector, end=jnp.asarray(end, jnp.int32))
     ok = np.asarray(healthy.status) == 0
     if not ok.any():
         raise JfdiInputError(f"{rec.source}: every healthy calibration run failed; check dt")

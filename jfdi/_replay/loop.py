@@ -22,7 +22,7 @@ from .._scenario.scenario import make_scenario
 from .._simulate.config import Detector, SimConfig
 from .._simulate.loop import pipeline, run_loop
 from .._simulate.sources import RecordSource
-from .padding import padded_length
+from .padding import padded_grid
 
 _RECORD = ("x_H", *(REGISTRY[f].trajectory for f in FAMILIES))
 
@@ -66,14 +66,16 @@ def replay_summary(parts, c) -> ReplaySummary:
 
 def padded_record(arrays, dt: float):
     """``(arrays padded, config, end)``: recorded (channel, sample) arrays padded (their last
-    sample repeated) to :func:`~jfdi._replay.padding.padded_length`, the time grid of the
+    sample repeated) to :func:`~jfdi._replay.padding.padded_grid`'s length, the time grid of the
     padded length and the record's last sample (data): records of any length in one
     bucket replay in one program (:func:`~jfdi._simulate.loop.run_loop`'s ``end``)."""
     n = arrays[0].shape[1]
-    size = padded_length(n)
-    padded = [np.pad(np.asarray(a, float), ((0, 0), (0, size - n)), mode="edge") for a in arrays]
-    config = SimConfig.make((size - 1) * dt, dt, noise=False)
-    return padded, config, jnp.asarray(n - 1, jnp.int32)
+    steps, end = padded_grid(n)
+    padded = [
+        np.pad(np.asarray(a, float), ((0, 0), (0, steps + 1 - n)), mode="edge") for a in arrays
+    ]
+    config = SimConfig.make(steps * dt, dt, noise=False)
+    return padded, config, jnp.asarray(end, jnp.int32)
 
 
 @eqx.filter_jit

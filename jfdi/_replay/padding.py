@@ -23,3 +23,10 @@ def padded_length(n: int) -> int:
         k += 1
         size = BUCKET * math.ceil(2 ** (k / BUCKETS_PER_OCTAVE))
     return size
+
+
+def padded_grid(n: int) -> tuple[int, int]:
+    """``(steps, end)`` of a loop over a record of ``n`` samples in its padded program: the
+    padded length's steps (the loop's shape) and the record's last sample (``run_loop``'s
+    ``end``, data)."""
+    return padded_length(n) - 1, n - 1

@@ -395,12 +395,14 @@ def run_loop(parts: Pipeline, names: tuple, n_steps: int, end=None):
     past ``end`` are zeros (callers cut them). One program for every record length padded
     to ``n_steps``."""
     c0, per_step, ok, x0, sample0 = _start(parts)
+    first = None  # sample 0's record
     if end is None:
         ks = jnp.arange(1, n_steps + 1, dtype=jnp.int32)
         step = lambda c, inp: _iteration(parts, names, c, *inp)  # noqa: E731
         c, recs = jax.lax.scan(step, c0, (ks, per_step))
     else:
-        c, recs = _bounded_loop(parts, names, c0, per_step, n_steps, end)
+        first = _record(parts, names, x0, sample0, c0) if names else None
+        c, recs = _bounded_loop(parts, names, c0, per_step, n_steps, end, first)
     last = c.monitor  # the last sample is reduced after the loop
     k_last = jnp.asarray(n_steps if end is None else end, jnp.int32)
     last = parts.monitor.step(last, k_last * parts.dt, *parts.values(c))
@@ -408,20 +410,21 @@ def run_loop(parts: Pipeline, names: tuple, n_steps: int, end=None):
     c = eqx.tree_at(lambda s: (s.monitor, s.families), c, (last, fams))
     if not names:
         return c, ok, None
-    first = _record(parts, names, x0, sample0, c0)
+    if first is None:
+        first = _record(parts, names, x0, sample0, c0)
     return c, ok, jax.tree.map(lambda a, b: jnp.concatenate([a[None], b]), first, recs)
 
 
-def _bounded_loop(parts: Pipeline, names: tuple, c0, per_step, n_steps: int, end):
+def _bounded_loop(parts: Pipeline, names: tuple, c0, per_step, n_steps: int, end, first):
     """Iterations 1 … ``end`` as the scan lowers them (the sample's slice of ``per_step``
-    in, the record's row out), ``end`` data: ``(state, records)``."""
+    in, the record's row out, into buffers shaped as sample 0's record ``first``), ``end``
+    data: ``(state, records)``."""
 
     def row(k):
         return jax.tree.map(lambda a: jax.lax.dynamic_index_in_dim(a, k - 1, 0, False), per_step)
 
     k1 = jnp.asarray(1, jnp.int32)
-    shapes = jax.eval_shape(lambda c, inp: _iteration(parts, names, c, k1, inp)[1], c0, row(k1))
-    recs0 = jax.tree.map(lambda s: jnp.zeros((n_steps, *s.shape), s.dtype), shapes)
+    recs0 = jax.tree.map(lambda a: jnp.zeros((n_steps, *a.shape), a.dtype), first)
 
     def body(carry):
         k, c, recs = carry
@@ -433,7 +436,7 @@ def _bounded_loop(parts: Pipeline, names: tuple, c0, per_step, n_steps: int, end
         return k + 1, c, recs
 
     _, c, recs = jax.lax.while_loop(lambda carry: carry[0] <= end, body, (k1, c0, recs0))
-    return c, (recs if names else None)
+    return c, recs
 
 
 def _finite_all(lanes: list, batch):

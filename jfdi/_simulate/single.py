@@ -192,8 +192,7 @@ def healthy_summary(
     one parametric fault slot), one batch without trajectories: what a calibration reads;
     ``end``: the last sample that counts (``simulate``'s)."""
     batch = stack_scenarios(_healthy_replicates(model, noise, seed, n, 1))
-    extra = {} if end is None else {"end": end}
-    summary, _ = _simulate_jit(model, batch, config, detector, **extra)
+    summary, _ = _simulate_jit(model, batch, config, detector, end=end)
     return summary
 
 
