@@ -10,6 +10,7 @@ from ._errors import JfdiInputError
 from ._io import atomic_write_text, os_problem
 from ._report.figures import plot_scenario
 from ._report.report import report
+from ._report.worker import FigureWorker
 from ._scenario.faults import FaultSpec
 from ._simulate.single import run_single
 from ._study.kernel import chunk_size
@@ -61,6 +62,8 @@ def run_study(
 
         client = connect(scheduler)  # before DIR exists: an unreachable scheduler leaves none
     created = not out.exists()
+    # Started first: the helper's imports overlap the compile and the simulation.
+    worker = FigureWorker.start()
     try:
         try:
             out.mkdir(parents=True, exist_ok=True)
@@ -76,8 +79,12 @@ def run_study(
                 new.undo()  # failed before its first chunk: leave nothing that blocks a retry
                 raise
             with clock.phase("report"):
-                summary = report(out, study=resolved, model=model, log=log, lock=False)
+                summary = report(
+                    out, study=resolved, model=model, log=log, lock=False, worker=worker
+                )
                 _examples(study, model, out / "figures")
+                if worker is not None:
+                    worker.finish()
             manifest["compilation_cache"] = cache_report(clock)
             manifest["timings"] = clock.timings(PHASES)
             atomic_write_text(out / "manifest.json", json.dumps(manifest, indent=2))
@@ -90,6 +97,8 @@ def run_study(
                 pass
         raise
     finally:
+        if worker is not None:
+            worker.close()
         if client is not None:
             close_client(client)
 

@@ -18,6 +18,9 @@ os.environ[_cache.ENV] = os.environ.get(
     "JFDI_TEST_CACHE_DIR", str(Path(__file__).resolve().parents[1] / ".pytest_cache" / "jfdi-xla")
 )
 _cache.configure()
+# Figures in this process: the suite keeps both cores busy, so a figure helper process
+# (jfdi/_report/worker.py) would only add its start-up; tests/test_report_worker.py turns it on.
+os.environ.setdefault("JFDI_FIGURE_WORKER", "off")
 
 import jax  # noqa: E402
 from hypothesis import HealthCheck, settings  # noqa: E402

@@ -106,29 +106,42 @@ def plot_table(table, path=None):
     return None
 
 
-def study_figures(folder, df, summary, study, model) -> list[Path]:
-    """Write the study figures into ``folder``; returns their paths."""
-    plt = _plt()
+def study_figures(folder, df, summary, study, model, worker=None) -> list[Path]:
+    """Write the study figures into ``folder``; returns their paths. With ``worker`` (a
+    started :class:`~.worker.FigureWorker`) the figures drawn from the summary alone
+    (:data:`SUMMARY_FIGURES`) are sent to it, and its ``finish`` returns theirs."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
+    wanted = summary_figures(summary, study)
+    if worker is not None:  # first: the helper draws while this process imports pyplot
+        worker.submit(summary, {name: folder / f"{name}.png" for name in wanted})
+    plt = _plt()
     written = [
         _roc_figure(plt, folder / "roc.png", df, summary, study),
-        _confusion_figure(plt, folder / "confusion.png", summary),
         _delays_figure(plt, folder / "delays.png", df),
     ]
-    if summary.get("families"):
-        written.append(_families_figure(plt, folder / "families.png", summary))
-    sens = _sensitivity_figure(plt, folder / "sensitivity.png", summary)
-    if sens is not None:
-        written.append(sens)
-    if getattr(study, "channel_targets", False):
-        written.append(_targets_figure(plt, folder / "targets.png", summary))
+    for name in wanted if worker is None else ():
+        path = SUMMARY_FIGURES[name](plt, folder / f"{name}.png", summary)
+        if path is not None:  # the sensitivity grid: none to draw
+            written.append(path)
     if "estimate_value" in df.columns:  # [identify] enabled
         from .identification import identification_figure
 
         identification_figure(df, folder / "identification.png")
         written.append(folder / "identification.png")
     return written
+
+
+def summary_figures(summary, study) -> list[str]:
+    """The names of the study's figures drawn from its summary alone, in the order they are
+    drawn (each ``SUMMARY_FIGURES[name](plt, path, summary)``)."""
+    names = ["confusion"]
+    if summary.get("families"):
+        names.append("families")
+    names.append("sensitivity")
+    if getattr(study, "channel_targets", False):
+        names.append("targets")
+    return names
 
 
 def _rule_label(summary) -> str:
@@ -463,3 +476,12 @@ def _targets_figure(plt, path: Path, summary) -> Path:
     fig.suptitle("detection by fault target and mode (study threshold)", fontsize=10)
     _save(fig, path)
     return path
+
+
+# The figures a summary alone draws (JSON in, PNG out): a second process can draw them.
+SUMMARY_FIGURES = {
+    "confusion": _confusion_figure,
+    "families": _families_figure,
+    "sensitivity": _sensitivity_figure,
+    "targets": _targets_figure,
+}

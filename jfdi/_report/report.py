@@ -229,22 +229,23 @@ def _spec(out: Path, model, check_model: bool) -> int | None:
     return expected
 
 
-def report(out, *, study=None, model=None, log=print, lock: bool = True) -> dict:
+def report(out, *, study=None, model=None, log=print, lock: bool = True, worker=None) -> dict:
     """Rebuild ``scenarios.parquet``, ``summary.json`` and ``figures/`` of a results folder.
-    ``lock``: hold the folder's lock meanwhile (``run_study`` already holds it)."""
+    ``lock``: hold the folder's lock meanwhile (``run_study`` already holds it); ``worker``:
+    a started figure helper (:func:`~.figures.study_figures`), finished by the caller."""
     out = Path(out)
     if not out.is_dir():
         raise JfdiInputError(f"{out}: no such results folder")
     writable_folder(out)
     if not lock:
-        return _report(out, study, model, log)
+        return _report(out, study, model, log, worker)
     with Lock(out / ".lock"):
         for d in (out, out / "figures"):
             remove_stale_temporaries(d)  # of a killed report (no live writer: the lock)
-        return _report(out, study, model, log)
+        return _report(out, study, model, log, worker)
 
 
-def _report(out: Path, study, model, log) -> dict:
+def _report(out: Path, study, model, log, worker=None) -> dict:
     from .._bondgraph.library import load_model
     from .._bondgraph.signatures import isolation_table
     from .._study.spec import Study
@@ -282,7 +283,7 @@ def _report(out: Path, study, model, log) -> dict:
     atomic_write_text(out / "summary.json", json.dumps(s, indent=2))
     from .figures import study_figures
 
-    study_figures(out / "figures", df, s, study, model)
+    study_figures(out / "figures", df, s, study, model, worker)
     if resolved.get("tail"):
         from .tail import tail_figure
 
