@@ -14,6 +14,7 @@ from .elements import SOURCES, STORAGES, Signal
 if TYPE_CHECKING:
     from .graph import BondGraph
 from .._errors import CausalityError, ModelError
+from .._host import device_array
 from .._model.ph import AbstractPortHamiltonian, Params
 from .._model.sources import Sources, SquareWave
 from .causality import CausalProgram, _e, _f, assign_causality, build_program
@@ -82,14 +83,14 @@ class BondGraphModel(AbstractPortHamiltonian):
                     f"between them"
                 )
         params = {
-            e.name: jnp.asarray(e.value, dtype=float)
+            e.name: device_array(e.value, float)
             for e in bg.elements.values()
             if e.value is not None
         }
         sig = [e.signal or Signal() for e in sources]
 
         def arr(field):
-            return jnp.asarray([getattr(s, field) for s in sig], dtype=float).reshape(len(sig))
+            return device_array([getattr(s, field) for s in sig], float).reshape(len(sig))
 
         model = cls(
             name=bg.name,
@@ -97,7 +98,7 @@ class BondGraphModel(AbstractPortHamiltonian):
             state_names=tuple(e.state for e in storages),
             input_names=tuple(names),
             params=params,
-            x0=jnp.asarray([e.initial for e in storages], dtype=float),
+            x0=device_array([e.initial for e in storages], float),
             sources=Sources(
                 tuple(s.kind for s in sig),
                 arr("value"),

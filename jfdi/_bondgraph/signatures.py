@@ -5,9 +5,9 @@ from __future__ import annotations
 import dataclasses
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
+from .._host import device_array
 from .._memo import Memo
 from .._model.ph import AbstractPortHamiltonian
 from .elements import JUNCTIONS, STORAGES, TWO_PORTS
@@ -199,13 +199,17 @@ def numeric_signatures(
     touched = {p: np.zeros(n, bool) for p in names}
     for around_model in (True, False):
         for _ in range(n_samples):
-            x = jnp.asarray(rng.standard_normal(n), dtype)
-            u = jnp.asarray(rng.standard_normal(m), dtype)
+            x = device_array(rng.standard_normal(n), dtype)
+            u = device_array(rng.standard_normal(m), dtype)
             scale = np.exp(rng.uniform(-0.5, 0.5, len(names)))
-            if around_model:
-                p0 = {k: model.params[k] * scale[j] for j, k in enumerate(names)}
-            else:
-                p0 = {k: jnp.asarray(scale[j], model.params[k].dtype) for j, k in enumerate(names)}
+            # On the host: each draw is data for the one compiled Jacobian, not a program.
+            p0 = {
+                k: device_array(
+                    (np.asarray(model.params[k]) if around_model else 1.0) * scale[j],
+                    model.params[k].dtype,
+                )
+                for j, k in enumerate(names)
+            }
             jac = jac_fn(p0, x, u)
             for p in names:
                 d = np.asarray(jac[p])

@@ -40,8 +40,10 @@ import functools
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float
 
+from .._host import device_array
 from .._registry import FAMILIES, REGISTRY, STATISTIC_REGISTRY, STATISTICS
 from .._residuals.quadrature import restarting
 from .._validate import DEFAULT_DRIFT
@@ -96,7 +98,7 @@ def part_options(settings: dict) -> tuple:
     """``Detector.options`` of families' settings ({family: :class:`FamilySettings`}): those
     that give part settings, ``((family, ((key, σ array), ...)), ...)``."""
     return tuple(
-        (n, tuple((k, jnp.asarray(v)) for k, v in f.options))
+        (n, tuple((k, device_array(v)) for k, v in f.options))
         for n, f in settings.items()
         if f.options
     )
@@ -247,19 +249,20 @@ def family_detector(
     ``nominal``: the model's parameters (``directed``: δ = θ·magnitude)."""
     stat = STATISTIC_REGISTRY[settings.statistic]
     window = max(1, int(round(settings.window / dt))) if stat.window else 0
-    scale = jnp.asarray(scale, dtype) if settings.normalised(name) else jnp.ones(len(scale), dtype)
+    scale = device_array(scale if settings.normalised(name) else np.ones(len(scale)), dtype)
     design = None
     if stat.designed:
         if nominal is None or settings.parameter not in nominal:
             raise ValueError(f"a directed statistic needs the nominal {settings.parameter!r}")
-        design = jnp.asarray(nominal[settings.parameter], dtype) * settings.magnitude
+        theta = np.asarray(nominal[settings.parameter], dtype)
+        design = device_array(theta * np.asarray(settings.magnitude, dtype))
     return FamilyDetector(
         name,
         settings.statistic,
         window,
-        jnp.asarray(threshold, dtype),
+        device_array(threshold, dtype),
         scale,
-        jnp.asarray(settings.drift, dtype),
+        device_array(settings.drift, dtype),
         design,
         settings.parameter if design is not None else None,
     )

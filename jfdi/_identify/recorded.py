@@ -18,6 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._errors import JfdiInputError
+from .._host import device_array
 from .._registry import CHANNEL_TARGETS, TARGET_REGISTRY, target_names
 from .._replay.inputs import RecordedInputs
 from .._replay.noise import lead_sigma
@@ -166,7 +167,7 @@ def window_of(
     x_start = None
     if rec.sensed:
         states = rebuilt_states(model, meas)
-        x_start = jnp.asarray(states[:, 0])
+        x_start = device_array(states[:, 0])
     else:
         states = meas[:n]
     scale = np.max(np.abs(states), axis=1) if n else np.zeros(0)
@@ -177,15 +178,15 @@ def window_of(
     meas = np.pad(meas, ((0, 0), (0, size - meas.shape[1])))
     return F.Window(
         shifted,
-        jnp.asarray(meas),
-        jnp.asarray(weights(rec, sigma)),
-        jnp.asarray(mask),
-        jnp.asarray(scale),
+        device_array(meas),
+        device_array(weights(rec, sigma)),
+        device_array(mask),
+        device_array(scale),
         float(rec.dt),
         substeps(rec.dt),
         rec.sensed,
         x_start,
-        None if channels is None else jnp.asarray(channels, jnp.int32),
+        None if channels is None else device_array(channels, np.int32),
     )
 
 

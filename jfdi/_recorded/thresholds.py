@@ -105,9 +105,9 @@ def _calibrated(model, rec, sigma, window, form, bias):
     record's estimated noise, 1 when it is noise-free; seeds 1, index i) of the record's
     horizon, inputs and initial state, one batch without trajectories, then
     :func:`~jfdi._detect.calibration.calibrate_healthy`."""
-    import jax.numpy as jnp
 
     from .._detect.calibration import calibrate_healthy
+    from .._host import device_array
     from .._model.ph import states_measured
     from .._replay.padding import padded_grid
     from .._simulate.config import Detector, SimConfig
@@ -121,13 +121,13 @@ def _calibrated(model, rec, sigma, window, form, bias):
     steps, end = padded_grid(rec.n_samples)
     config = SimConfig.make(steps * rec.dt, rec.dt, max_step=default_max_step(rec.dt), noise=noisy)
     detector = Detector(
-        jnp.asarray(np.inf),
-        jnp.zeros((0,)),
-        window=jnp.asarray(int(round(window / rec.dt)), jnp.int32),
+        device_array(np.inf),
+        device_array(np.zeros(0)),
+        window=device_array(int(round(window / rec.dt)), np.int32),
         form=form,
         bias_correction=bias,
     )
-    healthy = healthy_summary(model, sigma, n, config, detector, end=jnp.asarray(end, jnp.int32))
+    healthy = healthy_summary(model, sigma, n, config, detector, end=device_array(end, np.int32))
     ok = np.asarray(healthy.status) == 0
     if not ok.any():
         raise JfdiInputError(f"{rec.source}: every healthy calibration run failed; check dt")

@@ -17,6 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from .._host import device_array
 from .._registry import FAMILIES, REGISTRY
 from .._scenario.scenario import make_scenario
 from .._simulate.config import Detector, SimConfig
@@ -75,7 +76,7 @@ def padded_record(arrays, dt: float):
         np.pad(np.asarray(a, float), ((0, 0), (0, steps + 1 - n)), mode="edge") for a in arrays
     ]
     config = SimConfig.make(steps * dt, dt, noise=False)
-    return padded, config, jnp.asarray(end, jnp.int32)
+    return padded, config, device_array(end, np.int32)
 
 
 @eqx.filter_jit

@@ -19,6 +19,7 @@ from jaxtyping import Array, Bool, Float, Int, UInt32
 
 from .. import _validate as V
 from .._errors import JfdiInputError
+from .._host import device_array
 from .._registry import CHANNEL_TARGETS, TARGET_LABELS, TARGET_REGISTRY, target_names
 
 
@@ -251,12 +252,12 @@ def make_faults(model, faults, n_slots: int | None = None) -> Faults:
     t1 = [f.t0 if f.t1 is None else f.t1 for f in faults] + [0.0] * pad
     active = [True] * len(faults) + [False] * pad
     return Faults(
-        jnp.asarray(idx),
-        jnp.asarray(kind),
-        jnp.asarray(value, float),
-        jnp.asarray(t0, float),
-        jnp.asarray(t1, float),
-        jnp.asarray(active),
+        device_array(idx),
+        device_array(kind),
+        device_array(value, float),
+        device_array(t0, float),
+        device_array(t1, float),
+        device_array(active),
     )
 
 
@@ -392,13 +393,13 @@ class ChannelFaults(eqx.Module):
     def of(cls, faults, names: tuple[str, ...], n: int) -> ChannelFaults:
         pad = n - len(faults)
         return cls(
-            jnp.asarray([names.index(f.param) for f in faults] + [0] * pad),
-            jnp.asarray([MODES[f.mode] for f in faults] + [0] * pad),
-            jnp.asarray([int(f.profile) for f in faults] + [ABRUPT] * pad),
-            jnp.asarray([f.value for f in faults] + [0.0] * pad, float),
-            jnp.asarray([f.t0 for f in faults] + [0.0] * pad, float),
-            jnp.asarray([f.t0 if f.t1 is None else f.t1 for f in faults] + [0.0] * pad, float),
-            jnp.asarray([True] * len(faults) + [False] * pad),
+            device_array([names.index(f.param) for f in faults] + [0] * pad),
+            device_array([MODES[f.mode] for f in faults] + [0] * pad),
+            device_array([int(f.profile) for f in faults] + [ABRUPT] * pad),
+            device_array([f.value for f in faults] + [0.0] * pad, float),
+            device_array([f.t0 for f in faults] + [0.0] * pad, float),
+            device_array([f.t0 if f.t1 is None else f.t1 for f in faults] + [0.0] * pad, float),
+            device_array([True] * len(faults) + [False] * pad),
         )
 
     @classmethod

@@ -64,7 +64,7 @@ def _sincos_2pi(u, dtype):
 
 def scenario_keys(seed: int, index) -> UInt32[Array, " 2 *batch"]:
     """Per-scenario keys from a study seed and scenario indices (any integer array)."""
-    idx = jnp.asarray(index, jnp.uint32)
+    idx = np.asarray(index).astype(np.uint32)  # on the host: no program before _keys
     s0 = np.uint32(seed & 0xFFFFFFFF)
     s1 = np.uint32((seed >> 32) & 0xFFFFFFFF)
     return _keys(s0, s1, idx)

@@ -4,10 +4,11 @@ built from readable fault specs (one scenario) or stacked into a batch."""
 from __future__ import annotations
 
 import jax
-import jax.numpy as jnp
+import numpy as np
 
 from .. import _validate as V
 from .._errors import JfdiInputError
+from .._host import device_array, device_stack
 from .faults import Scenario, make_channel_faults, make_faults
 from .noise import scenario_keys
 
@@ -22,16 +23,16 @@ def channel_sigma(model, noise):
     names = model.detector_names
     if not names:
         nch = model.n_states + model.n_inputs
-        return jnp.broadcast_to(jnp.asarray(noise, float), (nch,))
-    level = jnp.asarray(noise, float)
+        return device_array(np.broadcast_to(np.asarray(noise, float), (nch,)))
+    level = np.asarray(noise, float)
     if level.ndim == 0:
-        return level * jnp.asarray(model.detector_noise, float)
+        return device_array(level * np.asarray(model.detector_noise, float))
     if level.shape[0] != len(names):
         raise JfdiInputError(
             f"noise: a scalar level or one σ per detector ({', '.join(names)}); got "
             f"{level.shape[0]} values"
         )
-    return level
+    return device_array(level)
 
 
 def make_scenario(
@@ -55,7 +56,8 @@ def make_scenario(
     - ``process``: the process-noise σ (per √s; run with ``SimConfig(process=True)``).
     """
     sigma = channel_sigma(model, noise)
-    if not bool(jnp.all(jnp.isfinite(sigma))) or bool(jnp.any(sigma < 0)):
+    values = np.asarray(sigma)
+    if not np.isfinite(values).all() or (values < 0).any():
         raise JfdiInputError(f"noise σ must be finite and >= 0 (got {noise!r})")
     try:
         process = V.number(process, low=0)
@@ -63,15 +65,21 @@ def make_scenario(
         raise JfdiInputError(f"process noise σ {e}") from None
     params = dict(model.params)
     if plant_params:
-        params.update({k: jnp.asarray(v, float) for k, v in plant_params.items()})
+        params.update({k: device_array(v, float) for k, v in plant_params.items()})
     key = scenario_keys(seed, index)
     faults = list(faults)
     sensor, actuator = make_channel_faults(model, faults)
     return Scenario(
-        params, make_faults(model, faults), sigma, key, jnp.asarray(process), sensor, actuator
+        params,
+        make_faults(model, faults),
+        sigma,
+        key,
+        device_array(process, float),
+        sensor,
+        actuator,
     )
 
 
 def stack_scenarios(scenarios) -> Scenario:
     """Stack scenarios (same model and fault-slot count) along a new trailing batch axis."""
-    return jax.tree.map(lambda *xs: jnp.stack(xs, axis=-1), *scenarios)
+    return jax.tree.map(lambda *xs: device_stack(xs, axis=-1), *scenarios)

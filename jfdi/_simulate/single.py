@@ -23,6 +23,7 @@ from .._detect.isolation import Isolator, hypothesis_label
 from .._detect.rule import DetectRule
 from .._errors import JfdiInputError
 from .._exported import persistent
+from .._host import device_array
 from .._model.ph import AbstractPortHamiltonian
 from .._registry import CHANNEL_TARGETS, FAMILIES, REGISTRY
 from .._scenario.faults import FaultSpec, check_faults, make_faults
@@ -268,7 +269,10 @@ def run_single(
         # No R_d nor state residuals to calibrate or to alarm on: the readings alone (the
         # ARRs restart every window, as they do wherever they run).
         detector = Detector(
-            jnp.asarray(np.inf), jnp.zeros((0,)), window=int(round(window / dt)), form=form
+            device_array(np.inf),
+            device_array(np.zeros(0)),
+            window=int(round(window / dt)),
+            form=form,
         )
         summary, traj = _run_batch(model, stack_scenarios([scenario]), config, detector)
         nan = np.full(model.n_states, np.nan)
@@ -282,8 +286,8 @@ def run_single(
 
     def run(thr):
         detector = Detector(
-            jnp.asarray(thr, float),
-            jnp.zeros((0,)),
+            device_array(thr, float),
+            device_array(np.zeros(0)),
             window=int(round(window / dt)),
             form=form,
             bias_correction=bias_correction,
@@ -325,6 +329,7 @@ def single_isolator(model, faults, table=None) -> Isolator:
 def _single_run(model, faults, summary, traj, threshold: float, iso_thresholds) -> SingleRun:
     """Lane 0 of a batch's summary and trajectories as a :class:`SingleRun`."""
     traj = {k: np.asarray(v)[..., 0] for k, v in traj.items()}
+    summary = jax.tree.map(np.asarray, summary)  # read on the host: no program per indexing
     table = isolation_table(model)
     isolator = single_isolator(model, faults, table)
     iso = np.broadcast_to(np.asarray(iso_thresholds, float), (model.n_states,))

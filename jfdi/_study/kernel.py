@@ -29,6 +29,7 @@ import numpy as np
 from .._detect.families import family_detector, part_options
 from .._detect.grid import grid_factors
 from .._exported import persistent
+from .._host import device_array
 from .._registry import CHANNEL_TARGETS, REGISTRY, TARGET_REGISTRY
 from .._scenario.faults import ChannelFaults, Faults, Scenario
 from .._scenario.noise import scenario_keys
@@ -215,10 +216,9 @@ def _sharded_chunk_kernel(model, arrays, config, detector):
     if layout.devices == 1:
         return _device_kernel(model, arrays, config, detector, layout.passes)
     P = jax.sharding.PartitionSpec
-    mesh = jax.sharding.Mesh(np.array(jax.devices()), ("lanes",))
 
     def spec(a):
-        return P(*([None] * (a.ndim - 1)), "lanes")
+        return lane_sharding(a.ndim).spec
 
     # The detector's arrays cross the shard_map; its other leaves (an int window) stay
     # static, as in one device's program.
@@ -235,7 +235,7 @@ def _sharded_chunk_kernel(model, arrays, config, detector):
     shapes = jax.eval_shape(local, model, local_arrays, det_arrays)
     f = jax.shard_map(
         local,
-        mesh=mesh,
+        mesh=_mesh(),
         in_specs=(P(), jax.tree.map(spec, arrays), P()),
         out_specs=jax.tree.map(spec, shapes),
         check_vma=False,
@@ -244,6 +244,17 @@ def _sharded_chunk_kernel(model, arrays, config, detector):
 
 
 _kernel = eqx.filter_jit(_sharded_chunk_kernel)
+
+
+def _mesh():
+    return jax.sharding.Mesh(np.array(jax.devices()), ("lanes",))
+
+
+def lane_sharding(ndim: int) -> jax.sharding.NamedSharding:
+    """How a chunk's array of ``ndim`` axes lies on the local devices: split along its last
+    (lane) axis, the split :func:`_sharded_chunk_kernel`'s ``shard_map`` takes."""
+    P = jax.sharding.PartitionSpec
+    return jax.sharding.NamedSharding(_mesh(), P(*([None] * (ndim - 1)), "lanes"))
 
 
 @dataclasses.dataclass
@@ -274,16 +285,21 @@ class Runner:
         n = hi - lo
         if not 0 < n <= self.size:
             raise ValueError(f"chunk [{lo}, {hi}) is not 1 to {self.size} scenarios")
-        padded = lane_layout(self.size).size
-        pad = padded - n
+        layout = lane_layout(self.size)
+        pad = layout.size - n
+
+        def place(v):
+            # Host to device only, each device its own lanes: no program per shape (neither
+            # the staging of an array nor its split over the devices).
+            v = np.asarray(v)
+            return jax.device_put(v, lane_sharding(v.ndim) if layout.devices > 1 else None)
 
         def take(a, fill, dtype=self.config.dtype):
-            # Padded and cast here: on the device only the transfer (no program per shape).
-            v = np.asarray(a[..., lo:hi], dtype)
+            v = np.asarray(a[..., lo:hi], dtype)  # padded and cast here, not on the device
             if pad:
                 widths = [(0, 0)] * (v.ndim - 1) + [(0, pad)]
                 v = np.pad(v, widths, constant_values=fill)
-            return jnp.asarray(v)
+            return place(v)
 
         arrays = {
             **self._fault_arrays(table.fault(0), take, ""),
@@ -291,8 +307,10 @@ class Runner:
             "scale": take(table.plant_scale, 1.0),
             **({"process": take(table.process, 0.0)} if self.process else {}),
             # Keys outside the kernel: the seed is data, not part of what is compiled.
-            "key": scenario_keys(
-                self.seed, np.arange(lo, lo + padded, dtype=np.int64) + index_offset
+            "key": place(
+                scenario_keys(
+                    self.seed, np.arange(lo, lo + layout.size, dtype=np.int64) + index_offset
+                )
             ),
         }
         for j in range(1, 1 + table.extra.shape[0]):  # the second and further faults
@@ -360,8 +378,8 @@ def make_runner(study: Study, model, threshold: float, size: int) -> Runner:
     )
     window = study.window if study.window is not None else default_window(study.t_end)
     detector = Detector(
-        jnp.asarray(threshold, study.dtype),
-        jnp.asarray(threshold * grid_factors(study.grid), study.dtype),
+        device_array(threshold, study.dtype),
+        device_array(threshold * grid_factors(study.grid), study.dtype),
         window=int(round(window / study.dt)),
         form=study.form,
         bias_correction=study.bias_correction,
