@@ -13,10 +13,12 @@ program compiled and stored) and then a warm one into another output folder:
   (a sweep's next size).
 
 Whole-process wall time, and the phases the run wrote (``timings`` and ``compilation_cache``
-of manifest.json and detection.json: where the warm time goes).
+of manifest.json and detection.json: where the warm time goes). ``--against CHECKOUT``: each
+repeat runs that checkout's cold and warm pair (from its source tree) just before this one's,
+so that a machine whose speed drifts (other tenants) meets both alike.
 
     python benchmarks/cache.py [--repeats 3] [--scenarios 200] [--out benchmarks/cache.json]
-        [--only PREFIX]
+        [--only PREFIX] [--against CHECKOUT]
 """
 
 from __future__ import annotations
@@ -37,16 +39,21 @@ OTHER = ["--t-end", "6.5", "--dt", "0.001", "--fault", "b=0.8@4.0", "--noise", "
 OTHER += ["--seed", "7"]
 
 
-def _jfdi() -> list[str]:
+def _jfdi(tree: Path | None = None) -> list[str]:
+    if tree is not None:  # another checkout, from its source tree (PYTHONPATH, below)
+        return [sys.executable, "-c", "import sys; from jfdi._cli import main; sys.exit(main())"]
     script = Path(sys.executable).with_name("jfdi")
     return [str(script)] if script.exists() else [sys.executable, "-m", "jfdi._cli"]
 
 
-def _timed(argv, cache: Path, result: Path) -> dict:
-    """One whole process: its wall time, and the JSON it wrote (``result``)."""
+def _timed(argv, cache: Path, result: Path, tree: Path | None = None) -> dict:
+    """One whole process (of checkout ``tree``, default this one): its wall time, and the
+    JSON it wrote (``result``)."""
     env = {**os.environ, "JFDI_CACHE_DIR": str(cache)}
+    if tree is not None:
+        env["PYTHONPATH"] = str(tree)
     t0 = time.perf_counter()
-    p = subprocess.run([*_jfdi(), *argv], capture_output=True, text=True, env=env)
+    p = subprocess.run([*_jfdi(tree), *argv], capture_output=True, text=True, env=env, cwd=tree)
     wall = time.perf_counter() - t0
     if p.returncode != 0:
         raise SystemExit(f"{' '.join(argv)}: exit {p.returncode}\n{p.stderr[-2000:]}")
@@ -87,6 +94,12 @@ def main() -> None:
     ap.add_argument("--out", default="benchmarks/cache.json")
     ap.add_argument("--table", action="store_true", help="only print the table of --out")
     ap.add_argument("--only", default="", help="only the commands whose name starts so")
+    ap.add_argument(
+        "--against",
+        type=Path,
+        help="another checkout (a git worktree): each repeat runs its cold and warm pair "
+        "before this one's, so that both meet the same machine",
+    )
     args = ap.parse_args()
     if args.table:
         _table(json.loads(Path(args.out).read_text())["results"])
@@ -102,18 +115,25 @@ def main() -> None:
             capture_output=True,
         )
     results: dict = {}
+    trees = ([(f"{args.against.name}: ", args.against.resolve())] if args.against else []) + [
+        ("", None)
+    ]
     for r in range(args.repeats):
         for i, (name, makes) in enumerate(_commands(tmp, args.scenarios, logs).items()):
             if not name.startswith(args.only):
                 continue
-            cache = tmp / f"cache-{r}-{i}"
-            for state, make in zip(("cold", "warm"), makes, strict=True):
-                argv, result = make(tmp / f"out-{r}-{i}-{state}")
-                rec = _timed(argv, cache, result)
-                results.setdefault(name, {}).setdefault(state, []).append(rec)
-                print(f"{name:24s} {state}: {rec['wall']:6.1f} s  cache {rec['cache']}", flush=True)
-            shutil.rmtree(cache)
-    Path(args.out).write_text(json.dumps({"repeats": args.repeats, "results": results}, indent=1))
+            for prefix, tree in trees:
+                cache = tmp / f"cache-{r}-{i}"
+                for state, make in zip(("cold", "warm"), makes, strict=True):
+                    argv, result = make(tmp / f"out-{r}-{i}-{state}")
+                    rec = _timed(argv, cache, result, tree)
+                    results.setdefault(prefix + name, {}).setdefault(state, []).append(rec)
+                    line = f"{prefix + name:24s} {state}: {rec['wall']:6.1f} s"
+                    print(f"{line}  cache {rec['cache']}", flush=True)
+                    shutil.rmtree(result.parent, ignore_errors=True)
+                shutil.rmtree(cache)
+    meta = {"repeats": args.repeats, "against": str(args.against) if args.against else None}
+    Path(args.out).write_text(json.dumps(meta | {"results": results}, indent=1))
     shutil.rmtree(tmp)
     _table(results)
 
@@ -125,12 +145,14 @@ def _median(xs) -> float:
 
 
 def _table(results: dict) -> None:
-    print("\n| command | cold (s) | warm (s) | warm / cold |")
-    print("|---|---|---|---|")
+    print("\n| command | cold (s) | warm (s) | warm / cold | each repeat's warm / cold |")
+    print("|---|---|---|---|---|")
     for name, r in results.items():
         cold = _median(x["wall"] for x in r["cold"])
         warm = _median(x["wall"] for x in r["warm"])
-        print(f"| `jfdi {name}` | {cold:.1f} | {warm:.1f} | {warm / cold:.0%} |")
+        each = [w["wall"] / c["wall"] for c, w in zip(r["cold"], r["warm"], strict=True)]
+        pairs = ", ".join(f"{x:.0%}" for x in each)
+        print(f"| `jfdi {name}` | {cold:.1f} | {warm:.1f} | {warm / cold:.0%} | {pairs} |")
     print("\nmedian phases (s), from the runs' timings:")
     for name, r in results.items():
         for state in ("cold", "warm"):
