@@ -175,6 +175,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "suite_profile.json")
     ap.add_argument("--events", type=Path, help="keep the raw event log here (one line each)")
+    ap.add_argument("--junit", type=Path, help="keep pytest's JUnit XML (every test's wall) here")
     args, pytest_args = ap.parse_known_args()
     with tempfile.TemporaryDirectory() as tmp:
         hook, log, junit = Path(tmp) / "hook", Path(tmp) / "events.log", Path(tmp) / "junit.xml"
@@ -188,6 +189,8 @@ def main() -> int:
         result = summarise(log, junit) | {"pytest_args": pytest_args, "returncode": rc}
         if args.events:
             shutil.copyfile(log, args.events)
+        if args.junit and junit.exists():
+            shutil.copyfile(junit, args.junit)
     args.out.write_text(json.dumps(result, indent=1) + "\n")
     total = result["test_seconds"]
     print(f"\n{result['tests']} tests, {total:.0f} test-seconds; JAX phases (s):")

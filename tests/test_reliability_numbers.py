@@ -284,7 +284,7 @@ def _frame_bytes(path: Path) -> dict:
     return out
 
 
-def _in_subprocess(devices: int, dtype: str, chunks, out: Path) -> None:
+def _in_subprocess(devices: int, dtypes, chunks, out: Path) -> None:
     code = (
         "import os, sys, jfdi\n"
         f"os.environ['XLA_FLAGS'] = jfdi.cpu_flags(devices={devices})\n"
@@ -293,7 +293,8 @@ def _in_subprocess(devices: int, dtype: str, chunks, out: Path) -> None:
         f"assert len(jax.devices()) == {devices}\n"
         "sys.path.insert(0, sys.argv[1])\n"
         "from test_reliability_numbers import _run_all\n"
-        f"_run_all({dtype!r}, {tuple(chunks)!r}, __import__('pathlib').Path(sys.argv[2]))\n"
+        f"for dtype in {tuple(dtypes)!r}:\n"
+        f"    _run_all(dtype, {tuple(chunks)!r}, __import__('pathlib').Path(sys.argv[2]))\n"
     )
     env = {**os.environ, "JAX_PLATFORMS": "cpu", "PYTHONPATH": str(ROOT)}
     env.pop("XLA_FLAGS", None)
@@ -308,16 +309,29 @@ def _in_subprocess(devices: int, dtype: str, chunks, out: Path) -> None:
     assert p.returncode == 0, p.stderr[-3000:]
 
 
-@pytest.mark.parametrize("dtype", ["float64", "float32"])
-def test_results_are_bit_identical_for_any_chunk_size_and_device_count(dtype, tmp_path):
+DTYPES = ("float64", "float32")
+SUB_CHUNKS = (0, 7)  # automatic and odd, on 2 and 3 devices
+
+
+@pytest.fixture(scope="module")
+def other_devices(tmp_path_factory):
+    """The study at :data:`SUB_CHUNKS` with 2 and 3 XLA devices, both dtypes: one process per
+    device count (a process's start-up is most of what a dtype would add)."""
+    out = tmp_path_factory.mktemp("devices")
+    for devices in (2, 3):
+        _in_subprocess(devices, DTYPES, SUB_CHUNKS, out / f"d{devices}")
+    return out
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+def test_results_are_bit_identical_for_any_chunk_size_and_device_count(
+    dtype, tmp_path, other_devices
+):
     """The study at chunk = 0, 1, 7, 96 in this process (one XLA device) and at 0 and 7 with 2
     and 3 devices: every column of scenarios.parquet byte for byte, and the same thresholds."""
     _run_all(dtype, CHUNKS, tmp_path)
-    sub = (0, 7)
-    for devices in (2, 3):
-        _in_subprocess(devices, dtype, sub, tmp_path / f"d{devices}")
     runs = [tmp_path / f"{dtype}-{c}" for c in CHUNKS]
-    runs += [tmp_path / f"d{d}" / f"{dtype}-{c}" for d in (2, 3) for c in sub]
+    runs += [other_devices / f"d{d}" / f"{dtype}-{c}" for d in (2, 3) for c in SUB_CHUNKS]
     ref = _frame_bytes(runs[0])
     ref_toml = (runs[0] / "study.toml").read_text()
     assert len(pd.read_parquet(runs[0] / "scenarios.parquet")) == 96
@@ -325,7 +339,7 @@ def test_results_are_bit_identical_for_any_chunk_size_and_device_count(dtype, tm
         got = _frame_bytes(run)
         assert got.keys() == ref.keys()
         differs = [c for c in ref if got[c] != ref[c]]
-        assert not differs, f"{run.relative_to(tmp_path)}: {differs}"
+        assert not differs, f"{run}: {differs}"
         # The resolved study differs only in its chunk line.
         strip = lambda t: [x for x in t.splitlines() if not x.startswith("chunk")]  # noqa: E731
         assert strip((run / "study.toml").read_text()) == strip(ref_toml), run

@@ -1,5 +1,6 @@
 """The Dask backend: a LocalCluster of 2 worker processes gives the local run's results, also
-when a worker is killed mid-study; an unreachable scheduler is a clean error."""
+when a worker is killed mid-study; an unreachable scheduler is a clean error (a refused port
+at once)."""
 
 import os
 import signal
@@ -126,3 +127,24 @@ def test_unreachable_scheduler_is_a_clean_error(study_file, tmp_path):
     assert "scheduler" in p.stderr
     assert time.perf_counter() - t < 60
     assert not out.exists()
+
+
+def test_refused_port_fails_before_the_client_waits():
+    """A ``tcp://`` port that refuses connections is refused at once (the client alone would
+    retry it until its timeout); a listening port passes the probe; other schemes are left
+    to the client."""
+    import socket
+
+    from jfdi._study.executors import _probe
+
+    with socket.socket() as s:  # a port just freed: nothing listens there
+        s.bind(("127.0.0.1", 0))
+        free = s.getsockname()[1]
+    with pytest.raises(ConnectionRefusedError):
+        _probe(f"tcp://127.0.0.1:{free}")
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        _probe(f"tcp://127.0.0.1:{s.getsockname()[1]}")
+        _probe(f"127.0.0.1:{s.getsockname()[1]}")  # tcp by default
+    _probe("inproc://nowhere")  # not probed

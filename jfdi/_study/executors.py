@@ -158,12 +158,25 @@ def connect(scheduler: str):
         client.register_plugin(_pin_to_core_plugin())
         return client
     try:
+        _probe(scheduler)
         return Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S}s")
     except (OSError, TimeoutError, ValueError) as e:
         msg = str(e).splitlines()[0] if str(e) else type(e).__name__
         raise JfdiInputError(
             f"--scheduler {scheduler}: cannot reach the Dask scheduler ({msg})"
         ) from None
+
+
+def _probe(scheduler: str) -> None:
+    """Raise ``OSError`` at once where a ``tcp://`` scheduler's port refuses connections
+    (Dask's client retries a refused port until its timeout); other addresses pass."""
+    import socket
+
+    from distributed.comm.addressing import parse_address, parse_host_port
+
+    scheme, loc = parse_address(scheduler)
+    if scheme == "tcp":
+        socket.create_connection(parse_host_port(loc), timeout=CONNECT_TIMEOUT_S).close()
 
 
 def _pin_to_core_plugin():
