@@ -10,8 +10,10 @@ the others stay without JAX, as tests check), each compile request (program name
 seconds, persistent-cache hit or miss, the line asking) and each trace/lowering duration,
 tagged with the test running (``PYTEST_CURRENT_TEST``, which child processes inherit).
 Prints the files by wall time with their JAX share, the programs by compile time and the
-small programs by the line asking for them; writes the JSON. A trace inside another jitted
-function's trace counts in both (JAX's events nest).
+small programs by the line asking for them, and a census of the programs ``jfdi._exported``
+was asked for (how many are distinct, and how many a time grid given as data or lanes of
+any count would leave: what those structural changes could merge); writes the JSON. A trace
+inside another jitted function's trace counts in both (JAX's events nest).
 """
 
 from __future__ import annotations
@@ -35,17 +37,19 @@ import importlib.abc, importlib.util, os, sys, time
 _LOG = os.environ["JFDI_SUITE_PROFILE_LOG"]
 
 
+def _test():
+    return os.environ.get("PYTEST_CURRENT_TEST", "-").split(" ")[0]
+
+
+def _write(*fields):
+    with open(_LOG, "a") as f:  # one short line per write: appends do not interleave
+        f.write("\t".join(map(str, fields)) + "\n")
+
+
 def _install():
     try:
         import jax.monitoring as _m
         from jax._src import compiler as _c
-
-        def _test():
-            return os.environ.get("PYTEST_CURRENT_TEST", "-").split(" ")[0]
-
-        def _write(*fields):
-            with open(_LOG, "a") as f:  # one short line per write: appends do not interleave
-                f.write("\t".join(map(str, fields)) + "\n")
 
         _hits = [0]
 
@@ -98,25 +102,69 @@ def _install():
         pass
 
 
-class _AfterJax(importlib.abc.MetaPathFinder):
+def _census(module):
+    # Each program jfdi._exported asks for (traced, read or in memory), once per process: its
+    # key, and digests of its static text and argument shapes as they are, with the time grid
+    # blanked (SimConfig's horizon and step, the static integers: windows, counts) and with the
+    # lane axis (the last) dropped, so the summary can count what sharing either would merge.
+    import hashlib
+    import re
+
+    key, seen = module._key, set()
+
+    def digest(text):
+        return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+    def census_key(name, dyn_def, stat_def, stat_leaves, leaves):
+        k = key(name, dyn_def, stat_def, stat_leaves, leaves)
+        if k is None or k in seen:
+            return k
+        seen.add(k)
+        try:
+            static = f"{module._environment()}\n{dyn_def!r}\n{stat_def!r}"
+            grid = re.sub(r"SimConfig\[\(Missing, [^,]+, [^,]+,", "SimConfig[T, DT,", static)
+            ints = re.sub(r"\b\d+\b", "N", repr(stat_leaves))
+            shapes = [tuple(a.shape) for a in leaves]
+            long = repr([tuple("N" if d >= 100 else d for d in sh) for sh in shapes])
+            lanes = repr([sh[:-1] for sh in shapes])
+            _write(
+                "program", _test(), name, k, digest(static + repr(stat_leaves)),
+                digest(grid + ints), digest(repr(shapes)), digest(long), digest(lanes),
+            )
+        except Exception:
+            pass
+        return k
+
+    module._key = census_key
+
+
+_AFTER = {"jax": lambda m: _install(), "jfdi._exported": _census}
+
+
+class _After(importlib.abc.MetaPathFinder):
     # The listeners go in once JAX is imported, not before: a process that never imports
     # JAX (jfdi --help, the registry) stays without it, as the tests that check so expect.
     def find_spec(self, name, path, target=None):
-        if name != "jax":
+        if name not in _AFTER or getattr(self, "_busy", False):
             return None
-        sys.meta_path.remove(self)
-        spec = importlib.util.find_spec("jax")
+        self._busy = True
+        try:
+            spec = importlib.util.find_spec(name)
+        finally:
+            self._busy = False
+        if spec is None or spec.loader is None:
+            return spec
         run = spec.loader.exec_module
 
         def exec_module(module):
             run(module)
-            _install()
+            _AFTER[name](module)
 
         spec.loader.exec_module = exec_module
         return spec
 
 
-sys.meta_path.insert(0, _AfterJax())
+sys.meta_path.insert(0, _After())
 """
 
 
@@ -136,8 +184,12 @@ def summarise(log: Path, junit: Path) -> dict:
     # Programs that compile in under SMALL s (eager ops, small jitted helpers), by the line
     # that asked for them: the compiles a program shared by shapes would remove.
     small = collections.defaultdict(lambda: {"seconds": 0.0, "compiles": 0, "misses": 0})
+    census: dict[str, tuple] = {}  # key -> (function, static, grid-free static, shapes...)
     for line in log.read_text().splitlines():
         kind, test, name, secs, *rest = line.split("\t")
+        if kind == "program":
+            census[secs] = (name, *rest)
+            continue
         s = float(secs)
         jax_s[test] += s
         if kind == "phase":
@@ -168,6 +220,27 @@ def summarise(log: Path, junit: Path) -> dict:
         "programs": dict(sorted(programs.items(), key=lambda kv: -kv[1]["seconds"])[:30]),
         "slowest": [{"test": t, "seconds": s} for t, s in slowest],
         "small_by_caller": dict(sorted(small.items(), key=lambda kv: -kv[1]["seconds"])[:30]),
+        "exported": _exported_census(census),
+    }
+
+
+def _exported_census(census: dict) -> dict:
+    """How many distinct programs ``jfdi._exported`` was asked for in the whole suite, by
+    function, and how many would remain if programs shared a time grid given as data (the
+    horizon, the step and the static integers blanked, record-length axes too) or any lane
+    count (the last axis dropped), or both: what either structural change could merge."""
+    rows = list(census.values())
+
+    def distinct(*fields):
+        return len({(r[0], *(r[i] for i in fields)) for r in rows})
+
+    by = collections.Counter(r[0] for r in rows)
+    return {
+        "programs": len(rows),
+        "by_function": dict(by.most_common()),
+        "time_grid_as_data": distinct(2, 4),
+        "any_lane_count": distinct(1, 5),
+        "both": len({(r[0], r[2], r[5]) for r in rows}),
     }
 
 
@@ -205,6 +278,13 @@ def main() -> int:
     print(f"\nsmall programs (compile < {SMALL} s) by the line asking: seconds, compiles, misses")
     for where, c in list(result["small_by_caller"].items())[:10]:
         print(f"  {c['seconds']:7.1f} {c['compiles']:5d} {c['misses']:5d}  {where}")
+    ex = result["exported"]
+    print(
+        f"\njfdi._exported programs asked for: {ex['programs']} distinct "
+        f"({', '.join(f'{k} {v}' for k, v in ex['by_function'].items())}); if the time grid "
+        f"were data {ex['time_grid_as_data']}, with any lane count {ex['any_lane_count']}, "
+        f"both {ex['both']}"
+    )
     return rc
 
 
