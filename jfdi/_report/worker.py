@@ -39,7 +39,7 @@ def _wanted() -> bool:
 
 class FigureWorker:
     """The helper process: :meth:`start`, then :meth:`submit` once, then :meth:`finish`;
-    :meth:`close` (or the ``with`` block) ends it whatever happened."""
+    :meth:`close` ends it whatever happened."""
 
     def __init__(self, proc: subprocess.Popen):
         self._proc = proc
@@ -139,12 +139,6 @@ class FigureWorker:
             self._proc.communicate(timeout=10)
         except (subprocess.TimeoutExpired, OSError, ValueError):
             pass
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
 
 
 def _round_trip(summary: dict) -> dict:

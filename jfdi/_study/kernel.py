@@ -217,9 +217,6 @@ def _sharded_chunk_kernel(model, arrays, config, detector):
         return _device_kernel(model, arrays, config, detector, layout.passes)
     P = jax.sharding.PartitionSpec
 
-    def spec(a):
-        return lane_sharding(a.ndim).spec
-
     # The detector's arrays cross the shard_map; its other leaves (an int window) stay
     # static, as in one device's program.
     det_arrays, det_static = eqx.partition(detector, eqx.is_array)
@@ -236,8 +233,8 @@ def _sharded_chunk_kernel(model, arrays, config, detector):
     f = jax.shard_map(
         local,
         mesh=_mesh(),
-        in_specs=(P(), jax.tree.map(spec, arrays), P()),
-        out_specs=jax.tree.map(spec, shapes),
+        in_specs=(P(), jax.tree.map(lambda a: _lane_spec(a.ndim), arrays), P()),
+        out_specs=jax.tree.map(lambda a: _lane_spec(a.ndim), shapes),
         check_vma=False,
     )
     return f(model, arrays, det_arrays)
@@ -250,11 +247,15 @@ def _mesh():
     return jax.sharding.Mesh(np.array(jax.devices()), ("lanes",))
 
 
+def _lane_spec(ndim: int) -> jax.sharding.PartitionSpec:
+    """An array of ``ndim`` axes split along its last (lane) axis."""
+    return jax.sharding.PartitionSpec(*([None] * (ndim - 1)), "lanes")
+
+
 def lane_sharding(ndim: int) -> jax.sharding.NamedSharding:
-    """How a chunk's array of ``ndim`` axes lies on the local devices: split along its last
-    (lane) axis, the split :func:`_sharded_chunk_kernel`'s ``shard_map`` takes."""
-    P = jax.sharding.PartitionSpec
-    return jax.sharding.NamedSharding(_mesh(), P(*([None] * (ndim - 1)), "lanes"))
+    """How a chunk's array of ``ndim`` axes lies on the local devices: the split
+    :func:`_sharded_chunk_kernel`'s ``shard_map`` takes."""
+    return jax.sharding.NamedSharding(_mesh(), _lane_spec(ndim))
 
 
 @dataclasses.dataclass
